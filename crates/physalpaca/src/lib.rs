@@ -1,0 +1,77 @@
+//! # physalpaca
+//!
+//! Online identification of a cart-pole whose pole mass `m_p` and length `l`
+//! are unknown: a physics model that is affine in `θ_nom = [m_p, m_p·l]`,
+//! (later) stacked with a meta-learned feature basis, adapted by one Bayesian
+//! linear-regression update per time step. The definitions live in the
+//! project's `DESIGN.md`; this crate is their reference implementation.
+//!
+//! Data flow, one module per idea:
+//! [`dynamics`] (true plant, RK4) → [`nominal`] (affine physics features) →
+//! [`posterior`] (Bayesian update) → [`physical`] (read-out of `m_p`, `l`),
+//! with [`lsq`] as the classical baselines and [`excitation`] as the shared,
+//! reproducible source of test signals and noise.
+//!
+//! ## Conventions
+//!
+//! * State `s = [x, v, θ, ω]` ([`State`]): cart position (m), cart velocity
+//!   (m/s), pole angle (rad, **θ = 0 hangs straight down**), angular velocity
+//!   (rad/s). Input `u = F`, the horizontal force on the cart (N).
+//! * The regression target is the increment `y = s_{t+1} − s_t`.
+//!
+//! ## Generic parameters
+//!
+//! * `T` is the scalar, `f32` or `f64` ([`Real`]); `f32` is what a
+//!   microcontroller runs.
+//! * `P` is the number of regression parameters θ (columns of the 4 × P
+//!   feature matrix Φ); it is a compile-time constant, so no step allocates.
+//!
+//! ## Example
+//!
+//! Simulate a pole, then identify it with the exact inverse-dynamics
+//! least-squares baseline:
+//!
+//! ```
+//! use physalpaca::{dynamics::{CartPole, CartPoleParams}, lsq::InverseLeastSquares, State};
+//!
+//! let plant = CartPole::new(CartPoleParams::new(0.3, 0.9)?, 0.05, 4)?;
+//! let mut ls = InverseLeastSquares::new(1.0, 9.81, 0.05)?;
+//! let mut s = State::new(0.0, 0.0, 1.0, 0.0);
+//! for k in 0..40 {
+//!     let force = 5.0 * (0.7 * f64::from(k)).sin();
+//!     let next = plant.step(&s, force)?;
+//!     ls.update(&s, force, &next)?;
+//!     s = next;
+//! }
+//! let est = ls.estimate()?;
+//! assert!((est.pole_mass - 0.3).abs() < 0.03 && (est.pole_length - 0.9).abs() < 0.03);
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+//!
+//! ## Features
+//!
+//! * `std` (default): only the (future) weights-file loader needs it. With
+//!   `--no-default-features` the crate is `#![no_std]` and needs no
+//!   allocator at all.
+#![cfg_attr(not(feature = "std"), no_std)]
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+#![allow(non_snake_case)]
+
+pub mod dynamics;
+mod error;
+pub mod excitation;
+pub mod lsq;
+pub mod nominal;
+pub mod physical;
+pub mod posterior;
+mod scalar;
+
+pub use error::Error;
+pub use scalar::Real;
+
+/// The cart-pole state `[x, v, θ, ω]` in SI units (θ = 0 hangs down).
+pub type State<T> = nalgebra::SVector<T, 4>;
+
+/// Result type of every fallible function of the crate.
+pub type Result<T> = core::result::Result<T, Error>;

@@ -1,0 +1,68 @@
+//! The scalar type: `f32` or `f64`.
+
+use nalgebra::RealField;
+
+/// A floating-point scalar the crate computes in: `f32` or `f64`.
+///
+/// All transcendental functions go through `libm` (nalgebra's `libm-force`),
+/// so a firmware build and the Python wheel compute the same bits.
+pub trait Real: RealField + Copy {
+    /// A literal from an `f64` constant (rounding for `f32`).
+    fn lit(x: f64) -> Self;
+    /// Widens to `f64`.
+    fn widen(self) -> f64;
+    /// `true` unless NaN or ±∞.
+    fn finite(self) -> bool;
+}
+
+impl Real for f32 {
+    #[inline]
+    fn lit(x: f64) -> Self {
+        x as f32
+    }
+    #[inline]
+    fn widen(self) -> f64 {
+        f64::from(self)
+    }
+    #[inline]
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+}
+
+impl Real for f64 {
+    #[inline]
+    fn lit(x: f64) -> Self {
+        x
+    }
+    #[inline]
+    fn widen(self) -> f64 {
+        self
+    }
+    #[inline]
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+}
+
+/// Refuses a non-finite scalar.
+#[inline]
+pub(crate) fn check_finite<T: Real>(x: T, argument: &'static str) -> crate::Result<()> {
+    if x.finite() { Ok(()) } else { Err(crate::Error::NonFinite { argument }) }
+}
+
+/// Refuses a matrix or vector with any non-finite entry.
+#[inline]
+pub(crate) fn check_all_finite<T: Real, R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<T, R, C>>(
+    m: &nalgebra::Matrix<T, R, C, S>,
+    argument: &'static str,
+) -> crate::Result<()> {
+    if m.iter().all(|x| x.finite()) { Ok(()) } else { Err(crate::Error::NonFinite { argument }) }
+}
+
+/// Wraps an angle to `[-π, π)`.
+#[inline]
+pub(crate) fn wrap_angle<T: Real>(a: T) -> T {
+    let two_pi = T::two_pi();
+    a - two_pi * ((a + T::pi()) / two_pi).floor()
+}

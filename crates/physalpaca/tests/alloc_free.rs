@@ -1,0 +1,104 @@
+//! Zero heap allocations on the per-step path: a counting global allocator
+//! around a simulator step, a nominal-feature evaluation and a posterior
+//! update (f32 and f64). `harness = false`, so no test thread allocates
+//! while we count.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::{SMatrix, SVector, Vector4};
+use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
+use physalpaca::nominal::NominalModel;
+use physalpaca::posterior::Posterior;
+use physalpaca::{Real, State};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator, only counting.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let r = f();
+    (r, ALLOCATIONS.load(Ordering::SeqCst) - before)
+}
+
+const P: usize = 18;
+
+fn run<T: Real>(name: &str) -> usize {
+    let c = T::lit;
+    let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
+    let model = NominalModel::new(c(1.0), c(9.81), c(1.0), c(0.05)).unwrap();
+    let mut post = Posterior::<T, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
+    let mut nls = NominalLeastSquares::new(model);
+    let mut ils = InverseLeastSquares::new(c(1.0), c(9.81), c(0.05)).unwrap();
+    let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
+    let mut total = 0;
+    for k in 0..1000 {
+        let f = c(3.0 * (0.1 * f64::from(k as u32)).sin());
+        let (next, n_sim) = count(|| sim.step(&s, f).unwrap());
+        let ((a, b), n_feat) = count(|| model.features(&s, f).unwrap());
+        let mut phi = SMatrix::<T, 4, P>::zeros();
+        phi.fixed_view_mut::<4, 2>(0, 0).copy_from(&a);
+        for i in 0..4 {
+            for j in 2..P {
+                phi[(i, j)] = c(((i * P + j + k) as f64 * 0.37).sin() * 0.1);
+            }
+        }
+        let y = next - s;
+        let (_, n_post) = count(|| post.update(&phi, &b, &y).unwrap());
+        let (_, n_pred) = count(|| post.predict(&phi, &b).unwrap());
+        let (_, n_ls) = count(|| {
+            nls.update(&s, f, &next).unwrap();
+            ils.update(&s, f, &next).unwrap();
+            (nls.estimate(), ils.estimate())
+        });
+        total += n_sim + n_feat + n_post + n_pred + n_ls;
+        s = next;
+    }
+    println!("{name}: {total} allocations in 1000 steps");
+    total
+}
+
+/// `Matrix4::from_diagonal_element` under a name that reads in the call.
+trait Matrix4Ext<T> {
+    fn scaled_identity(x: T) -> Self;
+}
+impl<T: Real> Matrix4Ext<T> for nalgebra::Matrix4<T> {
+    fn scaled_identity(x: T) -> Self {
+        Self::from_diagonal_element(x)
+    }
+}
+
+fn main() {
+    // Sanity: the counter sees a real allocation.
+    let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
+    assert!(n >= 1, "the counting allocator does not count");
+    let _ = Vector4::<f64>::zeros();
+    let a = run::<f64>("f64");
+    let b = run::<f32>("f32");
+    assert_eq!(a + b, 0, "the per-step path allocated");
+    println!("alloc_free: ok");
+}
