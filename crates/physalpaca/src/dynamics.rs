@@ -178,6 +178,15 @@ impl<T: Real> CartPole<T> {
     ///
     /// Refuses non-finite inputs and reports a diverged integration as
     /// [`Error::NumericalFailure`] instead of returning NaN.
+    ///
+    /// ```
+    /// use physalpaca::{State, dynamics::{CartPole, CartPoleParams}};
+    /// let sim = CartPole::new(CartPoleParams::new(0.2, 1.0)?, 0.05, 1)?;
+    /// let s = sim.step(&State::new(0.0, 0.0, 0.0, 0.0), 1.0)?;
+    /// assert!(s[1] > 0.0); // pushed to the right, the cart moves right
+    /// assert!(sim.step(&s, f64::NAN).is_err());
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
     pub fn step(&self, state: &State<T>, force: T) -> Result<State<T>> {
         check_all_finite(state, "state")?;
         check_finite(force, "force")?;
@@ -260,6 +269,7 @@ mod tests {
                 }
             }
         }
+        eprintln!("energy: worst relative drift over 10 s at dt = 0.005: {worst:e}");
         assert!(worst < 1e-6, "relative energy drift {worst:e}");
     }
 
@@ -287,6 +297,7 @@ mod tests {
 
     #[test]
     fn horizontal_momentum_is_conserved() {
+        let mut worst: f64 = 0.0;
         for p in swing_params() {
             let sim = CartPole::new(p, 0.005, 1).unwrap();
             for s0 in SWINGS {
@@ -296,12 +307,13 @@ mod tests {
                 for _ in 0..2000 {
                     s = sim.step(&s, 0.0).unwrap();
                 }
-                // The invariant is not linear in the state, so RK4 keeps it only to
-                // its truncation error (measured: at most 3.5e-8 here).
-                let drift = (p.horizontal_momentum(&s) - m0).abs() / scale;
-                assert!(drift < 1e-7, "momentum drift {drift:e}");
+                worst = worst.max((p.horizontal_momentum(&s) - m0).abs() / scale);
             }
         }
+        // The invariant is not linear in the state, so RK4 keeps it only to
+        // its truncation error (measured: at most 3.5e-8 here).
+        eprintln!("momentum: worst relative drift over 10 s at dt = 0.005: {worst:e}");
+        assert!(worst < 1e-7, "momentum drift {worst:e}");
     }
 
     /// End point after 2 s from a 1 rad swing under a varying force.
@@ -335,6 +347,7 @@ mod tests {
         for (m_p, l) in [(0.4, 0.8), (0.2, 1.0), (0.3, 1.5)] {
             let p = CartPoleParams::new(m_p, l).unwrap().with_damping(0.3, 0.01).unwrap();
             let slope = convergence_slope(p);
+            eprintln!("RK4 order: m_p={m_p}, l={l}: fitted slope {slope:.3}");
             assert!((3.5..=5.0).contains(&slope), "m_p={m_p}, l={l}: convergence slope {slope}");
         }
     }
@@ -359,6 +372,7 @@ mod tests {
             }
             let period = (crossings[10] - crossings[0]) / 10.0;
             let expected = p.small_oscillation_period();
+            eprintln!("small oscillations: period {period:.5} s vs {expected:.5} s ({:+.2e})", period / expected - 1.0);
             assert!((period / expected - 1.0).abs() < 5e-3, "period {period} vs {expected}");
         }
     }
@@ -386,7 +400,10 @@ mod tests {
         let sim = CartPole::new(CartPoleParams::new(0.2, 1.0).unwrap(), 0.05, 1).unwrap();
         let s = State::new(0.0, 0.0, 0.1, 0.0);
         assert_eq!(sim.step(&s, f64::NAN), Err(Error::NonFinite { argument: "force" }));
-        assert_eq!(sim.step(&State::new(0.0, f64::INFINITY, 0.0, 0.0), 0.0), Err(Error::NonFinite { argument: "state" }));
+        assert_eq!(
+            sim.step(&State::new(0.0, f64::INFINITY, 0.0, 0.0), 0.0),
+            Err(Error::NonFinite { argument: "state" })
+        );
         let mut out = [State::zeros(); 3];
         assert!(matches!(sim.rollout(&s, &[0.0; 3], &mut out), Err(Error::LengthMismatch { .. })));
         assert_eq!(sim.rollout(&s, &[0.0, f64::NAN], &mut out), Err(Error::NonFinite { argument: "forces" }));

@@ -76,7 +76,8 @@ impl<T: Real> NominalLeastSquares<T> {
         let target = next_state - state - phi;
         let ata = self.ata + a.transpose() * a;
         let atb = self.atb + a.transpose() * target;
-        check_all_finite(&ata, "state").and(check_all_finite(&atb, "state"))
+        check_all_finite(&ata, "state")
+            .and(check_all_finite(&atb, "state"))
             .map_err(|_| Error::NumericalFailure { during: "least-squares update" })?;
         self.ata = ata;
         self.atb = atb;
@@ -206,7 +207,7 @@ impl<T: Real> InverseLeastSquares<T> {
 mod tests {
     use super::*;
     use crate::dynamics::{CartPole, CartPoleParams};
-    use crate::excitation::{random_state, MultiSine, Rng};
+    use crate::excitation::{MultiSine, Rng, random_state};
 
     #[test]
     fn nominal_ls_recovers_theta_from_nominal_data() {
@@ -217,7 +218,7 @@ mod tests {
         let force = MultiSine::standard(&mut rng);
         let mut s: State<f64> = random_state(&mut rng);
         for k in 0..40 {
-            let f = force.at(k as f64 * 0.05);
+            let f = force.at(f64::from(k) * 0.05);
             let next = s + model.increment(&s, f, &theta).unwrap();
             ls.update(&s, f, &next).unwrap();
             s = next;
@@ -272,7 +273,10 @@ mod tests {
         let mut ls = InverseLeastSquares::new(1.0, 9.81, 0.05).unwrap();
         assert_eq!(ls.estimate(), Err(Error::InsufficientExcitation));
         let s = State::new(0.0, 0.0, 0.5, 0.0);
-        assert_eq!(ls.update(&s, 1.0, &State::new(0.0, f64::NAN, 0.5, 0.0)), Err(Error::NonFinite { argument: "next_state" }));
+        assert_eq!(
+            ls.update(&s, 1.0, &State::new(0.0, f64::NAN, 0.5, 0.0)),
+            Err(Error::NonFinite { argument: "next_state" })
+        );
         assert_eq!(ls.update(&s, f64::NAN, &s), Err(Error::NonFinite { argument: "force" }));
         assert_eq!(ls.count(), 0);
         // One transition cannot determine two parameters.
@@ -284,7 +288,10 @@ mod tests {
         assert!(InverseLeastSquares::new(0.0, 9.81, 0.05).is_err());
 
         let mut nls = NominalLeastSquares::new(NominalModel::standard());
-        assert_eq!(nls.update(&State::new(f64::INFINITY, 0.0, 0.0, 0.0), 0.0, &s), Err(Error::NonFinite { argument: "state" }));
+        assert_eq!(
+            nls.update(&State::new(f64::INFINITY, 0.0, 0.0, 0.0), 0.0, &s),
+            Err(Error::NonFinite { argument: "state" })
+        );
         assert_eq!(nls.count(), 0);
         assert_eq!(nls.estimate(), Err(Error::InsufficientExcitation));
     }

@@ -35,7 +35,11 @@ impl<T: Real> NominalModel<T> {
     /// > 0, `gravity` finite and ≥ 0.
     pub fn new(cart_mass: T, gravity: T, l_est: T, dt: T) -> Result<Self> {
         let pos = |x: T, argument| {
-            if x.finite() && x > T::zero() { Ok(x) } else { Err(Error::InvalidArgument { argument, expected: "finite and > 0" }) }
+            if x.finite() && x > T::zero() {
+                Ok(x)
+            } else {
+                Err(Error::InvalidArgument { argument, expected: "finite and > 0" })
+            }
         };
         if !(gravity.finite() && gravity >= T::zero()) {
             return Err(Error::InvalidArgument { argument: "gravity", expected: "finite and >= 0" });
@@ -67,6 +71,14 @@ impl<T: Real> NominalModel<T> {
     }
 
     /// `(Φ_nom, φ_nom)` at state `s` and force `force`.
+    ///
+    /// ```
+    /// use physalpaca::{State, nominal::NominalModel};
+    /// let (phi, b) = NominalModel::<f64>::standard().features(&State::new(0.0, 1.0, 0.0, 0.0), 2.0)?;
+    /// assert_eq!(phi.row(0).sum(), 0.0); // the Δx row has no parameter
+    /// assert!((b[0] - 0.05).abs() < 1e-15 && (b[1] - 0.1).abs() < 1e-15); // dt·v, dt·F/m_c
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
     pub fn features(&self, s: &State<T>, force: T) -> Result<(NominalFeatures<T>, Vector4<T>)> {
         check_all_finite(s, "state")?;
         check_finite(force, "force")?;

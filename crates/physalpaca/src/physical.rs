@@ -46,6 +46,15 @@ impl<T: Real> PhysicalEstimate<T> {
     ///
     /// A non-positive `m_p` is returned as it is (it says the belief cannot
     /// be trusted yet); `m_p = 0` exactly has no length and is an error.
+    ///
+    /// ```
+    /// use nalgebra::{Matrix2, Vector2};
+    /// use physalpaca::physical::PhysicalEstimate;
+    /// let est = PhysicalEstimate::from_nominal(&Vector2::new(0.2f64, 0.16), &Matrix2::new(1e-4, 0.0, 0.0, 1e-4))?;
+    /// assert!((est.pole_length - 0.8).abs() < 1e-12);
+    /// assert!((est.pole_mass_std - 0.01).abs() < 1e-12);
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
     pub fn from_nominal(mean: &Vector2<T>, cov: &Matrix2<T>) -> Result<Self> {
         check_all_finite(mean, "mean")?;
         check_all_finite(cov, "cov")?;
@@ -81,6 +90,28 @@ impl<T: Real> PhysicalEstimate<T> {
         let h = T::lit(Z90) * self.pole_length_std;
         (self.pole_length - h, self.pole_length + h)
     }
+}
+
+/// Mean and covariance of `θ_nom = [m_p, m_p·l]` when `m_p` and `l` are
+/// independent and uniform on `[m_lo, m_hi]` and `[l_lo, l_hi]`: the
+/// physical prior of the nominal block (DESIGN §5), e.g. from the training
+/// ranges `m_p ∈ [0.1, 0.5]`, `l ∈ [0.5, 1.5]`.
+pub fn prior_from_ranges<T: Real>(m_lo: T, m_hi: T, l_lo: T, l_hi: T) -> Result<(Vector2<T>, Matrix2<T>)> {
+    if !(m_lo.finite() && m_hi.finite() && m_lo > T::zero() && m_hi > m_lo) {
+        return Err(Error::InvalidArgument { argument: "pole mass range", expected: "finite with 0 < low < high" });
+    }
+    if !(l_lo.finite() && l_hi.finite() && l_lo > T::zero() && l_hi > l_lo) {
+        return Err(Error::InvalidArgument { argument: "pole length range", expected: "finite with 0 < low < high" });
+    }
+    let twelfth = T::lit(1.0 / 12.0);
+    let half = T::lit(0.5);
+    let (em, vm) = (half * (m_lo + m_hi), (m_hi - m_lo) * (m_hi - m_lo) * twelfth);
+    let (el, vl) = (half * (l_lo + l_hi), (l_hi - l_lo) * (l_hi - l_lo) * twelfth);
+    let (em2, el2) = (vm + em * em, vl + el * el);
+    let mean = Vector2::new(em, em * el);
+    let c01 = em2 * el - em * em * el;
+    let cov = Matrix2::new(vm, c01, c01, em2 * el2 - em * em * el * el);
+    Ok((mean, cov))
 }
 
 #[cfg(test)]
@@ -137,6 +168,26 @@ mod tests {
         let est = PhysicalEstimate::from_nominal(&mean, &cov).unwrap();
         let mc = monte_carlo_length_std(&mean, &cov, 400_000, &mut rng);
         assert!(est.pole_length_std < 0.9 * mc, "delta {} vs Monte Carlo {mc}", est.pole_length_std);
+    }
+
+    #[test]
+    fn prior_from_ranges_matches_sampled_moments() {
+        let (mean, cov) = prior_from_ranges(0.1, 0.5, 0.5, 1.5).unwrap();
+        let mut rng = Rng::new(13);
+        let n = 400_000;
+        let samples: Vec<Vector2<f64>> = (0..n)
+            .map(|_| {
+                let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
+                Vector2::new(m, m * l)
+            })
+            .collect();
+        let m: Vector2<f64> = samples.iter().sum::<Vector2<f64>>() / f64::from(n);
+        let c: Matrix2<f64> =
+            samples.iter().map(|x| (x - m) * (x - m).transpose()).sum::<Matrix2<f64>>() / f64::from(n);
+        assert!((m - mean).amax() < 1e-3, "{m} vs {mean}");
+        assert!((c - cov).amax() < 1e-3 * cov.amax() * 5.0, "{c} vs {cov}");
+        assert!(prior_from_ranges(0.5, 0.1, 0.5, 1.5).is_err());
+        assert!(prior_from_ranges(0.1, 0.5, 0.0, f64::NAN).is_err());
     }
 
     #[test]

@@ -47,7 +47,10 @@ impl<T: Real> Prediction<T> {
     pub fn log_density(&self, y: &Vector4<T>) -> Result<T> {
         check_all_finite(y, "y")?;
         let chol = Cholesky::new(self.cov).ok_or(Error::NotPositiveDefinite { matrix: "predictive covariance" })?;
-        let z = chol.l().solve_lower_triangular(&(y - self.mean)).ok_or(Error::NumericalFailure { during: "log density" })?;
+        let z = chol
+            .l()
+            .solve_lower_triangular(&(y - self.mean))
+            .ok_or(Error::NumericalFailure { during: "log density" })?;
         Ok(gaussian_log_density(&chol.l(), &z))
     }
 }
@@ -210,6 +213,18 @@ impl<T: Real, const P: usize> Posterior<T, P> {
     ///
     /// Returns the prediction made before the observation and its log
     /// likelihood. On any error the posterior is unchanged.
+    ///
+    /// ```
+    /// use nalgebra::{Matrix4, SMatrix, Vector1, Vector4};
+    /// use physalpaca::posterior::Posterior;
+    /// // One parameter observed directly in the first output.
+    /// let mut post = Posterior::<f64, 1>::new(Vector1::new(0.0), SMatrix::identity(), Matrix4::identity())?;
+    /// let phi = SMatrix::<f64, 4, 1>::new(1.0, 0.0, 0.0, 0.0);
+    /// let upd = post.update(&phi, &Vector4::zeros(), &Vector4::new(2.0, 0.0, 0.0, 0.0))?;
+    /// assert_eq!(upd.prediction.mean[0], 0.0); // predicted from the prior
+    /// assert!((post.mean()[0] - 1.0).abs() < 1e-15 && (post.cov()[(0, 0)] - 0.5).abs() < 1e-15);
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
     pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
         Self::check_features(phi, b)?;
         check_all_finite(y, "y")?;
@@ -423,7 +438,10 @@ mod tests {
             Posterior::new(d.mu0, -d.p0, d.noise).unwrap_err(),
             Error::NotPositiveDefinite { matrix: "prior_cov" }
         );
-        assert_eq!(Posterior::new(d.mu0, d.p0, Matrix4::zeros()).unwrap_err(), Error::NotPositiveDefinite { matrix: "noise_cov" });
+        assert_eq!(
+            Posterior::new(d.mu0, d.p0, Matrix4::zeros()).unwrap_err(),
+            Error::NotPositiveDefinite { matrix: "noise_cov" }
+        );
         let mut nan_mean = d.mu0;
         nan_mean[0] = f64::NAN;
         assert_eq!(Posterior::new(nan_mean, d.p0, d.noise).unwrap_err(), Error::NonFinite { argument: "prior_mean" });

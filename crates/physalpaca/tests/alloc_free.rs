@@ -51,7 +51,8 @@ fn run<T: Real>(name: &str) -> usize {
     let c = T::lit;
     let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
     let model = NominalModel::new(c(1.0), c(9.81), c(1.0), c(0.05)).unwrap();
-    let mut post = Posterior::<T, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
+    let mut post =
+        Posterior::<T, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
     let mut nls = NominalLeastSquares::new(model);
     let mut ils = InverseLeastSquares::new(c(1.0), c(9.81), c(0.05)).unwrap();
     let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));

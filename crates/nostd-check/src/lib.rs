@@ -1,0 +1,43 @@
+//! Links the physalpaca core into a `#![no_std]` static library with no
+//! allocator and its own panic handler: if the core (or anything it pulls
+//! in) needed `std` or `alloc`, this crate would not build or link.
+//! `check.c` calls the exported function from a plain C program.
+#![no_std]
+
+use nalgebra::{Matrix4, SMatrix, SVector};
+use physalpaca::State;
+use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::lsq::InverseLeastSquares;
+use physalpaca::nominal::NominalModel;
+use physalpaca::posterior::Posterior;
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    loop {}
+}
+
+/// Simulates 200 steps of a (0.3 kg, 0.9 m) pole in f32, identifies it with
+/// the nominal posterior and with inverse least squares, and returns the
+/// inverse-least-squares pole length (≈ 0.9), or a negative code on error.
+#[unsafe(no_mangle)]
+pub extern "C" fn physalpaca_nostd_check() -> f32 {
+    run().unwrap_or(-1.0)
+}
+
+fn run() -> Result<f32, physalpaca::Error> {
+    let sim = CartPole::new(CartPoleParams::new(0.3f32, 0.9)?, 0.05, 4)?;
+    let model = NominalModel::new(1.0f32, 9.81, 1.0, 0.05)?;
+    let mut post =
+        Posterior::<f32, 2>::new(SVector::from([0.3, 0.3]), SMatrix::identity() * 0.01, Matrix4::identity() * 1e-4)?;
+    let mut ls = InverseLeastSquares::new(1.0f32, 9.81, 0.05)?;
+    let mut s = State::new(0.0f32, 0.0, 1.0, 0.0);
+    for k in 0..200u16 {
+        let force = 5.0 * libm::sinf(0.37 * f32::from(k));
+        let next = sim.step(&s, force)?;
+        let (phi, b) = model.features(&s, force)?;
+        post.update(&phi, &b, &(next - s))?;
+        ls.update(&s, force, &next)?;
+        s = next;
+    }
+    Ok(ls.estimate()?.pole_length)
+}
