@@ -58,6 +58,9 @@
 #![forbid(unsafe_code)]
 #![allow(non_snake_case)]
 
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
 pub mod dynamics;
 mod error;
 pub mod excitation;

@@ -85,34 +85,219 @@ pub struct Posterior<T: Real, const P: usize> {
     count: u64,
 }
 
-/// Checks that `m` is finite and symmetric (to a relative 1e-6 in `f32`,
-/// 1e-12 in `f64`), returns it exactly symmetrized.
-fn symmetric_input<T: Real, const N: usize>(m: &SMatrix<T, N, N>, argument: &'static str) -> Result<SMatrix<T, N, N>> {
-    check_all_finite(m, argument)?;
-    let scale = m.amax();
+/// Refuses a non-finite, asymmetric or not positive definite square matrix
+/// (column-major slice of side `n`) and symmetrizes it exactly in place.
+/// Asymmetry is tolerated up to 1e4·ε relative to the largest entry.
+/// `scratch` (same length) receives a Cholesky factor.
+fn check_spd<T: Real>(m: &mut [T], n: usize, scratch: &mut [T], argument: &'static str) -> Result<()> {
+    if !m.iter().all(|x| x.finite()) {
+        return Err(Error::NonFinite { argument });
+    }
+    let scale = m.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
     let tol = T::default_epsilon() * T::lit(1e4) * scale;
-    for i in 0..N {
-        for j in 0..i {
-            if (m[(i, j)] - m[(j, i)]).abs() > tol {
+    for j in 0..n {
+        for i in 0..j {
+            if (m[i + n * j] - m[j + n * i]).abs() > tol {
                 return Err(Error::InvalidArgument { argument, expected: "a symmetric matrix" });
             }
         }
     }
-    let sym = (m + m.transpose()) * T::lit(0.5);
-    if Cholesky::new(sym).is_none() {
-        return Err(Error::NotPositiveDefinite { matrix: argument });
+    for j in 0..n {
+        for i in 0..j {
+            let avg = (m[i + n * j] + m[j + n * i]) * T::lit(0.5);
+            m[i + n * j] = avg;
+            m[j + n * i] = avg;
+        }
     }
-    Ok(sym)
+    scratch.copy_from_slice(m);
+    if cholesky_in_place(scratch, n) { Ok(()) } else { Err(Error::NotPositiveDefinite { matrix: argument }) }
+}
+
+/// Lower Cholesky factor of the column-major `n × n` matrix `a`, in place;
+/// `false` if `a` is not (numerically) positive definite.
+fn cholesky_in_place<T: Real>(a: &mut [T], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j + n * j];
+        for k in 0..j {
+            d -= a[j + n * k] * a[j + n * k];
+        }
+        if !(d > T::zero() && d.finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j + n * j] = d;
+        for i in j + 1..n {
+            let mut x = a[i + n * j];
+            for k in 0..j {
+                x -= a[i + n * k] * a[j + n * k];
+            }
+            a[i + n * j] = x / d;
+        }
+    }
+    true
+}
+
+fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {
+    if forgetting.finite() && forgetting > T::zero() && forgetting <= T::one() {
+        Ok(forgetting)
+    } else {
+        Err(Error::InvalidArgument { argument: "forgetting", expected: "in (0, 1]" })
+    }
+}
+
+/// The math of one step over column-major slices of run-time dimension `p`,
+/// shared by [`Posterior`] (compile-time `P`, stack storage) and
+/// `DynPosterior` (heap storage, for the Python bindings): one
+/// implementation, two ways to hold the numbers.
+mod kernel {
+    use super::{Prediction, Update, gaussian_log_density};
+    use crate::scalar::check_all_finite;
+    use crate::{Error, Real, Result};
+    use nalgebra::{Cholesky, Matrix4, Vector4};
+
+    /// The model `y = Φθ + b + ε` at one input, borrowed.
+    pub(super) struct Features<'a, T> {
+        /// Φ, 4 × p column-major: `phi[k + 4j] = Φ[k, j]`.
+        pub phi: &'a [T],
+        pub b: &'a Vector4<T>,
+    }
+
+    pub(super) fn check<T: Real>(f: &Features<'_, T>) -> Result<()> {
+        if !f.phi.iter().all(|x| x.finite()) {
+            return Err(Error::NonFinite { argument: "Phi" });
+        }
+        check_all_finite(f.b, "b")
+    }
+
+    /// Predictive mean and covariance with the covariance inflated by
+    /// `inflate = 1/λ`; writes `c = (P/λ) Φᵀ` (p × 4 column-major) into `c`.
+    pub(super) fn predict<T: Real>(
+        mean: &[T],
+        cov: &[T],
+        inflate: T,
+        noise: &Matrix4<T>,
+        f: &Features<'_, T>,
+        c: &mut [T],
+    ) -> Result<Prediction<T>> {
+        let p = mean.len();
+        let phi = f.phi;
+        for k in 0..4 {
+            for i in 0..p {
+                let mut acc = T::zero();
+                for j in 0..p {
+                    acc += cov[i + p * j] * phi[k + 4 * j];
+                }
+                c[i + p * k] = acc * inflate;
+            }
+        }
+        let mut s = *noise;
+        let mut pred = *f.b;
+        for k in 0..4 {
+            for j in 0..p {
+                pred[k] += phi[k + 4 * j] * mean[j];
+            }
+            for l in 0..=k {
+                let mut acc = T::zero();
+                for i in 0..p {
+                    acc += phi[k + 4 * i] * c[i + p * l];
+                }
+                s[(k, l)] += acc;
+            }
+        }
+        // The lower triangle was accumulated; mirror it (noise is symmetric).
+        for k in 0..4 {
+            for l in 0..k {
+                s[(l, k)] = s[(k, l)];
+            }
+        }
+        if !(pred.iter().all(|x| x.finite()) && s.iter().all(|x| x.finite())) {
+            return Err(Error::NumericalFailure { during: "predict" });
+        }
+        Ok(Prediction { mean: pred, cov: s })
+    }
+
+    /// One measurement update in place; on error nothing is written.
+    /// `c` is scratch of length `4p`.
+    pub(super) fn update<T: Real>(
+        mean: &mut [T],
+        cov: &mut [T],
+        inflate: T,
+        noise: &Matrix4<T>,
+        f: &Features<'_, T>,
+        y: &Vector4<T>,
+        c: &mut [T],
+    ) -> Result<Update<T>> {
+        let p = mean.len();
+        let fail = Error::NumericalFailure { during: "posterior update" };
+        let prediction = predict(mean, cov, inflate, noise, f, c)?;
+        let l = Cholesky::new(prediction.cov)
+            .ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?
+            .unpack();
+        let z = l.solve_lower_triangular(&(y - prediction.mean)).ok_or(fail)?;
+        // Rows of c become rows of W = (P/λ) Φᵀ L⁻ᵀ: a 4 × 4 forward
+        // substitution per row, in place.
+        let mut w_max = T::zero();
+        for i in 0..p {
+            for k in 0..4 {
+                let mut x = c[i + p * k];
+                for m in 0..k {
+                    x -= l[(k, m)] * c[i + p * m];
+                }
+                let w = x / l[(k, k)];
+                c[i + p * k] = w;
+                w_max = w_max.max(w.abs());
+            }
+        }
+        // Everything that could fail is decided before anything is written:
+        // finite W and z, a positive new diagonal, and a bound that rules out
+        // overflow in the off-diagonal entries.
+        let cov_max = cov.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
+        let bound = cov_max * inflate + T::lit(4.0) * w_max * w_max;
+        let log_likelihood = gaussian_log_density(&l, &z);
+        if !(bound.finite() && z.iter().all(|x| x.finite()) && log_likelihood.finite()) {
+            return Err(fail);
+        }
+        for i in 0..p {
+            let mut d = cov[i + p * i] * inflate;
+            let mut m = mean[i];
+            for k in 0..4 {
+                d -= c[i + p * k] * c[i + p * k];
+                m += c[i + p * k] * z[k];
+            }
+            if !(d > T::zero() && m.finite()) {
+                return Err(fail);
+            }
+        }
+        for i in 0..p {
+            for k in 0..4 {
+                mean[i] += c[i + p * k] * z[k];
+            }
+        }
+        // P ← P/λ − W Wᵀ: the upper triangle, mirrored, so exactly symmetric.
+        for j in 0..p {
+            for i in 0..=j {
+                let mut acc = cov[i + p * j] * inflate;
+                for k in 0..4 {
+                    acc -= c[i + p * k] * c[j + p * k];
+                }
+                cov[i + p * j] = acc;
+                cov[j + p * i] = acc;
+            }
+        }
+        Ok(Update { prediction, log_likelihood })
+    }
 }
 
 impl<T: Real, const P: usize> Posterior<T, P> {
     /// A posterior equal to the prior `N(prior_mean, prior_cov)` with noise
     /// covariance `noise_cov`; both covariances must be finite, symmetric and
-    /// positive definite.
-    pub fn new(prior_mean: SVector<T, P>, prior_cov: SMatrix<T, P, P>, noise_cov: Matrix4<T>) -> Result<Self> {
+    /// positive definite (they are stored exactly symmetrized).
+    pub fn new(prior_mean: SVector<T, P>, mut prior_cov: SMatrix<T, P, P>, mut noise_cov: Matrix4<T>) -> Result<Self> {
         check_all_finite(&prior_mean, "prior_mean")?;
-        let prior_cov = symmetric_input(&prior_cov, "prior_cov")?;
-        let noise_cov = symmetric_input(&noise_cov, "noise_cov")?;
+        let mut scratch = prior_cov;
+        check_spd(prior_cov.as_mut_slice(), P, scratch.as_mut_slice(), "prior_cov")?;
+        let mut scratch4 = noise_cov;
+        check_spd(noise_cov.as_mut_slice(), 4, scratch4.as_mut_slice(), "noise_cov")?;
         Ok(Self { prior_mean, prior_cov, noise_cov, forgetting: T::one(), mean: prior_mean, cov: prior_cov, count: 0 })
     }
 
@@ -125,10 +310,7 @@ impl<T: Real, const P: usize> Posterior<T, P> {
 
     /// Sets the forgetting factor `forgetting ∈ (0, 1]` (1 = none).
     pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
-        if !(forgetting.finite() && forgetting > T::zero() && forgetting <= T::one()) {
-            return Err(Error::InvalidArgument { argument: "forgetting", expected: "in (0, 1]" });
-        }
-        self.forgetting = forgetting;
+        self.forgetting = check_forgetting(forgetting)?;
         Ok(())
     }
 
@@ -168,40 +350,20 @@ impl<T: Real, const P: usize> Posterior<T, P> {
         self.count = 0;
     }
 
-    /// The covariance after the time update (`P/λ`).
-    #[inline]
-    fn inflated_cov(&self) -> SMatrix<T, P, P> {
-        if self.forgetting < T::one() { self.cov / self.forgetting } else { self.cov }
-    }
-
-    /// `(S, P Φᵀ)` with the inflated covariance.
-    #[inline]
-    fn innovation_parts(&self, cov: &SMatrix<T, P, P>, phi: &SMatrix<T, 4, P>) -> (Matrix4<T>, SMatrix<T, P, 4>) {
-        let c = cov * phi.transpose();
-        let mut s = phi * c + self.noise_cov;
-        for i in 0..4 {
-            for j in 0..i {
-                let m = (s[(i, j)] + s[(j, i)]) * T::lit(0.5);
-                s[(i, j)] = m;
-                s[(j, i)] = m;
-            }
-        }
-        (s, c)
-    }
-
-    fn check_features(phi: &SMatrix<T, 4, P>, b: &Vector4<T>) -> Result<()> {
-        check_all_finite(phi, "Phi")?;
-        check_all_finite(b, "b")
-    }
-
     /// The predictive distribution `N(Φμ + b, Φ (P/λ) Φᵀ + Σ_ε)` of the next
     /// observation at features `(Φ, b)`.
     pub fn predict(&self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>) -> Result<Prediction<T>> {
-        Self::check_features(phi, b)?;
-        let (cov, _) = self.innovation_parts(&self.inflated_cov(), phi);
-        let mean = phi * self.mean + b;
-        check_all_finite(&mean, "predictive mean").map_err(|_| Error::NumericalFailure { during: "predict" })?;
-        Ok(Prediction { mean, cov })
+        let f = kernel::Features { phi: phi.as_slice(), b };
+        kernel::check(&f)?;
+        let mut c = SMatrix::<T, P, 4>::zeros();
+        kernel::predict(
+            self.mean.as_slice(),
+            self.cov.as_slice(),
+            self.forgetting.recip(),
+            &self.noise_cov,
+            &f,
+            c.as_mut_slice(),
+        )
     }
 
     /// Log density of `y` under [`Self::predict`]`(Φ, b)`.
@@ -226,39 +388,152 @@ impl<T: Real, const P: usize> Posterior<T, P> {
     /// # Ok::<(), physalpaca::Error>(())
     /// ```
     pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
-        Self::check_features(phi, b)?;
+        let f = kernel::Features { phi: phi.as_slice(), b };
+        kernel::check(&f)?;
         check_all_finite(y, "y")?;
-        let cov = self.inflated_cov();
-        let (s, c) = self.innovation_parts(&cov, phi);
-        let chol = Cholesky::new(s).ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?;
-        let l = chol.l();
-        let pred_mean = phi * self.mean + b;
-        let fail = Error::NumericalFailure { during: "posterior update" };
-        let z = l.solve_lower_triangular(&(y - pred_mean)).ok_or(fail)?;
-        // Wᵀ = L⁻¹ (P Φᵀ)ᵀ, so that P − W Wᵀ = P − P Φᵀ S⁻¹ Φ P.
-        let wt = l.solve_lower_triangular(&c.transpose()).ok_or(fail)?;
-        let mean = self.mean + wt.transpose() * z;
-        let mut new_cov = cov;
-        for j in 0..P {
-            for i in 0..=j {
-                let mut acc = cov[(i, j)];
-                for k in 0..4 {
-                    acc -= wt[(k, i)] * wt[(k, j)];
-                }
-                new_cov[(i, j)] = acc;
-                new_cov[(j, i)] = acc;
-            }
-        }
-        let log_likelihood = gaussian_log_density(&l, &z);
-        if !(log_likelihood.finite() && mean.iter().all(|x| x.finite()) && new_cov.iter().all(|x| x.finite()))
-            || (0..P).any(|i| new_cov[(i, i)] <= T::zero())
-        {
-            return Err(fail);
-        }
-        self.mean = mean;
-        self.cov = new_cov;
+        let mut c = SMatrix::<T, P, 4>::zeros();
+        let inflate = self.forgetting.recip();
+        let upd = kernel::update(
+            self.mean.as_mut_slice(),
+            self.cov.as_mut_slice(),
+            inflate,
+            &self.noise_cov,
+            &f,
+            y,
+            c.as_mut_slice(),
+        )?;
         self.count += 1;
-        Ok(Update { prediction: Prediction { mean: pred_mean, cov: s }, log_likelihood })
+        Ok(upd)
+    }
+}
+
+/// [`Posterior`] with the dimension chosen at run time (heap storage, the
+/// same math): for the Python bindings, where `P` is whatever the user
+/// passes. Embedded code uses [`Posterior`].
+#[cfg(feature = "alloc")]
+#[derive(Debug, Clone, PartialEq)]
+pub struct DynPosterior<T: Real> {
+    dim: usize,
+    prior_mean: alloc::vec::Vec<T>,
+    prior_cov: alloc::vec::Vec<T>,
+    noise_cov: Matrix4<T>,
+    forgetting: T,
+    mean: alloc::vec::Vec<T>,
+    cov: alloc::vec::Vec<T>,
+    scratch: alloc::vec::Vec<T>,
+    count: u64,
+}
+
+#[cfg(feature = "alloc")]
+impl<T: Real> DynPosterior<T> {
+    /// As [`Posterior::new`]; `prior_cov` is column-major (or row-major: it
+    /// must be symmetric) with side `prior_mean.len()`, which must be ≥ 1.
+    pub fn new(prior_mean: &[T], prior_cov: &[T], mut noise_cov: Matrix4<T>) -> Result<Self> {
+        use alloc::vec::Vec;
+        let dim = prior_mean.len();
+        if dim == 0 {
+            return Err(Error::InvalidArgument { argument: "prior_mean", expected: "at least one parameter" });
+        }
+        if prior_cov.len() != dim * dim {
+            return Err(Error::LengthMismatch { argument: "prior_cov", expected: dim * dim, got: prior_cov.len() });
+        }
+        if !prior_mean.iter().all(|x| x.finite()) {
+            return Err(Error::NonFinite { argument: "prior_mean" });
+        }
+        let mut cov: Vec<T> = prior_cov.to_vec();
+        let mut scratch = cov.clone();
+        check_spd(&mut cov, dim, &mut scratch, "prior_cov")?;
+        let mut scratch4 = noise_cov;
+        check_spd(noise_cov.as_mut_slice(), 4, scratch4.as_mut_slice(), "noise_cov")?;
+        scratch.truncate(4 * dim);
+        scratch.resize(4 * dim, T::zero());
+        Ok(Self {
+            dim,
+            prior_mean: prior_mean.to_vec(),
+            prior_cov: cov.clone(),
+            noise_cov,
+            forgetting: T::one(),
+            mean: prior_mean.to_vec(),
+            cov,
+            scratch,
+            count: 0,
+        })
+    }
+
+    /// Sets the forgetting factor `forgetting ∈ (0, 1]` (1 = none).
+    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        self.forgetting = check_forgetting(forgetting)?;
+        Ok(())
+    }
+    /// The number of parameters P.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+    /// The forgetting factor λ.
+    pub fn forgetting(&self) -> T {
+        self.forgetting
+    }
+    /// The posterior mean μ.
+    pub fn mean(&self) -> &[T] {
+        &self.mean
+    }
+    /// The posterior covariance P, column-major (exactly symmetric).
+    pub fn cov(&self) -> &[T] {
+        &self.cov
+    }
+    /// The prior mean μ₀.
+    pub fn prior_mean(&self) -> &[T] {
+        &self.prior_mean
+    }
+    /// The prior covariance P₀, column-major.
+    pub fn prior_cov(&self) -> &[T] {
+        &self.prior_cov
+    }
+    /// The observation noise covariance Σ_ε.
+    pub fn noise_cov(&self) -> &Matrix4<T> {
+        &self.noise_cov
+    }
+    /// Observations absorbed since the prior.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+    /// Returns to the prior (forgetting and noise are kept).
+    pub fn reset(&mut self) {
+        self.mean.copy_from_slice(&self.prior_mean);
+        self.cov.copy_from_slice(&self.prior_cov);
+        self.count = 0;
+    }
+
+    fn features<'a>(&self, phi: &'a [T], b: &'a Vector4<T>) -> Result<kernel::Features<'a, T>> {
+        if phi.len() != 4 * self.dim {
+            return Err(Error::LengthMismatch { argument: "Phi", expected: 4 * self.dim, got: phi.len() });
+        }
+        let f = kernel::Features { phi, b };
+        kernel::check(&f)?;
+        Ok(f)
+    }
+
+    /// As [`Posterior::predict`]; `phi` is 4 × P column-major.
+    pub fn predict(&self, phi: &[T], b: &Vector4<T>) -> Result<Prediction<T>> {
+        let f = self.features(phi, b)?;
+        let mut c = alloc::vec![T::zero(); 4 * self.dim];
+        kernel::predict(&self.mean, &self.cov, self.forgetting.recip(), &self.noise_cov, &f, &mut c)
+    }
+
+    /// As [`Posterior::log_likelihood`].
+    pub fn log_likelihood(&self, phi: &[T], b: &Vector4<T>, y: &Vector4<T>) -> Result<T> {
+        self.predict(phi, b)?.log_density(y)
+    }
+
+    /// As [`Posterior::update`]; `phi` is 4 × P column-major. On any error
+    /// the posterior is unchanged.
+    pub fn update(&mut self, phi: &[T], b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
+        let f = self.features(phi, b)?;
+        check_all_finite(y, "y")?;
+        let inflate = self.forgetting.recip();
+        let upd = kernel::update(&mut self.mean, &mut self.cov, inflate, &self.noise_cov, &f, y, &mut self.scratch)?;
+        self.count += 1;
+        Ok(upd)
     }
 }
 
@@ -423,6 +698,29 @@ mod tests {
         post.reset();
         assert_eq!(post.mean(), &d.mu0);
         assert_eq!(post.count(), 0);
+    }
+
+    #[test]
+    fn run_time_dimension_is_the_same_math() {
+        let d = data(7, 30);
+        let mut fixed = Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_forgetting(0.97).unwrap();
+        let mut dynamic = DynPosterior::new(d.mu0.as_slice(), d.p0.as_slice(), d.noise).unwrap();
+        dynamic.set_forgetting(0.97).unwrap();
+        for (phi, b, y) in &d.obs {
+            let a = fixed.update(phi, b, y).unwrap();
+            let c = dynamic.update(phi.as_slice(), b, y).unwrap();
+            assert_eq!(a, c);
+        }
+        assert_eq!(fixed.mean().as_slice(), dynamic.mean());
+        assert_eq!(fixed.cov().as_slice(), dynamic.cov());
+        let before = dynamic.clone();
+        assert_eq!(
+            dynamic.update(&[0.0; 3], &Vector4::zeros(), &Vector4::zeros()).unwrap_err(),
+            Error::LengthMismatch { argument: "Phi", expected: 4 * P, got: 3 }
+        );
+        assert_eq!(dynamic, before);
+        assert!(DynPosterior::new(&[0.0; 2], &[1.0, 0.0, 0.0], Matrix4::identity()).is_err());
+        assert!(DynPosterior::<f64>::new(&[], &[], Matrix4::identity()).is_err());
     }
 
     #[test]
