@@ -1,0 +1,592 @@
+//! Python bindings of the physalpaca core: conversion of numpy arrays to
+//! and from the core's types, shape checks that name the argument, and one
+//! mapping of core errors to Python exceptions. No math lives here.
+#![allow(non_snake_case)]
+// pyo3's macros expand to code these pedantic lints do not like.
+#![allow(clippy::needless_pass_by_value, clippy::unused_self, clippy::too_many_arguments)]
+
+use nalgebra::{Matrix4, SMatrix, Vector4};
+use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+use physalpaca::State;
+use physalpaca::dynamics as dyn_;
+use physalpaca::excitation::Rng;
+use physalpaca::lsq;
+use physalpaca::nominal;
+use physalpaca::posterior::DynPosterior;
+
+create_exception!(physalpaca, PhysalpacaError, PyValueError, "Base class of every error physalpaca raises.");
+create_exception!(
+    physalpaca,
+    InvalidInputError,
+    PhysalpacaError,
+    "An argument was refused: wrong shape, non-finite or non-physical."
+);
+create_exception!(
+    physalpaca,
+    NumericalError,
+    PhysalpacaError,
+    "A computation failed on finite input (divergence, overflow, loss of definiteness)."
+);
+create_exception!(
+    physalpaca,
+    InsufficientDataError,
+    PhysalpacaError,
+    "The observations so far do not determine the estimate."
+);
+
+/// Maps a core error to the exception hierarchy, with the core's message
+/// (which names the argument).
+fn py_err(e: physalpaca::Error) -> PyErr {
+    use physalpaca::Error as E;
+    let msg = e.to_string();
+    match e {
+        E::NumericalFailure { .. } => NumericalError::new_err(msg),
+        E::NotPositiveDefinite { matrix } if matrix == "innovation covariance" || matrix == "predictive covariance" => {
+            NumericalError::new_err(msg)
+        }
+        E::InsufficientExcitation => InsufficientDataError::new_err(msg),
+        _ => InvalidInputError::new_err(msg),
+    }
+}
+
+/// `.py()?` on a core result.
+trait IntoPyResult<T> {
+    fn py(self) -> PyResult<T>;
+}
+
+impl<T> IntoPyResult<T> for physalpaca::Result<T> {
+    fn py(self) -> PyResult<T> {
+        self.map_err(py_err)
+    }
+}
+
+type Arr<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
+
+fn shape_str(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+fn shape_error(argument: &str, expected: &str, got: &[usize]) -> PyErr {
+    InvalidInputError::new_err(format!("`{argument}` must have shape {expected}, got {}", shape_str(got)))
+}
+
+/// The entries of `a` in row-major order, after checking its shape.
+/// `expected` holds `None` for a free dimension.
+fn read(a: &Arr<'_>, argument: &str, expected: &[Option<usize>]) -> PyResult<(Vec<usize>, Vec<f64>)> {
+    let shape = a.shape().to_vec();
+    let ok = shape.len() == expected.len() && shape.iter().zip(expected).all(|(s, e)| e.is_none_or(|e| e == *s));
+    if !ok {
+        let exp: Vec<String> = expected.iter().map(|e| e.map_or_else(|| "n".to_string(), |e| e.to_string())).collect();
+        let exp = if exp.len() == 1 { format!("({},)", exp[0]) } else { format!("({})", exp.join(", ")) };
+        return Err(shape_error(argument, &exp, &shape));
+    }
+    Ok((shape, a.as_array().iter().copied().collect()))
+}
+
+fn finite(values: &[f64], argument: &str) -> PyResult<()> {
+    if values.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(InvalidInputError::new_err(format!("`{argument}` must be finite (got NaN or infinity)")))
+    }
+}
+
+fn vec4(a: &Arr<'_>, argument: &str) -> PyResult<Vector4<f64>> {
+    let (_, v) = read(a, argument, &[Some(4)])?;
+    Ok(Vector4::from_column_slice(&v))
+}
+
+fn to_py1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v)
+}
+
+/// A nalgebra matrix as a row-major numpy array.
+fn to_py2<'py, const R: usize, const C: usize>(py: Python<'py>, m: &SMatrix<f64, R, C>) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = (0..R).map(|i| (0..C).map(|j| m[(i, j)]).collect()).collect();
+    PyArray2::from_vec2(py, &rows).expect("rows of equal length")
+}
+
+/// A column-major `n × n` slice as a row-major numpy array.
+fn square_to_py<'py>(py: Python<'py>, cm: &[f64], n: usize) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| cm[i + n * j]).collect()).collect();
+    PyArray2::from_vec2(py, &rows).expect("rows of equal length")
+}
+
+fn substeps(n: i64) -> PyResult<u32> {
+    u32::try_from(n)
+        .ok()
+        .filter(|&n| n >= 1)
+        .ok_or_else(|| InvalidInputError::new_err(format!("`substeps` must be an integer >= 1, got {n}")))
+}
+
+fn cart_pole(
+    pole_mass: f64,
+    pole_length: f64,
+    cart_mass: f64,
+    gravity: f64,
+    cart_friction: f64,
+    pivot_damping: f64,
+    dt: f64,
+    substeps: u32,
+) -> physalpaca::Result<dyn_::CartPole<f64>> {
+    let p = dyn_::CartPoleParams::new(pole_mass, pole_length)?
+        .with_cart_mass(cart_mass)?
+        .with_gravity(gravity)?
+        .with_damping(cart_friction, pivot_damping)?;
+    dyn_::CartPole::new(p, dt, substeps)
+}
+
+/// The true cart-pole (DESIGN §1), integrated by RK4 with `substeps`
+/// sub-steps per `dt`. State `[x, v, θ, ω]`, θ = 0 hanging down.
+#[pyclass(module = "physalpaca", frozen)]
+struct CartPole {
+    inner: dyn_::CartPole<f64>,
+}
+
+#[pymethods]
+impl CartPole {
+    #[new]
+    #[pyo3(signature = (pole_mass, pole_length, cart_mass=1.0, gravity=9.81, cart_friction=0.0, pivot_damping=0.0, dt=0.05, substeps=1))]
+    fn new(
+        pole_mass: f64,
+        pole_length: f64,
+        cart_mass: f64,
+        gravity: f64,
+        cart_friction: f64,
+        pivot_damping: f64,
+        dt: f64,
+        substeps: i64,
+    ) -> PyResult<Self> {
+        let inner = cart_pole(
+            pole_mass,
+            pole_length,
+            cart_mass,
+            gravity,
+            cart_friction,
+            pivot_damping,
+            dt,
+            self::substeps(substeps)?,
+        )
+        .py()?;
+        Ok(Self { inner })
+    }
+
+    /// The state after one step `dt` under the constant `force`.
+    fn step<'py>(&self, py: Python<'py>, state: Arr<'py>, force: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = vec4(&state, "state")?;
+        let next = self.inner.step(&s, force).py()?;
+        Ok(to_py1(py, next.as_slice()))
+    }
+
+    /// The states `(T+1, 4)` from `state0` under `forces (T,)`.
+    fn rollout<'py>(&self, py: Python<'py>, state0: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s0 = vec4(&state0, "state0")?;
+        let (_, f) = read(&forces, "forces", &[None])?;
+        let mut out = vec![State::zeros(); f.len() + 1];
+        self.inner.rollout(&s0, &f, &mut out).py()?;
+        let rows: Vec<Vec<f64>> = out.iter().map(|s| s.as_slice().to_vec()).collect();
+        Ok(PyArray2::from_vec2(py, &rows).expect("rows of equal length"))
+    }
+
+    /// Total mechanical energy (J) of `state`.
+    fn energy(&self, state: Arr<'_>) -> PyResult<f64> {
+        let s = vec4(&state, "state")?;
+        finite(s.as_slice(), "state")?;
+        Ok(self.inner.params().energy(&s))
+    }
+
+    #[getter]
+    fn pole_mass(&self) -> f64 {
+        self.inner.params().pole_mass()
+    }
+    #[getter]
+    fn pole_length(&self) -> f64 {
+        self.inner.params().pole_length()
+    }
+    #[getter]
+    fn cart_mass(&self) -> f64 {
+        self.inner.params().cart_mass()
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.inner.params().gravity()
+    }
+    #[getter]
+    fn cart_friction(&self) -> f64 {
+        self.inner.params().cart_friction()
+    }
+    #[getter]
+    fn pivot_damping(&self) -> f64 {
+        self.inner.params().pivot_damping()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+    #[getter]
+    fn substeps(&self) -> u32 {
+        self.inner.substeps()
+    }
+
+    fn __repr__(&self) -> String {
+        let p = self.inner.params();
+        format!(
+            "CartPole(pole_mass={:?}, pole_length={:?}, cart_mass={:?}, gravity={:?}, cart_friction={:?}, pivot_damping={:?}, dt={:?}, substeps={})",
+            p.pole_mass(),
+            p.pole_length(),
+            p.cart_mass(),
+            p.gravity(),
+            p.cart_friction(),
+            p.pivot_damping(),
+            self.inner.dt(),
+            self.inner.substeps()
+        )
+    }
+}
+
+/// Independent noise stream of trajectory `i` for `seed`.
+fn trajectory_rng(seed: u64, i: usize) -> Rng {
+    let base = Rng::new(seed).next_u64();
+    Rng::new(base ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
+}
+
+/// Simulates N cart-poles at once: `(N, T+1, 4)` states from `states0 (N, 4)`
+/// under `forces (N, T)`, with `params` `(N, 2)` `[m_p, l]` or `(N, 4)`
+/// `[m_p, l, b_c, b_p]`. Releases the interpreter lock while it runs.
+#[pyfunction]
+#[pyo3(signature = (params, states0, forces, *, dt=0.05, substeps=1, cart_mass=1.0, gravity=9.81, noise_std=0.0, seed=0))]
+fn simulate_batch<'py>(
+    py: Python<'py>,
+    params: Arr<'py>,
+    states0: Arr<'py>,
+    forces: Arr<'py>,
+    dt: f64,
+    substeps: i64,
+    cart_mass: f64,
+    gravity: f64,
+    noise_std: f64,
+    seed: u64,
+) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+    let substeps = self::substeps(substeps)?;
+    let pshape = params.shape().to_vec();
+    if !(pshape.len() == 2 && (pshape[1] == 2 || pshape[1] == 4)) {
+        return Err(shape_error("params", "(N, 2) or (N, 4)", &pshape));
+    }
+    let n = pshape[0];
+    let (_, p) = read(&params, "params", &[Some(n), Some(pshape[1])])?;
+    let (_, s0) = read(&states0, "states0", &[Some(n), Some(4)])?;
+    let fshape = forces.shape().to_vec();
+    let (_, f) = read(&forces, "forces", &[Some(n), None])?;
+    let t = fshape[1];
+    finite(&p, "params")?;
+    finite(&s0, "states0")?;
+    finite(&f, "forces")?;
+    if !(noise_std.is_finite() && noise_std >= 0.0) {
+        return Err(InvalidInputError::new_err(format!("`noise_std` must be finite and >= 0, got {noise_std}")));
+    }
+    let cols = pshape[1];
+    let sims = (0..n)
+        .map(|i| {
+            let row = &p[i * cols..(i + 1) * cols];
+            let (b_c, b_p) = if cols == 4 { (row[2], row[3]) } else { (0.0, 0.0) };
+            cart_pole(row[0], row[1], cart_mass, gravity, b_c, b_p, dt, substeps)
+                .map_err(|e| InvalidInputError::new_err(format!("params[{i}]: {e}")))
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let out = py.detach(|| -> Result<Vec<f64>, (usize, usize, physalpaca::Error)> {
+        let mut out = vec![0.0; n * (t + 1) * 4];
+        for (i, sim) in sims.iter().enumerate() {
+            let traj = &mut out[i * (t + 1) * 4..(i + 1) * (t + 1) * 4];
+            let mut s = State::from_column_slice(&s0[i * 4..i * 4 + 4]);
+            traj[..4].copy_from_slice(s.as_slice());
+            for k in 0..t {
+                s = sim.step(&s, f[i * t + k]).map_err(|e| (i, k, e))?;
+                traj[(k + 1) * 4..(k + 2) * 4].copy_from_slice(s.as_slice());
+            }
+            if noise_std > 0.0 {
+                let mut rng = trajectory_rng(seed, i);
+                for x in traj.iter_mut() {
+                    *x += noise_std * rng.normal();
+                }
+            }
+        }
+        Ok(out)
+    });
+    let out = out.map_err(|(i, k, e)| NumericalError::new_err(format!("trajectory {i}, step {k}: {e}")))?;
+    PyArray1::from_vec(py, out).reshape([n, t + 1, 4])
+}
+
+/// The nominal affine model (DESIGN §2): features `Phi (4, 2)`, `phi (4,)`
+/// with `y ≈ Phi @ [m_p, m_p·l] + phi`.
+#[pyclass(module = "physalpaca", frozen)]
+struct NominalModel {
+    inner: nominal::NominalModel<f64>,
+}
+
+#[pymethods]
+impl NominalModel {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<Self> {
+        Ok(Self { inner: nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()? })
+    }
+
+    /// `(Phi (4, 2), phi (4,))` at `state` and `force`.
+    #[allow(clippy::type_complexity)]
+    fn features<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let (a, b) = self.inner.features(&s, force).py()?;
+        Ok((to_py2(py, &a), to_py1(py, b.as_slice())))
+    }
+
+    #[getter]
+    fn cart_mass(&self) -> f64 {
+        self.inner.cart_mass()
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.inner.gravity()
+    }
+    #[getter]
+    fn l_est(&self) -> f64 {
+        self.inner.l_est()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+}
+
+/// Reads one transition.
+fn transition(state: &Arr<'_>, force: f64, next_state: &Arr<'_>) -> PyResult<(Vector4<f64>, f64, Vector4<f64>)> {
+    Ok((vec4(state, "state")?, force, vec4(next_state, "next_state")?))
+}
+
+/// `nominal-ls`: the report's least squares on the nominal model (eq. 4).
+#[pyclass(module = "physalpaca")]
+struct NominalLeastSquares {
+    inner: lsq::NominalLeastSquares<f64>,
+}
+
+#[pymethods]
+impl NominalLeastSquares {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<Self> {
+        Ok(Self {
+            inner: lsq::NominalLeastSquares::new(nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?),
+        })
+    }
+
+    /// Absorbs the transition `state —force→ next_state`.
+    fn update(&mut self, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<()> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        self.inner.update(&s, f, &n).py()
+    }
+
+    /// The fitted `[m_p, m_p·l]`.
+    fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(to_py1(py, self.inner.theta().py()?.as_slice()))
+    }
+
+    /// The fitted `[m_p, l]`.
+    fn estimate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let e = self.inner.estimate().py()?;
+        Ok(to_py1(py, &[e.pole_mass, e.pole_length]))
+    }
+
+    /// Forgets all transitions.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// Transitions absorbed so far.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+}
+
+/// `inverse-ls`: exact inverse-dynamics least squares (DESIGN §2).
+#[pyclass(module = "physalpaca")]
+struct InverseLeastSquares {
+    inner: lsq::InverseLeastSquares<f64>,
+}
+
+#[pymethods]
+impl InverseLeastSquares {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, dt: f64) -> PyResult<Self> {
+        Ok(Self { inner: lsq::InverseLeastSquares::new(cart_mass, gravity, dt).py()? })
+    }
+
+    /// Absorbs the transition `state —force→ next_state`.
+    fn update(&mut self, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<()> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        self.inner.update(&s, f, &n).py()
+    }
+
+    /// The cart equation's fit of `[m_p, m_p·l]`.
+    fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(to_py1(py, self.inner.theta_cart().py()?.as_slice()))
+    }
+
+    /// The fitted `[m_p, l]`.
+    fn estimate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let e = self.inner.estimate().py()?;
+        Ok(to_py1(py, &[e.pole_mass, e.pole_length]))
+    }
+
+    /// Forgets all transitions.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// Transitions absorbed so far.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+}
+
+/// Bayesian linear regression `y = Phi θ + b + ε` over θ ∈ R^P (DESIGN §3–4).
+#[pyclass(module = "physalpaca")]
+struct Posterior {
+    inner: DynPosterior<f64>,
+}
+
+impl Posterior {
+    /// `(Phi column-major, b)` after checking shapes against P.
+    fn features(&self, phi: &Arr<'_>, b: &Arr<'_>) -> PyResult<(Vec<f64>, Vector4<f64>)> {
+        let p = self.inner.dim();
+        let (_, rm) = read(phi, "Phi", &[Some(4), Some(p)])?;
+        let cm: Vec<f64> = (0..4 * p).map(|idx| rm[(idx % 4) * p + idx / 4]).collect();
+        Ok((cm, vec4(b, "b")?))
+    }
+}
+
+#[pymethods]
+impl Posterior {
+    #[new]
+    #[pyo3(signature = (prior_mean, prior_cov, noise_cov, forgetting=1.0))]
+    fn new(prior_mean: Arr<'_>, prior_cov: Arr<'_>, noise_cov: Arr<'_>, forgetting: f64) -> PyResult<Self> {
+        let (_, mu) = read(&prior_mean, "prior_mean", &[None])?;
+        let p = mu.len();
+        let (_, cov) = read(&prior_cov, "prior_cov", &[Some(p), Some(p)])?;
+        let (_, noise) = read(&noise_cov, "noise_cov", &[Some(4), Some(4)])?;
+        // Row-major in, column-major to the core (a transpose of a symmetric
+        // matrix, so the core's symmetry check still sees what was passed).
+        let cov_cm: Vec<f64> = (0..p * p).map(|idx| cov[(idx % p) * p + idx / p]).collect();
+        let mut inner = DynPosterior::new(&mu, &cov_cm, Matrix4::from_row_slice(&noise)).py()?;
+        inner.set_forgetting(forgetting).py()?;
+        Ok(Self { inner })
+    }
+
+    /// Absorbs `y (4,)` at features `Phi (4, P)`, `b (4,)`; returns the log
+    /// density of `y` under the prediction made before the update.
+    fn update(&mut self, Phi: Arr<'_>, b: Arr<'_>, y: Arr<'_>) -> PyResult<f64> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let y = vec4(&y, "y")?;
+        Ok(self.inner.update(&phi, &b, &y).py()?.log_likelihood)
+    }
+
+    /// The predictive `(mean (4,), cov (4, 4))` of the next observation.
+    #[allow(clippy::type_complexity)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        Phi: Arr<'py>,
+        b: Arr<'py>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let pred = self.inner.predict(&phi, &b).py()?;
+        Ok((to_py1(py, pred.mean.as_slice()), to_py2(py, &pred.cov)))
+    }
+
+    /// Log density of `y` under `predict(Phi, b)`.
+    fn log_likelihood(&self, Phi: Arr<'_>, b: Arr<'_>, y: Arr<'_>) -> PyResult<f64> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let y = vec4(&y, "y")?;
+        self.inner.log_likelihood(&phi, &b, &y).py()
+    }
+
+    /// Returns to the prior.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    #[getter]
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, self.inner.mean())
+    }
+    #[getter]
+    fn cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        square_to_py(py, self.inner.cov(), self.inner.dim())
+    }
+    #[getter]
+    fn prior_mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, self.inner.prior_mean())
+    }
+    #[getter]
+    fn prior_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        square_to_py(py, self.inner.prior_cov(), self.inner.dim())
+    }
+    #[getter]
+    fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, self.inner.noise_cov())
+    }
+    #[getter]
+    fn forgetting(&self) -> f64 {
+        self.inner.forgetting()
+    }
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Posterior(dim={}, count={}, forgetting={:?})",
+            self.inner.dim(),
+            self.inner.count(),
+            self.inner.forgetting()
+        )
+    }
+}
+
+/// The compiled extension; `physalpaca/__init__.py` re-exports it.
+#[pymodule]
+mod _core {
+    #[pymodule_export]
+    use super::{CartPole, InverseLeastSquares, NominalLeastSquares, NominalModel, Posterior, simulate_batch};
+
+    use pyo3::prelude::*;
+
+    #[pymodule_init]
+    fn init(m: &Bound<'_, PyModule>) -> PyResult<()> {
+        let py = m.py();
+        m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+        m.add("PhysalpacaError", py.get_type::<super::PhysalpacaError>())?;
+        m.add("InvalidInputError", py.get_type::<super::InvalidInputError>())?;
+        m.add("NumericalError", py.get_type::<super::NumericalError>())?;
+        m.add("InsufficientDataError", py.get_type::<super::InsufficientDataError>())?;
+        Ok(())
+    }
+}
