@@ -15,6 +15,7 @@ returned are float64 numpy arrays; inputs accept anything convertible to float64
 
 from ._core import (
     CartPole,
+    Estimator,
     InsufficientDataError,
     InvalidInputError,
     InverseLeastSquares,
@@ -23,12 +24,15 @@ from ._core import (
     NumericalError,
     PhysalpacaError,
     Posterior,
+    Update,
+    WeightsError,
     __version__,
     simulate_batch,
 )
 
 __all__ = [
     "CartPole",
+    "Estimator",
     "InsufficientDataError",
     "InvalidInputError",
     "InverseLeastSquares",
@@ -37,6 +41,8 @@ __all__ = [
     "NumericalError",
     "PhysalpacaError",
     "Posterior",
+    "Update",
+    "WeightsError",
     "__version__",
     "simulate_batch",
 ]

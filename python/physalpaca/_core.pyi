@@ -1,6 +1,7 @@
 """Type stubs of the compiled extension (hand-written; checked by mypy.stubtest)."""
 
-from typing import Tuple, final
+from os import PathLike
+from typing import Any, Dict, List, Tuple, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,6 +18,9 @@ __all__ = [
     "InvalidInputError",
     "NumericalError",
     "InsufficientDataError",
+    "WeightsError",
+    "Estimator",
+    "Update",
 ]
 
 __version__: str
@@ -34,6 +38,9 @@ class NumericalError(PhysalpacaError):
 
 class InsufficientDataError(PhysalpacaError):
     """The observations so far do not determine the estimate."""
+
+class WeightsError(PhysalpacaError):
+    """A weights file or model was refused (see docs/weights.md)."""
 
 @final
 class CartPole:
@@ -142,3 +149,44 @@ class Posterior:
     @property
     def dim(self) -> int: ...
 
+
+@final
+class Update:
+    @property
+    def pred_mean(self) -> _Array: ...
+    @property
+    def pred_cov(self) -> _Array: ...
+    @property
+    def log_likelihood(self) -> float: ...
+    @property
+    def params_mean(self) -> _Array: ...
+    @property
+    def params_std(self) -> _Array: ...
+
+@final
+class Estimator:
+    @staticmethod
+    def pretrained(name: str) -> Estimator: ...
+    @staticmethod
+    def from_file(path: Union[str, PathLike[str]]) -> Estimator: ...
+    @staticmethod
+    def pretrained_names() -> List[str]: ...
+    def update(self, state: ArrayLike, force: float, next_state: ArrayLike) -> Update: ...
+    def predict(self, state: ArrayLike, force: float) -> Tuple[_Array, _Array]: ...
+    def run(self, states: ArrayLike, forces: ArrayLike) -> Dict[str, _Array]: ...
+    def features(self, state: ArrayLike, force: float) -> Tuple[_Array, _Array]: ...
+    def prior(self) -> Tuple[_Array, _Array]: ...
+    def posterior(self) -> Tuple[_Array, _Array]: ...
+    def reset(self) -> None: ...
+    @property
+    def noise_cov(self) -> _Array: ...
+    @property
+    def variant(self) -> str: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def dim(self) -> int: ...
+    @property
+    def count(self) -> int: ...
+    @property
+    def metadata(self) -> Dict[str, Any]: ...

@@ -13,10 +13,12 @@ use pyo3::prelude::*;
 
 use physalpaca::State;
 use physalpaca::dynamics as dyn_;
+use physalpaca::estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq;
 use physalpaca::nominal;
 use physalpaca::posterior::DynPosterior;
+use physalpaca::weights;
 
 create_exception!(physalpaca, PhysalpacaError, PyValueError, "Base class of every error physalpaca raises.");
 create_exception!(
@@ -36,6 +38,13 @@ create_exception!(
     InsufficientDataError,
     PhysalpacaError,
     "The observations so far do not determine the estimate."
+);
+
+create_exception!(
+    physalpaca,
+    WeightsError,
+    PhysalpacaError,
+    "A weights file or model was refused (see docs/weights.md)."
 );
 
 /// Maps a core error to the exception hierarchy, with the core's message
@@ -571,11 +580,252 @@ impl Posterior {
     }
 }
 
+type OwnedEstimator = estimator::Estimator<f64, Vec<f32>, String>;
+
+/// What `Estimator.update` returns: the prediction of the transition made
+/// before observing it, and the parameter estimate after it.
+#[pyclass(module = "physalpaca", frozen, get_all)]
+struct Update {
+    /// Predictive mean (4,) of the increment `next_state - state`.
+    pred_mean: Py<PyArray1<f64>>,
+    /// Predictive covariance (4, 4).
+    pred_cov: Py<PyArray2<f64>>,
+    /// Log density of the observed increment under the prediction.
+    log_likelihood: f64,
+    /// `[m_p, l]` after the update (NaN for variants without a physical block).
+    params_mean: Py<PyArray1<f64>>,
+    /// Delta-method standard deviations of `[m_p, l]` (NaN likewise).
+    params_std: Py<PyArray1<f64>>,
+}
+
+#[pymethods]
+impl Update {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!(
+            "Update(log_likelihood={:?}, params_mean={}, params_std={})",
+            self.log_likelihood,
+            self.params_mean.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string()),
+            self.params_std.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string())
+        )
+    }
+}
+
+/// `([m_p, l], [std m_p, std l])`, NaN where the variant has no physical block.
+fn physical_of(est: &OwnedEstimator) -> PyResult<([f64; 2], [f64; 2])> {
+    match est.physical() {
+        None => Ok(([f64::NAN; 2], [f64::NAN; 2])),
+        Some(r) => {
+            let p = r.py()?;
+            Ok(([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]))
+        }
+    }
+}
+
+/// The online estimator of a trained model: network features, nominal
+/// model and posterior for one variant, one Bayesian update per transition.
+#[pyclass(module = "physalpaca")]
+struct Estimator {
+    inner: OwnedEstimator,
+}
+
+#[pymethods]
+impl Estimator {
+    /// A shipped model by name (`Estimator.pretrained_names()`).
+    #[staticmethod]
+    fn pretrained(name: &str) -> PyResult<Self> {
+        let model = weights::builtin(name).ok_or_else(|| {
+            InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", weights::BUILTIN))
+        })?;
+        let inner =
+            estimator::Estimator::new(model.to_owned_model()).map_err(|e| WeightsError::new_err(e.to_string()))?;
+        Ok(Self { inner })
+    }
+
+    /// A model from a weights file (docs/weights.md); anything that does not
+    /// match the contract raises `WeightsError`.
+    #[staticmethod]
+    fn from_file(path: std::path::PathBuf) -> PyResult<Self> {
+        let model = weights::from_file(&path).map_err(|e| WeightsError::new_err(e.to_string()))?;
+        let inner =
+            estimator::Estimator::new(model).map_err(|e| WeightsError::new_err(format!("weights refused: {e}")))?;
+        Ok(Self { inner })
+    }
+
+    /// Names of the shipped models.
+    #[staticmethod]
+    fn pretrained_names() -> Vec<&'static str> {
+        weights::BUILTIN.to_vec()
+    }
+
+    /// Absorbs the transition `state —force→ next_state`; returns the
+    /// prediction made before it and the parameter estimate after it.
+    fn update(&mut self, py: Python<'_>, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<Update> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        let before = self.inner.clone();
+        let step = self.inner.update(&s, f, &n).py()?;
+        let (mean, std) = match physical_of(&self.inner) {
+            Ok(p) => p,
+            Err(e) => {
+                self.inner = before;
+                return Err(e);
+            }
+        };
+        Ok(Update {
+            pred_mean: to_py1(py, step.prediction.mean.as_slice()).unbind(),
+            pred_cov: to_py2(py, &step.prediction.cov).unbind(),
+            log_likelihood: step.log_likelihood,
+            params_mean: to_py1(py, &mean).unbind(),
+            params_std: to_py1(py, &std).unbind(),
+        })
+    }
+
+    /// The predictive `(mean (4,), cov (4, 4))` of the increment at `state`,
+    /// `force`.
+    #[allow(clippy::type_complexity)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let p = self.inner.predict(&s, force).py()?;
+        Ok((to_py1(py, p.mean.as_slice()), to_py2(py, &p.cov)))
+    }
+
+    /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
+    /// current belief; returns a dict of `pred_mean (T, 4)`, `pred_cov
+    /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
+    /// `params_std (T, 2)`. On error nothing changes.
+    fn run<'py>(
+        &mut self,
+        py: Python<'py>,
+        states: Arr<'py>,
+        forces: Arr<'py>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let sshape = states.shape().to_vec();
+        let (_, f) = read(&forces, "forces", &[None])?;
+        let t = f.len();
+        let (_, s) = read(&states, "states", &[Some(t + 1), Some(4)]).map_err(|_| {
+            shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
+        })?;
+        let mut work = self.inner.clone();
+        let (mut pm, mut pc, mut ll, mut mm, mut ms) = (
+            Vec::with_capacity(4 * t),
+            Vec::with_capacity(16 * t),
+            Vec::with_capacity(t),
+            Vec::with_capacity(2 * t),
+            Vec::with_capacity(2 * t),
+        );
+        for k in 0..t {
+            let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
+            let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
+            let step = work
+                .update(&a, f[k], &b)
+                .map_err(py_err)
+                .map_err(|e| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
+            pm.extend_from_slice(step.prediction.mean.as_slice());
+            for i in 0..4 {
+                for j in 0..4 {
+                    pc.push(step.prediction.cov[(i, j)]);
+                }
+            }
+            ll.push(step.log_likelihood);
+            let (m, sd) = physical_of(&work)?;
+            mm.extend_from_slice(&m);
+            ms.extend_from_slice(&sd);
+        }
+        self.inner = work;
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("pred_mean", PyArray1::from_vec(py, pm).reshape([t, 4])?)?;
+        d.set_item("pred_cov", PyArray1::from_vec(py, pc).reshape([t, 4, 4])?)?;
+        d.set_item("log_likelihood", PyArray1::from_vec(py, ll))?;
+        d.set_item("params_mean", PyArray1::from_vec(py, mm).reshape([t, 2])?)?;
+        d.set_item("params_std", PyArray1::from_vec(py, ms).reshape([t, 2])?)?;
+        Ok(d)
+    }
+
+    /// `(Phi (4, P), b (4,))`: the model's features at `state`, `force`.
+    #[allow(clippy::type_complexity)]
+    fn features<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let p = self.inner.dim();
+        let mut phi = vec![0.0; 4 * p];
+        let b = self.inner.features_into(&s, force, &mut phi).py()?;
+        let rows: Vec<Vec<f64>> = (0..4).map(|i| (0..p).map(|j| phi[i + 4 * j]).collect()).collect();
+        Ok((PyArray2::from_vec2(py, &rows).expect("rows of equal length"), to_py1(py, b.as_slice())))
+    }
+
+    /// The prior `(mean (P,), cov (P, P))` of θ.
+    #[allow(clippy::type_complexity)]
+    fn prior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
+        (to_py1(py, self.inner.prior_mean()), square_to_py(py, self.inner.prior_cov(), self.inner.dim()))
+    }
+
+    /// The current posterior `(mean (P,), cov (P, P))` of θ.
+    #[allow(clippy::type_complexity)]
+    fn posterior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
+        (to_py1(py, self.inner.posterior_mean()), square_to_py(py, self.inner.posterior_cov(), self.inner.dim()))
+    }
+
+    /// Returns to the prior.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// Σ_ε (4, 4).
+    #[getter]
+    fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, self.inner.noise_cov())
+    }
+    /// The variant's name.
+    #[getter]
+    fn variant(&self) -> &'static str {
+        self.inner.variant().name()
+    }
+    /// The step (s) the model was trained at.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+    /// The number of regression parameters P.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    /// Transitions absorbed since the prior.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+    /// The model's metadata (docs/weights.md) as a dict.
+    #[getter]
+    fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("json")?.call_method1("loads", (self.inner.model().metadata.as_str(),))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Estimator(variant={:?}, dim={}, count={})",
+            self.inner.variant().name(),
+            self.inner.dim(),
+            self.inner.count()
+        )
+    }
+}
+
 /// The compiled extension; `physalpaca/__init__.py` re-exports it.
 #[pymodule]
 mod _core {
     #[pymodule_export]
-    use super::{CartPole, InverseLeastSquares, NominalLeastSquares, NominalModel, Posterior, simulate_batch};
+    use super::{
+        CartPole, Estimator, InverseLeastSquares, NominalLeastSquares, NominalModel, Posterior, Update, simulate_batch,
+    };
 
     use pyo3::prelude::*;
 
@@ -587,6 +837,7 @@ mod _core {
         m.add("InvalidInputError", py.get_type::<super::InvalidInputError>())?;
         m.add("NumericalError", py.get_type::<super::NumericalError>())?;
         m.add("InsufficientDataError", py.get_type::<super::InsufficientDataError>())?;
+        m.add("WeightsError", py.get_type::<super::WeightsError>())?;
         Ok(())
     }
 }

@@ -63,12 +63,15 @@ extern crate alloc;
 
 pub mod dynamics;
 mod error;
+pub mod estimator;
 pub mod excitation;
 pub mod lsq;
+pub mod mlp;
 pub mod nominal;
 pub mod physical;
 pub mod posterior;
 mod scalar;
+pub mod weights;
 
 pub use error::Error;
 pub use scalar::Real;

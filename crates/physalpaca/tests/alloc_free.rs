@@ -9,9 +9,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::estimator::Estimator;
+use physalpaca::excitation::Rng;
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
+use physalpaca::weights::{Activation, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
 use physalpaca::{Real, State};
 
 struct Counting;
@@ -93,6 +96,62 @@ impl<T: Real> Matrix4Ext<T> for nalgebra::Matrix4<T> {
     }
 }
 
+/// An untrained model of the compiled sizes (random weights).
+fn random_model(variant: Variant) -> Model<Vec<f32>, String> {
+    let mut rng = Rng::new(9);
+    let mut rand = |n: usize, s: f64| (0..n).map(|_| (s * rng.normal()) as f32).collect::<Vec<f32>>();
+    let p = variant.dim();
+    let mut prior_cov = vec![0.0f32; p * p];
+    for i in 0..p {
+        prior_cov[i * p + i] = 0.1;
+    }
+    let mut noise_cov = [0.0f32; 16];
+    for i in 0..4 {
+        noise_cov[i * 5] = 1e-3;
+    }
+    Model {
+        variant,
+        activation: Activation::Tanh,
+        dt: 0.05,
+        m_c: 1.0,
+        g: 9.81,
+        l_est: 1.0,
+        layers: [
+            Layer { weight: rand(HIDDEN * INPUT, 0.3), bias: rand(HIDDEN, 0.1) },
+            Layer { weight: rand(HIDDEN * HIDDEN, 0.1), bias: rand(HIDDEN, 0.1) },
+            Layer { weight: rand(4 * N_PHI * HIDDEN, 0.01), bias: rand(4 * N_PHI, 0.01) },
+        ],
+        input_mean: [0.0; INPUT],
+        input_std: [1.0; INPUT],
+        prior_mean: vec![0.1; p],
+        prior_cov,
+        noise_cov,
+        theta_guess: [0.3, 0.3],
+        metadata: String::new(),
+    }
+}
+
+fn run_estimator<T: Real>(variant: Variant) -> usize {
+    let c = T::lit;
+    let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
+    let mut est = Estimator::<T, _, _>::new(random_model(variant)).unwrap();
+    let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
+    let mut total = 0;
+    for k in 0..200u32 {
+        let f = c(3.0 * (0.1 * f64::from(k)).sin());
+        let next = sim.step(&s, f).unwrap();
+        let (_, n) = count(|| {
+            est.update(&s, f, &next).unwrap();
+            est.physical().map(Result::unwrap);
+            est.predict(&next, f).unwrap();
+        });
+        total += n;
+        s = next;
+    }
+    println!("estimator {} ({}): {total} allocations in 200 steps", variant.name(), core::any::type_name::<T>());
+    total
+}
+
 fn main() {
     // Sanity: the counter sees a real allocation.
     let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
@@ -101,5 +160,8 @@ fn main() {
     let a = run::<f64>("f64");
     let b = run::<f32>("f32");
     assert_eq!(a + b, 0, "the per-step path allocated");
+    let e: usize =
+        Variant::ALL.into_iter().map(run_estimator::<f64>).sum::<usize>() + run_estimator::<f32>(Variant::Adaptive);
+    assert_eq!(e, 0, "the estimator step allocated");
     println!("alloc_free: ok");
 }

@@ -1,0 +1,312 @@
+//! The estimator: network features, nominal model and posterior composed
+//! for one variant (DESIGN §3), one Bayesian update per observed transition.
+//!
+//! ```text
+//! alpaca         Φ = Φ_net              b = 0                       θ = θ_net
+//! residual       Φ = Φ_net              b = Φ_nom θ_guess + φ_nom   θ = θ_net
+//! adaptive(-orth) Φ = [Φ_nom, Φ_net]    b = φ_nom                   θ = [θ_nom; θ_net]
+//! ```
+//!
+//! For the adaptive variants the first two entries of θ are `[m_p, m_p·l]`,
+//! read out as the pole's mass and length with uncertainty
+//! ([`Estimator::physical`]).
+//!
+//! ```
+//! use physalpaca::{State, estimator::Estimator};
+//! # if physalpaca::weights::BUILTIN.contains(&"adaptive") {
+//! let mut est = Estimator::<f64, _, _>::pretrained("adaptive")?;
+//! let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+//! assert!(step.log_likelihood.is_finite());
+//! let pole = est.physical().expect("adaptive has a physical block")?;
+//! assert!(pole.pole_mass_std > 0.0);
+//! # }
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+
+use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
+
+use crate::mlp::{Mlp, NetFeatures, network_input};
+use crate::nominal::NominalModel;
+use crate::physical::PhysicalEstimate;
+use crate::posterior::{Posterior, Prediction};
+use crate::scalar::{check_all_finite, check_finite};
+use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
+use crate::{Error, Real, Result, State};
+
+/// P of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
+pub const P_STACKED: usize = N_PHI + 2;
+
+/// The belief, sized by the variant at compile time.
+#[derive(Debug, Clone, PartialEq)]
+enum Belief<T: Real> {
+    Net(Posterior<T, N_PHI>),
+    Stacked(Posterior<T, P_STACKED>),
+}
+
+/// What one [`Estimator::update`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step<T: Real> {
+    /// The prediction of this transition made before observing it.
+    pub prediction: Prediction<T>,
+    /// Its log density under that prediction.
+    pub log_likelihood: T,
+}
+
+/// An online estimator for one trained [`Model`]; `S`, `M` are the model's
+/// tensor and metadata storage (`&'static [f32]`, `&'static str` for the
+/// shipped models).
+#[derive(Debug, Clone)]
+pub struct Estimator<T: Real, S, M> {
+    model: Model<S, M>,
+    nominal: NominalModel<T>,
+    theta_guess: Vector2<T>,
+    input_mean: [T; INPUT],
+    input_inv_std: [T; INPUT],
+    belief: Belief<T>,
+}
+
+fn check_len(s: &[f32], expected: usize, argument: &'static str, shape: &'static str) -> Result<()> {
+    if s.len() != expected {
+        return Err(Error::InvalidArgument { argument, expected: shape });
+    }
+    if !s.iter().all(|x| x.is_finite()) {
+        return Err(Error::NonFinite { argument });
+    }
+    Ok(())
+}
+
+fn to_t<T: Real>(x: f32) -> T {
+    T::lit(f64::from(x))
+}
+
+impl<T: Real> Estimator<T, &'static [f32], &'static str> {
+    /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate.
+    pub fn pretrained(name: &str) -> Result<Self> {
+        let model = crate::weights::builtin(name).ok_or(Error::InvalidArgument {
+            argument: "name",
+            expected: "the name of a shipped model (weights::BUILTIN)",
+        })?;
+        Self::new(model)
+    }
+}
+
+impl<T: Real, S: AsRef<[f32]>, M> Estimator<T, S, M> {
+    /// An estimator at the model's prior. Checks every length, value and the
+    /// definiteness of the prior and noise covariances.
+    pub fn new(model: Model<S, M>) -> Result<Self> {
+        let p = model.variant.dim();
+        let l = &model.layers;
+        check_len(l[0].weight.as_ref(), HIDDEN * INPUT, "layers.0.weight", "64 x 5 values")?;
+        check_len(l[0].bias.as_ref(), HIDDEN, "layers.0.bias", "64 values")?;
+        check_len(l[1].weight.as_ref(), HIDDEN * HIDDEN, "layers.1.weight", "64 x 64 values")?;
+        check_len(l[1].bias.as_ref(), HIDDEN, "layers.1.bias", "64 values")?;
+        check_len(l[2].weight.as_ref(), 4 * N_PHI * HIDDEN, "layers.2.weight", "128 x 64 values")?;
+        check_len(l[2].bias.as_ref(), 4 * N_PHI, "layers.2.bias", "128 values")?;
+        check_len(model.prior_mean.as_ref(), p, "prior_mean", "P values (variant dimension)")?;
+        check_len(model.prior_cov.as_ref(), p * p, "prior_cov", "P x P values (variant dimension)")?;
+        check_len(&model.input_mean, INPUT, "input_mean", "5 values")?;
+        check_len(&model.noise_cov, 16, "noise_cov", "4 x 4 values")?;
+        check_len(&model.theta_guess, 2, "theta_guess", "2 values")?;
+        if !model.input_std.iter().all(|s| s.is_finite() && *s > 0.0) {
+            return Err(Error::InvalidArgument { argument: "input_std", expected: "finite and > 0" });
+        }
+        let nominal = NominalModel::new(T::lit(model.m_c), T::lit(model.g), T::lit(model.l_est), T::lit(model.dt))?;
+        let noise = Matrix4::from_row_slice(&model.noise_cov.map(to_t::<T>));
+        let mean = model.prior_mean.as_ref();
+        let cov = model.prior_cov.as_ref();
+        let belief = if model.variant.is_adaptive() {
+            Belief::Stacked(Posterior::new(
+                SVector::from_fn(|i, _| to_t(mean[i])),
+                SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
+                noise,
+            )?)
+        } else {
+            Belief::Net(Posterior::new(
+                SVector::from_fn(|i, _| to_t(mean[i])),
+                SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
+                noise,
+            )?)
+        };
+        Ok(Self {
+            nominal,
+            theta_guess: Vector2::new(to_t(model.theta_guess[0]), to_t(model.theta_guess[1])),
+            input_mean: model.input_mean.map(to_t),
+            input_inv_std: model.input_std.map(|s| T::one() / to_t::<T>(s)),
+            belief,
+            model,
+        })
+    }
+
+    fn mlp(&self) -> Mlp<'_> {
+        fn borrow<S: AsRef<[f32]>>(x: &Layer<S>) -> Layer<&[f32]> {
+            Layer { weight: x.weight.as_ref(), bias: x.bias.as_ref() }
+        }
+        let l = &self.model.layers;
+        Mlp { layers: [borrow(&l[0]), borrow(&l[1]), borrow(&l[2])], activation: self.model.activation }
+    }
+
+    /// The trained model.
+    pub fn model(&self) -> &Model<S, M> {
+        &self.model
+    }
+    /// The variant.
+    pub fn variant(&self) -> Variant {
+        self.model.variant
+    }
+    /// The step (s) the model was trained at.
+    pub fn dt(&self) -> T {
+        self.nominal.dt()
+    }
+    /// The number of regression parameters P.
+    pub fn dim(&self) -> usize {
+        self.model.variant.dim()
+    }
+
+    /// Φ_net at state `s` and force `force` (no checks).
+    fn net_features(&self, s: &State<T>, force: T) -> NetFeatures<T> {
+        let raw = network_input(s, force);
+        let mut z = [T::zero(); INPUT];
+        for i in 0..INPUT {
+            z[i] = (raw[i] - self.input_mean[i]) * self.input_inv_std[i];
+        }
+        self.mlp().features(&z)
+    }
+
+    /// Φ_net at `state`, `force`: the network's features alone.
+    pub fn network_features(&self, state: &State<T>, force: T) -> Result<NetFeatures<T>> {
+        check_all_finite(state, "state")?;
+        check_finite(force, "force")?;
+        Ok(self.net_features(state, force))
+    }
+
+    /// Writes the full Φ (4 × P, column-major) into `phi` and returns b.
+    pub fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
+        let p = self.dim();
+        if phi.len() != 4 * p {
+            return Err(Error::LengthMismatch { argument: "phi", expected: 4 * p, got: phi.len() });
+        }
+        let net = self.network_features(state, force)?;
+        let (a, b) = self.nominal.features_unchecked(state, force);
+        match self.belief {
+            Belief::Net(_) => {
+                phi.copy_from_slice(net.as_slice());
+                Ok(self.net_offset(&a, &b))
+            }
+            Belief::Stacked(_) => {
+                phi[..8].copy_from_slice(a.as_slice());
+                phi[8..].copy_from_slice(net.as_slice());
+                Ok(b)
+            }
+        }
+    }
+
+    /// b of the network-only variants.
+    fn net_offset(&self, a: &SMatrix<T, 4, 2>, b: &Vector4<T>) -> Vector4<T> {
+        if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
+    }
+
+    fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, P_STACKED> {
+        let mut phi = SMatrix::<T, 4, P_STACKED>::zeros();
+        phi.fixed_view_mut::<4, 2>(0, 0).copy_from(a);
+        phi.fixed_view_mut::<4, N_PHI>(0, 2).copy_from(net);
+        phi
+    }
+
+    /// The predictive distribution of the increment `s' − s` at `state`,
+    /// `force`.
+    pub fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
+        let net = self.network_features(state, force)?;
+        let (a, b) = self.nominal.features_unchecked(state, force);
+        match &self.belief {
+            Belief::Net(p) => p.predict(&net, &self.net_offset(&a, &b)),
+            Belief::Stacked(p) => p.predict(&Self::stacked(&a, &net), &b),
+        }
+    }
+
+    /// Absorbs the observed transition `state —force→ next_state`. Returns
+    /// the prediction made before it; on error nothing changes.
+    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
+        check_all_finite(next_state, "next_state")?;
+        let net = self.network_features(state, force)?;
+        let (a, b) = self.nominal.features_unchecked(state, force);
+        let y = next_state - state;
+        let offset = self.net_offset(&a, &b);
+        let upd = match &mut self.belief {
+            Belief::Net(p) => p.update(&net, &offset, &y)?,
+            Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y)?,
+        };
+        Ok(Step { prediction: upd.prediction, log_likelihood: upd.log_likelihood })
+    }
+
+    /// The pole's mass and length with delta-method uncertainty, for the
+    /// adaptive variants (`None` for the others, whose θ has no physical
+    /// meaning).
+    pub fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
+        match &self.belief {
+            Belief::Net(_) => None,
+            Belief::Stacked(p) => {
+                let m = p.mean();
+                let c = p.cov();
+                Some(PhysicalEstimate::from_nominal(
+                    &Vector2::new(m[0], m[1]),
+                    &Matrix2::new(c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]),
+                ))
+            }
+        }
+    }
+
+    /// Posterior mean of θ (length P).
+    pub fn posterior_mean(&self) -> &[T] {
+        match &self.belief {
+            Belief::Net(p) => p.mean().as_slice(),
+            Belief::Stacked(p) => p.mean().as_slice(),
+        }
+    }
+    /// Posterior covariance of θ (P × P, column-major; symmetric).
+    pub fn posterior_cov(&self) -> &[T] {
+        match &self.belief {
+            Belief::Net(p) => p.cov().as_slice(),
+            Belief::Stacked(p) => p.cov().as_slice(),
+        }
+    }
+    /// Prior mean of θ.
+    pub fn prior_mean(&self) -> &[T] {
+        match &self.belief {
+            Belief::Net(p) => p.prior_mean().as_slice(),
+            Belief::Stacked(p) => p.prior_mean().as_slice(),
+        }
+    }
+    /// Prior covariance of θ (column-major).
+    pub fn prior_cov(&self) -> &[T] {
+        match &self.belief {
+            Belief::Net(p) => p.prior_cov().as_slice(),
+            Belief::Stacked(p) => p.prior_cov().as_slice(),
+        }
+    }
+    /// Σ_ε.
+    pub fn noise_cov(&self) -> &Matrix4<T> {
+        match &self.belief {
+            Belief::Net(p) => p.noise_cov(),
+            Belief::Stacked(p) => p.noise_cov(),
+        }
+    }
+    /// Transitions absorbed since the prior.
+    pub fn count(&self) -> u64 {
+        match &self.belief {
+            Belief::Net(p) => p.count(),
+            Belief::Stacked(p) => p.count(),
+        }
+    }
+    /// Returns to the prior.
+    pub fn reset(&mut self) {
+        match &mut self.belief {
+            Belief::Net(p) => p.reset(),
+            Belief::Stacked(p) => p.reset(),
+        }
+    }
+}
+
+/// All names [`Estimator::pretrained`] accepts.
+pub fn pretrained_names() -> &'static [&'static str] {
+    BUILTIN
+}

@@ -1,0 +1,260 @@
+//! The weights loader against docs/weights.md: valid files load and run;
+//! every kind of malformed or hostile file is refused with a message, never
+//! a panic.
+
+use nalgebra::SMatrix;
+use physalpaca::State;
+use physalpaca::estimator::Estimator;
+use physalpaca::excitation::Rng;
+use physalpaca::weights::{self, HIDDEN, INPUT, N_PHI, Variant};
+use serde_json::{Value, json};
+
+fn metadata(variant: &str) -> Value {
+    json!({
+        "format_version": 1, "variant": variant, "dt": 0.05, "m_c": 1.0, "g": 9.81, "l_est": 1.0,
+        "layer_sizes": [5, 64, 64, 128], "n_phi": 32, "activation": "tanh", "input_scaling": "standardize",
+        "nominal_prior": {"mean": [0.3, 0.3], "cov": [[0.0133, 0.0133], [0.0133, 0.0219]]},
+        "training_ranges": {"pole_mass": [0.1, 0.5], "pole_length": [0.5, 1.5], "cart_friction": [0, 0], "pivot_damping": [0, 0]},
+        "scenario": "clean", "noise_std": 0.001, "lambda_param": 1.0, "lambda_orth": 0.0, "iters": 10, "seed": 0,
+        "command": "physalpaca-train fit --variant x --out y"
+    })
+}
+
+/// Random tensors of the contract's shapes (a valid, untrained model).
+fn tensors(variant: &str, seed: u64) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let mut rng = Rng::new(seed);
+    let p = Variant::from_name(variant).unwrap().dim();
+    let mut rand = |n: usize, s: f64| (0..n).map(|_| (s * rng.normal()) as f32).collect::<Vec<_>>();
+    let mut t = vec![
+        ("layers.0.weight".into(), vec![HIDDEN, INPUT], rand(HIDDEN * INPUT, 0.4)),
+        ("layers.0.bias".into(), vec![HIDDEN], rand(HIDDEN, 0.1)),
+        ("layers.1.weight".into(), vec![HIDDEN, HIDDEN], rand(HIDDEN * HIDDEN, 0.12)),
+        ("layers.1.bias".into(), vec![HIDDEN], rand(HIDDEN, 0.1)),
+        ("layers.2.weight".into(), vec![4 * N_PHI, HIDDEN], rand(4 * N_PHI * HIDDEN, 0.01)),
+        ("layers.2.bias".into(), vec![4 * N_PHI], rand(4 * N_PHI, 0.01)),
+        ("input_mean".into(), vec![INPUT], vec![0.0; INPUT]),
+        ("input_std".into(), vec![INPUT], vec![1.0, 0.7, 0.7, 2.0, 5.0]),
+        ("prior_mean".into(), vec![p], rand(p, 0.1)),
+    ];
+    let mut cov = vec![0.0f32; p * p];
+    for i in 0..p {
+        cov[i * p + i] = 0.5;
+    }
+    if p == 2 + N_PHI {
+        cov[0] = 0.0133;
+        cov[1] = 0.0133;
+        cov[p] = 0.0133;
+        cov[p + 1] = 0.0219;
+    }
+    t.push(("prior_cov".into(), vec![p, p], cov));
+    let mut noise = vec![0.0f32; 16];
+    for (i, v) in [1e-5, 1e-3, 1e-5, 1e-2].into_iter().enumerate() {
+        noise[i * 5] = v;
+    }
+    t.push(("noise_cov".into(), vec![4, 4], noise));
+    if variant == "residual" {
+        t.push(("theta_guess".into(), vec![2], vec![0.3, 0.3]));
+    }
+    t
+}
+
+/// A safetensors file from parts; `dtype` lets a test lie about the type.
+fn encode(tensors: &[(String, Vec<usize>, Vec<f32>)], meta: &Value, dtype: &str) -> Vec<u8> {
+    let mut header = serde_json::Map::new();
+    let mut data = Vec::new();
+    for (name, shape, values) in tensors {
+        let begin = data.len();
+        for v in values {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+        header.insert(name.clone(), json!({"dtype": dtype, "shape": shape, "data_offsets": [begin, data.len()]}));
+    }
+    header.insert("__metadata__".into(), json!({"physalpaca": meta.to_string()}));
+    let header = Value::Object(header).to_string();
+    let mut out = (header.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(&data);
+    out
+}
+
+fn valid(variant: &str) -> Vec<u8> {
+    encode(&tensors(variant, 1), &metadata(variant), "F32")
+}
+
+fn refused(bytes: &[u8], needle: &str) {
+    match weights::from_bytes(bytes) {
+        Ok(_) => panic!("accepted a file that should be refused for `{needle}`"),
+        Err(e) => assert!(e.to_string().contains(needle), "message `{e}` does not mention `{needle}`"),
+    }
+}
+
+#[test]
+fn valid_files_load_and_run_for_every_variant() {
+    for v in Variant::ALL {
+        let model = weights::from_bytes(&valid(v.name())).unwrap();
+        assert_eq!(model.variant, v);
+        let mut est = Estimator::<f64, _, _>::new(model).unwrap();
+        assert_eq!(est.dim(), v.dim());
+        let s = State::new(0.0, 0.1, 0.5, -0.2);
+        let step = est.update(&s, 1.0, &State::new(0.005, 0.15, 0.49, -0.4)).unwrap();
+        assert!(step.log_likelihood.is_finite());
+        assert_eq!(est.count(), 1);
+        assert_eq!(est.physical().is_some(), v.is_adaptive());
+        let mut phi = vec![0.0; 4 * v.dim()];
+        let b = est.features_into(&s, 1.0, &mut phi).unwrap();
+        // y's predictive mean is Φμ + b with the current posterior mean.
+        let pred = est.predict(&s, 1.0).unwrap();
+        let mu = est.posterior_mean();
+        for i in 0..4 {
+            let m: f64 = (0..v.dim()).map(|j| phi[i + 4 * j] * mu[j]).sum::<f64>() + b[i];
+            assert!((m - pred.mean[i]).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn refuses_wrong_structure() {
+    let v = "adaptive";
+    let t = tensors(v, 2);
+    let m = metadata(v);
+    // Wrong variant for the tensors: alpaca expects P = 32, not 34.
+    let mut other = m.clone();
+    other["variant"] = json!("alpaca");
+    refused(&encode(&t, &other, "F32"), "prior_mean");
+    let mut unknown = m.clone();
+    unknown["variant"] = json!("maml");
+    refused(&encode(&t, &unknown, "F32"), "unknown variant");
+    refused(&encode(&t, &m, "F64"), "dtype F64");
+    let mut wrong_shape = t.clone();
+    wrong_shape[4].1 = vec![64, 128];
+    refused(&encode(&wrong_shape, &m, "F32"), "layers.2.weight");
+    let mut extra = t.clone();
+    extra.push(("theta_guess".into(), vec![2], vec![0.0, 0.0]));
+    refused(&encode(&extra, &m, "F32"), "unexpected tensor `theta_guess`");
+    refused(&encode(&t[1..], &m, "F32"), "`layers.0.weight` is missing");
+    let mut nan = t.clone();
+    nan[3].2[7] = f32::NAN;
+    refused(&encode(&nan, &m, "F32"), "non-finite");
+    let mut zero_std = t.clone();
+    zero_std[7].2[2] = 0.0;
+    refused(&encode(&zero_std, &m, "F32"), "input_std");
+}
+
+#[test]
+fn refuses_wrong_metadata() {
+    let v = "residual";
+    let t = tensors(v, 3);
+    for (key, value, needle) in [
+        ("format_version", json!(2), "format_version"),
+        ("n_phi", json!(16), "n_phi"),
+        ("layer_sizes", json!([5, 32, 32, 128]), "layer_sizes"),
+        ("activation", json!("gelu"), "activation"),
+        ("dt", json!(-0.05), "dt"),
+        ("dt", json!("fast"), "dt"),
+        ("scenario", json!("windy"), "scenario"),
+        ("input_scaling", json!("none"), "input_scaling"),
+        ("seed", json!(-1), "seed"),
+    ] {
+        let mut m = metadata(v);
+        m[key] = value;
+        refused(&encode(&t, &m, "F32"), needle);
+    }
+    let mut extra = metadata(v);
+    extra["learning_rate"] = json!(0.001);
+    refused(&encode(&t, &extra, "F32"), "unknown metadata key `learning_rate`");
+    let mut missing = metadata(v);
+    missing.as_object_mut().unwrap().remove("command");
+    refused(&encode(&t, &missing, "F32"), "`command` is missing");
+}
+
+#[test]
+fn refuses_truncated_and_hostile_files() {
+    let good = valid("alpaca");
+    // Every prefix of the file is refused, none panics.
+    for cut in (0..good.len()).step_by(97).chain([good.len() - 1]) {
+        assert!(weights::from_bytes(&good[..cut]).is_err(), "prefix of {cut} bytes accepted");
+    }
+    refused(&good[..5], "truncated");
+    // A header length that claims the whole address space.
+    let mut huge = good.clone();
+    huge[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    refused(&huge, "exceeds the limit");
+    let mut long = good.clone();
+    long[..8].copy_from_slice(&((1u64 << 20) - 1).to_le_bytes());
+    refused(&long, "truncated");
+    // Not JSON, not an object, deeply nested.
+    for header in ["{not json", "[1, 2, 3]", &"[".repeat(100_000)] {
+        let mut f = (header.len() as u64).to_le_bytes().to_vec();
+        f.extend_from_slice(header.as_bytes());
+        assert!(weights::from_bytes(&f).is_err());
+    }
+    // Trailing bytes after the last tensor.
+    let mut trailing = good.clone();
+    trailing.extend_from_slice(&[0; 4]);
+    refused(&trailing, "after the last tensor");
+}
+
+#[test]
+fn refuses_bad_offsets() {
+    let t = tensors("alpaca", 4);
+    let m = metadata("alpaca");
+    let good = encode(&t, &m, "F32");
+    let header_len = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(&good[8..8 + header_len]).unwrap();
+    let data = good[8 + header_len..].to_vec();
+    let rewrite = |f: &dyn Fn(&mut Value)| {
+        let mut h = header.clone();
+        f(&mut h);
+        let s = h.to_string();
+        let mut out = (s.len() as u64).to_le_bytes().to_vec();
+        out.extend_from_slice(s.as_bytes());
+        out.extend_from_slice(&data);
+        out
+    };
+    let bias_end = header["layers.0.bias"]["data_offsets"][1].as_u64().unwrap();
+    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([bias_end, bias_end - 4])), "data_offsets");
+    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([0, 256])), "overlaps");
+    refused(&rewrite(&|h| h["noise_cov"]["data_offsets"] = json!([u64::MAX - 63, u64::MAX])), "data_offsets");
+    refused(&rewrite(&|h| h["layers.0.bias"]["shape"] = json!([-64])), "malformed shape");
+}
+
+#[test]
+fn estimator_refuses_a_model_whose_prior_is_not_positive_definite() {
+    let mut t = tensors("alpaca", 5);
+    let cov = &mut t.iter_mut().find(|x| x.0 == "prior_cov").unwrap().2;
+    cov[0] = -1.0;
+    let model = weights::from_bytes(&encode(&t, &metadata("alpaca"), "F32")).unwrap();
+    assert!(Estimator::<f64, _, _>::new(model).is_err());
+}
+
+#[test]
+fn estimator_refuses_bad_input_and_stays_unchanged() {
+    let mut est = Estimator::<f64, _, _>::new(weights::from_bytes(&valid("adaptive")).unwrap()).unwrap();
+    let s = State::new(0.0, 0.1, 0.5, -0.2);
+    est.update(&s, 1.0, &State::new(0.005, 0.15, 0.49, -0.4)).unwrap();
+    let (mean, cov) = (est.posterior_mean().to_vec(), est.posterior_cov().to_vec());
+    assert!(est.update(&s, f64::NAN, &s).is_err());
+    assert!(est.update(&State::new(f64::INFINITY, 0.0, 0.0, 0.0), 1.0, &s).is_err());
+    assert!(est.update(&s, 1.0, &State::new(0.0, f64::NAN, 0.0, 0.0)).is_err());
+    assert!(est.update(&s, 1e300, &State::new(0.0, 1e300, 0.0, 0.0)).is_err());
+    assert_eq!(est.posterior_mean(), &mean[..]);
+    assert_eq!(est.posterior_cov(), &cov[..]);
+    assert_eq!(est.count(), 1);
+    let _: SMatrix<f64, 4, N_PHI> = est.network_features(&s, 1.0).unwrap();
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+    /// Random corruption of a valid file: refused or accepted, never a panic.
+    #[test]
+    fn corrupted_files_never_panic(flips in proptest::collection::vec((0usize..60_000, proptest::num::u8::ANY), 1..8)) {
+        let mut f = valid("adaptive-orth");
+        for (at, byte) in flips {
+            let at = at % f.len();
+            f[at] = byte;
+        }
+        if let Ok(model) = weights::from_bytes(&f) {
+            let _ = Estimator::<f64, _, _>::new(model);
+        }
+    }
+}
