@@ -140,7 +140,7 @@ fn run_estimator<T: Real>(variant: Variant) -> usize {
     for k in 0..200u32 {
         let f = c(3.0 * (0.1 * f64::from(k)).sin());
         let next = sim.step(&s, f).unwrap();
-        let (_, n) = count(|| {
+        let ((), n) = count(|| {
             est.update(&s, f, &next).unwrap();
             est.physical().map(Result::unwrap);
             est.predict(&next, f).unwrap();
