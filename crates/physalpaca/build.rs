@@ -80,7 +80,7 @@ fn main() {
     }
     write!(
         out,
-        "/// Names of the shipped models, usable with [`builtin`].\npub const BUILTIN: &[&str] = &{names:?};\n"
+        "/// Names of the shipped models, usable with [`crate::weights::builtin`].\npub const BUILTIN: &[&str] = &{names:?};\n"
     )
     .unwrap();
     write!(
