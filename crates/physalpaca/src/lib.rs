@@ -61,6 +61,7 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+pub mod changepoint;
 pub mod dynamics;
 mod error;
 pub mod estimator;

@@ -89,7 +89,7 @@ pub struct Posterior<T: Real, const P: usize> {
 /// (column-major slice of side `n`) and symmetrizes it exactly in place.
 /// Asymmetry is tolerated up to 1e4·ε relative to the largest entry.
 /// `scratch` (same length) receives a Cholesky factor.
-fn check_spd<T: Real>(m: &mut [T], n: usize, scratch: &mut [T], argument: &'static str) -> Result<()> {
+pub(crate) fn check_spd<T: Real>(m: &mut [T], n: usize, scratch: &mut [T], argument: &'static str) -> Result<()> {
     if !m.iter().all(|x| x.finite()) {
         return Err(Error::NonFinite { argument });
     }
@@ -137,7 +137,7 @@ fn cholesky_in_place<T: Real>(a: &mut [T], n: usize) -> bool {
     true
 }
 
-fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {
+pub(crate) fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {
     if forgetting.finite() && forgetting > T::zero() && forgetting <= T::one() {
         Ok(forgetting)
     } else {
@@ -149,20 +149,20 @@ fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {
 /// shared by [`Posterior`] (compile-time `P`, stack storage) and
 /// `DynPosterior` (heap storage, for the Python bindings): one
 /// implementation, two ways to hold the numbers.
-mod kernel {
+pub(crate) mod kernel {
     use super::{Prediction, Update, gaussian_log_density};
     use crate::scalar::check_all_finite;
     use crate::{Error, Real, Result};
     use nalgebra::{Cholesky, Matrix4, Vector4};
 
     /// The model `y = Φθ + b + ε` at one input, borrowed.
-    pub(super) struct Features<'a, T> {
+    pub(crate) struct Features<'a, T> {
         /// Φ, 4 × p column-major: `phi[k + 4j] = Φ[k, j]`.
-        pub phi: &'a [T],
-        pub b: &'a Vector4<T>,
+        pub(crate) phi: &'a [T],
+        pub(crate) b: &'a Vector4<T>,
     }
 
-    pub(super) fn check<T: Real>(f: &Features<'_, T>) -> Result<()> {
+    pub(crate) fn check<T: Real>(f: &Features<'_, T>) -> Result<()> {
         if !f.phi.iter().all(|x| x.finite()) {
             return Err(Error::NonFinite { argument: "Phi" });
         }
@@ -171,7 +171,7 @@ mod kernel {
 
     /// Predictive mean and covariance with the covariance inflated by
     /// `inflate = 1/λ`; writes `c = (P/λ) Φᵀ` (p × 4 column-major) into `c`.
-    pub(super) fn predict<T: Real>(
+    pub(crate) fn predict<T: Real>(
         mean: &[T],
         cov: &[T],
         inflate: T,
@@ -227,6 +227,24 @@ mod kernel {
         y: &Vector4<T>,
         c: &mut [T],
     ) -> Result<Update<T>> {
+        let (upd, z) = prepare(mean, cov, inflate, noise, f, y, c)?;
+        commit(mean, cov, inflate, c, &z);
+        Ok(upd)
+    }
+
+    /// Everything of an update that can fail, without writing the belief:
+    /// leaves `W = (P/λ) Φᵀ L⁻ᵀ` (p × 4) in `c` and returns the prediction,
+    /// the log likelihood and the whitened innovation `z = L⁻¹ r` for
+    /// [`commit`].
+    pub(crate) fn prepare<T: Real>(
+        mean: &[T],
+        cov: &[T],
+        inflate: T,
+        noise: &Matrix4<T>,
+        f: &Features<'_, T>,
+        y: &Vector4<T>,
+        c: &mut [T],
+    ) -> Result<(Update<T>, Vector4<T>)> {
         let p = mean.len();
         let fail = Error::NumericalFailure { during: "posterior update" };
         let prediction = predict(mean, cov, inflate, noise, f, c)?;
@@ -234,8 +252,8 @@ mod kernel {
             .ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?
             .unpack();
         let z = l.solve_lower_triangular(&(y - prediction.mean)).ok_or(fail)?;
-        // Rows of c become rows of W = (P/λ) Φᵀ L⁻ᵀ: a 4 × 4 forward
-        // substitution per row, in place.
+        // Rows of c become rows of W: a 4 × 4 forward substitution per row,
+        // in place.
         let mut w_max = T::zero();
         for i in 0..p {
             for k in 0..4 {
@@ -248,9 +266,9 @@ mod kernel {
                 w_max = w_max.max(w.abs());
             }
         }
-        // Everything that could fail is decided before anything is written:
-        // finite W and z, a positive new diagonal, and a bound that rules out
-        // overflow in the off-diagonal entries.
+        // Everything that could fail is decided here: finite W and z, a
+        // positive new diagonal, and a bound that rules out overflow in the
+        // off-diagonal entries.
         let cov_max = cov.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
         let bound = cov_max * inflate + T::lit(4.0) * w_max * w_max;
         let log_likelihood = gaussian_log_density(&l, &z);
@@ -268,12 +286,18 @@ mod kernel {
                 return Err(fail);
             }
         }
+        Ok((Update { prediction, log_likelihood }, z))
+    }
+
+    /// Writes the update [`prepare`] decided: `μ ← μ + W z`,
+    /// `P ← P/λ − W Wᵀ` (the upper triangle, mirrored: exactly symmetric).
+    pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
+        let p = mean.len();
         for i in 0..p {
             for k in 0..4 {
                 mean[i] += c[i + p * k] * z[k];
             }
         }
-        // P ← P/λ − W Wᵀ: the upper triangle, mirrored, so exactly symmetric.
         for j in 0..p {
             for i in 0..=j {
                 let mut acc = cov[i + p * j] * inflate;
@@ -284,7 +308,6 @@ mod kernel {
                 cov[j + p * i] = acc;
             }
         }
-        Ok(Update { prediction, log_likelihood })
     }
 }
 

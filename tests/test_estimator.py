@@ -1,0 +1,161 @@
+"""The meta-learned estimator from Python: shipped models, files, results,
+refusals. The numbers themselves are checked against torch in test_parity.py."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import physalpaca
+
+WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
+SHIPPED = ["adaptive", "adaptive-friction", "adaptive-orth", "alpaca", "residual"]
+DIM = {"alpaca": 32, "residual": 32, "adaptive": 34, "adaptive-orth": 34, "adaptive-friction": 34}
+
+
+def rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * 0.05
+    forces = sum(w * np.sin(2 * np.pi * f * t + p) for w, f, p in zip(rng.uniform(0.2, 1, 6), rng.uniform(0.1, 2, 6), rng.uniform(0, 6.28, 6)))
+    forces = 10 * forces / 6
+    s0 = np.array([[rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2)]])
+    states = physalpaca.simulate_batch([[m_p, l]], s0, forces[None], substeps=4, noise_std=noise, seed=seed)[0]
+    return states, forces
+
+
+def test_every_shipped_model_is_embedded():
+    assert sorted(physalpaca.Estimator.pretrained_names()) == SHIPPED
+    for name in SHIPPED:
+        est = physalpaca.Estimator.pretrained(name)
+        assert est.dim == DIM[name]
+        assert est.dt == 0.05
+        meta = est.metadata
+        assert meta["format_version"] == 1
+        assert meta["variant"] == est.variant
+        assert meta["command"].startswith("physalpaca-train fit")
+        assert (WEIGHTS / f"{name}.safetensors").stat().st_size < 1_000_000
+
+
+def test_embedded_equals_file():
+    states, forces = rollout()
+    for name in SHIPPED:
+        a = physalpaca.Estimator.pretrained(name).run(states, forces)
+        b = physalpaca.Estimator.from_file(WEIGHTS / f"{name}.safetensors").run(states, forces)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_update_and_run_agree_and_shapes():
+    states, forces = rollout(T=25)
+    for name in ["adaptive", "alpaca"]:
+        est = physalpaca.Estimator.pretrained(name)
+        steps = [est.update(states[k], forces[k], states[k + 1]) for k in range(25)]
+        post_a = est.posterior()
+        est.reset()
+        assert est.count == 0
+        run = est.run(states, forces)
+        assert run["pred_mean"].shape == (25, 4) and run["pred_cov"].shape == (25, 4, 4)
+        assert run["params_mean"].shape == (25, 2) and run["params_std"].shape == (25, 2)
+        np.testing.assert_array_equal(run["pred_mean"], np.array([s.pred_mean for s in steps]))
+        np.testing.assert_array_equal(run["pred_cov"], np.array([s.pred_cov for s in steps]))
+        np.testing.assert_array_equal(run["params_mean"], np.array([s.params_mean for s in steps]))
+        np.testing.assert_array_equal(run["log_likelihood"], np.array([s.log_likelihood for s in steps]))
+        np.testing.assert_array_equal(est.posterior()[0], post_a[0])
+        if name == "alpaca":
+            assert np.isnan(run["params_mean"]).all()
+        else:
+            assert np.isfinite(run["params_mean"]).all() and (run["params_std"] > 0).all()
+
+
+def test_first_prediction_is_the_prior_predictive():
+    states, forces = rollout(T=3)
+    est = physalpaca.Estimator.pretrained("adaptive")
+    Phi, b = est.features(states[0], forces[0])
+    mu0, P0 = est.prior()
+    assert Phi.shape == (4, 34) and b.shape == (4,)
+    # The nominal block is DESIGN §2: Δx and Δθ rows have no parameter.
+    np.testing.assert_array_equal(Phi[[0, 2], :2], 0.0)
+    nPhi, nphi = physalpaca.NominalModel().features(states[0], forces[0])
+    np.testing.assert_allclose(Phi[:, :2], nPhi, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b, nphi, rtol=1e-12, atol=1e-15)
+    mean, cov = est.predict(states[0], forces[0])
+    np.testing.assert_allclose(mean, Phi @ mu0 + b, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(cov, Phi @ P0 @ Phi.T + est.noise_cov, rtol=1e-10, atol=1e-14)
+    upd = est.update(states[0], forces[0], states[1])
+    np.testing.assert_array_equal(upd.pred_mean, mean)
+    r = states[1] - states[0] - mean
+    direct = -0.5 * r @ np.linalg.solve(cov, r) - 0.5 * np.linalg.slogdet(cov)[1] - 2 * math.log(2 * math.pi)
+    assert abs(upd.log_likelihood - direct) < 1e-9 * max(1, abs(direct))
+
+
+def test_adaptive_identifies_the_pole():
+    errs = []
+    for seed in range(10):
+        m_p, l = 0.15 + 0.03 * seed, 0.6 + 0.08 * seed
+        states, forces = rollout(m_p, l, T=50, seed=seed)
+        est = physalpaca.Estimator.pretrained("adaptive")
+        p = est.run(states, forces)["params_mean"][-1]
+        errs.append([abs(p[0] / m_p - 1), abs(p[1] / l - 1)])
+    med = np.median(np.array(errs), axis=0)
+    # nominal-ls is 20-80% off here (DESIGN §2); the stacked model must do far better.
+    assert med[0] < 0.15 and med[1] < 0.15, med
+
+
+def test_refusals_leave_the_estimator_unchanged():
+    states, forces = rollout(T=5)
+    est = physalpaca.Estimator.pretrained("adaptive")
+    est.update(states[0], forces[0], states[1])
+    before = est.posterior()
+    for bad in [
+        lambda: est.update([np.nan, 0, 0, 0], 0.0, states[1]),
+        lambda: est.update(states[0], np.inf, states[1]),
+        lambda: est.update(states[0], 0.0, [0, 0, 0]),
+        lambda: est.update(states[0], 1e300, states[1] * 1e300),
+        lambda: est.run(states, forces[:3]),
+        lambda: est.run(np.vstack([states[:3], [[np.nan] * 4]]), forces[:3]),
+        lambda: est.predict([0, 0, 0, 0, 0], 0.0),
+        lambda: est.features(states[0], np.nan),
+    ]:
+        with pytest.raises(ValueError) as info:
+            bad()
+        assert type(info.value).__name__ != "PanicException"
+    after = est.posterior()
+    np.testing.assert_array_equal(before[0], after[0])
+    np.testing.assert_array_equal(before[1], after[1])
+    assert est.count == 1
+    with pytest.raises(physalpaca.InvalidInputError, match="name"):
+        physalpaca.Estimator.pretrained("maml")
+
+
+def _corrupt(tmp_path: Path, data: bytes, name="bad.safetensors") -> Path:
+    p = tmp_path / name
+    p.write_bytes(data)
+    return p
+
+
+def test_refuses_corrupt_and_hostile_files(tmp_path):
+    good = (WEIGHTS / "adaptive.safetensors").read_bytes()
+    n = struct.unpack("<Q", good[:8])[0]
+    header = json.loads(good[8 : 8 + n])
+    cases = {
+        "truncated": good[: len(good) // 2],
+        "empty": b"",
+        "huge header": struct.pack("<Q", 2**63) + good[8:],
+        "garbage": b"\x00" * 64,
+    }
+    meta = json.loads(header["__metadata__"]["physalpaca"])
+    for key, value in [("variant", "maml"), ("n_phi", 16), ("format_version", 9)]:
+        h = dict(header)
+        h["__metadata__"] = {"physalpaca": json.dumps({**meta, key: value})}
+        hb = json.dumps(h).encode()
+        cases[key] = struct.pack("<Q", len(hb)) + hb + good[8 + n :]
+    for what, data in cases.items():
+        with pytest.raises(physalpaca.WeightsError):
+            physalpaca.Estimator.from_file(_corrupt(tmp_path, data))
+    with pytest.raises(physalpaca.WeightsError, match="cannot open"):
+        physalpaca.Estimator.from_file(tmp_path / "missing.safetensors")
