@@ -769,8 +769,11 @@ impl Estimator {
 
     /// The current posterior `(mean (P,), cov (P, P))` of θ.
     #[allow(clippy::type_complexity)]
-    fn posterior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
-        (to_py1(py, self.inner.posterior_mean()), square_to_py(py, self.inner.posterior_cov(), self.inner.dim()))
+    fn posterior<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let p = self.inner.dim();
+        let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
+        self.inner.posterior_into(&mut mean, &mut cov).py()?;
+        Ok((to_py1(py, &mean), square_to_py(py, &cov, p)))
     }
 
     /// Returns to the prior.

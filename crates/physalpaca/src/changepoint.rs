@@ -154,6 +154,14 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     pub fn prior(&self) -> &Posterior<T, P> {
         &self.prior
     }
+    /// Observations absorbed since the start (or the last reset).
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+    /// Sets the forgetting factor of every hypothesis (`(0, 1]`, 1 = none).
+    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        self.prior.set_forgetting(forgetting)
+    }
 
     /// Normalized weights of the live hypotheses.
     fn weights(&self) -> [T; K] {

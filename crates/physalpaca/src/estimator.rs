@@ -23,8 +23,9 @@
 //! # Ok::<(), physalpaca::Error>(())
 //! ```
 
-use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
+use nalgebra::{Matrix4, SMatrix, SVector, Vector2, Vector4};
 
+use crate::changepoint::{ChangeConfig, RunLengthPosterior};
 use crate::mlp::{Mlp, NetFeatures, network_input};
 use crate::nominal::NominalModel;
 use crate::physical::PhysicalEstimate;
@@ -36,33 +37,53 @@ use crate::{Error, Real, Result, State};
 /// P of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
 pub const P_STACKED: usize = N_PHI + 2;
 
-/// The belief, sized by the variant at compile time.
+/// The belief, sized by the variant at compile time, with at most `K`
+/// run-length hypotheses (K = 1: the plain posterior).
 #[derive(Debug, Clone, PartialEq)]
-enum Belief<T: Real> {
-    Net(Posterior<T, N_PHI>),
-    Stacked(Posterior<T, P_STACKED>),
+enum Belief<T: Real, const K: usize> {
+    Net(RunLengthPosterior<T, N_PHI, K>),
+    Stacked(RunLengthPosterior<T, P_STACKED, K>),
+}
+
+/// Calls the same method on whichever belief the variant has.
+macro_rules! on_belief {
+    ($belief:expr, $p:ident => $body:expr) => {
+        match $belief {
+            Belief::Net($p) => $body,
+            Belief::Stacked($p) => $body,
+        }
+    };
 }
 
 /// What one [`Estimator::update`] returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step<T: Real> {
-    /// The prediction of this transition made before observing it.
+    /// The prediction of this transition made before observing it (the
+    /// moment-matched mixture over run lengths when K > 1).
     pub prediction: Prediction<T>,
     /// Its log density under that prediction.
     pub log_likelihood: T,
+    /// `P(run length ≤ window)`: a change within the last `window` steps
+    /// (0 when K = 1).
+    pub change_prob: T,
+    /// The most probable run length (steps since the last change).
+    pub run_length: u64,
+    /// `change_prob > threshold`.
+    pub change_detected: bool,
 }
 
 /// An online estimator for one trained [`Model`]; `S`, `M` are the model's
 /// tensor and metadata storage (`&'static [f32]`, `&'static str` for the
-/// shipped models).
+/// shipped models); `K` bounds the run-length hypotheses of change
+/// detection (1, the default, is the plain posterior).
 #[derive(Debug, Clone)]
-pub struct Estimator<T: Real, S, M> {
+pub struct Estimator<T: Real, S, M, const K: usize = 1> {
     model: Model<S, M>,
     nominal: NominalModel<T>,
     theta_guess: Vector2<T>,
     input_mean: [T; INPUT],
     input_inv_std: [T; INPUT],
-    belief: Belief<T>,
+    belief: Belief<T, K>,
 }
 
 fn check_len(s: &[f32], expected: usize, argument: &'static str, shape: &'static str) -> Result<()> {
@@ -79,7 +100,7 @@ fn to_t<T: Real>(x: f32) -> T {
     T::lit(f64::from(x))
 }
 
-impl<T: Real> Estimator<T, &'static [f32], &'static str> {
+impl<T: Real, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
     /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate.
     pub fn pretrained(name: &str) -> Result<Self> {
         let model = crate::weights::builtin(name).ok_or(Error::InvalidArgument {
@@ -90,10 +111,17 @@ impl<T: Real> Estimator<T, &'static [f32], &'static str> {
     }
 }
 
-impl<T: Real, S: AsRef<[f32]>, M> Estimator<T, S, M> {
-    /// An estimator at the model's prior. Checks every length, value and the
-    /// definiteness of the prior and noise covariances.
+impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
+    /// An estimator at the model's prior, with the default change-detection
+    /// settings ([`ChangeConfig::default`]; irrelevant for K = 1). Checks
+    /// every length, value and the definiteness of the prior and noise
+    /// covariances.
     pub fn new(model: Model<S, M>) -> Result<Self> {
+        Self::with_change_detection(model, ChangeConfig::default())
+    }
+
+    /// As [`Self::new`] with the given change-detection settings.
+    pub fn with_change_detection(model: Model<S, M>, config: ChangeConfig<T>) -> Result<Self> {
         let p = model.variant.dim();
         let l = &model.layers;
         check_len(l[0].weight.as_ref(), HIDDEN * INPUT, "layers.0.weight", "64 x 5 values")?;
@@ -115,16 +143,22 @@ impl<T: Real, S: AsRef<[f32]>, M> Estimator<T, S, M> {
         let mean = model.prior_mean.as_ref();
         let cov = model.prior_cov.as_ref();
         let belief = if model.variant.is_adaptive() {
-            Belief::Stacked(Posterior::new(
-                SVector::from_fn(|i, _| to_t(mean[i])),
-                SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
-                noise,
+            Belief::Stacked(RunLengthPosterior::new(
+                Posterior::new(
+                    SVector::from_fn(|i, _| to_t(mean[i])),
+                    SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
+                    noise,
+                )?,
+                config,
             )?)
         } else {
-            Belief::Net(Posterior::new(
-                SVector::from_fn(|i, _| to_t(mean[i])),
-                SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
-                noise,
+            Belief::Net(RunLengthPosterior::new(
+                Posterior::new(
+                    SVector::from_fn(|i, _| to_t(mean[i])),
+                    SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
+                    noise,
+                )?,
+                config,
             )?)
         };
         Ok(Self {
@@ -135,6 +169,17 @@ impl<T: Real, S: AsRef<[f32]>, M> Estimator<T, S, M> {
             belief,
             model,
         })
+    }
+
+    /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update;
+    /// 1 = none), the classic alternative to change detection.
+    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        on_belief!(&mut self.belief, p => p.set_forgetting(forgetting))
+    }
+
+    /// The change-detection settings.
+    pub fn change_config(&self) -> ChangeConfig<T> {
+        on_belief!(&self.belief, p => *p.config())
     }
 
     fn mlp(&self) -> Mlp<'_> {
@@ -235,74 +280,77 @@ impl<T: Real, S: AsRef<[f32]>, M> Estimator<T, S, M> {
             Belief::Net(p) => p.update(&net, &offset, &y)?,
             Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y)?,
         };
-        Ok(Step { prediction: upd.prediction, log_likelihood: upd.log_likelihood })
+        Ok(Step {
+            prediction: upd.prediction,
+            log_likelihood: upd.log_likelihood,
+            change_prob: upd.change_prob,
+            run_length: upd.run_length,
+            change_detected: upd.change_detected,
+        })
     }
 
     /// The pole's mass and length with delta-method uncertainty, for the
     /// adaptive variants (`None` for the others, whose θ has no physical
-    /// meaning).
+    /// meaning). With K > 1 it is read from the moment-matched mixture over
+    /// run lengths.
     pub fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         match &self.belief {
             Belief::Net(_) => None,
             Belief::Stacked(p) => {
-                let m = p.mean();
-                let c = p.cov();
-                Some(PhysicalEstimate::from_nominal(
-                    &Vector2::new(m[0], m[1]),
-                    &Matrix2::new(c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]),
-                ))
+                let (mean, cov) = p.mixture_head();
+                Some(PhysicalEstimate::from_nominal(&mean, &cov))
             }
         }
     }
 
-    /// Posterior mean of θ (length P).
-    pub fn posterior_mean(&self) -> &[T] {
-        match &self.belief {
-            Belief::Net(p) => p.mean().as_slice(),
-            Belief::Stacked(p) => p.mean().as_slice(),
+    /// Writes the belief over θ — the plain posterior for K = 1, the
+    /// moment-matched mixture over run lengths otherwise — into `mean` (P)
+    /// and `cov` (P × P, column-major).
+    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        let p = self.dim();
+        if mean.len() != p {
+            return Err(Error::LengthMismatch { argument: "mean", expected: p, got: mean.len() });
         }
-    }
-    /// Posterior covariance of θ (P × P, column-major; symmetric).
-    pub fn posterior_cov(&self) -> &[T] {
-        match &self.belief {
-            Belief::Net(p) => p.cov().as_slice(),
-            Belief::Stacked(p) => p.cov().as_slice(),
+        if cov.len() != p * p {
+            return Err(Error::LengthMismatch { argument: "cov", expected: p * p, got: cov.len() });
         }
+        on_belief!(&self.belief, b => {
+            if K == 1 {
+                let (m, c) = b.map_hypothesis();
+                mean.copy_from_slice(m.as_slice());
+                cov.copy_from_slice(c.as_slice());
+            } else {
+                let (m, c) = b.mixture();
+                mean.copy_from_slice(m.as_slice());
+                cov.copy_from_slice(c.as_slice());
+            }
+        });
+        Ok(())
     }
+
     /// Prior mean of θ.
     pub fn prior_mean(&self) -> &[T] {
-        match &self.belief {
-            Belief::Net(p) => p.prior_mean().as_slice(),
-            Belief::Stacked(p) => p.prior_mean().as_slice(),
-        }
+        on_belief!(&self.belief, p => p.prior().prior_mean().as_slice())
     }
     /// Prior covariance of θ (column-major).
     pub fn prior_cov(&self) -> &[T] {
-        match &self.belief {
-            Belief::Net(p) => p.prior_cov().as_slice(),
-            Belief::Stacked(p) => p.prior_cov().as_slice(),
-        }
+        on_belief!(&self.belief, p => p.prior().prior_cov().as_slice())
     }
     /// Σ_ε.
     pub fn noise_cov(&self) -> &Matrix4<T> {
-        match &self.belief {
-            Belief::Net(p) => p.noise_cov(),
-            Belief::Stacked(p) => p.noise_cov(),
-        }
+        on_belief!(&self.belief, p => p.prior().noise_cov())
     }
     /// Transitions absorbed since the prior.
     pub fn count(&self) -> u64 {
-        match &self.belief {
-            Belief::Net(p) => p.count(),
-            Belief::Stacked(p) => p.count(),
-        }
+        on_belief!(&self.belief, p => p.steps())
+    }
+    /// `P(run length ≤ window)` now (0 for K = 1).
+    pub fn change_prob(&self) -> T {
+        if K == 1 { T::zero() } else { on_belief!(&self.belief, p => p.change_prob()) }
     }
     /// Returns to the prior.
     pub fn reset(&mut self) {
-        match &mut self.belief {
-            Belief::Net(p) => p.reset(),
-            Belief::Stacked(p) => p.reset(),
-        }
+        on_belief!(&mut self.belief, p => p.reset());
     }
 }
 

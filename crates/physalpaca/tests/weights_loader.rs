@@ -9,6 +9,14 @@ use physalpaca::excitation::Rng;
 use physalpaca::weights::{self, HIDDEN, INPUT, N_PHI, Variant};
 use serde_json::{Value, json};
 
+/// The estimator's posterior mean and covariance.
+fn belief<S: AsRef<[f32]>, M>(est: &Estimator<f64, S, M>) -> (Vec<f64>, Vec<f64>) {
+    let p = est.dim();
+    let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
+    est.posterior_into(&mut mean, &mut cov).unwrap();
+    (mean, cov)
+}
+
 fn metadata(variant: &str) -> Value {
     json!({
         "format_version": 1, "variant": variant, "dt": 0.05, "m_c": 1.0, "g": 9.81, "l_est": 1.0,
@@ -104,7 +112,7 @@ fn valid_files_load_and_run_for_every_variant() {
         let b = est.features_into(&s, 1.0, &mut phi).unwrap();
         // y's predictive mean is Φμ + b with the current posterior mean.
         let pred = est.predict(&s, 1.0).unwrap();
-        let mu = est.posterior_mean();
+        let (mu, _) = belief(&est);
         for i in 0..4 {
             let m: f64 = (0..v.dim()).map(|j| phi[i + 4 * j] * mu[j]).sum::<f64>() + b[i];
             assert!((m - pred.mean[i]).abs() < 1e-12);
@@ -232,13 +240,12 @@ fn estimator_refuses_bad_input_and_stays_unchanged() {
     let mut est = Estimator::<f64, _, _>::new(weights::from_bytes(&valid("adaptive")).unwrap()).unwrap();
     let s = State::new(0.0, 0.1, 0.5, -0.2);
     est.update(&s, 1.0, &State::new(0.005, 0.15, 0.49, -0.4)).unwrap();
-    let (mean, cov) = (est.posterior_mean().to_vec(), est.posterior_cov().to_vec());
+    let (mean, cov) = belief(&est);
     assert!(est.update(&s, f64::NAN, &s).is_err());
     assert!(est.update(&State::new(f64::INFINITY, 0.0, 0.0, 0.0), 1.0, &s).is_err());
     assert!(est.update(&s, 1.0, &State::new(0.0, f64::NAN, 0.0, 0.0)).is_err());
     assert!(est.update(&s, 1e300, &State::new(0.0, 1e300, 0.0, 0.0)).is_err());
-    assert_eq!(est.posterior_mean(), &mean[..]);
-    assert_eq!(est.posterior_cov(), &cov[..]);
+    assert_eq!(belief(&est), (mean, cov));
     assert_eq!(est.count(), 1);
     let _: SMatrix<f64, 4, N_PHI> = est.network_features(&s, 1.0).unwrap();
 }
