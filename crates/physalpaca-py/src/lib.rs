@@ -580,10 +580,33 @@ impl Posterior {
     }
 }
 
-type OwnedEstimator = estimator::Estimator<f64, Vec<f32>, String>;
+type Est<const K: usize> = estimator::Estimator<f64, Vec<f32>, String, K>;
+
+/// The estimator with one of the offered hypothesis bounds K.
+#[derive(Clone)]
+enum AnyEstimator {
+    K1(Box<Est<1>>),
+    K4(Box<Est<4>>),
+    K16(Box<Est<16>>),
+    K32(Box<Est<32>>),
+}
+
+/// The hypothesis bounds compiled into the wheel.
+const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
+
+macro_rules! on_est {
+    ($e:expr, $x:ident => $body:expr) => {
+        match $e {
+            AnyEstimator::K1($x) => $body,
+            AnyEstimator::K4($x) => $body,
+            AnyEstimator::K16($x) => $body,
+            AnyEstimator::K32($x) => $body,
+        }
+    };
+}
 
 /// What `Estimator.update` returns: the prediction of the transition made
-/// before observing it, and the parameter estimate after it.
+/// before observing it, and the estimates after it.
 #[pyclass(module = "physalpaca", frozen, get_all)]
 struct Update {
     /// Predictive mean (4,) of the increment `next_state - state`.
@@ -596,59 +619,136 @@ struct Update {
     params_mean: Py<PyArray1<f64>>,
     /// Delta-method standard deviations of `[m_p, l]` (NaN likewise).
     params_std: Py<PyArray1<f64>>,
+    /// `P(run length <= window)`: a change within the last `window` steps.
+    change_prob: f64,
+    /// The most probable run length (steps since the last change).
+    run_length: u64,
+    /// `change_prob > threshold`.
+    change_detected: bool,
 }
 
 #[pymethods]
 impl Update {
     fn __repr__(&self, py: Python<'_>) -> String {
+        let r = |a: &Py<PyArray1<f64>>| a.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string());
         format!(
-            "Update(log_likelihood={:?}, params_mean={}, params_std={})",
+            "Update(log_likelihood={:?}, params_mean={}, params_std={}, change_prob={:?}, run_length={})",
             self.log_likelihood,
-            self.params_mean.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string()),
-            self.params_std.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string())
+            r(&self.params_mean),
+            r(&self.params_std),
+            self.change_prob,
+            self.run_length
         )
     }
 }
 
-/// `([m_p, l], [std m_p, std l])`, NaN where the variant has no physical block.
-fn physical_of(est: &OwnedEstimator) -> PyResult<([f64; 2], [f64; 2])> {
+/// `([m_p, l], [std m_p, std l])`; NaN where the variant has no physical
+/// block or the read-out is undefined (m_p = 0 exactly).
+fn physical_of<S: AsRef<[f32]>, M, const K: usize>(est: &estimator::Estimator<f64, S, M, K>) -> ([f64; 2], [f64; 2]) {
     match est.physical() {
-        None => Ok(([f64::NAN; 2], [f64::NAN; 2])),
-        Some(r) => {
-            let p = r.py()?;
-            Ok(([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]))
+        Some(Ok(p)) => ([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]),
+        _ => ([f64::NAN; 2], [f64::NAN; 2]),
+    }
+}
+
+/// One step's numbers, before they become numpy arrays.
+struct StepOut {
+    step: estimator::Step<f64>,
+    mean: [f64; 2],
+    std: [f64; 2],
+}
+
+impl AnyEstimator {
+    fn build(
+        model: weights::Model<Vec<f32>, String>,
+        max_hypotheses: usize,
+        config: physalpaca::changepoint::ChangeConfig<f64>,
+        forgetting: f64,
+    ) -> PyResult<Self> {
+        fn make<const K: usize>(
+            model: weights::Model<Vec<f32>, String>,
+            config: physalpaca::changepoint::ChangeConfig<f64>,
+            forgetting: f64,
+        ) -> PyResult<Box<Est<K>>> {
+            let mut e = Box::new(Est::<K>::with_change_detection(model, config).map_err(|e| match e {
+                physalpaca::Error::InvalidArgument { argument: "hazard" | "threshold", .. } => py_err(e),
+                _ => WeightsError::new_err(format!("weights refused: {e}")),
+            })?);
+            e.set_forgetting(forgetting).py()?;
+            Ok(e)
         }
+        Ok(match max_hypotheses {
+            1 => Self::K1(make(model, config, forgetting)?),
+            4 => Self::K4(make(model, config, forgetting)?),
+            16 => Self::K16(make(model, config, forgetting)?),
+            32 => Self::K32(make(model, config, forgetting)?),
+            k => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
+                )));
+            }
+        })
+    }
+
+    fn step(&mut self, s: &Vector4<f64>, f: f64, n: &Vector4<f64>) -> physalpaca::Result<StepOut> {
+        on_est!(self, e => {
+            let step = e.update(s, f, n)?;
+            let (mean, std) = physical_of(e.as_ref());
+            Ok(StepOut { step, mean, std })
+        })
     }
 }
 
 /// The online estimator of a trained model: network features, nominal
-/// model and posterior for one variant, one Bayesian update per transition.
+/// model and posterior for one variant, one Bayesian update per transition,
+/// optionally with change detection over at most `max_hypotheses` run
+/// lengths, or with a forgetting factor.
 #[pyclass(module = "physalpaca")]
 struct Estimator {
-    inner: OwnedEstimator,
+    inner: AnyEstimator,
+}
+
+fn change_config(hazard: f64, window: i64, threshold: f64) -> PyResult<physalpaca::changepoint::ChangeConfig<f64>> {
+    let window = u64::try_from(window)
+        .map_err(|_| InvalidInputError::new_err(format!("`window` must be a non-negative integer, got {window}")))?;
+    Ok(physalpaca::changepoint::ChangeConfig { hazard, window, threshold })
 }
 
 #[pymethods]
 impl Estimator {
     /// A shipped model by name (`Estimator.pretrained_names()`).
     #[staticmethod]
-    fn pretrained(name: &str) -> PyResult<Self> {
+    #[pyo3(signature = (name, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.5, forgetting=1.0))]
+    fn pretrained(
+        name: &str,
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+    ) -> PyResult<Self> {
         let model = weights::builtin(name).ok_or_else(|| {
             InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", weights::BUILTIN))
         })?;
-        let inner =
-            estimator::Estimator::new(model.to_owned_model()).map_err(|e| WeightsError::new_err(e.to_string()))?;
-        Ok(Self { inner })
+        let config = change_config(hazard, window, threshold)?;
+        Ok(Self { inner: AnyEstimator::build(model.to_owned_model(), max_hypotheses, config, forgetting)? })
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not
     /// match the contract raises `WeightsError`.
     #[staticmethod]
-    fn from_file(path: std::path::PathBuf) -> PyResult<Self> {
+    #[pyo3(signature = (path, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.5, forgetting=1.0))]
+    fn from_file(
+        path: std::path::PathBuf,
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+    ) -> PyResult<Self> {
         let model = weights::from_file(&path).map_err(|e| WeightsError::new_err(e.to_string()))?;
-        let inner =
-            estimator::Estimator::new(model).map_err(|e| WeightsError::new_err(format!("weights refused: {e}")))?;
-        Ok(Self { inner })
+        let config = change_config(hazard, window, threshold)?;
+        Ok(Self { inner: AnyEstimator::build(model, max_hypotheses, config, forgetting)? })
     }
 
     /// Names of the shipped models.
@@ -658,24 +758,20 @@ impl Estimator {
     }
 
     /// Absorbs the transition `state —force→ next_state`; returns the
-    /// prediction made before it and the parameter estimate after it.
+    /// prediction made before it and the estimates after it. On error
+    /// nothing changes.
     fn update(&mut self, py: Python<'_>, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<Update> {
         let (s, f, n) = transition(&state, force, &next_state)?;
-        let before = self.inner.clone();
-        let step = self.inner.update(&s, f, &n).py()?;
-        let (mean, std) = match physical_of(&self.inner) {
-            Ok(p) => p,
-            Err(e) => {
-                self.inner = before;
-                return Err(e);
-            }
-        };
+        let out = self.inner.step(&s, f, &n).py()?;
         Ok(Update {
-            pred_mean: to_py1(py, step.prediction.mean.as_slice()).unbind(),
-            pred_cov: to_py2(py, &step.prediction.cov).unbind(),
-            log_likelihood: step.log_likelihood,
-            params_mean: to_py1(py, &mean).unbind(),
-            params_std: to_py1(py, &std).unbind(),
+            pred_mean: to_py1(py, out.step.prediction.mean.as_slice()).unbind(),
+            pred_cov: to_py2(py, &out.step.prediction.cov).unbind(),
+            log_likelihood: out.step.log_likelihood,
+            params_mean: to_py1(py, &out.mean).unbind(),
+            params_std: to_py1(py, &out.std).unbind(),
+            change_prob: out.step.change_prob,
+            run_length: out.step.run_length,
+            change_detected: out.step.change_detected,
         })
     }
 
@@ -689,14 +785,15 @@ impl Estimator {
         force: f64,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
         let s = vec4(&state, "state")?;
-        let p = self.inner.predict(&s, force).py()?;
+        let p = on_est!(&self.inner, e => e.predict(&s, force)).py()?;
         Ok((to_py1(py, p.mean.as_slice()), to_py2(py, &p.cov)))
     }
 
     /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
     /// current belief; returns a dict of `pred_mean (T, 4)`, `pred_cov
     /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
-    /// `params_std (T, 2)`. On error nothing changes.
+    /// `params_std (T, 2)`, `change_prob (T,)`, `run_length (T,)`,
+    /// `change_detected (T,)`. On error nothing changes.
     fn run<'py>(
         &mut self,
         py: Python<'py>,
@@ -710,30 +807,33 @@ impl Estimator {
             shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
         })?;
         let mut work = self.inner.clone();
-        let (mut pm, mut pc, mut ll, mut mm, mut ms) = (
-            Vec::with_capacity(4 * t),
-            Vec::with_capacity(16 * t),
-            Vec::with_capacity(t),
-            Vec::with_capacity(2 * t),
-            Vec::with_capacity(2 * t),
-        );
+        let mut pm = Vec::with_capacity(4 * t);
+        let mut pc = Vec::with_capacity(16 * t);
+        let mut ll = Vec::with_capacity(t);
+        let mut mm = Vec::with_capacity(2 * t);
+        let mut ms = Vec::with_capacity(2 * t);
+        let mut cp = Vec::with_capacity(t);
+        let mut rl = Vec::with_capacity(t);
+        let mut cd = Vec::with_capacity(t);
         for k in 0..t {
             let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
             let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
-            let step = work
-                .update(&a, f[k], &b)
+            let out = work
+                .step(&a, f[k], &b)
                 .map_err(py_err)
                 .map_err(|e| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
-            pm.extend_from_slice(step.prediction.mean.as_slice());
+            pm.extend_from_slice(out.step.prediction.mean.as_slice());
             for i in 0..4 {
                 for j in 0..4 {
-                    pc.push(step.prediction.cov[(i, j)]);
+                    pc.push(out.step.prediction.cov[(i, j)]);
                 }
             }
-            ll.push(step.log_likelihood);
-            let (m, sd) = physical_of(&work)?;
-            mm.extend_from_slice(&m);
-            ms.extend_from_slice(&sd);
+            ll.push(out.step.log_likelihood);
+            mm.extend_from_slice(&out.mean);
+            ms.extend_from_slice(&out.std);
+            cp.push(out.step.change_prob);
+            rl.push(out.step.run_length);
+            cd.push(out.step.change_detected);
         }
         self.inner = work;
         let d = pyo3::types::PyDict::new(py);
@@ -742,6 +842,9 @@ impl Estimator {
         d.set_item("log_likelihood", PyArray1::from_vec(py, ll))?;
         d.set_item("params_mean", PyArray1::from_vec(py, mm).reshape([t, 2])?)?;
         d.set_item("params_std", PyArray1::from_vec(py, ms).reshape([t, 2])?)?;
+        d.set_item("change_prob", PyArray1::from_vec(py, cp))?;
+        d.set_item("run_length", PyArray1::from_vec(py, rl))?;
+        d.set_item("change_detected", PyArray1::from_vec(py, cd))?;
         Ok(d)
     }
 
@@ -754,9 +857,9 @@ impl Estimator {
         force: f64,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
         let s = vec4(&state, "state")?;
-        let p = self.inner.dim();
+        let p = self.dim();
         let mut phi = vec![0.0; 4 * p];
-        let b = self.inner.features_into(&s, force, &mut phi).py()?;
+        let b = on_est!(&self.inner, e => e.features_into(&s, force, &mut phi)).py()?;
         let rows: Vec<Vec<f64>> = (0..4).map(|i| (0..p).map(|j| phi[i + 4 * j]).collect()).collect();
         Ok((PyArray2::from_vec2(py, &rows).expect("rows of equal length"), to_py1(py, b.as_slice())))
     }
@@ -764,60 +867,74 @@ impl Estimator {
     /// The prior `(mean (P,), cov (P, P))` of θ.
     #[allow(clippy::type_complexity)]
     fn prior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
-        (to_py1(py, self.inner.prior_mean()), square_to_py(py, self.inner.prior_cov(), self.inner.dim()))
+        let p = self.dim();
+        on_est!(&self.inner, e => (to_py1(py, e.prior_mean()), square_to_py(py, e.prior_cov(), p)))
     }
 
-    /// The current posterior `(mean (P,), cov (P, P))` of θ.
+    /// The current belief `(mean (P,), cov (P, P))` of θ: the posterior, or
+    /// with change detection its moment-matched mixture over run lengths.
     #[allow(clippy::type_complexity)]
     fn posterior<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
-        let p = self.inner.dim();
+        let p = self.dim();
         let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
-        self.inner.posterior_into(&mut mean, &mut cov).py()?;
+        on_est!(&self.inner, e => e.posterior_into(&mut mean, &mut cov)).py()?;
         Ok((to_py1(py, &mean), square_to_py(py, &cov, p)))
     }
 
     /// Returns to the prior.
     fn reset(&mut self) {
-        self.inner.reset();
+        on_est!(&mut self.inner, e => e.reset());
     }
 
     /// Σ_ε (4, 4).
     #[getter]
     fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        to_py2(py, self.inner.noise_cov())
+        on_est!(&self.inner, e => to_py2(py, e.noise_cov()))
     }
     /// The variant's name.
     #[getter]
     fn variant(&self) -> &'static str {
-        self.inner.variant().name()
+        on_est!(&self.inner, e => e.variant().name())
     }
     /// The step (s) the model was trained at.
     #[getter]
     fn dt(&self) -> f64 {
-        self.inner.dt()
+        on_est!(&self.inner, e => e.dt())
     }
     /// The number of regression parameters P.
     #[getter]
     fn dim(&self) -> usize {
-        self.inner.dim()
+        on_est!(&self.inner, e => e.dim())
     }
     /// Transitions absorbed since the prior.
     #[getter]
     fn count(&self) -> u64 {
-        self.inner.count()
+        on_est!(&self.inner, e => e.count())
+    }
+    /// The bound K on run-length hypotheses (1: no change detection).
+    #[getter]
+    fn max_hypotheses(&self) -> usize {
+        match self.inner {
+            AnyEstimator::K1(_) => 1,
+            AnyEstimator::K4(_) => 4,
+            AnyEstimator::K16(_) => 16,
+            AnyEstimator::K32(_) => 32,
+        }
     }
     /// The model's metadata (docs/weights.md) as a dict.
     #[getter]
     fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        py.import("json")?.call_method1("loads", (self.inner.model().metadata.as_str(),))
+        let text = on_est!(&self.inner, e => e.model().metadata.clone());
+        py.import("json")?.call_method1("loads", (text,))
     }
 
     fn __repr__(&self) -> String {
         format!(
-            "Estimator(variant={:?}, dim={}, count={})",
-            self.inner.variant().name(),
-            self.inner.dim(),
-            self.inner.count()
+            "Estimator(variant={:?}, dim={}, max_hypotheses={}, count={})",
+            self.variant(),
+            self.dim(),
+            self.max_hypotheses(),
+            self.count()
         )
     }
 }
