@@ -178,7 +178,7 @@ class Estimator:
         max_hypotheses: int = 1,
         hazard: float = 0.01,
         window: int = 3,
-        threshold: float = 0.5,
+        threshold: float = 0.9,
         forgetting: float = 1.0,
     ) -> Estimator: ...
     @staticmethod
@@ -188,7 +188,7 @@ class Estimator:
         max_hypotheses: int = 1,
         hazard: float = 0.01,
         window: int = 3,
-        threshold: float = 0.5,
+        threshold: float = 0.9,
         forgetting: float = 1.0,
     ) -> Estimator: ...
     @staticmethod

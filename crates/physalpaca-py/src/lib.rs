@@ -718,7 +718,7 @@ fn change_config(hazard: f64, window: i64, threshold: f64) -> PyResult<physalpac
 impl Estimator {
     /// A shipped model by name (`Estimator.pretrained_names()`).
     #[staticmethod]
-    #[pyo3(signature = (name, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.5, forgetting=1.0))]
+    #[pyo3(signature = (name, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
     fn pretrained(
         name: &str,
         max_hypotheses: usize,
@@ -737,7 +737,7 @@ impl Estimator {
     /// A model from a weights file (docs/weights.md); anything that does not
     /// match the contract raises `WeightsError`.
     #[staticmethod]
-    #[pyo3(signature = (path, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.5, forgetting=1.0))]
+    #[pyo3(signature = (path, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
     fn from_file(
         path: std::path::PathBuf,
         max_hypotheses: usize,

@@ -43,9 +43,11 @@ pub struct ChangeConfig<T> {
 }
 
 impl<T: Real> Default for ChangeConfig<T> {
-    /// `h = 0.01`, `w = 3`, threshold 0.5.
+    /// `h = 0.01`, `w = 3`, threshold 0.9 (on a synthetic stream: median
+    /// delay 0 steps for a 5σ switch, 0.05 false alarms per 1000 steps;
+    /// `tests/changepoint_stats.rs`).
     fn default() -> Self {
-        Self { hazard: T::lit(0.01), window: 3, threshold: T::lit(0.5) }
+        Self { hazard: T::lit(0.01), window: 3, threshold: T::lit(0.9) }
     }
 }
 
