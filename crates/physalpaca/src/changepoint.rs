@@ -64,7 +64,7 @@ impl<T: Real> ChangeConfig<T> {
 }
 
 /// One run-length hypothesis.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Copy, PartialEq)]
 struct Hypothesis<T: Real, const P: usize> {
     mean: SVector<T, P>,
     cov: SMatrix<T, P, P>,
@@ -89,7 +89,10 @@ pub struct ChangeStep<T: Real> {
 }
 
 /// The run-length belief with at most `K` hypotheses over θ ∈ R^P.
-#[derive(Debug, Clone)]
+///
+/// `Copy`, and cloned by `memcpy` (a field-wise clone of K fixed-size
+/// covariances is thousands of unrolled element copies for the compiler).
+#[derive(Debug, Copy)]
 pub struct RunLengthPosterior<T: Real, const P: usize, const K: usize> {
     prior: Posterior<T, P>,
     config: ChangeConfig<T>,
@@ -101,6 +104,18 @@ pub struct RunLengthPosterior<T: Real, const P: usize, const K: usize> {
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
     steps: u64,
+}
+
+impl<T: Real, const P: usize> Clone for Hypothesis<T, P> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T: Real, const P: usize, const K: usize> Clone for RunLengthPosterior<T, P, K> {
+    fn clone(&self) -> Self {
+        *self
+    }
 }
 
 /// Equal beliefs (the scratch space is not part of the state).

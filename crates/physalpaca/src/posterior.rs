@@ -58,10 +58,19 @@ impl<T: Real> Prediction<T> {
 /// `log N` from the Cholesky factor `L` of the covariance and the whitened
 /// residual `z = L⁻¹ r`.
 fn gaussian_log_density<T: Real>(l: &Matrix4<T>, z: &Vector4<T>) -> T {
-    let half_log_det = (0..4).fold(T::zero(), |acc, i| acc + l[(i, i)].ln());
-    let two_pi = T::two_pi();
-    -(z.norm_squared() * T::lit(0.5)) - half_log_det - T::lit(2.0) * two_pi.ln()
+    // log det L: one logarithm of the product of the diagonal, unless that
+    // product leaves the normal range (then one per entry).
+    let prod = l[(0, 0)] * l[(1, 1)] * l[(2, 2)] * l[(3, 3)];
+    let half_log_det = if prod > T::lit(1e-30) && prod < T::lit(1e30) {
+        prod.ln()
+    } else {
+        (0..4).fold(T::zero(), |acc, i| acc + l[(i, i)].ln())
+    };
+    -(z.norm_squared() * T::lit(0.5)) - half_log_det - T::lit(2.0 * LN_2PI)
 }
+
+/// `ln 2π`.
+const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
 /// What one [`Posterior::update`] returns: the prediction made *before* the
 /// observation and the observation's log density under it.
@@ -74,7 +83,10 @@ pub struct Update<T: Real> {
 }
 
 /// The Gaussian belief `N(μ, P)` over θ ∈ R^P, with its prior and noise.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// `Copy`, and cloned by `memcpy`: a field-wise clone of the fixed-size
+/// matrices makes the compiler unroll thousands of element copies.
+#[derive(Debug, Copy, PartialEq)]
 pub struct Posterior<T: Real, const P: usize> {
     prior_mean: SVector<T, P>,
     prior_cov: SMatrix<T, P, P>,
@@ -153,7 +165,7 @@ pub(crate) mod kernel {
     use super::{Prediction, Update, gaussian_log_density};
     use crate::scalar::check_all_finite;
     use crate::{Error, Real, Result};
-    use nalgebra::{Cholesky, Matrix4, Vector4};
+    use nalgebra::{Matrix4, Vector4};
 
     /// The model `y = Φθ + b + ε` at one input, borrowed.
     pub(crate) struct Features<'a, T> {
@@ -169,6 +181,124 @@ pub(crate) mod kernel {
         check_all_finite(f.b, "b")
     }
 
+    /// Elements handled per step of the inner loops: two SSE registers of
+    /// `f64`, one of `f32`.
+    const LANES: usize = 4;
+
+    /// The four columns of a p × 4 column-major scratch.
+    fn columns<T>(c: &mut [T], p: usize) -> [&mut [T]; 4] {
+        let (c0, rest) = c[..4 * p].split_at_mut(p);
+        let (c1, rest) = rest.split_at_mut(p);
+        let (c2, c3) = rest.split_at_mut(p);
+        [c0, c1, c2, c3]
+    }
+
+    /// [`predict`], also returning `max |P_ij|` (read on the same pass).
+    fn predict_with_max<T: Real>(
+        mean: &[T],
+        cov: &[T],
+        inflate: T,
+        noise: &Matrix4<T>,
+        f: &Features<'_, T>,
+        c: &mut [T],
+    ) -> Result<(Prediction<T>, T)> {
+        let p = mean.len();
+        let phi = &f.phi[..4 * p];
+        let cov = &cov[..p * p];
+        let mut cols = columns(c, p);
+        // c = P Φᵀ, LANES rows of c at a time held in registers, reading
+        // columns of P (P is symmetric, so column j of P is row j); every
+        // entry sums over j in order. The same pass finds max |P_ij|.
+        let mut mx = [T::zero(); LANES];
+        let full = p / LANES * LANES;
+        for i0 in (0..full).step_by(LANES) {
+            let mut acc = [[T::zero(); LANES]; 4];
+            for j in 0..p {
+                let v = &cov[p * j + i0..p * j + i0 + LANES];
+                let fj = &phi[4 * j..4 * j + 4];
+                for (a, &f) in acc.iter_mut().zip(fj) {
+                    for l in 0..LANES {
+                        a[l] += v[l] * f;
+                    }
+                }
+                for l in 0..LANES {
+                    let a = v[l].abs();
+                    if a > mx[l] {
+                        mx[l] = a;
+                    }
+                }
+            }
+            for (col, a) in cols.iter_mut().zip(&acc) {
+                col[i0..i0 + LANES].copy_from_slice(a);
+            }
+        }
+        for i in full..p {
+            let mut acc = [T::zero(); 4];
+            for j in 0..p {
+                let v = cov[p * j + i];
+                for (a, &f) in acc.iter_mut().zip(&phi[4 * j..4 * j + 4]) {
+                    *a += v * f;
+                }
+                let a = v.abs();
+                if a > mx[0] {
+                    mx[0] = a;
+                }
+            }
+            for (col, a) in cols.iter_mut().zip(acc) {
+                col[i] = a;
+            }
+        }
+        let cov_max = mx.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
+        if inflate != T::one() {
+            for col in &mut cols {
+                for x in col.iter_mut() {
+                    *x *= inflate;
+                }
+            }
+        }
+        // Φμ + b and the lower triangle of Φ c: fourteen independent sums,
+        // each over j in order.
+        let [c0, c1, c2, c3] = cols;
+        let (c0, c1, c2, c3) = (&c0[..p], &c1[..p], &c2[..p], &c3[..p]);
+        let mut pred = *f.b;
+        let mut s = [T::zero(); 10];
+        for j in 0..p {
+            let fj = [phi[4 * j], phi[4 * j + 1], phi[4 * j + 2], phi[4 * j + 3]];
+            for k in 0..4 {
+                pred[k] += fj[k] * mean[j];
+            }
+            let cj = [c0[j], c1[j], c2[j], c3[j]];
+            s[0] += fj[0] * cj[0];
+            s[1] += fj[1] * cj[0];
+            s[2] += fj[1] * cj[1];
+            s[3] += fj[2] * cj[0];
+            s[4] += fj[2] * cj[1];
+            s[5] += fj[2] * cj[2];
+            s[6] += fj[3] * cj[0];
+            s[7] += fj[3] * cj[1];
+            s[8] += fj[3] * cj[2];
+            s[9] += fj[3] * cj[3];
+        }
+        let mut cov_y = *noise;
+        let mut n = 0;
+        for k in 0..4 {
+            for l in 0..=k {
+                cov_y[(k, l)] += s[n];
+                n += 1;
+            }
+        }
+        // The lower triangle was accumulated; mirror it (noise is symmetric).
+        for k in 0..4 {
+            for l in 0..k {
+                cov_y[(l, k)] = cov_y[(k, l)];
+            }
+        }
+        if !(pred.iter().all(|x| x.finite()) && cov_y.iter().all(|x| x.finite())) {
+            return Err(Error::NumericalFailure { during: "predict" });
+        }
+        Ok((Prediction { mean: pred, cov: cov_y }, cov_max))
+    }
+
     /// Predictive mean and covariance with the covariance inflated by
     /// `inflate = 1/λ`; writes `c = (P/λ) Φᵀ` (p × 4 column-major) into `c`.
     pub(crate) fn predict<T: Real>(
@@ -179,41 +309,41 @@ pub(crate) mod kernel {
         f: &Features<'_, T>,
         c: &mut [T],
     ) -> Result<Prediction<T>> {
-        let p = mean.len();
-        let phi = f.phi;
-        for k in 0..4 {
-            for i in 0..p {
-                let mut acc = T::zero();
-                for j in 0..p {
-                    acc += cov[i + p * j] * phi[k + 4 * j];
-                }
-                c[i + p * k] = acc * inflate;
-            }
-        }
-        let mut s = *noise;
-        let mut pred = *f.b;
-        for k in 0..4 {
-            for j in 0..p {
-                pred[k] += phi[k + 4 * j] * mean[j];
-            }
-            for l in 0..=k {
-                let mut acc = T::zero();
-                for i in 0..p {
-                    acc += phi[k + 4 * i] * c[i + p * l];
-                }
-                s[(k, l)] += acc;
-            }
-        }
-        // The lower triangle was accumulated; mirror it (noise is symmetric).
-        for k in 0..4 {
-            for l in 0..k {
-                s[(l, k)] = s[(k, l)];
-            }
-        }
-        if !(pred.iter().all(|x| x.finite()) && s.iter().all(|x| x.finite())) {
-            return Err(Error::NumericalFailure { during: "predict" });
-        }
-        Ok(Prediction { mean: pred, cov: s })
+        predict_with_max(mean, cov, inflate, noise, f, c).map(|(pred, _)| pred)
+    }
+
+    /// The lower Cholesky factor of a symmetric 4 × 4 matrix (its lower
+    /// triangle is read) in closed form, or `None` if it is not
+    /// numerically positive definite.
+    pub(crate) fn cholesky4<T: Real>(s: &Matrix4<T>) -> Option<Matrix4<T>> {
+        let pos = |d: T| if d > T::zero() && d.finite() { Some(d.sqrt()) } else { None };
+        let l00 = pos(s[(0, 0)])?;
+        let (l10, l20, l30) = (s[(1, 0)] / l00, s[(2, 0)] / l00, s[(3, 0)] / l00);
+        let l11 = pos(s[(1, 1)] - l10 * l10)?;
+        let l21 = (s[(2, 1)] - l20 * l10) / l11;
+        let l31 = (s[(3, 1)] - l30 * l10) / l11;
+        let l22 = pos(s[(2, 2)] - l20 * l20 - l21 * l21)?;
+        let l32 = (s[(3, 2)] - l30 * l20 - l31 * l21) / l22;
+        let l33 = pos(s[(3, 3)] - l30 * l30 - l31 * l31 - l32 * l32)?;
+        let z = T::zero();
+        #[rustfmt::skip]
+        let l = Matrix4::new(
+            l00, z, z, z,
+            l10, l11, z, z,
+            l20, l21, l22, z,
+            l30, l31, l32, l33,
+        );
+        Some(l)
+    }
+
+    /// `L⁻¹ r` for a lower triangular 4 × 4 `L` with the reciprocals of
+    /// its diagonal `inv`.
+    fn forward4<T: Real>(l: &Matrix4<T>, inv: &[T; 4], r: &Vector4<T>) -> Vector4<T> {
+        let z0 = r[0] * inv[0];
+        let z1 = (r[1] - l[(1, 0)] * z0) * inv[1];
+        let z2 = (r[2] - l[(2, 0)] * z0 - l[(2, 1)] * z1) * inv[2];
+        let z3 = (r[3] - l[(3, 0)] * z0 - l[(3, 1)] * z1 - l[(3, 2)] * z2) * inv[3];
+        Vector4::new(z0, z1, z2, z3)
     }
 
     /// One measurement update in place; on error nothing is written.
@@ -247,44 +377,40 @@ pub(crate) mod kernel {
     ) -> Result<(Update<T>, Vector4<T>)> {
         let p = mean.len();
         let fail = Error::NumericalFailure { during: "posterior update" };
-        let prediction = predict(mean, cov, inflate, noise, f, c)?;
-        let l = Cholesky::new(prediction.cov)
-            .ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?
-            .unpack();
-        let z = l.solve_lower_triangular(&(y - prediction.mean)).ok_or(fail)?;
-        // Rows of c become rows of W: a 4 × 4 forward substitution per row,
-        // in place.
+        let (prediction, cov_max) = predict_with_max(mean, cov, inflate, noise, f, c)?;
+        let l = cholesky4(&prediction.cov).ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?;
+        let inv = [l[(0, 0)].recip(), l[(1, 1)].recip(), l[(2, 2)].recip(), l[(3, 3)].recip()];
+        let z = forward4(&l, &inv, &(y - prediction.mean));
+        // Columns of c become columns of W = c L⁻ᵀ: the 4 × 4 forward
+        // substitution of every row at once, in place. On the same pass,
+        // everything that could make the commit fail: a non-positive new
+        // diagonal, a non-finite new mean, and (with the bound below) an
+        // overflow in the off-diagonal entries.
+        let [c0, c1, c2, c3] = columns(c, p);
+        let (c0, c1, c2, c3) = (&mut c0[..p], &mut c1[..p], &mut c2[..p], &mut c3[..p]);
+        let (mean, cov) = (&mean[..p], &cov[..p * p]);
         let mut w_max = T::zero();
+        let mut ok = true;
         for i in 0..p {
-            for k in 0..4 {
-                let mut x = c[i + p * k];
-                for m in 0..k {
-                    x -= l[(k, m)] * c[i + p * m];
+            let w0 = c0[i] * inv[0];
+            let w1 = (c1[i] - l[(1, 0)] * w0) * inv[1];
+            let w2 = (c2[i] - l[(2, 0)] * w0 - l[(2, 1)] * w1) * inv[2];
+            let w3 = (c3[i] - l[(3, 0)] * w0 - l[(3, 1)] * w1 - l[(3, 2)] * w2) * inv[3];
+            (c0[i], c1[i], c2[i], c3[i]) = (w0, w1, w2, w3);
+            for w in [w0, w1, w2, w3] {
+                let a = w.abs();
+                if a > w_max {
+                    w_max = a;
                 }
-                let w = x / l[(k, k)];
-                c[i + p * k] = w;
-                w_max = w_max.max(w.abs());
             }
+            let d = cov[i + p * i] * inflate - w0 * w0 - w1 * w1 - w2 * w2 - w3 * w3;
+            let m = mean[i] + w0 * z[0] + w1 * z[1] + w2 * z[2] + w3 * z[3];
+            ok &= d > T::zero() && m.finite();
         }
-        // Everything that could fail is decided here: finite W and z, a
-        // positive new diagonal, and a bound that rules out overflow in the
-        // off-diagonal entries.
-        let cov_max = cov.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
         let bound = cov_max * inflate + T::lit(4.0) * w_max * w_max;
         let log_likelihood = gaussian_log_density(&l, &z);
-        if !(bound.finite() && z.iter().all(|x| x.finite()) && log_likelihood.finite()) {
+        if !(ok && bound.finite() && z.iter().all(|x| x.finite()) && log_likelihood.finite()) {
             return Err(fail);
-        }
-        for i in 0..p {
-            let mut d = cov[i + p * i] * inflate;
-            let mut m = mean[i];
-            for k in 0..4 {
-                d -= c[i + p * k] * c[i + p * k];
-                m += c[i + p * k] * z[k];
-            }
-            if !(d > T::zero() && m.finite()) {
-                return Err(fail);
-            }
         }
         Ok((Update { prediction, log_likelihood }, z))
     }
@@ -293,21 +419,32 @@ pub(crate) mod kernel {
     /// `P ← P/λ − W Wᵀ` (the upper triangle, mirrored: exactly symmetric).
     pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
         let p = mean.len();
+        let (w0, rest) = c[..4 * p].split_at(p);
+        let (w1, rest) = rest.split_at(p);
+        let (w2, w3) = rest.split_at(p);
+        let cov = &mut cov[..p * p];
         for i in 0..p {
-            for k in 0..4 {
-                mean[i] += c[i + p * k] * z[k];
+            mean[i] = mean[i] + w0[i] * z[0] + w1[i] * z[1] + w2[i] * z[2] + w3[i] * z[3];
+        }
+        // Column j's upper part is contiguous: rows 0..=j against row j of W.
+        for j in 0..p {
+            let wj = [w0[j], w1[j], w2[j], w3[j]];
+            let col = &mut cov[p * j..p * j + j + 1];
+            for (i, x) in col.iter_mut().enumerate() {
+                *x = *x * inflate - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
             }
         }
         for j in 0..p {
-            for i in 0..=j {
-                let mut acc = cov[i + p * j] * inflate;
-                for k in 0..4 {
-                    acc -= c[i + p * k] * c[j + p * k];
-                }
-                cov[i + p * j] = acc;
-                cov[j + p * i] = acc;
+            for i in 0..j {
+                cov[j + p * i] = cov[i + p * j];
             }
         }
+    }
+}
+
+impl<T: Real, const P: usize> Clone for Posterior<T, P> {
+    fn clone(&self) -> Self {
+        *self
     }
 }
 
