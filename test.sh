@@ -44,8 +44,15 @@ command -v python3 >/dev/null || { echo "python3 not found (>= 3.9 needed)" >&2;
 # import the installed package), but would confuse a reader: drop it.
 rm -f python/physalpaca/_core.*.so
 
-step "pytest"
-.venv/bin/python -m pytest tests -q
+step "training package: torch (from PyPI, about 5 GB with its CUDA libraries), physalpaca-train"
+.venv/bin/python -m pip install --quiet torch safetensors tqdm matplotlib
+.venv/bin/python -m pip install --quiet --no-deps -e train
+
+step "pytest: bindings, shipped models, Rust-torch parity"
+PHYSALPACA_REQUIRE_TORCH=1 .venv/bin/python -m pytest tests -q
+
+step "pytest: training package (tiny fits, loss, export)"
+.venv/bin/python -m pytest train/tests -q
 
 step "mypy.stubtest physalpaca._core"
 .venv/bin/python -m mypy.stubtest physalpaca._core

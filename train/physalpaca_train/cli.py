@@ -1,0 +1,104 @@
+"""``physalpaca-train fit --variant V --out PATH [...]``.
+
+Writes PATH (the safetensors weights, docs/weights.md), and beside it
+PATH with suffix ``.csv`` (the training curve) and ``.png`` (its plot).
+
+``physalpaca-train quality [...]`` measures the quality table of the shipped
+models (``quality.py``); ``physalpaca-train switch [...]`` the change-detection
+table on the cart-pole (``switch.py``). Both run the Rust estimator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, SCENARIOS, VARIANTS, TrainConfig
+
+PROG = "physalpaca-train"
+#: Sub-commands with their own argument parsers, by module.
+DELEGATED = {
+    "quality": ("physalpaca_train.quality", "quality table of the shipped models (Rust estimator)"),
+    "switch": ("physalpaca_train.switch", "change detection on the cart-pole (report Fig. 5)"),
+}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Meta-training of the physalpaca feature networks.")
+    sub = p.add_subparsers(dest="command", required=True)
+    fit = sub.add_parser("fit", help="train one model and export it")
+    d = TrainConfig()
+    fit.add_argument("--variant", required=True, choices=VARIANTS)
+    fit.add_argument("--out", required=True, type=Path, help="the .safetensors file to write")
+    fit.add_argument("--scenario", default="clean", choices=SCENARIOS)
+    fit.add_argument("--iters", type=int, default=d.iters, help=f"optimizer steps (default {d.iters})")
+    fit.add_argument("--seed", type=int, default=0, help="training seed (same seed: same weights on CPU)")
+    fit.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    fit.add_argument("--lambda-param", type=float, default=None,
+                     help=f"weight of the parameter term (adaptive variants; default {DEFAULT_LAMBDA_PARAM:g})")
+    fit.add_argument("--lambda-orth", type=float, default=None,
+                     help=f"weight of the orthogonality term (adaptive-orth; default {DEFAULT_LAMBDA_ORTH:g})")
+    fit.add_argument("--quiet", action="store_true", help="no progress bar")
+    for name, (_, text) in DELEGATED.items():
+        sub.add_parser(name, help=f"{text}; see `{PROG} {name} --help`", add_help=False)
+    return p
+
+
+def command_line(argv: List[str]) -> str:
+    """The command as typed, normalised to start with ``physalpaca-train``."""
+    return " ".join([PROG, *argv])
+
+
+def run_fit(args: argparse.Namespace, command: str) -> int:
+    from . import export
+    from .fit import plot_curve, train
+
+    out: Path = args.out
+    if out.suffix != ".safetensors":
+        print(f"{PROG}: --out should end in .safetensors, got {out}", file=sys.stderr)
+        return 2
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            print(f"{PROG}: --device cuda but CUDA is not available", file=sys.stderr)
+            return 2
+    cfg = TrainConfig(variant=args.variant, scenario=args.scenario, iters=args.iters, seed=args.seed,
+                      device=args.device, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
+                      command=command)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    model, curve = train(cfg, progress=not args.quiet)
+    export.save(model, out)
+    curve.write_csv(out.with_suffix(".csv"))
+    plot_curve(curve, out.with_suffix(".png"), f"{cfg.variant} ({cfg.scenario}), seed {cfg.seed}")
+    wall = time.perf_counter() - start
+    it, loss, nll, param, orth, _ = curve.final
+    print(f"{PROG}: wrote {out} ({os.path.getsize(out)} bytes) in {wall:.1f} s; "
+          f"final loss {loss:.4f} (nll {nll:.4f}, param {param:.4f}, orth {orth:.4f})"
+          + (f", {curve.skipped} batches skipped" if curve.skipped else ""))
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point; ``argv`` defaults to ``sys.argv[1:]``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in DELEGATED:
+        return importlib.import_module(DELEGATED[argv[0]][0]).main(argv[1:])
+    args = parser().parse_args(argv)
+    try:
+        if args.command == "fit":
+            return run_fit(args, command_line(argv))
+    except ValueError as e:  # config and export refusals
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 1
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Every knob of one training run, in one dataclass (DESIGN §5, §7).
+
+Scenario-dependent defaults (observation noise, friction ranges) and
+variant-dependent ones (the weights of the parameter and orthogonality
+terms) are left as ``None`` and resolved in ``__post_init__``, so that a
+config built from the command line and one rebuilt from a weights file's
+metadata are the same object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+VARIANTS = ("alpaca", "residual", "adaptive", "adaptive-orth")
+SCENARIOS = ("clean", "noisy", "friction")
+ACTIVATIONS = ("tanh", "relu")
+
+#: Observation noise σ of each scenario (DESIGN §7).
+SCENARIO_NOISE_STD = {"clean": 1e-3, "noisy": 1e-2, "friction": 1e-3}
+#: Per-task friction ranges of the ``friction`` scenario (DESIGN §7).
+FRICTION_CART_RANGE = (0.0, 1.0)
+FRICTION_PIVOT_RANGE = (0.0, 0.05)
+
+#: λ_param of the adaptive variants unless given (chosen by the ablation,
+#: ``python -m physalpaca_train.ablation``: 0.1 keeps θ_nom as calibrated as 1
+#: — m_p ~1%, l ~1.4%, 90% intervals covering ~95% — and predicts better).
+DEFAULT_LAMBDA_PARAM = 0.1
+#: λ_orth of ``adaptive-orth`` unless given.
+DEFAULT_LAMBDA_ORTH = 0.01
+
+
+@dataclass
+class TrainConfig:
+    """One meta-training run. Sizes must match docs/weights.md to export."""
+
+    variant: str = "adaptive"
+    scenario: str = "clean"
+    iters: int = 12000
+    seed: int = 0
+    device: str = "cpu"
+
+    # Tasks per batch, transitions per task, largest context size τ.
+    batch_tasks: int = 32
+    horizon: int = 60
+    max_context: int = 50
+
+    # Optimizer: Adam with gradient-norm clipping and a cosine decay of the
+    # learning rate down to lr·lr_final_ratio. The prior and noise
+    # parameters (log-variances, Cholesky factor, prior mean) get
+    # lr·prior_lr_scale: they live on log scales where Adam's ~lr-per-step
+    # moves would take thousands of steps to cover a decade.
+    lr: float = 1e-3
+    lr_final_ratio: float = 0.1
+    prior_lr_scale: float = 10.0
+    grad_clip: float = 10.0
+
+    # Network (docs/weights.md fixes 5 → 64 → 64 → 4·32).
+    hidden: int = 64
+    n_phi: int = 32
+    activation: str = "tanh"
+
+    # Loss weights; None = the variant's default (see __post_init__).
+    lambda_param: Optional[float] = None
+    lambda_orth: Optional[float] = None
+
+    # Task distribution (DESIGN §7); friction ranges None = by scenario.
+    mass_range: Tuple[float, float] = (0.1, 0.5)
+    length_range: Tuple[float, float] = (0.5, 1.5)
+    cart_friction_range: Optional[Tuple[float, float]] = None
+    pivot_damping_range: Optional[Tuple[float, float]] = None
+    noise_std: Optional[float] = None
+
+    # Physics and excitation.
+    dt: float = 0.05
+    substeps: int = 4
+    m_c: float = 1.0
+    g: float = 9.81
+    l_est: float = 1.0
+    force_amplitude: float = 10.0
+    force_band: Tuple[float, float] = (0.1, 2.0)
+
+    # Initial values of the learned prior of θ_net and of the noise.
+    init_prior_var: float = 0.1
+    init_noise_std: float = 0.01
+
+    # Tasks used once to compute the frozen input standardization.
+    input_stats_tasks: int = 512
+    # Rows of the training curve (.csv): one per ceil(iters / log_rows) steps.
+    log_rows: int = 1000
+
+    # Not part of the model: the command that produced it (for metadata).
+    command: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        if self.iters < 0:
+            raise ValueError(f"iters must be >= 0, got {self.iters}")
+        if not 0 <= self.max_context < self.horizon:
+            raise ValueError(f"need 0 <= max_context < horizon, got {self.max_context}, {self.horizon}")
+        self.mass_range = tuple(float(x) for x in self.mass_range)
+        self.length_range = tuple(float(x) for x in self.length_range)
+        self.force_band = tuple(float(x) for x in self.force_band)
+        friction = self.scenario == "friction"
+        if self.cart_friction_range is None:
+            self.cart_friction_range = FRICTION_CART_RANGE if friction else (0.0, 0.0)
+        if self.pivot_damping_range is None:
+            self.pivot_damping_range = FRICTION_PIVOT_RANGE if friction else (0.0, 0.0)
+        self.cart_friction_range = tuple(float(x) for x in self.cart_friction_range)
+        self.pivot_damping_range = tuple(float(x) for x in self.pivot_damping_range)
+        if self.noise_std is None:
+            self.noise_std = SCENARIO_NOISE_STD[self.scenario]
+        if self.lambda_param is None:
+            self.lambda_param = DEFAULT_LAMBDA_PARAM if self.adaptive else 0.0
+        if self.lambda_orth is None:
+            self.lambda_orth = DEFAULT_LAMBDA_ORTH if self.variant == "adaptive-orth" else 0.0
+        if self.lambda_param < 0 or self.lambda_orth < 0:
+            raise ValueError("lambda_param and lambda_orth must be >= 0")
+        if self.lambda_param > 0 and not self.adaptive:
+            raise ValueError(f"lambda_param applies to the adaptive variants only, not {self.variant!r}")
+        if self.lambda_orth > 0 and self.variant != "adaptive-orth":
+            raise ValueError(f"lambda_orth is the adaptive-orth variant's term, not {self.variant!r}'s")
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether θ holds the physical block θ_nom (adaptive, adaptive-orth)."""
+        return self.variant in ("adaptive", "adaptive-orth")
+
+    @property
+    def friction(self) -> bool:
+        """Whether the tasks carry cart friction or pivot damping."""
+        return max(self.cart_friction_range[1], self.pivot_damping_range[1]) > 0.0
+
+    @property
+    def n_params(self) -> int:
+        """P, the length of θ."""
+        return self.n_phi + (2 if self.adaptive else 0)
+
+    def replace(self, **changes) -> "TrainConfig":
+        """A copy with some fields changed (already resolved defaults are kept)."""
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,238 @@
+"""The quality table of the shipped models, measured with the Rust estimator.
+
+    physalpaca-train quality [--weights DIR] [--tasks 200] [--out docs/quality.md]
+
+For every variant (``alpaca``, ``residual``, ``adaptive``, ``adaptive-orth``)
+and the baselines ``nominal-ls`` and ``inverse-ls``, on held-out clean tasks
+from the training ranges and on tasks outside them (DESIGN §7), each a rollout
+of 60 transitions with sensor noise σ = 1e-3 under the standard excitation:
+
+- one-step NLL (nats, with the log 2π term) of transition n+1 predicted after
+  n transitions, n ∈ {5, 20, 50}, mean over tasks;
+- one-step RMSE after n, normalized per component by the standard deviation
+  of that component of y over the test set, then averaged over components;
+- 90% interval coverage: the fraction of (task, step ≥ 1, component) where
+  the observed increment lies in the predictive 90% interval;
+- median relative error of m_p and l after n ∈ {10, 20, 50} transitions.
+
+The variants run through ``physalpaca.Estimator`` (the Rust core, exactly what
+ships). ``nominal-ls`` predicts with its least-squares fit and a diagonal
+Gaussian whose variances are the per-component mean squared residuals of its
+fit so far (a plug-in; it has no prior). ``inverse-ls`` is an inverse model:
+it estimates parameters but predicts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import physalpaca
+
+from .config import TrainConfig
+from .data import TaskBatch, random_forces, random_states, sample_tasks, simulate
+
+VARIANTS = ["alpaca", "residual", "adaptive", "adaptive-orth"]
+BASELINES = ["nominal-ls", "inverse-ls"]
+HORIZON = 60
+NLL_AT = (5, 20, 50)
+PARAM_AT = (10, 20, 50)
+Z90 = 1.6448536269514722
+#: Seeds of the test sets (no training run uses them).
+IN_RANGE_SEED = 31_415
+OUT_OF_RANGE_SEED = 27_182
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights"
+
+
+def in_range_tasks(n: int) -> TaskBatch:
+    """Held-out clean tasks from the training ranges."""
+    cfg = TrainConfig(scenario="clean")
+    return sample_tasks(cfg, np.random.default_rng(IN_RANGE_SEED), n, HORIZON)
+
+
+def out_of_range_tasks(n: int) -> TaskBatch:
+    """Clean tasks with (m_p, l) in [0.05, 0.7] × [0.3, 2.0] but outside the
+    training box [0.1, 0.5] × [0.5, 1.5]."""
+    cfg = TrainConfig(scenario="clean")
+    rng = np.random.default_rng(OUT_OF_RANGE_SEED)
+    params = []
+    while len(params) < n:
+        m, l = rng.uniform(0.05, 0.7), rng.uniform(0.3, 2.0)
+        if not (0.1 <= m <= 0.5 and 0.5 <= l <= 1.5):
+            params.append((m, l, 0.0, 0.0))
+    params = np.array(params)
+    states0 = random_states(rng, n)
+    forces = random_forces(rng, n, HORIZON, cfg.dt, cfg.force_amplitude, cfg.force_band)
+    states = simulate(cfg, params, states0, forces, int(rng.integers(0, 2**62)))
+    return TaskBatch(params=params, states=states, forces=forces)
+
+
+def _metrics(y, pred_mean, pred_var, nll, params, truth, scale) -> dict:
+    """Metrics from per-task arrays: y, pred_mean, pred_var (N, T, 4), nll
+    (N, T), params (N, T, 2) after each transition, truth (N, 2)."""
+    out: dict = {}
+    if pred_mean is not None:
+        err = (y - pred_mean) / scale
+        for n in NLL_AT:
+            out[f"nll@{n}"] = float(np.mean(nll[:, n]))
+            out[f"rmse@{n}"] = float(np.sqrt(np.mean(err[:, n] ** 2)))
+        inside = np.abs(y - pred_mean)[:, 1:] <= Z90 * np.sqrt(pred_var[:, 1:])
+        out["coverage90"] = float(np.mean(inside))
+    if params is not None:
+        for n in PARAM_AT:
+            est = params[:, n - 1]
+            out[f"mp@{n}"] = float(np.nanmedian(np.abs(est[:, 0] - truth[:, 0]) / truth[:, 0]))
+            out[f"l@{n}"] = float(np.nanmedian(np.abs(est[:, 1] - truth[:, 1]) / truth[:, 1]))
+    return out
+
+
+def evaluate_variant(est: physalpaca.Estimator, batch: TaskBatch, scale: np.ndarray) -> dict:
+    """Runs the Rust estimator over every task from its prior."""
+    N, T = batch.forces.shape
+    pm = np.empty((N, T, 4))
+    pv = np.empty((N, T, 4))
+    nll = np.empty((N, T))
+    params = np.empty((N, T, 2))
+    for i in range(N):
+        est.reset()
+        r = est.run(batch.states[i], batch.forces[i])
+        pm[i] = r["pred_mean"]
+        pv[i] = np.diagonal(r["pred_cov"], axis1=1, axis2=2)
+        nll[i] = -r["log_likelihood"]
+        params[i] = r["params_mean"]
+    physical = est.variant.startswith("adaptive")
+    return _metrics(batch.targets, pm, pv, nll, params if physical else None, batch.params[:, :2], scale)
+
+
+def evaluate_nominal_ls(batch: TaskBatch, scale: np.ndarray) -> dict:
+    """``nominal-ls`` with a plug-in diagonal Gaussian predictive."""
+    N, T = batch.forces.shape
+    model = physalpaca.NominalModel()
+    pm = np.full((N, T, 4), np.nan)
+    pv = np.full((N, T, 4), np.nan)
+    nll = np.full((N, T), np.nan)
+    params = np.full((N, T, 2), np.nan)
+    y = batch.targets
+    for i in range(N):
+        ls = physalpaca.NominalLeastSquares()
+        for k in range(T):
+            s, f = batch.states[i, k], batch.forces[i, k]
+            Phi, phi = model.features(s, f)
+            if k >= 3:
+                try:
+                    theta = ls.theta()
+                except physalpaca.InsufficientDataError:
+                    theta = None
+                if theta is not None:
+                    # Residual variance of the fit so far, per component.
+                    past = [model.features(batch.states[i, j], batch.forces[i, j]) for j in range(k)]
+                    res = np.array([y[i, j] - (P @ theta + p) for j, (P, p) in enumerate(past)])
+                    var = np.maximum(np.mean(res**2, axis=0), 1e-12)
+                    pm[i, k] = Phi @ theta + phi
+                    pv[i, k] = var
+                    r = y[i, k] - pm[i, k]
+                    nll[i, k] = 0.5 * float(np.sum(r**2 / var + np.log(2 * math.pi * var)))
+            ls.update(s, f, batch.states[i, k + 1])
+            try:
+                params[i, k] = ls.estimate()
+            except physalpaca.InsufficientDataError:
+                pass
+    return _metrics(y, pm, pv, nll, params, batch.params[:, :2], scale)
+
+
+def evaluate_inverse_ls(batch: TaskBatch) -> dict:
+    N, T = batch.forces.shape
+    params = np.full((N, T, 2), np.nan)
+    for i in range(N):
+        ls = physalpaca.InverseLeastSquares()
+        for k in range(T):
+            ls.update(batch.states[i, k], batch.forces[i, k], batch.states[i, k + 1])
+            try:
+                params[i, k] = ls.estimate()
+            except physalpaca.InsufficientDataError:
+                pass
+    return _metrics(None, None, None, None, params, batch.params[:, :2], None)
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{x:.3f}"
+
+
+def _pct(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{100 * x:.1f}%"
+
+
+def table(rows: dict) -> str:
+    head = (
+        "| model | NLL@5 | NLL@20 | NLL@50 | nRMSE@5 | nRMSE@20 | nRMSE@50 | cov90 "
+        "| m_p@10 | m_p@20 | m_p@50 | l@10 | l@20 | l@50 |\n|" + "---|" * 14 + "\n"
+    )
+    lines = []
+    for name, m in rows.items():
+        cells = [_fmt(m.get(f"nll@{n}")) for n in NLL_AT] + [_fmt(m.get(f"rmse@{n}")) for n in NLL_AT]
+        cells += [_pct(m.get("coverage90"))]
+        cells += [_pct(m.get(f"mp@{n}")) for n in PARAM_AT] + [_pct(m.get(f"l@{n}")) for n in PARAM_AT]
+        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return head + "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="physalpaca-train quality", description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS, help="directory of <variant>.safetensors")
+    ap.add_argument("--tasks", type=int, default=200, help="tasks per test set")
+    ap.add_argument("--out", type=Path, default=None, help="markdown file to write (and .json beside it)")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    sets = {"in-range": in_range_tasks(args.tasks), "out-of-range": out_of_range_tasks(args.tasks)}
+    results: dict = {}
+    for set_name, batch in sets.items():
+        y = batch.targets
+        scale = y.reshape(-1, 4).std(axis=0)
+        rows = {}
+        for v in VARIANTS:
+            path = args.weights / f"{v}.safetensors"
+            if not path.exists():
+                print(f"skipping {v}: {path} not found", file=sys.stderr)
+                continue
+            rows[v] = evaluate_variant(physalpaca.Estimator.from_file(path), batch, scale)
+            print(f"{set_name}: {v} done", file=sys.stderr)
+        rows["nominal-ls"] = evaluate_nominal_ls(batch, scale)
+        rows["inverse-ls"] = evaluate_inverse_ls(batch)
+        results[set_name] = rows
+    command = "physalpaca-train quality " + " ".join(argv if argv is not None else sys.argv[1:])
+    md = [
+        "# Quality of the shipped models",
+        "",
+        f"Measured by `{command.strip()}` (physalpaca {physalpaca.__version__}, {platform.machine()}, "
+        f"{time.perf_counter() - t0:.0f} s). {args.tasks} tasks per set, 60 transitions each, σ = 1e-3, "
+        "|F| ≤ 10 N. NLL in nats per transition (4-dimensional increment); nRMSE normalized per component "
+        "by the test set's standard deviation of y; cov90 the 90% interval coverage; m_p and l the median "
+        "relative errors after n transitions. See `train/physalpaca_train/quality.py` for the exact definitions.",
+        "",
+    ]
+    for set_name, rows in results.items():
+        label = "Held-out tasks from the training ranges" if set_name == "in-range" else (
+            "Tasks outside the training ranges (m_p ∈ [0.05, 0.7], l ∈ [0.3, 2.0], not both inside)")
+        md += [f"## {label}", "", table(rows)]
+    text = "\n".join(md)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        args.out.with_suffix(".json").write_text(json.dumps({"command": command.strip(), "results": results}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,200 @@
+"""Change detection on the cart-pole (report Fig. 5): the pole's parameters
+are redrawn at mid-rollout.
+
+    physalpaca-train switch [--weights PATH] [--pairs 200] [--out docs/switch.md]
+
+Each task is a rollout of 200 transitions (dt = 0.05 s, σ = 1e-3, |F| ≤ 10 N)
+whose (m_p, l) change after transition 100 — the named case
+(0.2 kg, 0.8 m) → (0.45 kg, 1.3 m), and 200 random pairs drawn from the
+training ranges with both parameters moving by at least 25%. The same
+number of rollouts without a change measure false alarms. Compared:
+
+- ``adaptive + detection``: run-length posterior with K = 16 hypotheses,
+  hazard 0.01, window 3, threshold 0.9;
+- ``adaptive``: the plain posterior (K = 1), which the report used;
+- ``adaptive + forgetting``: P ← P/λ before each update, λ = 0.95;
+- ``inverse-ls``: exact inverse-dynamics least squares over all data.
+
+Reported: median detection delay (transitions after the change until
+``change_detected``; rollouts never detected count as missed), false alarms
+per 1000 transitions on the rollouts without a change (alarm onsets), and the
+median relative errors of m_p and l 20 and 50 transitions after the change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import physalpaca
+
+from .config import TrainConfig
+from .data import random_forces, random_states
+
+T_CHANGE = 100
+HORIZON = 200
+NAMED = ((0.2, 0.8), (0.45, 1.3))
+SEED = 4_242
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights" / "adaptive.safetensors"
+METHODS = {
+    "adaptive + detection": dict(max_hypotheses=16, hazard=0.01, window=3, threshold=0.9),
+    "adaptive": dict(max_hypotheses=1),
+    "adaptive + forgetting (λ = 0.95)": dict(max_hypotheses=1, forgetting=0.95),
+}
+
+
+def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = 1e-3):
+    """Observed states (N, T+1, 4) and forces (N, T) of rollouts whose
+    parameters switch from ``pairs[:, 0]`` to ``pairs[:, 1]`` after
+    ``T_CHANGE`` transitions (pairs (N, 2, 2) of [m_p, l])."""
+    cfg = TrainConfig(scenario="clean")
+    n = len(pairs)
+    forces = random_forces(rng, n, HORIZON, cfg.dt, cfg.force_amplitude, cfg.force_band)
+    s0 = random_states(rng, n)
+    first = physalpaca.simulate_batch(pairs[:, 0], s0, forces[:, :T_CHANGE], dt=cfg.dt, substeps=cfg.substeps)
+    second = physalpaca.simulate_batch(pairs[:, 1], first[:, -1], forces[:, T_CHANGE:], dt=cfg.dt, substeps=cfg.substeps)
+    clean = np.concatenate([first, second[:, 1:]], axis=1)
+    return clean + noise_std * rng.standard_normal(clean.shape), forces
+
+
+def random_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 2, 2) pairs in the training ranges, both parameters moving ≥ 25%."""
+    out = []
+    while len(out) < n:
+        a = np.array([rng.uniform(0.1, 0.5), rng.uniform(0.5, 1.5)])
+        b = np.array([rng.uniform(0.1, 0.5), rng.uniform(0.5, 1.5)])
+        if np.all(np.abs(b / a - 1) >= 0.25):
+            out.append((a, b))
+    return np.array(out)
+
+
+def run_method(weights: Path, kwargs: dict, states, forces):
+    """params (N, T, 2) after each transition and change_detected (N, T)."""
+    est = physalpaca.Estimator.from_file(weights, **kwargs)
+    N, T = forces.shape
+    params = np.empty((N, T, 2))
+    detected = np.zeros((N, T), dtype=bool)
+    for i in range(N):
+        est.reset()
+        r = est.run(states[i], forces[i])
+        params[i] = r["params_mean"]
+        detected[i] = r["change_detected"]
+    return params, detected
+
+
+def run_inverse_ls(states, forces):
+    N, T = forces.shape
+    params = np.full((N, T, 2), np.nan)
+    for i in range(N):
+        ls = physalpaca.InverseLeastSquares()
+        for k in range(T):
+            ls.update(states[i, k], forces[i, k], states[i, k + 1])
+            try:
+                params[i, k] = ls.estimate()
+            except physalpaca.InsufficientDataError:
+                pass
+    return params, None
+
+
+def summarize(params, detected, truth_after, detected_still=None) -> dict:
+    """Metrics of one method on the switching rollouts (and, for false
+    alarms, its detections on the rollouts without a change)."""
+    out = {}
+    for n in (20, 50):
+        est = params[:, T_CHANGE + n - 1]
+        out[f"mp@{n}"] = float(np.median(np.abs(est[:, 0] / truth_after[:, 0] - 1)))
+        out[f"l@{n}"] = float(np.median(np.abs(est[:, 1] / truth_after[:, 1] - 1)))
+    if detected is not None:
+        delays = []
+        for row in detected[:, T_CHANGE:]:
+            hit = np.flatnonzero(row)
+            delays.append(int(hit[0]) if hit.size else np.inf)
+        delays = np.array(delays, dtype=float)
+        out["median_delay"] = float(np.median(delays))
+        out["missed"] = float(np.mean(~np.isfinite(delays)))
+    if detected_still is not None:
+        onsets = np.sum(detected_still[:, 1:] & ~detected_still[:, :-1]) + np.sum(detected_still[:, 0])
+        out["false_alarms_per_1000"] = float(1000.0 * onsets / detected_still.size)
+    return out
+
+
+def evaluate(weights: Path, pairs: np.ndarray, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    states, forces = switching_rollouts(pairs, rng)
+    still = np.stack([pairs[:, 0], pairs[:, 0]], axis=1)
+    states_still, forces_still = switching_rollouts(still, rng)
+    truth_after = pairs[:, 1]
+    rows = {}
+    for name, kwargs in METHODS.items():
+        params, detected = run_method(weights, kwargs, states, forces)
+        _, detected_still = run_method(weights, kwargs, states_still, forces_still)
+        is_detector = kwargs.get("max_hypotheses", 1) > 1
+        rows[name] = summarize(params, detected if is_detector else None, truth_after,
+                               detected_still if is_detector else None)
+        print(f"  {name} done", file=sys.stderr)
+    params, _ = run_inverse_ls(states, forces)
+    rows["inverse-ls"] = summarize(params, None, truth_after)
+    return rows
+
+
+def table(rows: dict) -> str:
+    def pct(x):
+        return "–" if x is None else f"{100 * x:.1f}%"
+
+    def num(x, fmt="{:.1f}"):
+        return "–" if x is None else ("never" if not np.isfinite(x) else fmt.format(x))
+
+    lines = ["| method | median delay [steps] | missed | false alarms / 1000 steps | m_p +20 | m_p +50 | l +20 | l +50 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, m in rows.items():
+        lines.append(f"| {name} | {num(m.get('median_delay'))} | {pct(m.get('missed'))} | "
+                     f"{num(m.get('false_alarms_per_1000'), '{:.2f}')} | {pct(m['mp@20'])} | {pct(m['mp@50'])} | "
+                     f"{pct(m['l@20'])} | {pct(m['l@50'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="physalpaca-train switch", description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    ap.add_argument("--pairs", type=int, default=200)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(SEED)
+    named = np.array([NAMED] * 20)  # the named switch, 20 rollouts with different excitation
+    results = {
+        "named": evaluate(args.weights, named, SEED + 1),
+        "random": evaluate(args.weights, random_pairs(rng, args.pairs), SEED + 2),
+    }
+    argv_text = " ".join(argv if argv is not None else sys.argv[1:])
+    md = [
+        "# Change detection on the cart-pole",
+        "",
+        f"Measured by `physalpaca-train switch {argv_text}`".rstrip() + f" (physalpaca {physalpaca.__version__}, "
+        f"{time.perf_counter() - t0:.0f} s) with `{args.weights.name}`. Rollouts of {HORIZON} transitions, the pole "
+        f"changes after transition {T_CHANGE}; errors are medians of |estimate/truth − 1| of the new parameters. "
+        "Definitions: `train/physalpaca_train/switch.py`.",
+        "",
+        f"## (0.2 kg, 0.8 m) → (0.45 kg, 1.3 m), 20 rollouts",
+        "",
+        table(results["named"]),
+        f"## {args.pairs} random pairs from the training ranges (both parameters move ≥ 25%)",
+        "",
+        table(results["random"]),
+    ]
+    text = "\n".join(md)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        args.out.with_suffix(".json").write_text(json.dumps({"command": f"physalpaca-train switch {argv_text}".strip(),
+                                                             "results": results}, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

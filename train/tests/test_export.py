@@ -1,0 +1,126 @@
+"""The weights file: docs/weights.md exactly, round trip, refusals."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+
+from conftest import make_model
+from physalpaca_train import export
+from physalpaca_train.model import closed_form_posterior
+from physalpaca_train.data import sample_tasks
+
+DOC_KEYS = {
+    "format_version", "variant", "dt", "m_c", "g", "l_est", "layer_sizes", "n_phi", "activation",
+    "input_scaling", "nominal_prior", "training_ranges", "scenario", "noise_std", "lambda_param",
+    "lambda_orth", "iters", "seed", "command",
+}
+
+
+@pytest.mark.parametrize("variant", ["alpaca", "residual", "adaptive", "adaptive-orth"])
+def test_file_matches_the_contract(tmp_path, variant):
+    model = make_model(variant)
+    model.cfg.command = f"physalpaca-train fit --variant {variant} --out x.safetensors"
+    path = tmp_path / "m.safetensors"
+    export.save(model, path)
+    with safe_open(str(path), framework="np") as f:
+        names = set(f.keys())
+        arrays = {k: f.get_tensor(k) for k in names}
+        meta = f.metadata()
+    p = 34 if variant.startswith("adaptive") else 32
+    want = {"layers.0.weight": (64, 5), "layers.0.bias": (64,), "layers.1.weight": (64, 64),
+            "layers.1.bias": (64,), "layers.2.weight": (128, 64), "layers.2.bias": (128,),
+            "input_mean": (5,), "input_std": (5,), "prior_mean": (p,), "prior_cov": (p, p), "noise_cov": (4, 4)}
+    if variant == "residual":
+        want["theta_guess"] = (2,)
+    assert {k: a.shape for k, a in arrays.items()} == want
+    assert all(a.dtype == np.float32 for a in arrays.values())
+    assert set(meta) == {"physalpaca"}
+    obj = json.loads(meta["physalpaca"])
+    assert set(obj) == DOC_KEYS
+    assert obj["format_version"] == 1 and obj["variant"] == variant
+    assert obj["layer_sizes"] == [5, 64, 64, 128] and obj["n_phi"] == 32
+    assert obj["input_scaling"] == "standardize" and obj["activation"] == "tanh"
+    assert set(obj["training_ranges"]) == {"pole_mass", "pole_length", "cart_friction", "pivot_damping"}
+    assert obj["command"].startswith("physalpaca-train fit")
+    assert np.all(arrays["input_std"] > 0)
+    # Row-major: layers.2.weight row i·32 + j produces Φ_net[i, j].
+    if variant.startswith("adaptive"):
+        nom = np.array(obj["nominal_prior"]["cov"], dtype=np.float32)
+        assert np.array_equal(arrays["prior_cov"][:2, :2], nom)
+        assert np.array_equal(arrays["prior_mean"][:2], np.array(obj["nominal_prior"]["mean"], dtype=np.float32))
+        assert np.all(arrays["prior_cov"][:2, 2:] == 0)
+    assert np.array_equal(arrays["noise_cov"], np.diag(np.diag(arrays["noise_cov"])))
+    np.linalg.cholesky(arrays["prior_cov"])
+    assert os.path.getsize(path) < 1_000_000
+
+
+@pytest.mark.parametrize("variant", ["alpaca", "residual", "adaptive"])
+def test_round_trip(tmp_path, variant):
+    model = make_model(variant)
+    path = tmp_path / "m.safetensors"
+    export.save(model, path)
+    loaded = export.load(path)
+    assert export.metadata(loaded) == export.metadata(model)
+    assert loaded.layers[0].weight.dtype == torch.float64  # f32 values, evaluated in f64
+    a, b = export.tensors(model), export.tensors(loaded)
+    assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a)
+    # Saving the loaded model again gives the same bytes.
+    path2 = tmp_path / "m2.safetensors"
+    export.save(loaded, path2)
+    assert path.read_bytes() == path2.read_bytes()
+    # Same features and posterior up to float32 (the loaded net runs in float64).
+    batch = sample_tasks(model.cfg, np.random.default_rng(4), 1, 12)
+    s, f = torch.from_numpy(batch.states[0, :-1]), torch.from_numpy(batch.forces[0])
+    with torch.no_grad():
+        Phi0, b0 = model.features(s, f)
+        Phi1, b1 = loaded.features(s, f)
+    torch.testing.assert_close(Phi1, Phi0, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(b1, b0, rtol=1e-6, atol=1e-9)
+    m0, _ = closed_form_posterior(model, batch.states[0], batch.forces[0], 10)
+    m1, _ = closed_form_posterior(loaded, batch.states[0], batch.forces[0], 10)
+    np.testing.assert_allclose(m1, m0, atol=1e-3 * max(1.0, np.abs(m0).max()))
+
+
+def test_refuses_non_finite_model(tmp_path):
+    model = make_model("adaptive")
+    path = tmp_path / "bad.safetensors"
+    with torch.no_grad():
+        model.layers[1].weight[3, 7] = float("nan")
+    with pytest.raises(export.WeightsError, match="layers.1.weight is not finite"):
+        export.save(model, path)
+    assert not path.exists() and list(tmp_path.iterdir()) == []
+    model = make_model("alpaca")
+    with torch.no_grad():
+        model.log_noise_var[2] = float("inf")
+    with pytest.raises(export.WeightsError):
+        export.save(model, path)
+    assert not path.exists()
+
+
+def test_refuses_indefinite_prior(tmp_path):
+    model = make_model("alpaca")
+    with torch.no_grad():
+        model.prior_log_diag.fill_(-200.0)  # exp(-200) underflows in float32: singular
+        model.prior_chol.zero_()
+        model.prior_chol[0, 0] = 1.0
+    with pytest.raises(export.WeightsError, match="prior_cov"):
+        export.save(model, tmp_path / "bad.safetensors")
+
+
+def test_loader_refuses_extra_tensor_and_unknown_key(tmp_path):
+    from safetensors.numpy import save_file
+
+    model = make_model("alpaca")
+    arrays = export.tensors(model)
+    meta = export.metadata(model)
+    save_file({**arrays, "extra": np.zeros(1, np.float32)}, str(tmp_path / "a.safetensors"),
+              metadata={"physalpaca": json.dumps(meta)})
+    with pytest.raises(export.WeightsError, match="unknown"):
+        export.load(tmp_path / "a.safetensors")
+    save_file(arrays, str(tmp_path / "b.safetensors"), metadata={"physalpaca": json.dumps({**meta, "x": 1})})
+    with pytest.raises(export.WeightsError, match="unknown"):
+        export.load(tmp_path / "b.safetensors")
