@@ -7,6 +7,7 @@
 use nalgebra::{Matrix4, SMatrix, SVector};
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::estimator::Estimator;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
@@ -14,6 +15,36 @@ use physalpaca::posterior::Posterior;
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
     loop {}
+}
+
+/// Identifies a (0.3 kg, 0.9 m) pole in f32 with the shipped `adaptive`
+/// model — the weights are `static` arrays compiled in, no allocator, no
+/// file — writing the estimated `[m_p, l]` to `out`; returns 0, or a
+/// negative code on error.
+#[unsafe(no_mangle)]
+pub extern "C" fn physalpaca_nostd_estimator(out: &mut [f32; 2]) -> i32 {
+    match estimate() {
+        Ok(p) => {
+            *out = p;
+            0
+        }
+        Err(_) => -1,
+    }
+}
+
+fn estimate() -> Result<[f32; 2], physalpaca::Error> {
+    let sim = CartPole::new(CartPoleParams::new(0.3f32, 0.9)?, 0.05, 4)?;
+    let mut est = Estimator::<f32, _, _>::pretrained("adaptive")?;
+    let mut s = State::new(0.0f32, 0.0, 2.0, 0.0);
+    for k in 0..50u16 {
+        let t = 0.05 * f32::from(k);
+        let force = 6.0 * libm::sinf(2.3 * t) + 3.0 * libm::sinf(7.1 * t);
+        let next = sim.step(&s, force)?;
+        est.update(&s, force, &next)?;
+        s = next;
+    }
+    let p = est.physical().ok_or(physalpaca::Error::InsufficientExcitation)??;
+    Ok([p.pole_mass, p.pole_length])
 }
 
 /// Simulates 200 steps of a (0.3 kg, 0.9 m) pole in f32, identifies it with
