@@ -106,12 +106,15 @@ pub struct RunLengthPosterior<T: Real, const P: usize, const K: usize> {
     steps: u64,
 }
 
+// A memcpy on purpose: the derived clone is field-wise (see the type's docs).
+#[allow(clippy::expl_impl_clone_on_copy)]
 impl<T: Real, const P: usize> Clone for Hypothesis<T, P> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
+#[allow(clippy::expl_impl_clone_on_copy)]
 impl<T: Real, const P: usize, const K: usize> Clone for RunLengthPosterior<T, P, K> {
     fn clone(&self) -> Self {
         *self

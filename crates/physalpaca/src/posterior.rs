@@ -429,7 +429,7 @@ pub(crate) mod kernel {
         // Column j's upper part is contiguous: rows 0..=j against row j of W.
         for j in 0..p {
             let wj = [w0[j], w1[j], w2[j], w3[j]];
-            let col = &mut cov[p * j..p * j + j + 1];
+            let col = &mut cov[p * j..=p * j + j];
             for (i, x) in col.iter_mut().enumerate() {
                 *x = *x * inflate - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
             }
@@ -442,6 +442,8 @@ pub(crate) mod kernel {
     }
 }
 
+// A memcpy on purpose: the derived clone is field-wise (see the type's docs).
+#[allow(clippy::expl_impl_clone_on_copy)]
 impl<T: Real, const P: usize> Clone for Posterior<T, P> {
     fn clone(&self) -> Self {
         *self
