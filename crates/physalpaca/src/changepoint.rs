@@ -459,7 +459,7 @@ mod tests {
     #[test]
     fn one_hypothesis_is_the_plain_posterior_bit_for_bit() {
         let mut plain = prior().with_forgetting(0.98).unwrap();
-        let mut rl = RunLengthPosterior::<f64, P, 1>::new(plain.clone(), ChangeConfig::default()).unwrap();
+        let mut rl = RunLengthPosterior::<f64, P, 1>::new(plain, ChangeConfig::default()).unwrap();
         for (phi, b, y) in stream(1, 200, &[100], 3.0) {
             let a = plain.update(&phi, &b, &y).unwrap();
             let c = rl.update(&phi, &b, &y).unwrap();
@@ -525,7 +525,7 @@ mod tests {
         for (phi, b, y) in &data {
             rl.update(phi, b, y).unwrap();
         }
-        let before = rl.clone();
+        let before = rl;
         let (phi, b, y) = data[0];
         assert!(rl.update(&(phi * f64::NAN), &b, &y).is_err());
         assert!(rl.update(&phi, &b, &(y * f64::INFINITY)).is_err());

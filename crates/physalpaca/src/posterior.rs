@@ -845,7 +845,7 @@ mod tests {
         let mut post = Posterior::new(d.mu0, d.p0, d.noise).unwrap();
         let (phi, b, y) = d.obs[0];
         post.update(&phi, &b, &y).unwrap();
-        let before = post.clone();
+        let before = post;
         let mut bad_phi = phi;
         bad_phi[(2, 3)] = f64::NAN;
         assert_eq!(post.update(&bad_phi, &b, &y).unwrap_err(), Error::NonFinite { argument: "Phi" });

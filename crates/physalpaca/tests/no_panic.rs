@@ -81,13 +81,13 @@ proptest! {
         let mut post = Posterior::<f64, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4::identity() * 1e-3).unwrap();
         let phi = SMatrix::<f64, 4, P>::from_column_slice(&phi);
         for _ in 0..3 {
-            let before = post.clone();
+            let before = post;
             if let Ok(u) = post.update(&phi, &b, &y) {
                 prop_assert!(u.log_likelihood.is_finite());
                 prop_assert!(post.cov().iter().all(|x| x.is_finite()));
             } else { prop_assert_eq!(&post, &before) }
         }
-        let before = post.clone();
+        let before = post;
         if post.set_forgetting(lambda).is_err() { prop_assert_eq!(&post, &before); }
         let _ = post.predict(&phi, &b);
         let _ = post.log_likelihood(&phi, &b, &y);
