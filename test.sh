@@ -28,6 +28,9 @@ step "cargo test"
 cargo test --workspace --all-targets
 cargo test --workspace --doc
 
+step "cargo bench --no-run (the benches compile)"
+cargo bench --workspace --no-run
+
 step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 

@@ -27,8 +27,12 @@ FRICTION_PIVOT_RANGE = (0.0, 0.05)
 #: ``python -m physalpaca_train.ablation``: 0.1 keeps θ_nom as calibrated as 1
 #: — m_p ~1%, l ~1.4%, 90% intervals covering ~95% — and predicts better).
 DEFAULT_LAMBDA_PARAM = 0.1
-#: λ_orth of ``adaptive-orth`` unless given.
-DEFAULT_LAMBDA_ORTH = 0.01
+#: λ_orth of ``adaptive-orth`` unless given. The term is ≈ 4·P while the
+#: features are small (its gradient vanishes there): at 0.01 it stayed inert
+#: (≈ 133 after training, as without it); at 1 it dominated and cost both
+#: prediction and identification (m_p error 4% vs 3% after 4000 steps);
+#: 0.1 lowers it measurably (≈ 119) at a small cost.
+DEFAULT_LAMBDA_ORTH = 0.1
 
 
 @dataclass
