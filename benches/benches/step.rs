@@ -1,0 +1,121 @@
+//! Per-step costs of the core: simulator, nominal features, network,
+//! posterior update, the full estimator step of every variant, the step
+//! cost early and late in a run, and the straightforward nalgebra peer
+//! (`physalpaca_benches::peer`). Change detection is in `change.rs`.
+//!
+//! `cargo bench -p physalpaca-benches --bench step` (add `-- FILTER` for a
+//! subset).
+
+#![allow(missing_docs)] // criterion_group! generates an undocumented `pub fn`
+
+mod common;
+
+use std::hint::black_box;
+
+use common::{Est, N, adaptive, after, bench_estimator, config, long_run};
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{SMatrix, SVector, Vector4};
+use physalpaca::Real;
+use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::nominal::NominalModel;
+use physalpaca::posterior::Posterior;
+use physalpaca::weights::Variant;
+use physalpaca_benches::peer::{self, Peer};
+use physalpaca_benches::{model, trajectory};
+
+fn components(c: &mut Criterion) {
+    let data = trajectory::<f64>(N, 1);
+    let plant = CartPole::new(CartPoleParams::new(0.3, 0.8).expect("valid"), 0.05, 4).expect("valid");
+    let mut k = 0;
+    c.bench_function("simulator/step", |b| {
+        b.iter(|| {
+            let t = &data[k % N];
+            k += 1;
+            black_box(plant.step(black_box(&t.state), black_box(t.force)).expect("finite"))
+        });
+    });
+    let nominal = NominalModel::<f64>::standard();
+    c.bench_function("nominal/features", |b| {
+        b.iter(|| {
+            let t = &data[k % N];
+            k += 1;
+            black_box(nominal.features(black_box(&t.state), black_box(t.force)).expect("finite"))
+        });
+    });
+    network::<f64>(c, "network/forward/f64");
+    network::<f32>(c, "network/forward/f32");
+    posterior::<f64>(c, "posterior/update/P34/f64");
+    posterior::<f32>(c, "posterior/update/P34/f32");
+}
+
+fn network<T: Real>(c: &mut Criterion, name: &str) {
+    let data = trajectory::<T>(N, 1);
+    let est = Est::<T, 1>::new(adaptive()).expect("valid model");
+    let mut k = 0;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            let t = &data[k % N];
+            k += 1;
+            black_box(est.network_features(black_box(&t.state), black_box(t.force)).expect("finite"))
+        });
+    });
+}
+
+/// The posterior update alone, on the estimator's own features (Φ with the
+/// nominal block's zero rows) and prior.
+fn posterior<T: Real>(c: &mut Criterion, name: &str) {
+    const P: usize = peer::P;
+    let est = Est::<T, 1>::new(adaptive()).expect("valid model");
+    let obs: Vec<(SMatrix<T, 4, P>, Vector4<T>, Vector4<T>)> = trajectory::<T>(N, 1)
+        .iter()
+        .map(|t| {
+            let mut phi = SMatrix::<T, 4, P>::zeros();
+            let b = est.features_into(&t.state, t.force, phi.as_mut_slice()).expect("finite");
+            (phi, b, t.next_state - t.state)
+        })
+        .collect();
+    let mut post = Posterior::<T, P>::new(
+        SVector::from_column_slice(est.prior_mean()),
+        SMatrix::from_column_slice(est.prior_cov()),
+        *est.noise_cov(),
+    )
+    .expect("valid prior");
+    let mut k = 0;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            let (phi, bb, y) = &obs[k % N];
+            k += 1;
+            black_box(post.update(black_box(phi), black_box(bb), black_box(y)).expect("update"))
+        });
+    });
+}
+
+fn estimator(c: &mut Criterion) {
+    let data = trajectory::<f64>(N, 1);
+    for variant in Variant::ALL {
+        let name = format!("estimator/{}/f64", variant.name());
+        bench_estimator::<f64, 1>(c, &name, model(variant).0, &data);
+    }
+    bench_estimator::<f32, 1>(c, "estimator/adaptive/f32", adaptive(), &trajectory::<f32>(N, 1));
+    let mut peer = Peer::new(&adaptive());
+    let mut k = 0;
+    c.bench_function("peer/nalgebra/adaptive/f64", |b| {
+        b.iter(|| {
+            let t = &data[k % N];
+            k += 1;
+            black_box(peer.update(black_box(&t.state), black_box(t.force), black_box(&t.next_state)))
+        });
+    });
+}
+
+fn steady_state(c: &mut Criterion) {
+    after::<1>(c, "steady/K1/after_10", 10);
+    after::<1>(c, "steady/K1/after_100000", long_run());
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = components, estimator, steady_state
+}
+criterion_main!(benches);

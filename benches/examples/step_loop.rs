@@ -1,0 +1,58 @@
+//! Runs the estimator for a number of steps, for a profiler (valgrind's
+//! callgrind counts instructions reproducibly):
+//!
+//! ```sh
+//! cargo build --release -p physalpaca-benches --example step_loop
+//! valgrind --tool=callgrind target/release/examples/step_loop adaptive 1 f64 2000
+//! ```
+//!
+//! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps.
+
+use physalpaca::Real;
+use physalpaca::estimator::Estimator;
+use physalpaca::weights::Variant;
+use physalpaca_benches::peer::Peer;
+use physalpaca_benches::{OwnedModel, model, trajectory};
+
+fn run<T: Real, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
+    let data = trajectory::<T>(1000, 1);
+    let mut est = Estimator::<T, Vec<f32>, String, K>::new(m).expect("valid model");
+    let mut acc = 0.0;
+    for k in 0..steps {
+        let t = &data[k % data.len()];
+        acc += est.update(&t.state, t.force, &t.next_state).expect("step").log_likelihood.widen();
+    }
+    acc
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.to_owned());
+    let name = arg(1, "adaptive");
+    let k: usize = arg(2, "1").parse().expect("K");
+    let scalar = arg(3, "f64");
+    let steps: usize = arg(4, "2000").parse().expect("steps");
+    if name == "peer" {
+        let data = trajectory::<f64>(1000, 1);
+        let mut p = Peer::new(&model(Variant::Adaptive).0);
+        let acc: f64 = (0..steps)
+            .map(|k| {
+                let t = &data[k % data.len()];
+                p.update(&t.state, t.force, &t.next_state).expect("step").log_likelihood
+            })
+            .sum();
+        println!("peer: {steps} steps, sum of log likelihoods {acc}");
+        return;
+    }
+    let variant = Variant::from_name(&name).expect("a variant name or `peer`");
+    let m = model(variant).0;
+    let acc = match (k, scalar.as_str()) {
+        (1, "f64") => run::<f64, 1>(m, steps),
+        (1, "f32") => run::<f32, 1>(m, steps),
+        (4, "f64") => run::<f64, 4>(m, steps),
+        (16, "f64") => run::<f64, 16>(m, steps),
+        (32, "f64") => run::<f64, 32>(m, steps),
+        _ => panic!("K in 1, 4, 16, 32 (f64), or K = 1 with f32"),
+    };
+    println!("{name} K={k} {scalar}: {steps} steps, sum of log likelihoods {acc}");
+}
