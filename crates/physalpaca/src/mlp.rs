@@ -22,26 +22,55 @@ pub fn network_input<T: Real>(s: &State<T>, force: T) -> [T; INPUT] {
     [s[1], sin, cos, s[3], force]
 }
 
+/// Rows computed together: independent accumulators hide the add latency.
+const ROWS: usize = 4;
+/// Partial sums per row: one SIMD register of `f32` (two of `f64`).
+const LANES: usize = 4;
+
+/// `act(W x + b)` for a row-major `f32` weight matrix `W` (OUT × IN), in
+/// `T`. Each row's dot product keeps `LANES` partial sums (a vectorizable
+/// reduction; the order of the additions is the only difference from the
+/// textbook loop), and `ROWS` rows are computed together.
 #[inline]
 fn dense<T: Real, const IN: usize, const OUT: usize>(
     layer: &Layer<&[f32]>,
     x: &[T; IN],
     act: Option<Activation>,
 ) -> [T; OUT] {
+    const { assert!(OUT.is_multiple_of(ROWS)) };
+    let weight = &layer.weight[..IN * OUT];
+    let bias = &layer.bias[..OUT];
+    let full = IN / LANES * LANES;
     let mut y = [T::zero(); OUT];
-    for (i, yi) in y.iter_mut().enumerate() {
-        let row = &layer.weight[i * IN..(i + 1) * IN];
-        let mut acc = T::lit(f64::from(layer.bias[i]));
-        for (w, xj) in row.iter().zip(x) {
-            acc += T::lit(f64::from(*w)) * *xj;
+    for i0 in (0..OUT).step_by(ROWS) {
+        let rows: [&[f32]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r) * IN..(i0 + r + 1) * IN]);
+        let mut acc = [[T::zero(); LANES]; ROWS];
+        for j0 in (0..full).step_by(LANES) {
+            for (a, row) in acc.iter_mut().zip(&rows) {
+                for l in 0..LANES {
+                    a[l] += to_t::<T>(row[j0 + l]) * x[j0 + l];
+                }
+            }
         }
-        *yi = match act {
-            Some(Activation::Tanh) => acc.tanh(),
-            Some(Activation::Relu) => acc.max(T::zero()),
-            None => acc,
-        };
+        for (r, (a, row)) in acc.iter().zip(&rows).enumerate() {
+            let mut sum = (a[0] + a[1]) + (a[2] + a[3]);
+            for j in full..IN {
+                sum += to_t::<T>(row[j]) * x[j];
+            }
+            let pre = to_t::<T>(bias[i0 + r]) + sum;
+            y[i0 + r] = match act {
+                Some(Activation::Tanh) => pre.tanh(),
+                Some(Activation::Relu) => pre.max(T::zero()),
+                None => pre,
+            };
+        }
     }
     y
+}
+
+#[inline]
+fn to_t<T: Real>(w: f32) -> T {
+    T::lit(f64::from(w))
 }
 
 /// The network as borrowed `f32` slices whose lengths were checked (built
