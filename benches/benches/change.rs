@@ -20,7 +20,10 @@ fn change_detection(c: &mut Criterion) {
 }
 
 fn steady_state(c: &mut Criterion) {
+    // After 10 steps 11 hypotheses are live, from step 15 on all 16: the
+    // cost grows until then and must stay flat after.
     after::<16>(c, "steady/K16/after_10", 10);
+    after::<16>(c, "steady/K16/after_100", 100);
     after::<16>(c, "steady/K16/after_100000", long_run());
 }
 
