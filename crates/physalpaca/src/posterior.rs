@@ -15,9 +15,10 @@
 //! ## Update form
 //!
 //! `P − W Wᵀ` equals the textbook `P − G S Gᵀ` (with `G = P Φᵀ S⁻¹`) but is
-//! a *symmetric rank-4 downdate*: only the upper triangle is computed and it
-//! is mirrored, so the stored covariance is exactly symmetric by
-//! construction. This keeps P symmetric positive definite through 10⁶
+//! a *symmetric rank-4 downdate*: entry `(i, j)` and entry `(j, i)` are
+//! the same expression with the factors of each product swapped, and IEEE
+//! multiplication commutes exactly, so the stored covariance (symmetrized
+//! exactly when it is set) stays exactly symmetric by construction. This keeps P symmetric positive definite through 10⁶
 //! updates in `f32` (a test checks it with a Cholesky factorization at the
 //! end), at a fraction of the cost of the Joseph form.
 //!
@@ -416,7 +417,10 @@ pub(crate) mod kernel {
     }
 
     /// Writes the update [`prepare`] decided: `μ ← μ + W z`,
-    /// `P ← P/λ − W Wᵀ` (the upper triangle, mirrored: exactly symmetric).
+    /// `P ← P/λ − W Wᵀ`. Entry `(i, j)` is computed by the same expression
+    /// as `(j, i)` with the factors of each product swapped; products
+    /// commute exactly in IEEE arithmetic, so a symmetric P stays exactly
+    /// symmetric, and every column is one contiguous, vectorizable loop.
     pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
         let p = mean.len();
         let (w0, rest) = c[..4 * p].split_at(p);
@@ -426,17 +430,19 @@ pub(crate) mod kernel {
         for i in 0..p {
             mean[i] = mean[i] + w0[i] * z[0] + w1[i] * z[1] + w2[i] * z[2] + w3[i] * z[3];
         }
-        // Column j's upper part is contiguous: rows 0..=j against row j of W.
+        // x·1 = x exactly: without forgetting the multiplication is skipped.
+        let scaled = inflate != T::one();
         for j in 0..p {
             let wj = [w0[j], w1[j], w2[j], w3[j]];
-            let col = &mut cov[p * j..=p * j + j];
-            for (i, x) in col.iter_mut().enumerate() {
-                *x = *x * inflate - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
-            }
-        }
-        for j in 0..p {
-            for i in 0..j {
-                cov[j + p * i] = cov[i + p * j];
+            let col = &mut cov[p * j..p * j + p];
+            if scaled {
+                for (i, x) in col.iter_mut().enumerate() {
+                    *x = *x * inflate - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
+                }
+            } else {
+                for (i, x) in col.iter_mut().enumerate() {
+                    *x = *x - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
+                }
             }
         }
     }
@@ -837,6 +843,38 @@ mod tests {
         assert!((a.cov().trace() - before / lambda).abs() < 1e-12 * before);
         assert!(Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_forgetting(0.0).is_err());
         assert!(Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_forgetting(1.5).is_err());
+    }
+
+    #[test]
+    fn covariance_stays_exactly_symmetric() {
+        let d = data(8, 2000);
+        let mut plain = Posterior::new(d.mu0, d.p0, d.noise).unwrap();
+        let mut forgetting = Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_forgetting(0.95).unwrap();
+        let cast = |m: &[f64]| m.iter().map(|&x| x as f32).collect::<Vec<_>>();
+        let mut single = Posterior::<f32, P>::new(
+            SVector::from_column_slice(&cast(d.mu0.as_slice())),
+            SMatrix::from_column_slice(&cast(d.p0.as_slice())),
+            Matrix4::from_column_slice(&cast(d.noise.as_slice())),
+        )
+        .unwrap()
+        .with_forgetting(0.99)
+        .unwrap();
+        for (phi, b, y) in &d.obs {
+            plain.update(phi, b, y).unwrap();
+            forgetting.update(phi, b, y).unwrap();
+            let f = |m: &[f64]| SMatrix::<f32, 4, P>::from_column_slice(&cast(m));
+            single
+                .update(
+                    &f(phi.as_slice()),
+                    &Vector4::from_column_slice(&cast(b.as_slice())),
+                    &Vector4::from_column_slice(&cast(y.as_slice())),
+                )
+                .unwrap();
+        }
+        let bits = |m: &SMatrix<f64, P, P>| m.map(f64::to_bits);
+        assert_eq!(bits(plain.cov()), bits(&plain.cov().transpose()));
+        assert_eq!(bits(forgetting.cov()), bits(&forgetting.cov().transpose()));
+        assert_eq!(single.cov().map(f32::to_bits), single.cov().transpose().map(f32::to_bits));
     }
 
     #[test]
