@@ -22,17 +22,31 @@ pub fn network_input<T: Real>(s: &State<T>, force: T) -> [T; INPUT] {
     [s[1], sin, cos, s[3], force]
 }
 
-/// Rows computed together: independent accumulators hide the add latency.
-const ROWS: usize = 4;
 /// Partial sums per row: one SIMD register of `f32` (two of `f64`).
 const LANES: usize = 4;
 
 /// `act(W x + b)` for a row-major `f32` weight matrix `W` (OUT × IN), in
 /// `T`. Each row's dot product keeps `LANES` partial sums (a vectorizable
 /// reduction; the order of the additions is the only difference from the
-/// textbook loop), and `ROWS` rows are computed together.
+/// textbook loop), and several rows are computed together so that their
+/// independent sums hide the latency of the additions: 8 in `f64`, where
+/// converting each weight to `f64` lengthens the loop, 4 in `f32` (measured
+/// with `cargo bench -p physalpaca-benches -- network`).
 #[inline]
 fn dense<T: Real, const IN: usize, const OUT: usize>(
+    layer: &Layer<&[f32]>,
+    x: &[T; IN],
+    act: Option<Activation>,
+) -> [T; OUT] {
+    if size_of::<T>() == 8 {
+        dense_rows::<T, IN, OUT, 8>(layer, x, act)
+    } else {
+        dense_rows::<T, IN, OUT, 4>(layer, x, act)
+    }
+}
+
+#[inline]
+fn dense_rows<T: Real, const IN: usize, const OUT: usize, const ROWS: usize>(
     layer: &Layer<&[f32]>,
     x: &[T; IN],
     act: Option<Activation>,
