@@ -28,10 +28,12 @@ FRICTION_PIVOT_RANGE = (0.0, 0.05)
 #: — m_p ~1%, l ~1.4%, 90% intervals covering ~95% — and predicts better).
 DEFAULT_LAMBDA_PARAM = 0.1
 #: λ_orth of ``adaptive-orth`` unless given. The term is ≈ 4·P while the
-#: features are small (its gradient vanishes there): at 0.01 it stayed inert
-#: (≈ 133 after training, as without it); at 1 it dominated and cost both
-#: prediction and identification (m_p error 4% vs 3% after 4000 steps);
-#: 0.1 lowers it measurably (≈ 119) at a small cost.
+#: features are small, and its gradient vanishes there: at 0.01 it stayed
+#: inert (≈ 133 after training, ≈ 141 without the term, metrics as adaptive's);
+#: at 1 it dominated and cost prediction and identification (after 4000
+#: steps m_p 4.3% vs 2.7% at 0.1). At 0.1 it ends at ≈ 112 for a small cost
+#: (m_p 1.3%, l 2.1%, next-step NLL −18.46 vs adaptive's 1.1%, 1.3%, −18.69):
+#: the report's finding that orthogonality does not help, with the term active.
 DEFAULT_LAMBDA_ORTH = 0.1
 
 
