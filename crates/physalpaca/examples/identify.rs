@@ -1,6 +1,7 @@
 //! Simulates a cart-pole with an unknown pole and identifies it online, step
-//! by step, with the two least-squares baselines and the Bayesian posterior
-//! over the nominal physics block, printing the estimates against the truth.
+//! by step, with the meta-learned stacked estimator (`adaptive`, the shipped
+//! model), the two least-squares baselines and the Bayesian posterior over
+//! the nominal physics block alone, printing the estimates against the truth.
 //!
 //! ```text
 //! cargo run --release --example identify [-- m_p l [seed]]
@@ -9,6 +10,7 @@
 use nalgebra::Matrix4;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::estimator::Estimator;
 use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
@@ -31,6 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut posterior = Posterior::<f64, 2>::new(prior_mean, prior_cov, noise)?;
     let mut nominal_ls = NominalLeastSquares::new(model);
     let mut inverse_ls = InverseLeastSquares::new(1.0, 9.81, dt)?;
+    let mut adaptive = Estimator::<f64, _, _>::pretrained("adaptive")?;
 
     let mut rng = Rng::new(seed);
     let force = MultiSine::standard(&mut rng);
@@ -39,8 +42,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut obs = observe(&s, &mut rng);
 
     println!("truth: m_p = {m_p:.3} kg, l = {l:.3} m   (dt = {dt} s, noise σ = {sigma}, |F| ≤ 10 N, seed {seed})");
-    println!("{:>5} | {:>17} | {:>17} | {:>33}", "step", "nominal-ls", "inverse-ls", "posterior (nominal block), ±1σ");
-    println!("{:>5} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}", "", "m_p", "l", "m_p", "l", "m_p", "l");
+    println!(
+        "{:>5} | {:>33} | {:>17} | {:>17} | {:>33}",
+        "step", "adaptive (meta-learned), ±1σ", "nominal-ls", "inverse-ls", "nominal block alone, ±1σ"
+    );
+    println!(
+        "{:>5} | {:>16} {:>16} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}",
+        "", "m_p", "l", "m_p", "l", "m_p", "l", "m_p", "l"
+    );
     let fmt = |r: physalpaca::Result<physalpaca::physical::PoleParams<f64>>| match r {
         Ok(p) => format!("{:>8.3} {:>8.3}", p.pole_mass, p.pole_length),
         Err(_) => format!("{:>8} {:>8}", "-", "-"),
@@ -53,11 +62,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         inverse_ls.update(&obs, f, &next_obs)?;
         let (phi, b) = model.features(&obs, f)?;
         posterior.update(&phi, &b, &(next_obs - obs))?;
+        adaptive.update(&obs, f, &next_obs)?;
         obs = next_obs;
         if [1, 2, 5, 10, 20, 50, 100, 200].contains(&k) {
             let est = PhysicalEstimate::from_nominal(posterior.mean(), posterior.cov())?;
+            let ad = adaptive.physical().expect("adaptive has a physical block")?;
             println!(
-                "{k:>5} | {} | {} | {:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}",
+                "{k:>5} | {:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3} | {} | {} | {:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}",
+                ad.pole_mass,
+                ad.pole_mass_std,
+                ad.pole_length,
+                ad.pole_length_std,
                 fmt(nominal_ls.estimate()),
                 fmt(inverse_ls.estimate()),
                 est.pole_mass,
@@ -68,9 +83,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!(
-        "\ninverse-ls regresses the exact force-form dynamics; nominal-ls and the nominal posterior fit the\n\
-         Euler, D ≈ m_c approximation of DESIGN §2 and stay biased. The meta-learned feature basis\n\
-         (a later issue) is what is meant to close that gap."
+        "\nnominal-ls and the nominal block alone fit the Euler, D ≈ m_c approximation of DESIGN §2 and stay\n\
+         biased; the meta-learned features absorb that model error, so the same physical block stacked with\n\
+         them converges to the truth. inverse-ls regresses the exact force-form dynamics."
     );
     Ok(())
 }
