@@ -100,6 +100,18 @@ fn to_t<T: Real>(x: f32) -> T {
     T::lit(f64::from(x))
 }
 
+/// The run-length belief at the prior `N(mean, cov)` (row-major P × P, f32).
+fn run_length_belief<T: Real, const P: usize, const K: usize>(
+    mean: &[f32],
+    cov: &[f32],
+    noise: Matrix4<T>,
+    config: ChangeConfig<T>,
+) -> Result<RunLengthPosterior<T, P, K>> {
+    let prior =
+        Posterior::new(SVector::from_fn(|i, _| to_t(mean[i])), SMatrix::from_fn(|i, j| to_t(cov[i * P + j])), noise)?;
+    RunLengthPosterior::new(prior, config)
+}
+
 impl<T: Real, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
     /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate.
     pub fn pretrained(name: &str) -> Result<Self> {
@@ -143,23 +155,9 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         let mean = model.prior_mean.as_ref();
         let cov = model.prior_cov.as_ref();
         let belief = if model.variant.is_adaptive() {
-            Belief::Stacked(RunLengthPosterior::new(
-                Posterior::new(
-                    SVector::from_fn(|i, _| to_t(mean[i])),
-                    SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
-                    noise,
-                )?,
-                config,
-            )?)
+            Belief::Stacked(run_length_belief(mean, cov, noise, config)?)
         } else {
-            Belief::Net(RunLengthPosterior::new(
-                Posterior::new(
-                    SVector::from_fn(|i, _| to_t(mean[i])),
-                    SMatrix::from_fn(|i, j| to_t(cov[i * p + j])),
-                    noise,
-                )?,
-                config,
-            )?)
+            Belief::Net(run_length_belief(mean, cov, noise, config)?)
         };
         Ok(Self {
             nominal,
