@@ -51,13 +51,13 @@ OUT_OF_RANGE_SEED = 27_182
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights"
 
 
-def in_range_tasks(n: int) -> TaskBatch:
+def in_range_tasks(n: int, horizon: int = HORIZON) -> TaskBatch:
     """Held-out clean tasks from the training ranges."""
     cfg = TrainConfig(scenario="clean")
-    return sample_tasks(cfg, np.random.default_rng(IN_RANGE_SEED), n, HORIZON)
+    return sample_tasks(cfg, np.random.default_rng(IN_RANGE_SEED), n, horizon)
 
 
-def out_of_range_tasks(n: int) -> TaskBatch:
+def out_of_range_tasks(n: int, horizon: int = HORIZON) -> TaskBatch:
     """Clean tasks with (m_p, l) in [0.05, 0.7] × [0.3, 2.0] but outside the
     training box [0.1, 0.5] × [0.5, 1.5]."""
     cfg = TrainConfig(scenario="clean")
@@ -69,61 +69,101 @@ def out_of_range_tasks(n: int) -> TaskBatch:
             params.append((m, l, 0.0, 0.0))
     params = np.array(params)
     states0 = random_states(rng, n)
-    forces = random_forces(rng, n, HORIZON, cfg.dt, cfg.force_amplitude, cfg.force_band)
+    forces = random_forces(rng, n, horizon, cfg.dt, cfg.force_amplitude, cfg.force_band)
     states = simulate(cfg, params, states0, forces, int(rng.integers(0, 2**62)))
     return TaskBatch(params=params, states=states, forces=forces)
 
 
-def _metrics(y, pred_mean, pred_var, nll, params, truth, scale) -> dict:
-    """Metrics from per-task arrays: y, pred_mean, pred_var (N, T, 4), nll
-    (N, T), params (N, T, 2) after each transition, truth (N, 2)."""
+def metrics(y, run: dict, truth, scale, start: int = 0) -> dict:
+    """Metrics of one method from the stacked outputs ``run`` of
+    :func:`run_estimator`, :func:`run_nominal_ls` or :func:`run_inverse_ls`
+    (``pred_mean``, ``pred_var`` (N, T, 4), ``nll`` (N, T), ``params``
+    (N, T, 2) after each transition; keys absent when the method has no such
+    output), targets ``y`` (N, T, 4), true ``truth`` (N, 2) = [m_p, l] and the
+    per-component ``scale`` of the normalized RMSE.
+
+    Counts start at transition ``start`` (0, or the change of a switching
+    rollout): "after n" means after transitions start..start+n−1; metrics
+    whose n runs past the rollout are left out. Coverage is over steps
+    start+1..T−1 (the first prediction of a task is the prior's)."""
     out: dict = {}
-    if pred_mean is not None:
-        err = (y - pred_mean) / scale
+    T = y.shape[1]
+    if run.get("pred_mean") is not None:
+        err = (y - run["pred_mean"]) / scale
         for n in NLL_AT:
-            out[f"nll@{n}"] = float(np.mean(nll[:, n]))
-            out[f"rmse@{n}"] = float(np.sqrt(np.mean(err[:, n] ** 2)))
-        inside = np.abs(y - pred_mean)[:, 1:] <= Z90 * np.sqrt(pred_var[:, 1:])
+            if start + n < T:
+                out[f"nll@{n}"] = float(np.mean(run["nll"][:, start + n]))
+                out[f"rmse@{n}"] = float(np.sqrt(np.mean(err[:, start + n] ** 2)))
+        sl = slice(start + 1, None)
+        inside = np.abs(y - run["pred_mean"])[:, sl] <= Z90 * np.sqrt(run["pred_var"][:, sl])
         out["coverage90"] = float(np.mean(inside))
-    if params is not None:
+    if run.get("params") is not None:
         for n in PARAM_AT:
-            est = params[:, n - 1]
-            out[f"mp@{n}"] = float(np.nanmedian(np.abs(est[:, 0] - truth[:, 0]) / truth[:, 0]))
-            out[f"l@{n}"] = float(np.nanmedian(np.abs(est[:, 1] - truth[:, 1]) / truth[:, 1]))
+            if start + n - 1 < T:
+                est = run["params"][:, start + n - 1]
+                out[f"mp@{n}"] = float(np.nanmedian(np.abs(est[:, 0] - truth[:, 0]) / truth[:, 0]))
+                out[f"l@{n}"] = float(np.nanmedian(np.abs(est[:, 1] - truth[:, 1]) / truth[:, 1]))
     return out
+
+
+def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndarray) -> dict:
+    """Runs the Rust estimator over every rollout (states (N, T+1, 4), forces
+    (N, T)) from its prior; the stacked outputs of ``Estimator.run`` with the
+    predictive variances (diagonal of ``pred_cov``) as ``pred_var``, the
+    negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (NaN
+    for variants without a physical block) and ``change_detected`` as
+    ``detected``."""
+    N, T = forces.shape
+    keys = ("pred_mean", "pred_cov", "log_likelihood", "params_mean", "params_std", "change_prob",
+            "run_length", "change_detected")
+    acc = {k: [] for k in keys}
+    for i in range(N):
+        est.reset()
+        r = est.run(states[i], forces[i])
+        for k in keys:
+            acc[k].append(r[k])
+    out = {k: np.stack(v) if N else np.empty((0, T)) for k, v in acc.items()}
+    physical = est.variant.startswith("adaptive")
+    return {
+        "pred_mean": out["pred_mean"],
+        "pred_var": np.diagonal(out["pred_cov"], axis1=2, axis2=3).copy(),
+        "nll": -out["log_likelihood"],
+        "params": out["params_mean"] if physical else None,
+        "params_std": out["params_std"] if physical else None,
+        "change_prob": out["change_prob"],
+        "run_length": out["run_length"],
+        "detected": out["change_detected"],
+    }
 
 
 def evaluate_variant(est: physalpaca.Estimator, batch: TaskBatch, scale: np.ndarray) -> dict:
     """Runs the Rust estimator over every task from its prior."""
-    N, T = batch.forces.shape
-    pm = np.empty((N, T, 4))
-    pv = np.empty((N, T, 4))
-    nll = np.empty((N, T))
-    params = np.empty((N, T, 2))
-    for i in range(N):
-        est.reset()
-        r = est.run(batch.states[i], batch.forces[i])
-        pm[i] = r["pred_mean"]
-        pv[i] = np.diagonal(r["pred_cov"], axis1=1, axis2=2)
-        nll[i] = -r["log_likelihood"]
-        params[i] = r["params_mean"]
-    physical = est.variant.startswith("adaptive")
-    return _metrics(batch.targets, pm, pv, nll, params if physical else None, batch.params[:, :2], scale)
+    run = run_estimator(est, batch.states, batch.forces)
+    return metrics(batch.targets, run, batch.params[:, :2], scale)
 
 
-def evaluate_nominal_ls(batch: TaskBatch, scale: np.ndarray) -> dict:
-    """``nominal-ls`` with a plug-in diagonal Gaussian predictive."""
-    N, T = batch.forces.shape
+def run_nominal_ls(states: np.ndarray, forces: np.ndarray) -> dict:
+    """``nominal-ls`` over every rollout: after k ≥ 3 transitions, it predicts
+    transition k with its least-squares fit of transitions 0..k−1 and a
+    diagonal Gaussian whose variances are the per-component mean squared
+    residuals of that fit over 0..k−1 (a plug-in; it has no prior). The
+    residual sums are kept as running moments, so a rollout costs O(T).
+    ``params`` (m_p, l) after each transition, NaN while undetermined."""
+    N, T = forces.shape
     model = physalpaca.NominalModel()
     pm = np.full((N, T, 4), np.nan)
     pv = np.full((N, T, 4), np.nan)
     nll = np.full((N, T), np.nan)
     params = np.full((N, T, 2), np.nan)
-    y = batch.targets
+    y = np.diff(states, axis=1)
     for i in range(N):
         ls = physalpaca.NominalLeastSquares()
+        # Per component c: Σ (y−φ)², Σ Φᵀ(y−φ), Σ ΦᵀΦ over the transitions seen.
+        s_rr = np.zeros(4)
+        s_ar = np.zeros((4, 2))
+        s_aa = np.zeros((4, 2, 2))
         for k in range(T):
-            s, f = batch.states[i, k], batch.forces[i, k]
+            s, f = states[i, k], float(forces[i, k])
             Phi, phi = model.features(s, f)
             if k >= 3:
                 try:
@@ -131,34 +171,48 @@ def evaluate_nominal_ls(batch: TaskBatch, scale: np.ndarray) -> dict:
                 except physalpaca.InsufficientDataError:
                     theta = None
                 if theta is not None:
-                    # Residual variance of the fit so far, per component.
-                    past = [model.features(batch.states[i, j], batch.forces[i, j]) for j in range(k)]
-                    res = np.array([y[i, j] - (P @ theta + p) for j, (P, p) in enumerate(past)])
-                    var = np.maximum(np.mean(res**2, axis=0), 1e-12)
+                    sq = s_rr - 2.0 * s_ar @ theta + np.einsum("p,cpq,q->c", theta, s_aa, theta)
+                    var = np.maximum(sq / k, 1e-12)
                     pm[i, k] = Phi @ theta + phi
                     pv[i, k] = var
                     r = y[i, k] - pm[i, k]
                     nll[i, k] = 0.5 * float(np.sum(r**2 / var + np.log(2 * math.pi * var)))
-            ls.update(s, f, batch.states[i, k + 1])
+            r0 = y[i, k] - phi
+            s_rr += r0**2
+            s_ar += Phi * r0[:, None]
+            s_aa += Phi[:, :, None] * Phi[:, None, :]
+            ls.update(s, f, states[i, k + 1])
             try:
                 params[i, k] = ls.estimate()
             except physalpaca.InsufficientDataError:
                 pass
-    return _metrics(y, pm, pv, nll, params, batch.params[:, :2], scale)
+    return {"pred_mean": pm, "pred_var": pv, "nll": nll, "params": params}
 
 
-def evaluate_inverse_ls(batch: TaskBatch) -> dict:
-    N, T = batch.forces.shape
+def evaluate_nominal_ls(batch: TaskBatch, scale: np.ndarray) -> dict:
+    """``nominal-ls`` with a plug-in diagonal Gaussian predictive."""
+    run = run_nominal_ls(batch.states, batch.forces)
+    return metrics(batch.targets, run, batch.params[:, :2], scale)
+
+
+def run_inverse_ls(states: np.ndarray, forces: np.ndarray) -> dict:
+    """``inverse-ls`` over every rollout: ``params`` (m_p, l) after each
+    transition (NaN while undetermined); it predicts nothing."""
+    N, T = forces.shape
     params = np.full((N, T, 2), np.nan)
     for i in range(N):
         ls = physalpaca.InverseLeastSquares()
         for k in range(T):
-            ls.update(batch.states[i, k], batch.forces[i, k], batch.states[i, k + 1])
+            ls.update(states[i, k], float(forces[i, k]), states[i, k + 1])
             try:
                 params[i, k] = ls.estimate()
             except physalpaca.InsufficientDataError:
                 pass
-    return _metrics(None, None, None, None, params, batch.params[:, :2], None)
+    return {"params": params}
+
+
+def evaluate_inverse_ls(batch: TaskBatch) -> dict:
+    return metrics(batch.targets, run_inverse_ls(batch.states, batch.forces), batch.params[:, :2], None)
 
 
 def _fmt(x) -> str:

@@ -32,8 +32,10 @@ from pathlib import Path
 import numpy as np
 import physalpaca
 
+from . import quality
 from .config import TrainConfig
 from .data import random_forces, random_states
+from .quality import run_estimator
 
 T_CHANGE = 100
 HORIZON = 200
@@ -47,16 +49,17 @@ METHODS = {
 }
 
 
-def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = 1e-3):
+def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = 1e-3,
+                       horizon: int = HORIZON, t_change: int = T_CHANGE):
     """Observed states (N, T+1, 4) and forces (N, T) of rollouts whose
     parameters switch from ``pairs[:, 0]`` to ``pairs[:, 1]`` after
-    ``T_CHANGE`` transitions (pairs (N, 2, 2) of [m_p, l])."""
+    ``t_change`` transitions (pairs (N, 2, 2) of [m_p, l])."""
     cfg = TrainConfig(scenario="clean")
     n = len(pairs)
-    forces = random_forces(rng, n, HORIZON, cfg.dt, cfg.force_amplitude, cfg.force_band)
+    forces = random_forces(rng, n, horizon, cfg.dt, cfg.force_amplitude, cfg.force_band)
     s0 = random_states(rng, n)
-    first = physalpaca.simulate_batch(pairs[:, 0], s0, forces[:, :T_CHANGE], dt=cfg.dt, substeps=cfg.substeps)
-    second = physalpaca.simulate_batch(pairs[:, 1], first[:, -1], forces[:, T_CHANGE:], dt=cfg.dt, substeps=cfg.substeps)
+    first = physalpaca.simulate_batch(pairs[:, 0], s0, forces[:, :t_change], dt=cfg.dt, substeps=cfg.substeps)
+    second = physalpaca.simulate_batch(pairs[:, 1], first[:, -1], forces[:, t_change:], dt=cfg.dt, substeps=cfg.substeps)
     clean = np.concatenate([first, second[:, 1:]], axis=1)
     return clean + noise_std * rng.standard_normal(clean.shape), forces
 
@@ -74,51 +77,44 @@ def random_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def run_method(weights: Path, kwargs: dict, states, forces):
     """params (N, T, 2) after each transition and change_detected (N, T)."""
-    est = physalpaca.Estimator.from_file(weights, **kwargs)
-    N, T = forces.shape
-    params = np.empty((N, T, 2))
-    detected = np.zeros((N, T), dtype=bool)
-    for i in range(N):
-        est.reset()
-        r = est.run(states[i], forces[i])
-        params[i] = r["params_mean"]
-        detected[i] = r["change_detected"]
-    return params, detected
+    run = run_estimator(physalpaca.Estimator.from_file(weights, **kwargs), states, forces)
+    return run["params"], run["detected"]
 
 
 def run_inverse_ls(states, forces):
-    N, T = forces.shape
-    params = np.full((N, T, 2), np.nan)
-    for i in range(N):
-        ls = physalpaca.InverseLeastSquares()
-        for k in range(T):
-            ls.update(states[i, k], forces[i, k], states[i, k + 1])
-            try:
-                params[i, k] = ls.estimate()
-            except physalpaca.InsufficientDataError:
-                pass
-    return params, None
+    return quality.run_inverse_ls(states, forces)["params"], None
 
 
-def summarize(params, detected, truth_after, detected_still=None) -> dict:
+def detection_delays(detected: np.ndarray, t_change: int = T_CHANGE) -> np.ndarray:
+    """Transitions after the change until the first ``change_detected`` of
+    each rollout (detected (N, T)); ``inf`` where it never fires."""
+    delays = []
+    for row in detected[:, t_change:]:
+        hit = np.flatnonzero(row)
+        delays.append(int(hit[0]) if hit.size else np.inf)
+    return np.array(delays, dtype=float)
+
+
+def false_alarms_per_1000(detected_still: np.ndarray) -> float:
+    """Alarm onsets per 1000 transitions on rollouts without a change."""
+    onsets = np.sum(detected_still[:, 1:] & ~detected_still[:, :-1]) + np.sum(detected_still[:, 0])
+    return float(1000.0 * onsets / detected_still.size)
+
+
+def summarize(params, detected, truth_after, detected_still=None, t_change: int = T_CHANGE) -> dict:
     """Metrics of one method on the switching rollouts (and, for false
     alarms, its detections on the rollouts without a change)."""
     out = {}
     for n in (20, 50):
-        est = params[:, T_CHANGE + n - 1]
+        est = params[:, t_change + n - 1]
         out[f"mp@{n}"] = float(np.median(np.abs(est[:, 0] / truth_after[:, 0] - 1)))
         out[f"l@{n}"] = float(np.median(np.abs(est[:, 1] / truth_after[:, 1] - 1)))
     if detected is not None:
-        delays = []
-        for row in detected[:, T_CHANGE:]:
-            hit = np.flatnonzero(row)
-            delays.append(int(hit[0]) if hit.size else np.inf)
-        delays = np.array(delays, dtype=float)
+        delays = detection_delays(detected, t_change)
         out["median_delay"] = float(np.median(delays))
         out["missed"] = float(np.mean(~np.isfinite(delays)))
     if detected_still is not None:
-        onsets = np.sum(detected_still[:, 1:] & ~detected_still[:, :-1]) + np.sum(detected_still[:, 0])
-        out["false_alarms_per_1000"] = float(1000.0 * onsets / detected_still.size)
+        out["false_alarms_per_1000"] = false_alarms_per_1000(detected_still)
     return out
 
 
