@@ -29,7 +29,9 @@ def rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
 
 
 def test_every_shipped_model_is_embedded():
-    assert sorted(physalpaca.Estimator.pretrained_names()) == SHIPPED
+    names = physalpaca.Estimator.pretrained_names()
+    assert sorted(n for n in names if n != "nominal-ls") == SHIPPED
+    assert "nominal-ls" in names  # the nominal block alone, test_nominal_estimator.py
     for name in SHIPPED:
         est = physalpaca.Estimator.pretrained(name)
         assert est.dim == DIM[name]

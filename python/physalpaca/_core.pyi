@@ -1,7 +1,7 @@
 """Type stubs of the compiled extension (hand-written; checked by mypy.stubtest)."""
 
 from os import PathLike
-from typing import Any, Dict, List, Tuple, Union, final
+from typing import Any, Dict, List, Optional, Tuple, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -190,6 +190,22 @@ class Estimator:
         window: int = 3,
         threshold: float = 0.9,
         forgetting: float = 1.0,
+    ) -> Estimator: ...
+    @staticmethod
+    def nominal(
+        *,
+        max_hypotheses: int = 1,
+        hazard: float = 0.01,
+        window: int = 3,
+        threshold: float = 0.9,
+        forgetting: float = 1.0,
+        prior_mean: Optional[ArrayLike] = None,
+        prior_cov: Optional[ArrayLike] = None,
+        noise_cov: Optional[ArrayLike] = None,
+        cart_mass: float = 1.0,
+        gravity: float = 9.81,
+        l_est: float = 1.0,
+        dt: float = 0.05,
     ) -> Estimator: ...
     @staticmethod
     def pretrained_names() -> List[str]: ...

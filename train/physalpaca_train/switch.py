@@ -13,6 +13,9 @@ number of rollouts without a change measure false alarms. Compared:
   hazard 0.01, window 3, threshold 0.9;
 - ``adaptive``: the plain posterior (K = 1), which the report used;
 - ``adaptive + forgetting``: P ← P/λ before each update, λ = 0.95;
+- ``nominal-ls (Bayesian)`` with and without detection: the nominal block
+  alone (``Estimator.pretrained("nominal-ls")``: training-range prior,
+  stated noise covariance of the nominal model's residual), same settings;
 - ``inverse-ls``: exact inverse-dynamics least squares over all data.
 
 Reported: median detection delay (transitions after the change until
@@ -46,14 +49,19 @@ METHODS = {
     "adaptive + detection": dict(max_hypotheses=16, hazard=0.01, window=3, threshold=0.9),
     "adaptive": dict(max_hypotheses=1),
     "adaptive + forgetting (λ = 0.95)": dict(max_hypotheses=1, forgetting=0.95),
+    # The Bayesian form of nominal-ls (the nominal block alone, with the
+    # training-range prior and its stated noise model): Estimator.nominal.
+    "nominal-ls (Bayesian) + detection": dict(nominal=True, max_hypotheses=16, hazard=0.01, window=3, threshold=0.9),
+    "nominal-ls (Bayesian)": dict(nominal=True, max_hypotheses=1),
 }
 
 
 def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = 1e-3,
-                       horizon: int = HORIZON, t_change: int = T_CHANGE):
+                       horizon: int = HORIZON, t_change: int = T_CHANGE, with_truth: bool = False):
     """Observed states (N, T+1, 4) and forces (N, T) of rollouts whose
     parameters switch from ``pairs[:, 0]`` to ``pairs[:, 1]`` after
-    ``t_change`` transitions (pairs (N, 2, 2) of [m_p, l])."""
+    ``t_change`` transitions (pairs (N, 2, 2) of [m_p, l]); with
+    ``with_truth``, the noise-free states as well (same draws from ``rng``)."""
     cfg = TrainConfig(scenario="clean")
     n = len(pairs)
     forces = random_forces(rng, n, horizon, cfg.dt, cfg.force_amplitude, cfg.force_band)
@@ -61,7 +69,8 @@ def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: f
     first = physalpaca.simulate_batch(pairs[:, 0], s0, forces[:, :t_change], dt=cfg.dt, substeps=cfg.substeps)
     second = physalpaca.simulate_batch(pairs[:, 1], first[:, -1], forces[:, t_change:], dt=cfg.dt, substeps=cfg.substeps)
     clean = np.concatenate([first, second[:, 1:]], axis=1)
-    return clean + noise_std * rng.standard_normal(clean.shape), forces
+    observed = clean + noise_std * rng.standard_normal(clean.shape)
+    return (observed, forces, clean) if with_truth else (observed, forces)
 
 
 def random_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -77,7 +86,12 @@ def random_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def run_method(weights: Path, kwargs: dict, states, forces):
     """params (N, T, 2) after each transition and change_detected (N, T)."""
-    run = run_estimator(physalpaca.Estimator.from_file(weights, **kwargs), states, forces)
+    kwargs = dict(kwargs)
+    if kwargs.pop("nominal", False):
+        est = physalpaca.Estimator.pretrained("nominal-ls", **kwargs)
+    else:
+        est = physalpaca.Estimator.from_file(weights, **kwargs)
+    run = run_estimator(est, states, forces)
     return run["params"], run["detected"]
 
 

@@ -17,6 +17,7 @@ use physalpaca::estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq;
 use physalpaca::nominal;
+use physalpaca::nominal_estimator;
 use physalpaca::posterior::DynPosterior;
 use physalpaca::weights;
 
@@ -581,19 +582,30 @@ impl Posterior {
 }
 
 type Est<const K: usize> = estimator::Estimator<f64, Vec<f32>, String, K>;
+type NomEst<const K: usize> = nominal_estimator::NominalEstimator<f64, K>;
 
-/// The estimator with one of the offered hypothesis bounds K.
+/// The estimator of a trained model (`K*`) or of the nominal block alone
+/// (`N*`, `nominal-ls`), with one of the offered hypothesis bounds K.
 #[derive(Clone)]
 enum AnyEstimator {
     K1(Box<Est<1>>),
     K4(Box<Est<4>>),
     K16(Box<Est<16>>),
     K32(Box<Est<32>>),
+    N1(Box<NomEst<1>>),
+    N4(Box<NomEst<4>>),
+    N16(Box<NomEst<16>>),
+    N32(Box<NomEst<32>>),
 }
 
 /// The hypothesis bounds compiled into the wheel.
 const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
 
+/// The name under which the nominal block alone is offered.
+const NOMINAL_NAME: &str = "nominal-ls";
+
+/// Calls the same method on whichever estimator is inside; both kinds
+/// share the method names.
 macro_rules! on_est {
     ($e:expr, $x:ident => $body:expr) => {
         match $e {
@@ -601,8 +613,61 @@ macro_rules! on_est {
             AnyEstimator::K4($x) => $body,
             AnyEstimator::K16($x) => $body,
             AnyEstimator::K32($x) => $body,
+            AnyEstimator::N1($x) => $body,
+            AnyEstimator::N4($x) => $body,
+            AnyEstimator::N16($x) => $body,
+            AnyEstimator::N32($x) => $body,
         }
     };
+}
+
+/// What differs between the two kinds of estimator.
+trait Kind {
+    /// `([m_p, l], [std m_p, std l])`; NaN where there is no physical block
+    /// or the read-out is undefined (m_p = 0 exactly).
+    fn physical_pair(&self) -> ([f64; 2], [f64; 2]);
+    /// The variant's name.
+    fn name(&self) -> &'static str;
+    /// The metadata as JSON text.
+    fn metadata_json(&self) -> String;
+}
+
+fn pair(p: physalpaca::Result<physalpaca::physical::PhysicalEstimate<f64>>) -> ([f64; 2], [f64; 2]) {
+    match p {
+        Ok(p) => ([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]),
+        Err(_) => ([f64::NAN; 2], [f64::NAN; 2]),
+    }
+}
+
+impl<const K: usize> Kind for Est<K> {
+    fn physical_pair(&self) -> ([f64; 2], [f64; 2]) {
+        self.physical().map_or(([f64::NAN; 2], [f64::NAN; 2]), pair)
+    }
+    fn name(&self) -> &'static str {
+        self.variant().name()
+    }
+    fn metadata_json(&self) -> String {
+        self.model().metadata.clone()
+    }
+}
+
+impl<const K: usize> Kind for NomEst<K> {
+    fn physical_pair(&self) -> ([f64; 2], [f64; 2]) {
+        pair(self.physical())
+    }
+    fn name(&self) -> &'static str {
+        NOMINAL_NAME
+    }
+    fn metadata_json(&self) -> String {
+        let m = self.nominal();
+        format!(
+            r#"{{"variant": "{NOMINAL_NAME}", "dt": {:?}, "m_c": {:?}, "g": {:?}, "l_est": {:?}, "noise": "stated: full 4 x 4 covariance of the nominal model's residual (NOMINAL_NOISE_COV by default)", "prior": "N(prior_mean, prior_cov) of [m_p, m_p*l] (the training ranges by default)"}}"#,
+            m.dt(),
+            m.cart_mass(),
+            m.gravity(),
+            m.l_est()
+        )
+    }
 }
 
 /// What `Estimator.update` returns: the prediction of the transition made
@@ -639,15 +704,6 @@ impl Update {
             self.change_prob,
             self.run_length
         )
-    }
-}
-
-/// `([m_p, l], [std m_p, std l])`; NaN where the variant has no physical
-/// block or the read-out is undefined (m_p = 0 exactly).
-fn physical_of<S: AsRef<[f32]>, M, const K: usize>(est: &estimator::Estimator<f64, S, M, K>) -> ([f64; 2], [f64; 2]) {
-    match est.physical() {
-        Some(Ok(p)) => ([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]),
-        _ => ([f64::NAN; 2], [f64::NAN; 2]),
     }
 }
 
@@ -690,10 +746,54 @@ impl AnyEstimator {
         })
     }
 
+    fn nominal(
+        model: nominal::NominalModel<f64>,
+        prior: (nalgebra::Vector2<f64>, nalgebra::Matrix2<f64>),
+        noise: Matrix4<f64>,
+        max_hypotheses: usize,
+        config: physalpaca::changepoint::ChangeConfig<f64>,
+        forgetting: f64,
+    ) -> PyResult<Self> {
+        let make = |k: usize| -> PyResult<Self> {
+            fn one<const K: usize>(
+                model: nominal::NominalModel<f64>,
+                prior: (nalgebra::Vector2<f64>, nalgebra::Matrix2<f64>),
+                noise: Matrix4<f64>,
+                config: physalpaca::changepoint::ChangeConfig<f64>,
+                forgetting: f64,
+            ) -> PyResult<Box<NomEst<K>>> {
+                let mut e = Box::new(NomEst::<K>::new(model, prior.0, prior.1, noise, config).py()?);
+                e.set_forgetting(forgetting).py()?;
+                Ok(e)
+            }
+            Ok(match k {
+                1 => Self::N1(one(model, prior, noise, config, forgetting)?),
+                4 => Self::N4(one(model, prior, noise, config, forgetting)?),
+                16 => Self::N16(one(model, prior, noise, config, forgetting)?),
+                32 => Self::N32(one(model, prior, noise, config, forgetting)?),
+                k => {
+                    return Err(InvalidInputError::new_err(format!(
+                        "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
+                    )));
+                }
+            })
+        };
+        make(max_hypotheses)
+    }
+
+    fn max_hypotheses(&self) -> usize {
+        match self {
+            Self::K1(_) | Self::N1(_) => 1,
+            Self::K4(_) | Self::N4(_) => 4,
+            Self::K16(_) | Self::N16(_) => 16,
+            Self::K32(_) | Self::N32(_) => 32,
+        }
+    }
+
     fn step(&mut self, s: &Vector4<f64>, f: f64, n: &Vector4<f64>) -> physalpaca::Result<StepOut> {
         on_est!(self, e => {
             let step = e.update(s, f, n)?;
-            let (mean, std) = physical_of(e.as_ref());
+            let (mean, std) = e.physical_pair();
             Ok(StepOut { step, mean, std })
         })
     }
@@ -727,10 +827,26 @@ impl Estimator {
         threshold: f64,
         forgetting: f64,
     ) -> PyResult<Self> {
-        let model = weights::builtin(name).ok_or_else(|| {
-            InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", weights::BUILTIN))
-        })?;
         let config = change_config(hazard, window, threshold)?;
+        if name == NOMINAL_NAME {
+            return Self::nominal(
+                max_hypotheses,
+                hazard,
+                window,
+                threshold,
+                forgetting,
+                None,
+                None,
+                None,
+                1.0,
+                9.81,
+                1.0,
+                0.05,
+            );
+        }
+        let model = weights::builtin(name).ok_or_else(|| {
+            InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
+        })?;
         Ok(Self { inner: AnyEstimator::build(model.to_owned_model(), max_hypotheses, config, forgetting)? })
     }
 
@@ -751,10 +867,59 @@ impl Estimator {
         Ok(Self { inner: AnyEstimator::build(model, max_hypotheses, config, forgetting)? })
     }
 
-    /// Names of the shipped models.
+    /// The Bayesian form of `nominal-ls`: the nominal physics block alone
+    /// (`Phi = Phi_nom`, `b = phi_nom`, `theta = [m_p, m_p*l]`) with a prior
+    /// and a stated Gaussian noise model, so that it can run with change
+    /// detection and forgetting like the trained variants. Defaults: the
+    /// prior of the training ranges and the nominal model's measured
+    /// residual covariance (`physalpaca_train.nominal_noise`);
+    /// `Estimator.pretrained("nominal-ls", ...)` is this with every default.
+    #[staticmethod]
+    #[pyo3(signature = (*, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0,
+                        prior_mean=None, prior_cov=None, noise_cov=None,
+                        cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn nominal(
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+        prior_mean: Option<Arr<'_>>,
+        prior_cov: Option<Arr<'_>>,
+        noise_cov: Option<Arr<'_>>,
+        cart_mass: f64,
+        gravity: f64,
+        l_est: f64,
+        dt: f64,
+    ) -> PyResult<Self> {
+        let config = change_config(hazard, window, threshold)?;
+        let model = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
+        let (m0, c0) = physalpaca::physical::prior_from_ranges(0.1, 0.5, 0.5, 1.5).py()?;
+        let mean = match prior_mean {
+            Some(a) => {
+                let (_, v) = read(&a, "prior_mean", &[Some(2)])?;
+                nalgebra::Vector2::new(v[0], v[1])
+            }
+            None => m0,
+        };
+        let cov = match prior_cov {
+            Some(a) => nalgebra::Matrix2::from_row_slice(&read(&a, "prior_cov", &[Some(2), Some(2)])?.1),
+            None => c0,
+        };
+        let noise = match noise_cov {
+            Some(a) => Matrix4::from_row_slice(&read(&a, "noise_cov", &[Some(4), Some(4)])?.1),
+            None => NomEst::<1>::default_noise_cov(),
+        };
+        Ok(Self { inner: AnyEstimator::nominal(model, (mean, cov), noise, max_hypotheses, config, forgetting)? })
+    }
+
+    /// Names `Estimator.pretrained` accepts: the shipped models and
+    /// `"nominal-ls"` (the nominal block alone, `Estimator.nominal`).
     #[staticmethod]
     fn pretrained_names() -> Vec<&'static str> {
-        weights::BUILTIN.to_vec()
+        let mut names = weights::BUILTIN.to_vec();
+        names.push(NOMINAL_NAME);
+        names
     }
 
     /// Absorbs the transition `state —force→ next_state`; returns the
@@ -894,7 +1059,7 @@ impl Estimator {
     /// The variant's name.
     #[getter]
     fn variant(&self) -> &'static str {
-        on_est!(&self.inner, e => e.variant().name())
+        on_est!(&self.inner, e => e.name())
     }
     /// The step (s) the model was trained at.
     #[getter]
@@ -914,17 +1079,12 @@ impl Estimator {
     /// The bound K on run-length hypotheses (1: no change detection).
     #[getter]
     fn max_hypotheses(&self) -> usize {
-        match self.inner {
-            AnyEstimator::K1(_) => 1,
-            AnyEstimator::K4(_) => 4,
-            AnyEstimator::K16(_) => 16,
-            AnyEstimator::K32(_) => 32,
-        }
+        self.inner.max_hypotheses()
     }
     /// The model's metadata (docs/weights.md) as a dict.
     #[getter]
     fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let text = on_est!(&self.inner, e => e.model().metadata.clone());
+        let text = on_est!(&self.inner, e => e.metadata_json());
         py.import("json")?.call_method1("loads", (text,))
     }
 

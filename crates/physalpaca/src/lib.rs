@@ -9,7 +9,8 @@
 //! Data flow, one module per idea:
 //! [`dynamics`] (true plant, RK4) → [`nominal`] (affine physics features) →
 //! [`posterior`] (Bayesian update) → [`physical`] (read-out of `m_p`, `l`),
-//! with [`lsq`] as the classical baselines and [`excitation`] as the shared,
+//! with [`lsq`] as the classical baselines, [`nominal_estimator`] as the
+//! Bayesian form of `nominal-ls` and [`excitation`] as the shared,
 //! reproducible source of test signals and noise.
 //!
 //! ## Conventions
@@ -69,6 +70,7 @@ pub mod excitation;
 pub mod lsq;
 pub mod mlp;
 pub mod nominal;
+pub mod nominal_estimator;
 pub mod physical;
 pub mod posterior;
 mod scalar;

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
+use physalpaca::nominal_estimator::NominalEstimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
@@ -152,6 +153,27 @@ fn run_estimator<T: Real>(variant: Variant) -> usize {
     total
 }
 
+fn run_nominal<T: Real, const K: usize>() -> usize {
+    let c = T::lit;
+    let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
+    let mut est = NominalEstimator::<T, K>::standard().unwrap();
+    let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
+    let mut total = 0;
+    for k in 0..200u32 {
+        let f = c(3.0 * (0.1 * f64::from(k)).sin());
+        let next = sim.step(&s, f).unwrap();
+        let ((), n) = count(|| {
+            est.update(&s, f, &next).unwrap();
+            est.physical().unwrap();
+            est.predict(&next, f).unwrap();
+        });
+        total += n;
+        s = next;
+    }
+    println!("nominal estimator K = {K} ({}): {total} allocations in 200 steps", core::any::type_name::<T>());
+    total
+}
+
 fn main() {
     // Sanity: the counter sees a real allocation.
     let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
@@ -163,5 +185,7 @@ fn main() {
     let e: usize =
         Variant::ALL.into_iter().map(run_estimator::<f64>).sum::<usize>() + run_estimator::<f32>(Variant::Adaptive);
     assert_eq!(e, 0, "the estimator step allocated");
+    let nominal = run_nominal::<f64, 1>() + run_nominal::<f64, 16>() + run_nominal::<f32, 4>();
+    assert_eq!(nominal, 0, "the nominal estimator step allocated");
     println!("alloc_free: ok");
 }

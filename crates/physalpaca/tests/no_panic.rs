@@ -6,6 +6,7 @@ use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
+use physalpaca::nominal_estimator::NominalEstimator;
 use physalpaca::physical::PhysicalEstimate;
 use physalpaca::posterior::{Posterior, Prediction};
 use proptest::prelude::*;
@@ -92,5 +93,30 @@ proptest! {
         let _ = post.predict(&phi, &b);
         let _ = post.log_likelihood(&phi, &b, &y);
         let _ = Prediction { mean: b, cov: Matrix4::from_column_slice(&noise) }.log_density(&y);
+    }
+
+    #[test]
+    fn nominal_estimator_never_panics(
+        mu in proptest::array::uniform2(wild()),
+        cov in proptest::array::uniform4(wild()),
+        noise in proptest::array::uniform16(wild()),
+        s in vec4(),
+        s2 in vec4(),
+        f in wild(),
+        lambda in wild(),
+    ) {
+        let config = physalpaca::changepoint::ChangeConfig::default();
+        let _ = NominalEstimator::<f64, 4>::new(NominalModel::standard(), Vector2::from(mu), Matrix2::from_column_slice(&cov), Matrix4::from_column_slice(&noise), config);
+        let mut est = NominalEstimator::<f64, 4>::standard().unwrap();
+        for _ in 0..3 {
+            let before = est.clone();
+            if let Ok(step) = est.update(&s, f, &s2) {
+                prop_assert!(step.log_likelihood.is_finite() && step.change_prob.is_finite());
+            } else { prop_assert_eq!(&est, &before) }
+        }
+        let before = est.clone();
+        if est.set_forgetting(lambda).is_err() { prop_assert_eq!(&est, &before); }
+        let _ = est.predict(&s, f);
+        let _ = est.physical();
     }
 }

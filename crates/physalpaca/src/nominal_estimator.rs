@@ -1,0 +1,303 @@
+//! The Bayesian form of the `nominal-ls` baseline: the nominal physics
+//! block alone (DESIGN §2–§3, `Φ = Φ_nom`, `b = φ_nom`, `θ = θ_nom =
+//! [m_p, m_p·l]`), with a prior and a stated noise model, so that it can run
+//! with change detection (DESIGN §6) and with forgetting like every other
+//! variant.
+//!
+//! `nominal-ls` itself is least squares with no prior and no noise model;
+//! change detection needs a predictive density, so this estimator states
+//! both:
+//!
+//! * **prior**: the physical prior of the training ranges
+//!   ([`prior_from_ranges`], `m_p ∈ [0.1, 0.5] kg`, `l ∈ [0.5, 1.5] m`), the
+//!   same one the adaptive variants use for their physical block;
+//! * **noise**: `ε ~ N(0, Σ_ε)` with a full 4 × 4 `Σ_ε` that covers the
+//!   nominal model's own error (Euler step, `D ≈ m_c`), not only the sensor
+//!   noise: [`NOMINAL_NOISE_COV`], the second moment of the residual
+//!   `y − Φ_nom θ_true − φ_nom` over the training distribution.
+//!
+//! As the prior widens this posterior mean tends to the least-squares fit
+//! weighted by `Σ_ε⁻¹`. The residual is heavy-tailed (fast spins are far
+//! off the Euler step), which a Gaussian cannot express; with change
+//! detection that shows up as false alarms (`docs/switch.md`).
+//!
+//! ```
+//! use physalpaca::{State, nominal_estimator::NominalEstimator};
+//! // K = 16 run-length hypotheses, default change-detection settings.
+//! let mut est = NominalEstimator::<f64, 16>::standard()?;
+//! let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+//! assert!(step.log_likelihood.is_finite());
+//! let pole = est.physical()?;
+//! assert!(pole.pole_mass_std > 0.0);
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+
+use nalgebra::{Matrix2, Matrix4, Vector2, Vector4};
+
+use crate::changepoint::{ChangeConfig, RunLengthPosterior};
+use crate::estimator::Step;
+use crate::nominal::NominalModel;
+use crate::physical::{PhysicalEstimate, prior_from_ranges};
+use crate::posterior::{Posterior, Prediction};
+use crate::scalar::check_all_finite;
+use crate::{Error, Real, Result, State};
+
+/// Default `Σ_ε` of [`NominalEstimator`] (row-major 4 × 4, SI units of the
+/// increment `[Δx, Δv, Δθ, Δω]`): `E[r rᵀ]` of the nominal model's residual
+/// `r = y − Φ_nom θ_true − φ_nom` at the true parameters, over 500 tasks ×
+/// 100 transitions of the `clean` scenario (DESIGN §7: training ranges,
+/// `dt = 0.05`, `m_c = 1`, `l_est = 1`, sensor noise σ = 1e-3, |F| ≤ 10 N).
+/// Printed by `python -m physalpaca_train.nominal_noise` (seed 0);
+/// `train/tests/test_nominal_noise.py` recomputes it on other tasks and
+/// checks it.
+pub const NOMINAL_NOISE_COV: [f64; 16] = [
+    3.10e-05, -2.11e-04, -3.89e-05, 1.66e-04, //
+    -2.11e-04, 4.07e-03, 2.92e-04, -4.68e-03, //
+    -3.89e-05, 2.92e-04, 1.41e-04, -1.45e-04, //
+    1.66e-04, -4.68e-03, -1.45e-04, 2.64e-02,
+];
+
+/// The nominal block alone as a Bayesian estimator, with at most `K`
+/// run-length hypotheses of change detection (K = 1, the default: the plain
+/// posterior).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NominalEstimator<T: Real, const K: usize = 1> {
+    nominal: NominalModel<T>,
+    belief: RunLengthPosterior<T, 2, K>,
+}
+
+impl<T: Real, const K: usize> NominalEstimator<T, K> {
+    /// The defaults of DESIGN §7: [`NominalModel::standard`], the prior of
+    /// the training ranges, [`NOMINAL_NOISE_COV`] and
+    /// [`ChangeConfig::default`].
+    pub fn standard() -> Result<Self> {
+        let (mean, cov) = prior_from_ranges(T::lit(0.1), T::lit(0.5), T::lit(0.5), T::lit(1.5))?;
+        Self::new(NominalModel::standard(), mean, cov, Self::default_noise_cov(), ChangeConfig::default())
+    }
+
+    /// [`NOMINAL_NOISE_COV`] in `T`.
+    pub fn default_noise_cov() -> Matrix4<T> {
+        Matrix4::from_row_slice(&NOMINAL_NOISE_COV.map(T::lit))
+    }
+
+    /// An estimator with the given nominal model, prior `N(prior_mean,
+    /// prior_cov)` of `[m_p, m_p·l]`, noise covariance and change-detection
+    /// settings. Checks that both covariances are symmetric positive
+    /// definite and every value finite.
+    pub fn new(
+        nominal: NominalModel<T>,
+        prior_mean: Vector2<T>,
+        prior_cov: Matrix2<T>,
+        noise_cov: Matrix4<T>,
+        config: ChangeConfig<T>,
+    ) -> Result<Self> {
+        let prior = Posterior::new(prior_mean, prior_cov, noise_cov)?;
+        Ok(Self { nominal, belief: RunLengthPosterior::new(prior, config)? })
+    }
+
+    /// The nominal model (`m_c`, `g`, `l_est`, `dt`).
+    pub fn nominal(&self) -> &NominalModel<T> {
+        &self.nominal
+    }
+    /// The step (s) of the nominal model.
+    pub fn dt(&self) -> T {
+        self.nominal.dt()
+    }
+    /// The number of regression parameters, 2.
+    pub fn dim(&self) -> usize {
+        2
+    }
+    /// The change-detection settings.
+    pub fn change_config(&self) -> ChangeConfig<T> {
+        *self.belief.config()
+    }
+
+    /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update;
+    /// 1 = none).
+    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        self.belief.set_forgetting(forgetting)
+    }
+
+    /// Writes Φ_nom (4 × 2, column-major) into `phi` and returns φ_nom.
+    pub fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
+        if phi.len() != 8 {
+            return Err(Error::LengthMismatch { argument: "phi", expected: 8, got: phi.len() });
+        }
+        let (a, b) = self.nominal.features(state, force)?;
+        phi.copy_from_slice(a.as_slice());
+        Ok(b)
+    }
+
+    /// The predictive distribution of the increment `s' − s` at `state`,
+    /// `force`.
+    pub fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
+        let (a, b) = self.nominal.features(state, force)?;
+        self.belief.predict(&a, &b)
+    }
+
+    /// Absorbs the observed transition `state —force→ next_state`. Returns
+    /// the prediction made before it; on error nothing changes.
+    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
+        check_all_finite(next_state, "next_state")?;
+        let (a, b) = self.nominal.features(state, force)?;
+        let upd = self.belief.update(&a, &b, &(next_state - state))?;
+        Ok(Step {
+            prediction: upd.prediction,
+            log_likelihood: upd.log_likelihood,
+            change_prob: upd.change_prob,
+            run_length: upd.run_length,
+            change_detected: upd.change_detected,
+        })
+    }
+
+    /// The pole's mass and length with delta-method uncertainty (from the
+    /// moment-matched mixture over run lengths when K > 1).
+    pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
+        let (mean, cov) = self.belief.mixture_head();
+        PhysicalEstimate::from_nominal(&mean, &cov)
+    }
+
+    /// Writes the belief over θ_nom (plain posterior for K = 1, the mixture
+    /// otherwise) into `mean` (2) and `cov` (2 × 2, column-major).
+    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        if mean.len() != 2 {
+            return Err(Error::LengthMismatch { argument: "mean", expected: 2, got: mean.len() });
+        }
+        if cov.len() != 4 {
+            return Err(Error::LengthMismatch { argument: "cov", expected: 4, got: cov.len() });
+        }
+        let (m, c) = self.belief.mixture_head();
+        mean.copy_from_slice(m.as_slice());
+        cov.copy_from_slice(c.as_slice());
+        Ok(())
+    }
+
+    /// Prior mean of θ_nom.
+    pub fn prior_mean(&self) -> &[T] {
+        self.belief.prior().prior_mean().as_slice()
+    }
+    /// Prior covariance of θ_nom (column-major).
+    pub fn prior_cov(&self) -> &[T] {
+        self.belief.prior().prior_cov().as_slice()
+    }
+    /// Σ_ε.
+    pub fn noise_cov(&self) -> &Matrix4<T> {
+        self.belief.prior().noise_cov()
+    }
+    /// Transitions absorbed since the prior.
+    pub fn count(&self) -> u64 {
+        self.belief.steps()
+    }
+    /// `P(run length ≤ window)` now (0 for K = 1).
+    pub fn change_prob(&self) -> T {
+        if K == 1 { T::zero() } else { self.belief.change_prob() }
+    }
+    /// Returns to the prior.
+    pub fn reset(&mut self) {
+        self.belief.reset();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::{CartPole, CartPoleParams};
+    use crate::excitation::{MultiSine, Rng, random_state};
+
+    /// One rollout of `n` transitions with sensor noise σ = 1e-3, parameters
+    /// switching from `first` to `second` after `change` transitions.
+    fn rollout(seed: u64, n: usize, change: usize, first: (f64, f64), second: (f64, f64)) -> Vec<(State<f64>, f64)> {
+        let mut rng = Rng::new(seed);
+        let force = MultiSine::standard(&mut rng);
+        let plants = [first, second].map(|(m, l)| CartPole::new(CartPoleParams::new(m, l).unwrap(), 0.05, 4).unwrap());
+        let mut s = random_state(&mut rng);
+        let mut out = Vec::with_capacity(n + 1);
+        for k in 0..=n {
+            let f = force.at(0.05 * k as f64);
+            out.push((s + State::from_fn(|_, _| 1e-3 * rng.normal()), f));
+            s = plants[usize::from(k >= change)].step(&s, f).unwrap();
+        }
+        out
+    }
+
+    #[test]
+    fn k1_is_the_plain_posterior_over_the_nominal_block() {
+        let data = rollout(3, 40, usize::MAX, (0.3, 0.9), (0.3, 0.9));
+        let mut est = NominalEstimator::<f64, 1>::standard().unwrap();
+        let (m0, c0) = prior_from_ranges(0.1, 0.5, 0.5, 1.5).unwrap();
+        let mut post = Posterior::new(m0, c0, NominalEstimator::<f64>::default_noise_cov()).unwrap();
+        let model = NominalModel::<f64>::standard();
+        for w in data.windows(2) {
+            let (s, f) = w[0];
+            let step = est.update(&s, f, &w[1].0).unwrap();
+            let (a, b) = model.features(&s, f).unwrap();
+            let ll = post.update(&a, &b, &(w[1].0 - s)).unwrap().log_likelihood;
+            assert_eq!(step.log_likelihood, ll);
+        }
+        let mut mean = [0.0; 2];
+        let mut cov = [0.0; 4];
+        est.posterior_into(&mut mean, &mut cov).unwrap();
+        assert_eq!(&mean, post.mean().as_slice());
+        assert_eq!(&cov, post.cov().as_slice());
+        assert_eq!(est.count(), 40);
+    }
+
+    #[test]
+    fn detection_restarts_the_nominal_estimate_after_a_change() {
+        // The nominal block is biased (Euler step, D ≈ m_c) even without a
+        // change, so the reference is not the truth but an oracle restart: a
+        // fresh estimator that sees only the transitions after the change.
+        // The run-length mixture should land near it; the plain posterior,
+        // which averages both regimes, should not. 50 seeds, change after
+        // 100 of 200 transitions, (0.2 kg, 0.8 m) → (0.45 kg, 1.3 m).
+        let (n, change) = (200, 100);
+        let mut ratios = Vec::new();
+        let mut false_alarms = 0;
+        for seed in 11..61 {
+            let data = rollout(seed, n, change, (0.2, 0.8), (0.45, 1.3));
+            let mut plain = NominalEstimator::<f64, 1>::standard().unwrap();
+            let mut cpd = NominalEstimator::<f64, 16>::standard().unwrap();
+            let mut oracle = NominalEstimator::<f64, 1>::standard().unwrap();
+            for (k, w) in data.windows(2).enumerate() {
+                let (s, f) = w[0];
+                plain.update(&s, f, &w[1].0).unwrap();
+                let step = cpd.update(&s, f, &w[1].0).unwrap();
+                false_alarms += usize::from(k < change && step.change_detected);
+                if k >= change {
+                    oracle.update(&s, f, &w[1].0).unwrap();
+                }
+            }
+            let (p, c, o) = (plain.belief.mixture_head().0, cpd.belief.mixture_head().0, oracle.belief.mixture_head().0);
+            ratios.push((c - o).norm() / (p - o).norm());
+        }
+        ratios.sort_by(f64::total_cmp);
+        // Measured: median 0.08, 90th percentile 0.72, no false alarm in
+        // 5000 transitions before the change.
+        assert!(ratios[25] < 0.25 && ratios[45] < 0.95, "distance to the oracle, detection / plain: {ratios:?}");
+        assert!(false_alarms < 5, "{false_alarms} false alarms in 5000 transitions");
+    }
+
+    #[test]
+    fn refused_calls_change_nothing() {
+        let mut est = NominalEstimator::<f64, 4>::standard().unwrap();
+        let s = State::new(0.0, 0.1, 0.5, 0.2);
+        est.update(&s, 1.0, &State::new(0.0, 0.15, 0.51, 0.1)).unwrap();
+        let before = est.clone();
+        assert!(est.update(&s, f64::NAN, &s).is_err());
+        assert!(est.update(&s, 1.0, &State::new(0.0, f64::INFINITY, 0.0, 0.0)).is_err());
+        assert!(est.set_forgetting(1.5).is_err());
+        assert!(est.features_into(&s, 1.0, &mut [0.0; 7]).is_err());
+        assert_eq!(est, before);
+        let bad = Matrix4::from_diagonal(&Vector4::new(1.0, -1.0, 1.0, 1.0));
+        let (m, c) = prior_from_ranges(0.1, 0.5, 0.5, 1.5).unwrap();
+        assert!(NominalEstimator::<f64>::new(NominalModel::standard(), m, c, bad, ChangeConfig::default()).is_err());
+    }
+
+    #[test]
+    fn default_noise_is_symmetric_positive_definite_in_f32_and_f64() {
+        let s = NominalEstimator::<f64>::default_noise_cov();
+        assert_eq!(s, s.transpose());
+        assert!(s.cholesky().is_some());
+        assert!(NominalEstimator::<f32, 16>::standard().is_ok());
+    }
+}
