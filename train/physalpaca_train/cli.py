@@ -5,7 +5,9 @@ PATH with suffix ``.csv`` (the training curve) and ``.png`` (its plot).
 
 ``physalpaca-train quality [...]`` measures the quality table of the shipped
 models (``quality.py``); ``physalpaca-train switch [...]`` the change-detection
-table on the cart-pole (``switch.py``). Both run the Rust estimator.
+table on the cart-pole (``switch.py``); ``physalpaca-train reproduce --out DIR``
+the report's figures and the results table of every scenario
+(``reproduce.py``). All run the Rust estimator.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ PROG = "physalpaca-train"
 DELEGATED = {
     "quality": ("physalpaca_train.quality", "quality table of the shipped models (Rust estimator)"),
     "switch": ("physalpaca_train.switch", "change detection on the cart-pole (report Fig. 5)"),
+    "reproduce": ("physalpaca_train.reproduce", "the report's experiments: figures, results.md and results.json"),
 }
 
 

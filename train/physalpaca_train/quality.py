@@ -40,6 +40,8 @@ from .data import TaskBatch, random_forces, random_states, sample_tasks, simulat
 
 VARIANTS = ["alpaca", "residual", "adaptive", "adaptive-orth"]
 BASELINES = ["nominal-ls", "inverse-ls"]
+#: Variants whose θ holds no physical block (their params_mean is not m_p, l).
+NON_PHYSICAL = ("alpaca", "residual")
 HORIZON = 60
 NLL_AT = (5, 20, 50)
 PARAM_AT = (10, 20, 50)
@@ -51,16 +53,17 @@ OUT_OF_RANGE_SEED = 27_182
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights"
 
 
-def in_range_tasks(n: int, horizon: int = HORIZON) -> TaskBatch:
-    """Held-out clean tasks from the training ranges."""
-    cfg = TrainConfig(scenario="clean")
+def in_range_tasks(n: int, horizon: int = HORIZON, noise_std=None) -> TaskBatch:
+    """Held-out clean tasks from the training ranges (``noise_std`` 0: the
+    same tasks without the observation noise)."""
+    cfg = TrainConfig(scenario="clean", noise_std=noise_std)
     return sample_tasks(cfg, np.random.default_rng(IN_RANGE_SEED), n, horizon)
 
 
-def out_of_range_tasks(n: int, horizon: int = HORIZON) -> TaskBatch:
+def out_of_range_tasks(n: int, horizon: int = HORIZON, noise_std=None) -> TaskBatch:
     """Clean tasks with (m_p, l) in [0.05, 0.7] × [0.3, 2.0] but outside the
-    training box [0.1, 0.5] × [0.5, 1.5]."""
-    cfg = TrainConfig(scenario="clean")
+    training box [0.1, 0.5] × [0.5, 1.5] (``noise_std`` as in_range_tasks)."""
+    cfg = TrainConfig(scenario="clean", noise_std=noise_std)
     rng = np.random.default_rng(OUT_OF_RANGE_SEED)
     params = []
     while len(params) < n:
@@ -123,7 +126,7 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
         for k in keys:
             acc[k].append(r[k])
     out = {k: np.stack(v) if N else np.empty((0, T)) for k, v in acc.items()}
-    physical = est.variant.startswith("adaptive")
+    physical = est.variant not in NON_PHYSICAL
     return {
         "pred_mean": out["pred_mean"],
         "pred_var": np.diagonal(out["pred_cov"], axis1=2, axis2=3).copy(),

@@ -1,0 +1,89 @@
+"""``physalpaca-train reproduce`` on a tiny setting, and its metric helpers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from physalpaca_train import cli, plots, reproduce
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    argv = ["reproduce", "--out", str(out), "--tasks", "4", "--horizon", "30", "--long-horizon", "40"]
+    assert cli.main(argv) == 0
+    return out, json.loads((out / "results.json").read_text()), (out / "results.md").read_text()
+
+
+def test_writes_every_figure_as_a_small_png(tiny):
+    out, res, md = tiny
+    assert set(res["figures"]) == {"Fig. 2", "Fig. 3", "Fig. 3b", "Fig. 4", "Fig. 5"}
+    for rel in res["figures"].values():
+        data = (out / rel).read_bytes()
+        assert data[:8] == PNG and 5_000 < len(data) < 600_000
+        assert f"]({rel})" in md
+
+
+def test_every_scenario_has_its_rows_and_the_metrics_that_fit_the_horizon(tiny):
+    _, res, _ = tiny
+    sc = res["scenarios"]
+    assert {"clean", "noisy", "friction", "switch"} <= set(sc)
+    for name, block in sc.items():
+        assert block["info"]["tasks"] == 4
+        rows = block["rows"]
+        for v in ("alpaca", "residual", "adaptive", "adaptive-orth", "adaptive + detection", "nominal-ls",
+                  "inverse-ls"):
+            assert v in rows, (name, v)
+        if name == "switch":
+            assert block["info"]["transitions"] == 40
+            # Counted from the change at 20: 5 new transitions fit, 20 do not.
+            assert "nll@5" in rows["adaptive"] and "nll@20" not in rows["adaptive"]
+            det = rows["adaptive + detection"]
+            assert "median_delay" in det and 0.0 <= det["missed"] <= 1.0 and det["false_alarms_per_1000"] >= 0
+            assert any(k.startswith("adaptive + forgetting") for k in rows)
+        else:
+            assert block["info"]["transitions"] == 30
+            a = rows["adaptive"]
+            assert {"nll@5", "nll@20", "mp@10", "mp@20"} <= set(a) and "nll@50" not in a and "mp@50" not in a
+            assert np.isfinite(a["nll@5"]) and 0.0 <= a["coverage90"] <= 1.0
+            assert "mp@10" not in rows["alpaca"] and "nll@5" not in rows["inverse-ls"]
+            assert rows["adaptive + detection"]["false_alarms_per_1000"] >= 0
+    # A learned model predicts a clean rollout far better than the nominal least squares.
+    assert sc["clean"]["rows"]["adaptive"]["rmse@20"] < sc["clean"]["rows"]["nominal-ls"]["rmse@20"]
+
+
+def test_markdown_shows_the_json_numbers_and_the_run(tiny):
+    _, res, md = tiny
+    a = res["scenarios"]["clean"]["rows"]["adaptive"]
+    assert f"| {a['nll@5']:.3f} |" in md and f"{100 * a['mp@20']:.1f}%" in md
+    assert res["command"].startswith("physalpaca-train reproduce --out") and res["command"] in md
+    assert res["wall_s"] > 0 and f"{res['wall_s']:.0f} s wall" in md
+    assert len(res["claims"]) >= 5 and all(len(c) == 3 for c in res["claims"])
+    assert "docs/ablation_lambda.md" in md
+
+
+def test_error_shape_measures_alternation_and_persistence():
+    rng = np.random.default_rng(0)
+    N, T = 50, 400
+    truth = np.zeros((N, T, 4))
+    alternating = {"pred_mean": np.ones((N, T, 4)) * (-1.0) ** np.arange(T)[None, :, None]}
+    white = {"pred_mean": rng.standard_normal((N, T, 4))}
+    walk = {"pred_mean": np.cumsum(rng.standard_normal((N, T, 4)), axis=1)}
+    scale = np.ones(4)
+    assert reproduce.error_shape(truth, alternating, scale)["rho1"] < -0.95
+    assert abs(reproduce.error_shape(truth, white, scale)["rho1"]) < 0.05
+    assert reproduce.error_shape(truth, walk, scale)["rho1"] > 0.5
+    # Leading NaN steps (nominal-ls before its third transition) are left out.
+    white["pred_mean"][:, :3] = np.nan
+    assert np.isfinite(reproduce.error_shape(truth, white, scale)["nrmse_all"])
+
+
+def test_one_colour_per_method_in_every_figure():
+    labels = set(reproduce.methods("switch")) | {"adaptive + forgetting (λ = 0.95)", "nominal-ls (Bayesian)"}
+    colours = {name: plots.color(name) for name in labels}
+    assert plots.color("adaptive + forgetting (λ = 0.95)") == plots.COLORS["adaptive + forgetting"]
+    assert plots.COLORS["truth"] == "black" and "black" not in colours.values()
+    assert len(set(colours.values())) == len(colours)
