@@ -26,7 +26,7 @@ COLORS = {
     "adaptive + forgetting": "tab:olive",
     "nominal-ls": "tab:blue",
     "nominal-ls (Bayesian)": "slategray",
-    "nominal-ls + detection": "goldenrod",
+    "nominal-ls (Bayesian) + detection": "goldenrod",
     "inverse-ls": "tab:cyan",
     "truth": "black",
 }

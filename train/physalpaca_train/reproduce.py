@@ -92,7 +92,7 @@ def methods(scenario: str) -> dict:
         rows[f"adaptive + forgetting (λ = {FORGETTING:g})"] = ("est", "adaptive", {"forgetting": FORGETTING})
     if "nominal-ls" in physalpaca.Estimator.pretrained_names():
         rows["nominal-ls (Bayesian)"] = ("est", "nominal-ls", {})
-        rows["nominal-ls + detection"] = ("est", "nominal-ls", DETECTION)
+        rows["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
     rows["nominal-ls"] = ("nominal-ls", None, {})
     rows["inverse-ls"] = ("inverse-ls", None, {})
     return rows
@@ -302,7 +302,7 @@ def named_switch(weights: Path, long_horizon: int):
         "adaptive + detection": ("est", "adaptive", DETECTION),
     }
     if "nominal-ls" in physalpaca.Estimator.pretrained_names():
-        specs["nominal-ls + detection"] = ("est", "nominal-ls", DETECTION)
+        specs["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
     runs = {k: run_method(s, weights, states, forces) for k, s in specs.items()}
     return t_change, runs, {k: is_detector(s) for k, s in specs.items()}
 
@@ -521,7 +521,9 @@ def write_markdown(res: dict, figs: dict, out: Path) -> str:
            "predictive interval. m_p@n, l@n: median |estimate − truth| / truth after n transitions. delay: median "
            "transitions from the change to the first detection; missed: share never detected; FA/1000: alarm onsets "
            "per 1000 transitions without a change. `nominal-ls` predicts with a plug-in variance (its mean squared "
-           "residual); `inverse-ls` predicts nothing. `adaptive + detection`: K = 16 run-length hypotheses, hazard 0.01, "
+           "residual); `nominal-ls (Bayesian)` is the wheel's `Estimator.pretrained('nominal-ls')` (the nominal block alone "
+           "with a physical prior and a stated noise), with `+ detection` the same change detector; `inverse-ls` "
+           "predicts nothing. `adaptive + detection`: K = 16 run-length hypotheses, hazard 0.01, "
            "window 3, threshold 0.9.", ""]
     for name, sc in res["scenarios"].items():
         info = sc["info"]
@@ -606,8 +608,8 @@ def main(argv=None) -> int:
     figs["Fig. 2"] = (plots.fig2_predictions(figdir / "fig2_predictions.png", t, CONFIGS, clean[:, 1:], observed,
                                              runs["alpaca"], "alpaca"),
                       "`alpaca`'s one-step predictions of the state against the noise-free truth (black), 90% "
-                      "predictive band shaded; same initial state and force for both configurations, B's length "
-                      "outside the training range.")
+                      "predictive band shaded (after the first steps it is narrower than the lines); same initial "
+                      "state and force for both configurations, B's length outside the training range.")
     y_fig = np.diff(clean, axis=1)  # noise-free increments: the error is the model's, not the sensor's
     figs["Fig. 3"] = (plots.fig3_errors(figdir / "fig3_errors.png", t, CONFIGS, y_fig, runs),
                       "One-step prediction error (noise-free increment − predictive mean) of each variant on the "
