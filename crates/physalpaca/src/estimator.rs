@@ -26,7 +26,7 @@
 use nalgebra::{Matrix4, SMatrix, SVector, Vector2, Vector4};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior};
-use crate::mlp::{Mlp, NetFeatures, network_input};
+use crate::mlp::{Mlp, NetFeatures, NetStore, network_input};
 use crate::nominal::NominalModel;
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{Posterior, Prediction};
@@ -83,6 +83,8 @@ pub struct Estimator<T: Real, S, M, const K: usize = 1> {
     theta_guess: Vector2<T>,
     input_mean: [T; INPUT],
     input_inv_std: [T; INPUT],
+    /// The network as the arithmetic reads it ([`Real::Network`]).
+    net: T::Network,
     belief: Belief<T, K>,
 }
 
@@ -159,7 +161,9 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         } else {
             Belief::Net(run_length_belief(mean, cov, noise, config)?)
         };
+        let net = T::Network::new(&Self::borrow_mlp(&model));
         Ok(Self {
+            net,
             nominal,
             theta_guess: Vector2::new(to_t(model.theta_guess[0]), to_t(model.theta_guess[1])),
             input_mean: model.input_mean.map(to_t),
@@ -180,12 +184,12 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         on_belief!(&self.belief, p => *p.config())
     }
 
-    fn mlp(&self) -> Mlp<'_> {
+    fn borrow_mlp(model: &Model<S, M>) -> Mlp<'_> {
         fn borrow<S: AsRef<[f32]>>(x: &Layer<S>) -> Layer<&[f32]> {
             Layer { weight: x.weight.as_ref(), bias: x.bias.as_ref() }
         }
-        let l = &self.model.layers;
-        Mlp { layers: [borrow(&l[0]), borrow(&l[1]), borrow(&l[2])], activation: self.model.activation }
+        let l = &model.layers;
+        Mlp { layers: [borrow(&l[0]), borrow(&l[1]), borrow(&l[2])], activation: model.activation }
     }
 
     /// The trained model.
@@ -212,7 +216,7 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         for i in 0..INPUT {
             z[i] = (raw[i] - self.input_mean[i]) * self.input_inv_std[i];
         }
-        self.mlp().features(&z)
+        self.net.features(&Self::borrow_mlp(&self.model), &z)
     }
 
     /// Φ_net at `state`, `force`: the network's features alone.

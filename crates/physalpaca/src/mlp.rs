@@ -3,8 +3,13 @@
 //! trained activation, a linear output reshaped row-major to
 //! `Φ_net ∈ R^{4 × N_PHI}`.
 //!
-//! The weights stay `f32` wherever they live (flash, a loaded file); the
-//! arithmetic runs in `T`. No allocation: activations live on the stack.
+//! The model's weights stay `f32` wherever they live (flash, a loaded
+//! file). In `f32` the network reads them there; in `f64` the estimator
+//! keeps one copy converted to `f64` when it is built ([`Converted`],
+//! 103 kB), because converting every weight on every step doubled the
+//! network's cost. The arithmetic is the same either way (every `f32`
+//! weight is exactly representable in `f64`). No allocation: activations
+//! live on the stack.
 
 use nalgebra::SMatrix;
 
@@ -19,89 +24,278 @@ pub type NetFeatures<T> = SMatrix<T, 4, N_PHI>;
 #[inline]
 pub fn network_input<T: Real>(s: &State<T>, force: T) -> [T; INPUT] {
     let (sin, cos) = s[2].sin_cos();
+    network_input_from(s, force, sin, cos)
+}
+
+/// [`network_input`] with `sin θ`, `cos θ` already computed.
+#[inline]
+pub(crate) fn network_input_from<T: Real>(s: &State<T>, force: T, sin: T, cos: T) -> [T; INPUT] {
     [s[1], sin, cos, s[3], force]
+}
+
+/// A stored weight as the kernel reads it in `T`: an `f32` (converted as it
+/// is read) or a `T` already.
+trait Weight<T>: Copy {
+    fn get(self) -> T;
+}
+
+impl<T: Real> Weight<T> for f32 {
+    #[inline]
+    fn get(self) -> T {
+        T::lit(f64::from(self))
+    }
 }
 
 /// Partial sums per row: one SIMD register of `f32` (two of `f64`).
 const LANES: usize = 4;
 
-/// `act(W x + b)` for a row-major `f32` weight matrix `W` (OUT × IN), in
-/// `T`. Each row's dot product keeps `LANES` partial sums (a vectorizable
-/// reduction; the order of the additions is the only difference from the
-/// textbook loop), and several rows are computed together so that their
-/// independent sums hide the latency of the additions: 8 in `f64`, where
-/// converting each weight to `f64` lengthens the loop, 4 in `f32` (measured
-/// with `cargo bench -p physalpaca-benches -- network`).
+/// `W x + b` for a row-major weight matrix `W` (OUT × IN), in `T`. Each
+/// row's dot product keeps `LANES` partial sums (a vectorizable reduction;
+/// the order of the additions is the only difference from the textbook
+/// loop), and `ROWS` rows are computed together so that their independent
+/// sums hide the latency of the additions.
 #[inline]
-fn dense<T: Real, const IN: usize, const OUT: usize>(
-    layer: &Layer<&[f32]>,
+fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: usize>(
+    weight: &[W],
+    bias: &[W],
     x: &[T; IN],
-    act: Option<Activation>,
-) -> [T; OUT] {
-    if size_of::<T>() == 8 {
-        dense_rows::<T, IN, OUT, 8>(layer, x, act)
-    } else {
-        dense_rows::<T, IN, OUT, 4>(layer, x, act)
-    }
-}
-
-#[inline]
-fn dense_rows<T: Real, const IN: usize, const OUT: usize, const ROWS: usize>(
-    layer: &Layer<&[f32]>,
-    x: &[T; IN],
-    act: Option<Activation>,
 ) -> [T; OUT] {
     const { assert!(OUT.is_multiple_of(ROWS)) };
-    let weight = &layer.weight[..IN * OUT];
-    let bias = &layer.bias[..OUT];
+    let weight = &weight[..IN * OUT];
+    let bias = &bias[..OUT];
     let full = IN / LANES * LANES;
     let mut y = [T::zero(); OUT];
     for i0 in (0..OUT).step_by(ROWS) {
-        let rows: [&[f32]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r) * IN..(i0 + r + 1) * IN]);
+        let rows: [&[W]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r) * IN..(i0 + r + 1) * IN]);
         let mut acc = [[T::zero(); LANES]; ROWS];
         for j0 in (0..full).step_by(LANES) {
             for (a, row) in acc.iter_mut().zip(&rows) {
                 for l in 0..LANES {
-                    a[l] += to_t::<T>(row[j0 + l]) * x[j0 + l];
+                    a[l] += row[j0 + l].get() * x[j0 + l];
                 }
             }
         }
         for (r, (a, row)) in acc.iter().zip(&rows).enumerate() {
             let mut sum = (a[0] + a[1]) + (a[2] + a[3]);
             for j in full..IN {
-                sum += to_t::<T>(row[j]) * x[j];
+                sum += row[j].get() * x[j];
             }
-            let pre = to_t::<T>(bias[i0 + r]) + sum;
-            y[i0 + r] = match act {
-                Some(Activation::Tanh) => pre.tanh(),
-                Some(Activation::Relu) => pre.max(T::zero()),
-                None => pre,
-            };
+            y[i0 + r] = bias[i0 + r].get() + sum;
         }
     }
     y
 }
 
+/// Outputs computed together by [`dense_columns`]: eight SSE registers of
+/// `f64` accumulators.
+const BLOCK: usize = 16;
+
+/// `W x + b` with `W` stored transposed (`wt[j]` is column j of W): each
+/// output is `b_i + w_i0 x_0 + w_i1 x_1 + …` summed in that order, BLOCK
+/// outputs at a time, so the loop over outputs vectorizes with `x_j`
+/// broadcast (a row-major layout makes the compiler gather across rows).
 #[inline]
-fn to_t<T: Real>(w: f32) -> T {
-    T::lit(f64::from(w))
+fn dense_columns<const IN: usize, const OUT: usize>(
+    wt: &[[f64; OUT]; IN],
+    bias: &[f64; OUT],
+    x: &[f64; IN],
+) -> [f64; OUT] {
+    const { assert!(OUT.is_multiple_of(BLOCK)) };
+    let mut y = *bias;
+    for (ib, yb) in y.as_chunks_mut::<BLOCK>().0.iter_mut().enumerate() {
+        let mut acc = *yb;
+        for (col, &xj) in wt.iter().zip(x) {
+            let w = &col.as_chunks::<BLOCK>().0[ib];
+            for t in 0..BLOCK {
+                acc[t] += w[t] * xj;
+            }
+        }
+        *yb = acc;
+    }
+    y
+}
+
+/// The hidden activation over a whole layer (one pass, so that `tanh`
+/// vectorizes).
+#[inline]
+fn activate<T: Real, const N: usize>(y: &mut [T; N], act: Activation, tanh: impl Fn(T) -> T) {
+    match act {
+        Activation::Tanh => y.iter_mut().for_each(|v| *v = tanh(*v)),
+        Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(T::zero())),
+    }
+}
+
+/// Evaluates the polynomial with coefficients `c` (highest degree first)
+/// at `x` by Horner's rule.
+#[inline]
+fn horner<const N: usize>(x: f64, c: [f64; N]) -> f64 {
+    c.iter().fold(0.0, |acc, &k| acc * x + k)
+}
+
+/// `tanh(x)` in `f64`, branch-free (a layer of them vectorizes), to within
+/// a few units in the last place of libm's: the rational approximation of
+/// Cephes' `tanh` for `|x| < 0.625`; above, `(1 − e)/(1 + e)` with
+/// `e = exp(−2|x|)` from Cephes' `exp` (its Padé form `2ⁿ (Q + xP)/(Q − xP)`),
+/// folded so that one division serves both branches. ±1 for `|x| ≥ 20`, NaN for
+/// NaN. Only IEEE `+ − × ÷` and bit operations: the same bits on every
+/// platform.
+#[inline]
+pub(crate) fn tanh_f64(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²: adding it rounds to an integer
+    let a = x.abs();
+    // |x| < 0.625: |x| + |x| z P(z) / Q(z), z = x².
+    let z = a * a;
+    let p = horner(z, [-9.643_991_794_250_523e-1, -9.928_772_310_019_186e1, -1.614_687_684_417_084_5e3]);
+    let q = horner(z, [1.0, 1.128_116_784_916_329_3e2, 2.235_488_390_601_004_6e3, 4.844_063_053_251_255e3]);
+    let (small_num, small_den) = (a * z * p, q);
+    // |x| ≥ 0.625: e = exp(−2a) = 2ⁿ exp(r), n = round(−2a / ln 2).
+    let t = -2.0 * a.min(20.0);
+    let nm = t * core::f64::consts::LOG2_E + MAGIC;
+    let n = nm - MAGIC;
+    let r = t - n * 6.931_457_519_531_25e-1 - n * 1.428_606_820_309_417_2e-6;
+    let rr = r * r;
+    let px = r * horner(rr, [1.261_771_930_748_105_9e-4, 3.029_944_077_074_419_6e-2, 9.999_999_999_999_999e-1]);
+    let qx = horner(rr, [3.001_985_051_386_644_5e-6, 2.524_483_403_496_841e-3, 2.272_655_482_081_550_3e-1, 2.0]);
+    // 2ⁿ for −58 ≤ n ≤ 0, from the low bits of nm (n in two's complement, 2⁵¹ + n).
+    let scale = f64::from_bits(nm.to_bits().wrapping_add(1023) << 52);
+    // exp(r) = (qx + px) / (qx − px), so (1 − e)/(1 + e) = (d − s·u)/(d + s·u).
+    let (u, d) = (qx + px, qx - px);
+    let (large_num, large_den) = (d - scale * u, d + scale * u);
+    let small = a < 0.625;
+    let (num, den, add) = if small { (small_num, small_den, a) } else { (large_num, large_den, 0.0) };
+    let y = add + num / den;
+    let y = if x.is_nan() { x } else { y };
+    y.copysign(x)
 }
 
 /// The network as borrowed `f32` slices whose lengths were checked (built
-/// by [`crate::estimator::Estimator`]).
+/// by [`crate::estimator::Estimator`]); public only for [`NetStore`].
+#[doc(hidden)]
 #[derive(Debug, Clone)]
-pub(crate) struct Mlp<'a> {
+pub struct Mlp<'a> {
+    /// The three layers.
     pub layers: [Layer<&'a [f32]>; 3],
+    /// The hidden activation.
     pub activation: Activation,
 }
 
-impl Mlp<'_> {
-    /// Φ_net at the already standardized input `z`.
-    pub(crate) fn features<T: Real>(&self, z: &[T; INPUT]) -> NetFeatures<T> {
-        let act = Some(self.activation);
-        let h1: [T; HIDDEN] = dense(&self.layers[0], z, act);
-        let h2: [T; HIDDEN] = dense(&self.layers[1], &h1, act);
-        let out: [T; 4 * N_PHI] = dense(&self.layers[2], &h2, None);
+/// How an estimator holds the network for the scalar `T` (see
+/// [`Real::Network`]): an implementation detail, public only because
+/// [`Real`] names it.
+#[doc(hidden)]
+pub trait NetStore<T>: Clone + core::fmt::Debug + Send + Sync + 'static {
+    /// Built once from the model's checked `f32` layers.
+    fn new(net: &Mlp<'_>) -> Self;
+    /// Φ_net at the already standardized input `z`; `net` is the same
+    /// network this store was built from.
+    fn features(&self, net: &Mlp<'_>, z: &[T; INPUT]) -> NetFeatures<T>;
+}
+
+/// `f32`: the model's own weights are read where they are.
+impl NetStore<f32> for () {
+    fn new(_: &Mlp<'_>) -> Self {}
+
+    #[inline]
+    fn features(&self, net: &Mlp<'_>, z: &[f32; INPUT]) -> NetFeatures<f32> {
+        // tanh in f64, rounded once: as deterministic as the f64 path.
+        let tanh = |v: f32| tanh_f64(f64::from(v)) as f32;
+        let [l0, l1, l2] = &net.layers;
+        let mut h1: [f32; HIDDEN] = dense::<_, _, INPUT, HIDDEN, 4>(l0.weight, l0.bias, z);
+        activate(&mut h1, net.activation, tanh);
+        let mut h2: [f32; HIDDEN] = dense::<_, _, HIDDEN, HIDDEN, 4>(l1.weight, l1.bias, &h1);
+        activate(&mut h2, net.activation, tanh);
+        let out: [f32; 4 * N_PHI] = dense::<_, _, HIDDEN, { 4 * N_PHI }, 4>(l2.weight, l2.bias, &h2);
         NetFeatures::from_fn(|i, j| out[i * N_PHI + j])
+    }
+}
+
+/// The network's weights converted to `f64` once, each layer transposed
+/// for [`dense_columns`]. The output layer's columns are stored in the
+/// column-major order of Φ_net, so its output is Φ_net without a
+/// transposition.
+#[doc(hidden)]
+#[derive(Copy)]
+pub struct Converted {
+    activation: Activation,
+    w0: [[f64; HIDDEN]; INPUT],
+    b0: [f64; HIDDEN],
+    w1: [[f64; HIDDEN]; HIDDEN],
+    b1: [f64; HIDDEN],
+    w2: [[f64; 4 * N_PHI]; HIDDEN],
+    b2: [f64; 4 * N_PHI],
+}
+
+// A memcpy on purpose: a derived clone would be field-wise.
+#[allow(clippy::expl_impl_clone_on_copy)]
+impl Clone for Converted {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl core::fmt::Debug for Converted {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Converted").field("activation", &self.activation).finish_non_exhaustive()
+    }
+}
+
+/// `wt[j][i] = W[row(i), j]` of a row-major OUT × IN `f32` layer.
+fn transposed<const IN: usize, const OUT: usize>(w: &[f32], row: impl Fn(usize) -> usize) -> [[f64; OUT]; IN] {
+    core::array::from_fn(|j| core::array::from_fn(|i| f64::from(w[row(i) * IN + j])))
+}
+
+impl NetStore<f64> for Converted {
+    fn new(net: &Mlp<'_>) -> Self {
+        let [l0, l1, l2] = &net.layers;
+        // Output r = j·4 + i of the stored output layer is output i·N_PHI + j
+        // of the model's: Φ_net[i, j] in column-major order.
+        let phi_order = |r: usize| (r % 4) * N_PHI + r / 4;
+        let same = |r: usize| r;
+        Self {
+            activation: net.activation,
+            w0: transposed::<INPUT, HIDDEN>(l0.weight, same),
+            b0: core::array::from_fn(|i| f64::from(l0.bias[i])),
+            w1: transposed::<HIDDEN, HIDDEN>(l1.weight, same),
+            b1: core::array::from_fn(|i| f64::from(l1.bias[i])),
+            w2: transposed::<HIDDEN, { 4 * N_PHI }>(l2.weight, phi_order),
+            b2: core::array::from_fn(|r| f64::from(l2.bias[phi_order(r)])),
+        }
+    }
+
+    #[inline]
+    fn features(&self, _: &Mlp<'_>, z: &[f64; INPUT]) -> NetFeatures<f64> {
+        let mut h1 = dense_columns(&self.w0, &self.b0, z);
+        activate(&mut h1, self.activation, tanh_f64);
+        let mut h2 = dense_columns(&self.w1, &self.b1, &h1);
+        activate(&mut h2, self.activation, tanh_f64);
+        NetFeatures::from_column_slice(&dense_columns(&self.w2, &self.b2, &h2))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tanh_f64;
+
+    /// Within 2 representable values of libm's tanh (itself within 1 ulp
+    /// of the truth) over
+    /// the whole range, exact at the ends, NaN for NaN.
+    #[test]
+    fn tanh_matches_libm() {
+        let mut worst = 0.0f64;
+        let mut x = -25.0;
+        while x < 25.0 {
+            for v in [x, x * 1e-3, x * 1e-9] {
+                let (a, b) = (tanh_f64(v), libm::tanh(v));
+                // Distance in representable values (same sign here).
+                let d = a.to_bits().abs_diff(b.to_bits());
+                worst = worst.max(d as f64);
+            }
+            x += 0.000_731;
+        }
+        assert!(worst <= 2.0, "{worst} values apart");
+        for v in [0.0, -0.0, 20.0, 1e300, f64::INFINITY, -f64::INFINITY, 1e-310] {
+            assert_eq!(tanh_f64(v).to_bits(), libm::tanh(v).to_bits(), "{v}");
+        }
+        assert!(tanh_f64(f64::NAN).is_nan());
     }
 }
