@@ -26,7 +26,7 @@ COLORS = {
     "adaptive + forgetting": "tab:olive",
     "nominal-ls": "tab:blue",
     "nominal-ls (Bayesian)": "slategray",
-    "nominal-ls (Bayesian) + detection": "goldenrod",
+    "nominal-ls (Bayesian) + detection": "sienna",
     "inverse-ls": "tab:cyan",
     "truth": "black",
 }

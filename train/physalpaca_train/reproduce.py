@@ -23,10 +23,10 @@ Writes ``DIR/results.md``, ``DIR/results.json`` and ``DIR/figures/*.png``:
   5/20/50 transitions, 90% coverage, m_p and l errors after 10/20/50,
   detection delay and false alarms (definitions: ``quality.metrics``,
   ``switch.detection_delays``, ``switch.false_alarms_per_1000``);
-- the orthogonality ablation (``adaptive`` vs ``adaptive-orth``, measured
-  here) and the λ_param ablation (its table is *reused* from
-  ``docs/ablation_lambda.md``: its fits take about ten minutes each, and the
-  weights it evaluated are not shipped);
+- the orthogonality ablation (``adaptive`` vs ``adaptive-orth``) and the
+  λ_param ablation (``adaptive`` fitted with λ_param ∈ {0, 0.3, 1}, shipped
+  in ``train/ablation/``, against the shipped λ_param = 0.1), both measured
+  here;
 - a reading of the report's claims, computed from the numbers above.
 
 Everything runs through the wheel's Rust estimator with the shipped weights;
@@ -56,7 +56,7 @@ from .data import TaskBatch, random_forces, sample_tasks
 PROG = "physalpaca-train reproduce"
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_WEIGHTS = REPO / "crates" / "physalpaca" / "weights"
-ABLATION_DOC = REPO / "docs" / "ablation_lambda.md"
+ABLATION_DIR = REPO / "train" / "ablation"
 
 #: Fig. 2–4 configurations (m_p [kg], l [m]); B's length is outside the training range.
 CONFIGS = ((0.2, 0.8), (0.45, 1.8))
@@ -344,16 +344,55 @@ def shape_table(rows: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def ablation_lambda_section() -> str:
-    if not ABLATION_DOC.exists():
-        return "(docs/ablation_lambda.md not found: the λ_param ablation is not reproduced here.)\n"
-    lines = ABLATION_DOC.read_text().splitlines()
-    table = [ln for ln in lines if ln.startswith("|")]
-    return ("**Reused, not re-measured by this command**: the table below is copied from "
-            "`docs/ablation_lambda.md`, printed by `python -m physalpaca_train.ablation --reuse --lambdas 0 0.1 0.3 1` "
-            "on fits that are not shipped (about 7–12 minutes each; `python -m physalpaca_train.ablation` retrains "
-            "them). Its read-out is after 20 transitions on 200 held-out clean tasks, from the closed-form "
-            "posterior in PyTorch.\n\n" + "\n".join(table) + "\n")
+#: λ_param → weights of the ablation fits (``adaptive``, 12 000 iterations,
+#: seed 0, only λ_param differs; λ = 0.1 is the shipped ``adaptive``, whose
+#: outputs equal those of its ablation refit).
+ABLATION_LAMBDAS = {0.0: ABLATION_DIR / "adaptive-lambda0.safetensors", 0.1: None,
+                    0.3: ABLATION_DIR / "adaptive-lambda0.3.safetensors", 1.0: ABLATION_DIR / "adaptive-lambda1.safetensors"}
+
+
+def ablation_lambda(weights: Path, n: int, horizon: int) -> dict:
+    """The λ_param ablation measured on the clean held-out tasks through the
+    Rust estimator: λ → metrics (as the scenario rows, with the 90% interval
+    coverage of m_p and l)."""
+    batch = scenario_tasks("clean", n, horizon)
+    y = np.diff(batch.states, axis=1)
+    scale = y.reshape(-1, 4).std(axis=0)
+    truth = batch.params[:, :2]
+    rows = {}
+    for lam, path in ABLATION_LAMBDAS.items():
+        if path is not None and not path.exists():
+            tqdm.write(f"{PROG}: {path} not found (install train/ editable from a checkout); λ_param = {lam:g} skipped",
+                       file=sys.stderr)
+            continue
+        est = estimator("adaptive", weights) if path is None else physalpaca.Estimator.from_file(path)
+        run = quality.run_estimator(est, batch.states, batch.forces)
+        m = quality.metrics(y, run, truth, scale)
+        m.update(param_coverage(run, truth, PARAM_AT))
+        rows[f"{lam:g}"] = m
+    return rows
+
+
+def ablation_lambda_section(rows: dict) -> str:
+    out = ["Measured by this run on the `clean` tasks above, through the Rust estimator. The fits are `adaptive` "
+           "with only λ_param changed (12 000 iterations, seed 0; `train/ablation/*.safetensors`, fitted by "
+           "`python -m physalpaca_train.ablation --lambdas 0 0.3 1` into `train/runs/ablation/`, about 7–12 minutes "
+           "each, see `docs/ablation_lambda.md`); λ_param = 0.1 is the shipped `adaptive`.", "",
+           "| λ_param | NLL@20 | nRMSE@20 | cov90 | m_p@10 | m_p@20 | m_p@50 | l@10 | l@20 | l@50 | "
+           "m_p 90% cover @20 | l 90% cover @20 |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for lam, m in rows.items():
+        out.append(f"| {lam} | {_f(m.get('nll@20'))} | {_f(m.get('rmse@20'))} | {_p(m.get('coverage90'))} | "
+                   + " | ".join(_p(m.get(f"{k}@{n}")) for k in ("mp", "l") for n in (10, 20, 50))
+                   + f" | {_p(m.get('mp_cover@20'))} | {_p(m.get('l_cover@20'))} |")
+    zero, shipped = rows.get("0", {}), rows.get("0.1", {})
+    if "mp@20" in zero and "mp@20" in shipped and "nll@20" in zero:
+        out += ["", f"Reading: without the parameter term (λ_param = 0) the next-step NLL@20 is "
+                f"{_f(zero['nll@20'])} against {_f(shipped['nll@20'])}, but m_p is {_p(zero['mp@20'])} off after 20 "
+                f"transitions (λ_param = 0.1: {_p(shipped['mp@20'])}) and its 90% interval holds the truth in "
+                f"{_p(zero.get('mp_cover@20'))} of tasks: the prediction loss alone lets the network absorb the "
+                "physics, and the physical block stops meaning m_p (DESIGN §5)."]
+    return "\n".join(out) + "\n"
 
 
 def claims(res: dict) -> list:
@@ -542,7 +581,7 @@ def write_markdown(res: dict, figs: dict, out: Path) -> str:
             m = sc["rows"].get(v, {})
             md.append(f"| {name} | {v} | {_f(m.get('nll@20'))} | {_f(m.get('rmse@20'))} | {_p(m.get('coverage90'))} | "
                       f"{_p(m.get('mp@20'))} | {_p(m.get('l@20'))} | {_p(m.get('mp@50'))} | {_p(m.get('l@50'))} |")
-    md += ["", "## λ_param ablation", "", res["ablation_lambda"], "## Stage timings", "",
+    md += ["", "## λ_param ablation", "", ablation_lambda_section(res["ablation_lambda"]), "## Stage timings", "",
            "| stage | seconds |", "|---|---:|"]
     md += [f"| {k} | {v:.1f} |" for k, v in res["stages"].items()]
     return "\n".join(md) + "\n"
@@ -570,7 +609,7 @@ def main(argv=None) -> int:
 
     scenarios = ["clean", "out-of-range", "noisy", "friction", "switch"]
     stage_names = [f"scenario {s}" for s in scenarios] + ["Figs. 2-4 rollouts", "Fig. 5 switch", "residual probe",
-                                                          "write"]
+                                                          "λ_param ablation", "write"]
     stages: dict = {}
     res: dict = {"command": command, "machine": machine(), "physalpaca": physalpaca.__version__,
                  "commit": git_commit(), "scenarios": {}}
@@ -677,8 +716,11 @@ def main(argv=None) -> int:
                                            min(50, args.horizon))
     done("residual probe")
 
+    stage("λ_param ablation")
+    res["ablation_lambda"] = ablation_lambda(args.weights, args.tasks, args.horizon)
+    done("λ_param ablation")
+
     stage("write")
-    res["ablation_lambda"] = ablation_lambda_section()
     res["claims"] = claims(res)
     res["stages"] = {}
     res["wall_s"] = 0.0

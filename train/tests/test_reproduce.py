@@ -62,7 +62,11 @@ def test_markdown_shows_the_json_numbers_and_the_run(tiny):
     assert res["command"].startswith("physalpaca-train reproduce --out") and res["command"] in md
     assert res["wall_s"] > 0 and f"{res['wall_s']:.0f} s wall" in md
     assert len(res["claims"]) >= 5 and all(len(c) == 3 for c in res["claims"])
-    assert "docs/ablation_lambda.md" in md
+    lam = res["ablation_lambda"]
+    assert set(lam) == {"0", "0.1", "0.3", "1"}
+    # λ = 0.1 is the shipped adaptive on the same clean tasks.
+    assert lam["0.1"]["nll@20"] == res["scenarios"]["clean"]["rows"]["adaptive"]["nll@20"]
+    assert f"| 0 | {lam['0']['nll@20']:.3f} |" in md
 
 
 def test_error_shape_measures_alternation_and_persistence():
