@@ -313,6 +313,42 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         Prediction { mean, cov }
     }
 
+    /// [`Self::update`] for K = 1: one hypothesis of weight 1, so the
+    /// mixture is the hypothesis, its log weight stays 0 and the evidence is
+    /// its log likelihood (the general path computes the same numbers).
+    fn update_single(
+        &mut self,
+        f: &Features<'_, T>,
+        inflate: T,
+        noise: &Matrix4<T>,
+        y: &Vector4<T>,
+    ) -> Result<ChangeStep<T>> {
+        let h = &mut self.hyps[0];
+        let scratch = self.scratch[0].as_mut_slice();
+        let (upd, z) = kernel::prepare(h.mean.as_slice(), h.cov.as_slice(), inflate, noise, f, y, scratch)?;
+        kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, scratch, &z);
+        h.run_length = h.run_length.saturating_add(1);
+        self.steps += 1;
+        Ok(ChangeStep {
+            prediction: upd.prediction,
+            log_likelihood: upd.log_likelihood,
+            change_prob: T::zero(),
+            run_length: h.run_length,
+            change_detected: T::zero() > self.config.threshold,
+        })
+    }
+
+    /// The fresh hypothesis: the prior, updated in its slot (in place, so no
+    /// P × P copy beyond the prior's).
+    fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, z: &Vector4<T>) {
+        let new = &mut self.hyps[slot];
+        new.mean = *self.prior.prior_mean();
+        new.cov = *self.prior.prior_cov();
+        new.run_length = 0;
+        new.log_weight = log_weight;
+        kernel::commit(new.mean.as_mut_slice(), new.cov.as_mut_slice(), inflate, self.fresh_scratch.as_slice(), z);
+    }
+
     /// Absorbs one observation `y` at features `(Φ, b)`. On any error the
     /// belief is unchanged.
     pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<ChangeStep<T>> {
@@ -321,6 +357,9 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         check_all_finite(y, "y")?;
         let inflate = self.inflate();
         let noise = *self.prior.noise_cov();
+        if K == 1 {
+            return self.update_single(&f, inflate, &noise, y);
+        }
         let w_before = self.weights();
         // Phase 1, nothing written: every hypothesis' prediction and update.
         let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
@@ -346,14 +385,14 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         let evidence = log_sum_exp((0..self.active).map(joint));
         let old_norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         let log_likelihood = evidence - old_norm;
-        // K = 1, or the very first observation: a change before any data is
-        // the same hypothesis as no change, so no second one is spawned.
-        if K == 1 || self.steps == 0 {
+        // The very first observation: a change before any data is the same
+        // hypothesis as no change, so no second one is spawned.
+        if self.steps == 0 {
             self.steps += 1;
             let h = &mut self.hyps[0];
             kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, self.scratch[0].as_slice(), &z[0]);
             h.run_length = h.run_length.saturating_add(1);
-            let change_prob = if K == 1 { T::zero() } else { self.change_prob() };
+            let change_prob = self.change_prob();
             return Ok(ChangeStep {
                 prediction,
                 log_likelihood,
@@ -362,11 +401,9 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
                 change_detected: change_prob > self.config.threshold,
             });
         }
-        let prior_mean = *self.prior.prior_mean();
-        let prior_cov = *self.prior.prior_cov();
         let (_, z_fresh) = kernel::prepare(
-            prior_mean.as_slice(),
-            prior_cov.as_slice(),
+            self.prior.prior_mean().as_slice(),
+            self.prior.prior_cov().as_slice(),
             inflate,
             &noise,
             &f,
@@ -398,15 +435,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         } else {
             (1..K).fold(0, |best, j| if grown[j] < grown[best] { j } else { best })
         };
-        let mut new = Hypothesis { mean: prior_mean, cov: prior_cov, run_length: 0, log_weight: fresh };
-        kernel::commit(
-            new.mean.as_mut_slice(),
-            new.cov.as_mut_slice(),
-            inflate,
-            self.fresh_scratch.as_slice(),
-            &z_fresh,
-        );
-        self.hyps[slot] = new;
+        self.place_fresh(slot, fresh, inflate, &z_fresh);
         // Renormalize in log space so the weights cannot drift to ±∞.
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         for h in &mut self.hyps[..self.active] {

@@ -212,21 +212,24 @@ pub(crate) mod kernel {
         // entry sums over j in order. The same pass finds max |P_ij|.
         let mut mx = [T::zero(); LANES];
         let full = p / LANES * LANES;
-        for i0 in (0..full).step_by(LANES) {
+        let phi4 = phi.as_chunks::<4>().0;
+        for b in 0..p / LANES {
+            let i0 = b * LANES;
             let mut acc = [[T::zero(); LANES]; 4];
-            for j in 0..p {
-                let v = &cov[p * j + i0..p * j + i0 + LANES];
-                let fj = &phi[4 * j..4 * j + 4];
+            // Column j of P with row j of Φᵀ; the slice bounds are the same
+            // for every column, so their check leaves the loop.
+            for (col, fj) in cov.chunks_exact(p).zip(phi4) {
+                let v = &col[i0..i0 + LANES];
                 for (a, &f) in acc.iter_mut().zip(fj) {
                     for l in 0..LANES {
                         a[l] += v[l] * f;
                     }
                 }
                 for l in 0..LANES {
+                    // Written so that it maps onto one max instruction
+                    // (`mx` stays in its register).
                     let a = v[l].abs();
-                    if a > mx[l] {
-                        mx[l] = a;
-                    }
+                    mx[l] = if mx[l] > a { mx[l] } else { a };
                 }
             }
             for (col, a) in cols.iter_mut().zip(&acc) {
