@@ -420,10 +420,13 @@ pub(crate) mod kernel {
     }
 
     /// Writes the update [`prepare`] decided: `μ ← μ + W z`,
-    /// `P ← P/λ − W Wᵀ`. Entry `(i, j)` is computed by the same expression
-    /// as `(j, i)` with the factors of each product swapped; products
-    /// commute exactly in IEEE arithmetic, so a symmetric P stays exactly
-    /// symmetric, and every column is one contiguous, vectorizable loop.
+    /// `P ← P/λ − W Wᵀ`. Only the lower triangle is computed, each column
+    /// one contiguous, vectorizable loop; the upper triangle is then copied
+    /// from it. The copied entry `(i, j)` equals what its own expression
+    /// would give — the expression of `(j, i)` with the factors of each
+    /// product swapped, and IEEE products commute exactly — so this is the
+    /// full downdate at half the arithmetic, and a symmetric P stays exactly
+    /// symmetric.
     pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
         let p = mean.len();
         let (w0, rest) = c[..4 * p].split_at(p);
@@ -437,15 +440,24 @@ pub(crate) mod kernel {
         let scaled = inflate != T::one();
         for j in 0..p {
             let wj = [w0[j], w1[j], w2[j], w3[j]];
-            let col = &mut cov[p * j..p * j + p];
+            let (done, rest) = cov.split_at_mut(p * j);
+            let col = &mut rest[..p];
+            // Rows j.. of this column, every slice of the same length.
+            let (x, a, b, c, d) = (&mut col[j..], &w0[j..], &w1[j..], &w2[j..], &w3[j..]);
+            let n = x.len();
+            let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
             if scaled {
-                for (i, x) in col.iter_mut().enumerate() {
-                    *x = *x * inflate - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
+                for i in 0..n {
+                    x[i] = x[i] * inflate - a[i] * wj[0] - b[i] * wj[1] - c[i] * wj[2] - d[i] * wj[3];
                 }
             } else {
-                for (i, x) in col.iter_mut().enumerate() {
-                    *x = *x - w0[i] * wj[0] - w1[i] * wj[1] - w2[i] * wj[2] - w3[i] * wj[3];
+                for i in 0..n {
+                    x[i] = x[i] - a[i] * wj[0] - b[i] * wj[1] - c[i] * wj[2] - d[i] * wj[3];
                 }
+            }
+            // Rows above the diagonal: row j of the finished columns.
+            for (x, finished) in col[..j].iter_mut().zip(done.chunks_exact(p)) {
+                *x = finished[j];
             }
         }
     }
