@@ -65,8 +65,12 @@ fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: u
     let bias = &bias[..OUT];
     let full = IN / LANES * LANES;
     let mut y = [T::zero(); OUT];
-    for i0 in (0..OUT).step_by(ROWS) {
-        let rows: [&[W]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r) * IN..(i0 + r + 1) * IN]);
+    // Rows i0, i0 + OUT/ROWS, …: their outputs are not adjacent, so the
+    // compiler vectorizes along each row (contiguous weights) rather than
+    // across rows (gathered weights).
+    let stride = OUT / ROWS;
+    for i0 in 0..stride {
+        let rows: [&[W]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r * stride) * IN..(i0 + r * stride + 1) * IN]);
         let mut acc = [[T::zero(); LANES]; ROWS];
         for j0 in (0..full).step_by(LANES) {
             for (a, row) in acc.iter_mut().zip(&rows) {
@@ -80,7 +84,7 @@ fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: u
             for j in full..IN {
                 sum += row[j].get() * x[j];
             }
-            y[i0 + r] = bias[i0 + r].get() + sum;
+            y[i0 + r * stride] = bias[i0 + r * stride].get() + sum;
         }
     }
     y
