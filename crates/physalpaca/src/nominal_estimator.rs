@@ -221,6 +221,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // bit for bit on purpose
     fn k1_is_the_plain_posterior_over_the_nominal_block() {
         let data = rollout(3, 40, usize::MAX, (0.3, 0.9), (0.3, 0.9));
         let mut est = NominalEstimator::<f64, 1>::standard().unwrap();
@@ -267,7 +268,8 @@ mod tests {
                     oracle.update(&s, f, &w[1].0).unwrap();
                 }
             }
-            let (p, c, o) = (plain.belief.mixture_head().0, cpd.belief.mixture_head().0, oracle.belief.mixture_head().0);
+            let (p, c, o) =
+                (plain.belief.mixture_head().0, cpd.belief.mixture_head().0, oracle.belief.mixture_head().0);
             ratios.push((c - o).norm() / (p - o).norm());
         }
         ratios.sort_by(f64::total_cmp);
