@@ -402,10 +402,9 @@ pub(crate) mod kernel {
             let w3 = (c3[i] - l[(3, 0)] * w0 - l[(3, 1)] * w1 - l[(3, 2)] * w2) * inv[3];
             (c0[i], c1[i], c2[i], c3[i]) = (w0, w1, w2, w3);
             for w in [w0, w1, w2, w3] {
+                // One max instruction (`w_max` stays in its register).
                 let a = w.abs();
-                if a > w_max {
-                    w_max = a;
-                }
+                w_max = if w_max > a { w_max } else { a };
             }
             let d = cov[i + p * i] * inflate - w0 * w0 - w1 * w1 - w2 * w2 - w3 * w3;
             let m = mean[i] + w0 * z[0] + w1 * z[1] + w2 * z[2] + w3 * z[3];
