@@ -1,39 +1,67 @@
 //! Simulates a cart-pole with an unknown pole and identifies it online, step
-//! by step, with the meta-learned stacked estimator (`adaptive`, the shipped
-//! model), the two least-squares baselines and the Bayesian posterior over
-//! the nominal physics block alone, printing the estimates against the truth.
+//! by step, then changes the pole mid-run and shows change detection
+//! re-identifying it.
+//!
+//! Part 1 compares the meta-learned stacked estimator (`adaptive`, the
+//! shipped model), the two least-squares baselines and the Bayesian nominal
+//! block alone (`NominalEstimator`). Part 2 swaps the pole at step 200 and
+//! compares `adaptive` without change detection, with a forgetting factor
+//! and with change detection over 16 run-length hypotheses.
 //!
 //! ```text
-//! cargo run --release --example identify [-- m_p l [seed]]
+//! cargo run --release --example identify [-- m_p l [seed [m_p_after l_after]]]
 //! ```
 
-use nalgebra::Matrix4;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
-use physalpaca::physical::{PhysicalEstimate, prior_from_ranges};
-use physalpaca::posterior::Posterior;
+use physalpaca::nominal_estimator::NominalEstimator;
+use physalpaca::physical::{PhysicalEstimate, PoleParams};
+
+/// Steps of the run; the pole changes after `CHANGE`.
+const CHANGE: u32 = 200;
+const STEPS: u32 = 300;
+
+const READING: &str = "nominal-ls and the nominal block alone fit the Euler, D ≈ m_c approximation of DESIGN §2 and stay\n\
+         biased; the meta-learned features absorb that model error, so the same physical block stacked with\n\
+         them converges to the truth. inverse-ls regresses the exact force-form dynamics. After the change,\n\
+         the plain posterior averages the two poles and stays confident about the wrong one; forgetting\n\
+         drifts over; change detection restarts the belief at the change.";
+
+fn pm(e: &PhysicalEstimate<f64>) -> String {
+    format!("{:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}", e.pole_mass, e.pole_mass_std, e.pole_length, e.pole_length_std)
+}
+
+fn ls(r: physalpaca::Result<PoleParams<f64>>) -> String {
+    match r {
+        Ok(p) => format!("{:>8.3} {:>8.3}", p.pole_mass, p.pole_length),
+        Err(_) => format!("{:>8} {:>8}", "-", "-"),
+    }
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: f64| args.get(i).map_or(Ok(default), |a| a.parse::<f64>());
     let (m_p, l) = (arg(0, 0.25)?, arg(1, 0.7)?);
     let seed = arg(2, 1.0)? as u64;
+    let (m_p2, l2) = (arg(3, 0.45)?, arg(4, 1.3)?);
     let (dt, sigma) = (0.05, 1e-3);
 
-    let plant = CartPole::new(CartPoleParams::new(m_p, l)?, dt, 4)?;
-    let model = NominalModel::new(1.0, 9.81, 1.0, dt)?;
-    let (prior_mean, prior_cov) = prior_from_ranges(0.1, 0.5, 0.5, 1.5)?;
-    // The nominal model is an Euler step with D ≈ m_c: the noise covariance
-    // has to cover that model error, not only the sensor noise.
-    let noise = Matrix4::from_diagonal(&nalgebra::Vector4::new(1e-5, 1e-3, 1e-5, 1e-2));
-    let mut posterior = Posterior::<f64, 2>::new(prior_mean, prior_cov, noise)?;
-    let mut nominal_ls = NominalLeastSquares::new(model);
+    let plants =
+        [CartPole::new(CartPoleParams::new(m_p, l)?, dt, 4)?, CartPole::new(CartPoleParams::new(m_p2, l2)?, dt, 4)?];
+    let mut nominal_ls = NominalLeastSquares::new(NominalModel::new(1.0, 9.81, 1.0, dt)?);
     let mut inverse_ls = InverseLeastSquares::new(1.0, 9.81, dt)?;
+    // The nominal block alone, Bayesian: training-range prior, and a noise
+    // covariance that covers the nominal model's own error (DESIGN §2).
+    let mut nominal = NominalEstimator::<f64>::standard()?;
     let mut adaptive = Estimator::<f64, _, _>::pretrained("adaptive")?;
+    let mut forgetting = Estimator::<f64, _, _>::pretrained("adaptive")?;
+    forgetting.set_forgetting(0.95)?;
+    let mut detecting = Estimator::<f64, _, _, 16>::pretrained("adaptive")?; // ChangeConfig::default()
+    let config = detecting.change_config();
 
     let mut rng = Rng::new(seed);
     let force = MultiSine::standard(&mut rng);
@@ -41,7 +69,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let observe = |s: &State<f64>, rng: &mut Rng| s + State::from_fn(|_, _| sigma * rng.normal());
     let mut obs = observe(&s, &mut rng);
 
-    println!("truth: m_p = {m_p:.3} kg, l = {l:.3} m   (dt = {dt} s, noise σ = {sigma}, |F| ≤ 10 N, seed {seed})");
+    println!(
+        "truth: m_p = {m_p:.3} kg, l = {l:.3} m, then {m_p2:.3} kg, {l2:.3} m after step {CHANGE}   \
+         (dt = {dt} s, noise σ = {sigma}, |F| ≤ 10 N, seed {seed})\n"
+    );
+    println!("Part 1: identification (estimates after each number of observed transitions)");
     println!(
         "{:>5} | {:>33} | {:>17} | {:>17} | {:>33}",
         "step", "adaptive (meta-learned), ±1σ", "nominal-ls", "inverse-ls", "nominal block alone, ±1σ"
@@ -50,42 +82,65 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{:>5} | {:>16} {:>16} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}",
         "", "m_p", "l", "m_p", "l", "m_p", "l", "m_p", "l"
     );
-    let fmt = |r: physalpaca::Result<physalpaca::physical::PoleParams<f64>>| match r {
-        Ok(p) => format!("{:>8.3} {:>8.3}", p.pole_mass, p.pole_length),
-        Err(_) => format!("{:>8} {:>8}", "-", "-"),
-    };
-    for k in 1..=200 {
+    let (mut alarms, mut alarm_on) = (Vec::new(), false);
+    for k in 1..=STEPS {
+        if k == CHANGE + 1 {
+            println!("\nPart 2: the pole changes to {m_p2:.3} kg, {l2:.3} m (steps after the change)");
+            println!(
+                "{:>5} | {:>33} | {:>33} | {:>33} | {:>12}",
+                "step",
+                "adaptive, no detection",
+                "adaptive, forgetting λ = 0.95",
+                "adaptive + change detection",
+                "P(change)"
+            );
+        }
         let f = force.at(f64::from(k - 1) * dt);
-        s = plant.step(&s, f)?;
+        s = plants[usize::from(k > CHANGE)].step(&s, f)?;
         let next_obs = observe(&s, &mut rng);
         nominal_ls.update(&obs, f, &next_obs)?;
         inverse_ls.update(&obs, f, &next_obs)?;
-        let (phi, b) = model.features(&obs, f)?;
-        posterior.update(&phi, &b, &(next_obs - obs))?;
+        nominal.update(&obs, f, &next_obs)?;
         adaptive.update(&obs, f, &next_obs)?;
+        forgetting.update(&obs, f, &next_obs)?;
+        let step = detecting.update(&obs, f, &next_obs)?;
+        if step.change_detected && !alarm_on {
+            alarms.push(k); // an alarm's onset
+        }
+        alarm_on = step.change_detected;
         obs = next_obs;
-        if [1, 2, 5, 10, 20, 50, 100, 200].contains(&k) {
-            let est = PhysicalEstimate::from_nominal(posterior.mean(), posterior.cov())?;
-            let ad = adaptive.physical().expect("adaptive has a physical block")?;
+        let physical = |e: &Estimator<f64, _, _>| e.physical().expect("adaptive has a physical block");
+        if k <= CHANGE && [1, 2, 5, 10, 20, 50, 100, 200].contains(&k) {
             println!(
-                "{k:>5} | {:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3} | {} | {} | {:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}",
-                ad.pole_mass,
-                ad.pole_mass_std,
-                ad.pole_length,
-                ad.pole_length_std,
-                fmt(nominal_ls.estimate()),
-                fmt(inverse_ls.estimate()),
-                est.pole_mass,
-                est.pole_mass_std,
-                est.pole_length,
-                est.pole_length_std
+                "{k:>5} | {} | {} | {} | {}",
+                pm(&physical(&adaptive)?),
+                ls(nominal_ls.estimate()),
+                ls(inverse_ls.estimate()),
+                pm(&nominal.physical()?)
+            );
+        }
+        if k > CHANGE && [1, 2, 3, 5, 10, 20, 50, 100].contains(&(k - CHANGE)) {
+            let d = detecting.physical().expect("adaptive has a physical block")?;
+            println!(
+                "{:>+5} | {} | {} | {} | {:>12.3}",
+                k - CHANGE,
+                pm(&physical(&adaptive)?),
+                pm(&physical(&forgetting)?),
+                pm(&d),
+                step.change_prob
             );
         }
     }
+    let after: Vec<String> = alarms.iter().filter(|&&k| k > CHANGE).map(|k| format!("+{}", k - CHANGE)).collect();
+    let before = alarms.iter().filter(|&&k| k <= CHANGE).count();
     println!(
-        "\nnominal-ls and the nominal block alone fit the Euler, D ≈ m_c approximation of DESIGN §2 and stay\n\
-         biased; the meta-learned features absorb that model error, so the same physical block stacked with\n\
-         them converges to the truth. inverse-ls regresses the exact force-form dynamics."
+        "\nchange detection (K = 16, hazard {}, P(run length ≤ {}) > {}): alarms at steps {} after the change; \
+         {before} false alarm(s) in the {CHANGE} steps before it.",
+        config.hazard,
+        config.window,
+        config.threshold,
+        if after.is_empty() { "none".to_string() } else { after.join(", ") }
     );
+    println!("\n{READING}");
     Ok(())
 }
