@@ -32,8 +32,9 @@ step "cargo bench --no-run (the benches compile)"
 cargo bench --workspace --no-run
 
 step "the README's main command runs: cargo run --release --example identify"
-cargo run --release --quiet --example identify > /tmp/physalpaca-identify.txt
-grep -q "change detection (K = 16" /tmp/physalpaca-identify.txt && tail -n 7 /tmp/physalpaca-identify.txt
+identify_out=$(cargo run --release --quiet --example identify)
+grep -q "change detection (K = 16" <<<"$identify_out"
+tail -n 7 <<<"$identify_out"
 
 step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
