@@ -108,7 +108,18 @@ fn dense_columns<const IN: usize, const OUT: usize>(
     let mut y = *bias;
     for (ib, yb) in y.as_chunks_mut::<BLOCK>().0.iter_mut().enumerate() {
         let mut acc = *yb;
-        for (col, &xj) in wt.iter().zip(x) {
+        // Two inputs per iteration (the same additions in the same order;
+        // half the loop overhead).
+        let (pairs, rest) = wt.as_chunks::<2>();
+        let (xpairs, xrest) = x.as_chunks::<2>();
+        for ([c0, c1], &[x0, x1]) in pairs.iter().zip(xpairs) {
+            let (w0, w1) = (&c0.as_chunks::<BLOCK>().0[ib], &c1.as_chunks::<BLOCK>().0[ib]);
+            for t in 0..BLOCK {
+                acc[t] += w0[t] * x0;
+                acc[t] += w1[t] * x1;
+            }
+        }
+        for (col, &xj) in rest.iter().zip(xrest) {
             let w = &col.as_chunks::<BLOCK>().0[ib];
             for t in 0..BLOCK {
                 acc[t] += w[t] * xj;
@@ -133,7 +144,7 @@ fn activate<T: Real, const N: usize>(y: &mut [T; N], act: Activation, tanh: impl
 /// at `x` by Horner's rule.
 #[inline]
 fn horner<const N: usize>(x: f64, c: [f64; N]) -> f64 {
-    c.iter().fold(0.0, |acc, &k| acc * x + k)
+    c[1..].iter().fold(c[0], |acc, &k| acc * x + k)
 }
 
 /// `tanh(x)` in `f64`, branch-free (a layer of them vectorizes), to within

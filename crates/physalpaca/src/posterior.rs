@@ -195,6 +195,10 @@ pub(crate) mod kernel {
     }
 
     /// [`predict`], also returning `max |P_ij|` (read on the same pass).
+    // Inlined so that a compile-time P (Posterior, RunLengthPosterior) gives
+    // the loops known trip counts (callgrind: 6% of the adaptive step).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     fn predict_with_max<T: Real>(
         mean: &[T],
         cov: &[T],
@@ -370,6 +374,10 @@ pub(crate) mod kernel {
     /// leaves `W = (P/λ) Φᵀ L⁻ᵀ` (p × 4) in `c` and returns the prediction,
     /// the log likelihood and the whitened innovation `z = L⁻¹ r` for
     /// [`commit`].
+    // Inlined so that a compile-time P (Posterior, RunLengthPosterior) gives
+    // the loops known trip counts (callgrind: 6% of the adaptive step).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     pub(crate) fn prepare<T: Real>(
         mean: &[T],
         cov: &[T],
@@ -426,6 +434,10 @@ pub(crate) mod kernel {
     /// product swapped, and IEEE products commute exactly — so this is the
     /// full downdate at half the arithmetic, and a symmetric P stays exactly
     /// symmetric.
+    // Inlined so that a compile-time P (Posterior, RunLengthPosterior) gives
+    // the loops known trip counts (callgrind: 6% of the adaptive step).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
         let p = mean.len();
         let (w0, rest) = c[..4 * p].split_at(p);
