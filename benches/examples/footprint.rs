@@ -1,6 +1,7 @@
-//! Bytes of estimator state (the belief, scratch and model handles; the
-//! shipped weights themselves are `static` data, 12 608 + 2 · 64 + 128
-//! network parameters in `f32`, plus the prior):
+//! Bytes of estimator state (the belief, scratch and model handles, and in
+//! f64 the network converted to f64 once, 103 kB; the shipped weights
+//! themselves are `static` data, 12 608 + 2 · 64 + 128 network parameters
+//! in `f32`, plus the prior):
 //!
 //! ```sh
 //! cargo run --release -p physalpaca-benches --example footprint
