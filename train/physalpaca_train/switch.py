@@ -84,14 +84,19 @@ def random_pairs(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.array(out)
 
 
-def run_method(weights: Path, kwargs: dict, states, forces):
-    """params (N, T, 2) after each transition and change_detected (N, T)."""
+def run_full(weights: Path, kwargs: dict, states, forces) -> dict:
+    """Every output of :func:`quality.run_estimator` for one method."""
     kwargs = dict(kwargs)
     if kwargs.pop("nominal", False):
         est = physalpaca.Estimator.pretrained("nominal-ls", **kwargs)
     else:
         est = physalpaca.Estimator.from_file(weights, **kwargs)
-    run = run_estimator(est, states, forces)
+    return run_estimator(est, states, forces)
+
+
+def run_method(weights: Path, kwargs: dict, states, forces):
+    """params (N, T, 2) after each transition and change_detected (N, T)."""
+    run = run_full(weights, kwargs, states, forces)
     return run["params"], run["detected"]
 
 
@@ -113,6 +118,32 @@ def false_alarms_per_1000(detected_still: np.ndarray) -> float:
     """Alarm onsets per 1000 transitions on rollouts without a change."""
     onsets = np.sum(detected_still[:, 1:] & ~detected_still[:, :-1]) + np.sum(detected_still[:, 0])
     return float(1000.0 * onsets / detected_still.size)
+
+
+#: |ω| bands (rad/s) of the false-alarm breakdown.
+SPEED_BANDS = ((0.0, 2.0), (2.0, 4.0), (4.0, 6.0), (6.0, 8.0), (8.0, np.inf))
+
+
+def false_alarms_by_speed(run_still: dict, states_still: np.ndarray) -> dict:
+    """On the rollouts without a change (outputs ``run_still`` of
+    :func:`run_full`, observed states (N, T+1, 4)), split by the pole's
+    angular speed |ω| at the start of the transition: band label → (share of
+    transitions in the band, alarm onsets per 1000 of them, mean squared
+    standardized one-step error ``(y − ŷ)² / var`` over the 4 components —
+    1 where the predictive is calibrated)."""
+    detected = run_still["detected"]
+    onsets = detected & ~np.concatenate([np.zeros_like(detected[:, :1]), detected[:, :-1]], axis=1)
+    speed = np.abs(states_still[:, :-1, 3])
+    z2 = np.mean((np.diff(states_still, axis=1) - run_still["pred_mean"]) ** 2 / run_still["pred_var"], axis=2)
+    out = {}
+    for lo, hi in SPEED_BANDS:
+        m = (speed >= lo) & (speed < hi)
+        label = f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"≥ {lo:g}"
+        if m.any():
+            out[label] = (float(m.mean()), float(1000.0 * onsets[m].sum() / m.sum()), float(np.mean(z2[m])))
+        else:
+            out[label] = (0.0, float("nan"), float("nan"))
+    return out
 
 
 def summarize(params, detected, truth_after, detected_still=None, t_change: int = T_CHANGE) -> dict:
@@ -141,10 +172,13 @@ def evaluate(weights: Path, pairs: np.ndarray, seed: int) -> dict:
     rows = {}
     for name, kwargs in METHODS.items():
         params, detected = run_method(weights, kwargs, states, forces)
-        _, detected_still = run_method(weights, kwargs, states_still, forces_still)
+        run_still = run_full(weights, kwargs, states_still, forces_still)
+        detected_still = run_still["detected"]
         is_detector = kwargs.get("max_hypotheses", 1) > 1
         rows[name] = summarize(params, detected if is_detector else None, truth_after,
                                detected_still if is_detector else None)
+        if is_detector:
+            rows[name]["false_alarms_by_speed"] = false_alarms_by_speed(run_still, states_still)
         print(f"  {name} done", file=sys.stderr)
     params, _ = run_inverse_ls(states, forces)
     rows["inverse-ls"] = summarize(params, None, truth_after)
@@ -164,6 +198,22 @@ def table(rows: dict) -> str:
         lines.append(f"| {name} | {num(m.get('median_delay'))} | {pct(m.get('missed'))} | "
                      f"{num(m.get('false_alarms_per_1000'), '{:.2f}')} | {pct(m['mp@20'])} | {pct(m['mp@50'])} | "
                      f"{pct(m['l@20'])} | {pct(m['l@50'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def speed_table(rows: dict) -> str:
+    """False alarms per 1000 transitions by |ω| band, for the detectors."""
+    det = {k: m["false_alarms_by_speed"] for k, m in rows.items() if "false_alarms_by_speed" in m}
+    if not det:
+        return ""
+    bands = list(next(iter(det.values())))
+    share = next(iter(det.values()))
+    lines = ["| |ω| [rad/s] | " + " | ".join(bands) + " |", "|---|" + "---|" * len(bands),
+             "| share of transitions | " + " | ".join(f"{100 * share[b][0]:.1f}%" for b in bands) + " |"]
+    for name, by in det.items():
+        lines.append(f"| {name}: false alarms / 1000 | " + " | ".join(f"{by[b][1]:.2f}" for b in bands) + " |")
+        lines.append(f"| {name}: mean squared standardized error (1 = calibrated) | "
+                     + " | ".join(f"{by[b][2]:.2f}" for b in bands) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -195,6 +245,14 @@ def main(argv=None) -> int:
         f"## {args.pairs} random pairs from the training ranges (both parameters move ≥ 25%)",
         "",
         table(results["random"]),
+        "## Where the false alarms fall (the rollouts without a change of the random pairs)",
+        "",
+        "By the pole's angular speed at the start of the transition, with the mean squared standardized one-step "
+        "error of the same predictions (the squared error over the predictive variance, averaged over the 4 "
+        "components; 1 where the prediction is calibrated). The noise Σ_ε of each model is one constant; where "
+        "the one-step error outgrows it, an unchanged pole looks like a changed one.",
+        "",
+        speed_table(results["random"]),
     ]
     text = "\n".join(md)
     print(text)
