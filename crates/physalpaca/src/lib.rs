@@ -2,14 +2,17 @@
 //!
 //! Online identification of a cart-pole whose pole mass `m_p` and length `l`
 //! are unknown: a physics model that is affine in `θ_nom = [m_p, m_p·l]`,
-//! (later) stacked with a meta-learned feature basis, adapted by one Bayesian
-//! linear-regression update per time step. The definitions live in the
+//! stacked with a meta-learned feature basis, adapted by one Bayesian
+//! linear-regression update per time step, with bounded change detection
+//! for plants that change mid-run. The definitions live in the
 //! project's `DESIGN.md`; this crate is their reference implementation.
 //!
 //! Data flow, one module per idea:
 //! [`dynamics`] (true plant, RK4) → [`nominal`] (affine physics features) →
-//! [`posterior`] (Bayesian update) → [`physical`] (read-out of `m_p`, `l`),
-//! with [`lsq`] as the classical baselines, [`nominal_estimator`] as the
+//! [`mlp`] (network features, from [`weights`]) → [`posterior`] (Bayesian
+//! update) → [`changepoint`] (run-length belief) → [`physical`] (read-out of
+//! `m_p`, `l`), composed per variant by [`estimator`]; with [`lsq`] as the
+//! classical baselines, [`nominal_estimator`] as the
 //! Bayesian form of `nominal-ls` and [`excitation`] as the shared,
 //! reproducible source of test signals and noise.
 //!
@@ -51,9 +54,11 @@
 //!
 //! ## Features
 //!
-//! * `std` (default): only the (future) weights-file loader needs it. With
-//!   `--no-default-features` the crate is `#![no_std]` and needs no
-//!   allocator at all.
+//! * `std` (default): only the weights-file loader (`weights::from_bytes`,
+//!   `weights::from_file`) needs it; the shipped models are compiled in as
+//!   `static` data and need nothing. With `--no-default-features` the crate
+//!   is `#![no_std]` and needs no allocator at all.
+//! * `alloc`: `posterior::DynPosterior` (run-time dimension, for Python).
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
