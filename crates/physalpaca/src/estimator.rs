@@ -25,7 +25,7 @@
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector2, Vector4};
 
-use crate::changepoint::{ChangeConfig, RunLengthPosterior};
+use crate::changepoint::{ChangeConfig, ChangeStep, RunLengthPosterior};
 use crate::mlp::{Mlp, NetFeatures, NetStore, network_input};
 use crate::nominal::NominalModel;
 use crate::physical::PhysicalEstimate;
@@ -70,6 +70,18 @@ pub struct Step<T: Real> {
     pub run_length: u64,
     /// `change_prob > threshold`.
     pub change_detected: bool,
+}
+
+impl<T: Real> From<ChangeStep<T>> for Step<T> {
+    fn from(c: ChangeStep<T>) -> Self {
+        Self {
+            prediction: c.prediction,
+            log_likelihood: c.log_likelihood,
+            change_prob: c.change_prob,
+            run_length: c.run_length,
+            change_detected: c.change_detected,
+        }
+    }
 }
 
 /// An online estimator for one trained [`Model`]; `S`, `M` are the model's
@@ -282,13 +294,7 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             Belief::Net(p) => p.update(&net, &offset, &y)?,
             Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y)?,
         };
-        Ok(Step {
-            prediction: upd.prediction,
-            log_likelihood: upd.log_likelihood,
-            change_prob: upd.change_prob,
-            run_length: upd.run_length,
-            change_detected: upd.change_detected,
-        })
+        Ok(upd.into())
     }
 
     /// The pole's mass and length with delta-method uncertainty, for the

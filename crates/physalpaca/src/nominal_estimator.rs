@@ -71,8 +71,14 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
     /// the training ranges, [`NOMINAL_NOISE_COV`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
-        let (mean, cov) = prior_from_ranges(T::lit(0.1), T::lit(0.5), T::lit(0.5), T::lit(1.5))?;
+        let (mean, cov) = Self::standard_prior()?;
         Self::new(NominalModel::standard(), mean, cov, Self::default_noise_cov(), ChangeConfig::default())
+    }
+
+    /// The default prior of `[m_p, m_p·l]`: [`prior_from_ranges`] of the
+    /// training ranges `m_p ∈ [0.1, 0.5] kg`, `l ∈ [0.5, 1.5] m`.
+    pub fn standard_prior() -> Result<(Vector2<T>, Matrix2<T>)> {
+        prior_from_ranges(T::lit(0.1), T::lit(0.5), T::lit(0.5), T::lit(1.5))
     }
 
     /// [`NOMINAL_NOISE_COV`] in `T`.
@@ -140,14 +146,7 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
     pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
         check_all_finite(next_state, "next_state")?;
         let (a, b) = self.nominal.features(state, force)?;
-        let upd = self.belief.update(&a, &b, &(next_state - state))?;
-        Ok(Step {
-            prediction: upd.prediction,
-            log_likelihood: upd.log_likelihood,
-            change_prob: upd.change_prob,
-            run_length: upd.run_length,
-            change_detected: upd.change_detected,
-        })
+        Ok(self.belief.update(&a, &b, &(next_state - state))?.into())
     }
 
     /// The pole's mass and length with delta-method uncertainty (from the
