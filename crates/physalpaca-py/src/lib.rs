@@ -601,6 +601,11 @@ enum AnyEstimator {
 /// The hypothesis bounds compiled into the wheel.
 const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
 
+/// The refusal of a hypothesis bound that is not compiled in.
+fn unknown_bound(k: usize) -> PyErr {
+    InvalidInputError::new_err(format!("`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"))
+}
+
 /// The name under which the nominal block alone is offered.
 const NOMINAL_NAME: &str = "nominal-ls";
 
@@ -738,11 +743,7 @@ impl AnyEstimator {
             4 => Self::K4(make(model, config, forgetting)?),
             16 => Self::K16(make(model, config, forgetting)?),
             32 => Self::K32(make(model, config, forgetting)?),
-            k => {
-                return Err(InvalidInputError::new_err(format!(
-                    "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
-                )));
-            }
+            k => return Err(unknown_bound(k)),
         })
     }
 
@@ -754,31 +755,24 @@ impl AnyEstimator {
         config: physalpaca::changepoint::ChangeConfig<f64>,
         forgetting: f64,
     ) -> PyResult<Self> {
-        let make = |k: usize| -> PyResult<Self> {
-            fn one<const K: usize>(
-                model: nominal::NominalModel<f64>,
-                prior: (nalgebra::Vector2<f64>, nalgebra::Matrix2<f64>),
-                noise: Matrix4<f64>,
-                config: physalpaca::changepoint::ChangeConfig<f64>,
-                forgetting: f64,
-            ) -> PyResult<Box<NomEst<K>>> {
-                let mut e = Box::new(NomEst::<K>::new(model, prior.0, prior.1, noise, config).py()?);
-                e.set_forgetting(forgetting).py()?;
-                Ok(e)
-            }
-            Ok(match k {
-                1 => Self::N1(one(model, prior, noise, config, forgetting)?),
-                4 => Self::N4(one(model, prior, noise, config, forgetting)?),
-                16 => Self::N16(one(model, prior, noise, config, forgetting)?),
-                32 => Self::N32(one(model, prior, noise, config, forgetting)?),
-                k => {
-                    return Err(InvalidInputError::new_err(format!(
-                        "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
-                    )));
-                }
-            })
-        };
-        make(max_hypotheses)
+        fn one<const K: usize>(
+            model: nominal::NominalModel<f64>,
+            prior: (nalgebra::Vector2<f64>, nalgebra::Matrix2<f64>),
+            noise: Matrix4<f64>,
+            config: physalpaca::changepoint::ChangeConfig<f64>,
+            forgetting: f64,
+        ) -> PyResult<Box<NomEst<K>>> {
+            let mut e = Box::new(NomEst::<K>::new(model, prior.0, prior.1, noise, config).py()?);
+            e.set_forgetting(forgetting).py()?;
+            Ok(e)
+        }
+        Ok(match max_hypotheses {
+            1 => Self::N1(one(model, prior, noise, config, forgetting)?),
+            4 => Self::N4(one(model, prior, noise, config, forgetting)?),
+            16 => Self::N16(one(model, prior, noise, config, forgetting)?),
+            32 => Self::N32(one(model, prior, noise, config, forgetting)?),
+            k => return Err(unknown_bound(k)),
+        })
     }
 
     fn max_hypotheses(&self) -> usize {
@@ -829,20 +823,9 @@ impl Estimator {
     ) -> PyResult<Self> {
         let config = change_config(hazard, window, threshold)?;
         if name == NOMINAL_NAME {
-            return Self::nominal(
-                max_hypotheses,
-                hazard,
-                window,
-                threshold,
-                forgetting,
-                None,
-                None,
-                None,
-                1.0,
-                9.81,
-                1.0,
-                0.05,
-            );
+            let prior = NomEst::<1>::standard_prior().py()?;
+            let (model, noise) = (nominal::NominalModel::standard(), NomEst::<1>::default_noise_cov());
+            return Ok(Self { inner: AnyEstimator::nominal(model, prior, noise, max_hypotheses, config, forgetting)? });
         }
         let model = weights::builtin(name).ok_or_else(|| {
             InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
@@ -894,7 +877,7 @@ impl Estimator {
     ) -> PyResult<Self> {
         let config = change_config(hazard, window, threshold)?;
         let model = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
-        let (m0, c0) = physalpaca::physical::prior_from_ranges(0.1, 0.5, 0.5, 1.5).py()?;
+        let (m0, c0) = NomEst::<1>::standard_prior().py()?;
         let mean = match prior_mean {
             Some(a) => {
                 let (_, v) = read(&a, "prior_mean", &[Some(2)])?;
