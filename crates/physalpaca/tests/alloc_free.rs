@@ -132,44 +132,40 @@ fn random_model(variant: Variant) -> Model<Vec<f32>, String> {
     }
 }
 
-fn run_estimator<T: Real>(variant: Variant) -> usize {
+/// Allocations counted over the `step` calls of a 200-transition rollout
+/// (`step(state, force, next_state)`; the simulation is not counted).
+fn count_rollout<T: Real>(mut step: impl FnMut(&State<T>, T, &State<T>)) -> usize {
     let c = T::lit;
     let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
-    let mut est = Estimator::<T, _, _>::new(random_model(variant)).unwrap();
     let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
     let mut total = 0;
     for k in 0..200u32 {
         let f = c(3.0 * (0.1 * f64::from(k)).sin());
         let next = sim.step(&s, f).unwrap();
-        let ((), n) = count(|| {
-            est.update(&s, f, &next).unwrap();
-            est.physical().map(Result::unwrap);
-            est.predict(&next, f).unwrap();
-        });
-        total += n;
+        total += count(|| step(&s, f, &next)).1;
         s = next;
     }
+    total
+}
+
+fn run_estimator<T: Real>(variant: Variant) -> usize {
+    let mut est = Estimator::<T, _, _>::new(random_model(variant)).unwrap();
+    let total = count_rollout(|s, f, next| {
+        est.update(s, f, next).unwrap();
+        est.physical().map(Result::unwrap);
+        est.predict(next, f).unwrap();
+    });
     println!("estimator {} ({}): {total} allocations in 200 steps", variant.name(), core::any::type_name::<T>());
     total
 }
 
 fn run_nominal<T: Real, const K: usize>() -> usize {
-    let c = T::lit;
-    let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
     let mut est = NominalEstimator::<T, K>::standard().unwrap();
-    let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
-    let mut total = 0;
-    for k in 0..200u32 {
-        let f = c(3.0 * (0.1 * f64::from(k)).sin());
-        let next = sim.step(&s, f).unwrap();
-        let ((), n) = count(|| {
-            est.update(&s, f, &next).unwrap();
-            est.physical().unwrap();
-            est.predict(&next, f).unwrap();
-        });
-        total += n;
-        s = next;
-    }
+    let total = count_rollout(|s, f, next| {
+        est.update(s, f, next).unwrap();
+        est.physical().unwrap();
+        est.predict(next, f).unwrap();
+    });
     println!("nominal estimator K = {K} ({}): {total} allocations in 200 steps", core::any::type_name::<T>());
     total
 }
