@@ -24,6 +24,7 @@ import json
 import math
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -32,7 +33,12 @@ import numpy as np
 import physalpaca
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_WEIGHTS = ROOT / "crates" / "physalpaca" / "weights" / "adaptive.safetensors"
+# The variants and the weights' place come from the training package's
+# variants module, installed (`pip install -e train`) or, failing that, this
+# checkout's: it needs neither torch nor an install.
+sys.path.append(str(ROOT / "train"))
+from physalpaca_train.variants import ADAPTIVE, weights_path  # noqa: E402
+
 LN_2PI = math.log(2 * math.pi)
 
 
@@ -43,7 +49,7 @@ def load(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     with safe_open(str(path), framework="np") as f:
         meta = json.loads(f.metadata()["physalpaca"])
         tensors = {k: f.get_tensor(k) for k in f.keys()}
-    if meta["variant"] not in ("adaptive", "adaptive-orth"):
+    if meta["variant"] not in ADAPTIVE:
         raise SystemExit(f"{path}: variant {meta['variant']!r}; the comparison is of the stacked step")
     return tensors, meta
 
@@ -213,7 +219,7 @@ def criterion_median(target: Path, name: str) -> float | None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    ap.add_argument("--weights", type=Path, default=weights_path("adaptive"))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--target-dir", type=Path, default=ROOT / "target", help="cargo's target dir (for criterion's result)")

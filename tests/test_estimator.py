@@ -14,8 +14,10 @@ import pytest
 import physalpaca
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
+# The shipped set, pinned on purpose (the bindings' tests do not import the
+# training package, whose variants.SHIPPED is the list everything else uses):
+# adding or dropping an embedded model must change this line too.
 SHIPPED = ["adaptive", "adaptive-friction", "adaptive-orth", "alpaca", "residual"]
-DIM = {"alpaca": 32, "residual": 32, "adaptive": 34, "adaptive-orth": 34, "adaptive-friction": 34}
 
 
 def rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
@@ -32,11 +34,15 @@ def test_every_shipped_model_is_embedded():
     names = physalpaca.Estimator.pretrained_names()
     assert sorted(n for n in names if n != "nominal-ls") == SHIPPED
     assert "nominal-ls" in names  # the nominal block alone, test_nominal_estimator.py
+    states, forces = rollout(T=1)
     for name in SHIPPED:
         est = physalpaca.Estimator.pretrained(name)
-        assert est.dim == DIM[name]
         assert est.dt == 0.05
         meta = est.metadata
+        # P: the n_phi network weights, plus θ_nom = [m_p, m_p·l] first where
+        # the model reads out physical parameters (the adaptive variants).
+        physical = np.isfinite(est.update(states[0], forces[0], states[1]).params_mean).all()
+        assert est.dim == meta["n_phi"] + (2 if physical else 0)
         assert meta["format_version"] == 1
         assert meta["variant"] == est.variant
         assert meta["command"].startswith("physalpaca-train fit")
@@ -80,7 +86,7 @@ def test_first_prediction_is_the_prior_predictive():
     Phi, b = est.features(states[0], forces[0])
     mu0, P0 = est.prior()
     assert Phi.shape == (4, 34) and b.shape == (4,)
-    # The nominal block is DESIGN §2: Δx and Δθ rows have no parameter.
+    # The nominal block is docs/design.md#2-nominal-model-and-baselines: Δx and Δθ rows have no parameter.
     np.testing.assert_array_equal(Phi[[0, 2], :2], 0.0)
     nPhi, nphi = physalpaca.NominalModel().features(states[0], forces[0])
     np.testing.assert_allclose(Phi[:, :2], nPhi, rtol=1e-12, atol=1e-15)
@@ -104,7 +110,7 @@ def test_adaptive_identifies_the_pole():
         p = est.run(states, forces)["params_mean"][-1]
         errs.append([abs(p[0] / m_p - 1), abs(p[1] / l - 1)])
     med = np.median(np.array(errs), axis=0)
-    # nominal-ls is 20-80% off here (DESIGN §2); the stacked model must do far better.
+    # nominal-ls is far off here (docs/design.md#classical-baselines); the stacked model must do far better.
     assert med[0] < 0.15 and med[1] < 0.15, med
 
 

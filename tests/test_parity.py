@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,14 +17,14 @@ import physalpaca
 
 if os.environ.get("PHYSALPACA_REQUIRE_TORCH") == "1":
     import torch  # noqa: F401
-    from physalpaca_train import export, model as tmodel
+    from physalpaca_train import export, model as tmodel, variants
 else:
     torch = pytest.importorskip("torch")
     export = pytest.importorskip("physalpaca_train.export")
     tmodel = pytest.importorskip("physalpaca_train.model")
+    variants = pytest.importorskip("physalpaca_train.variants")
 
-WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
-NAMES = ["alpaca", "residual", "adaptive", "adaptive-orth", "adaptive-friction"]
+NAMES = list(variants.SHIPPED)
 
 
 def random_inputs(n: int, seed: int):
@@ -36,7 +35,7 @@ def random_inputs(n: int, seed: int):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_features_match_torch(name):
-    path = WEIGHTS / f"{name}.safetensors"
+    path = variants.weights_path(name)
     est = physalpaca.Estimator.from_file(path)
     net = export.load(path)
     states, forces = random_inputs(1000, 1)
@@ -52,7 +51,7 @@ def test_features_match_torch(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_online_posterior_matches_torch_closed_form(name):
-    path = WEIGHTS / f"{name}.safetensors"
+    path = variants.weights_path(name)
     net = export.load(path)
     rng = np.random.default_rng(2)
     t = np.arange(20) * 0.05

@@ -1,4 +1,4 @@
-"""The λ_param ablation (DESIGN §5): does the parameter term keep θ_nom physical?
+"""The λ_param ablation (docs/design.md#meta-loss): does the parameter term keep θ_nom physical?
 
 Trains ``adaptive`` once per λ_param (each fit is a ``physalpaca-train fit``
 subprocess, so two can run on two cores), then reports on the same 200
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .config import TrainConfig
 from .evaluate import evaluate_least_squares, evaluate_model, heldout_tasks
+from .variants import BASELINES
 from . import export
 
 DEFAULT_DIR = Path(__file__).resolve().parent.parent / "runs" / "ablation"
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
         print(f"| adaptive | {lam:g} | {model.cfg.iters} | {wall_seconds(paths[lam]):.0f} | "
               f"{100 * r['mp_err']:.1f}% | {100 * r['l_err']:.1f}% | "
               f"{100 * r['mp_cover90']:.0f}% / {100 * r['l_cover90']:.0f}% | {r['nll_next']:.2f} | {r['nll_rest']:.2f} |")
-    for kind in ("nominal-ls", "inverse-ls"):
+    for kind in BASELINES:
         r = evaluate_least_squares(kind, batch, cfg, n)
         nll = f"{r['nll_next']:.2f} | {r['nll_rest']:.2f}" if kind == "nominal-ls" else "— | —"
         print(f"| {kind} | — | — | — | {100 * r['mp_err']:.1f}% | {100 * r['l_err']:.1f}% | — | {nll} |")

@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
-from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, SCENARIOS, VARIANTS, TrainConfig
+from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, TrainConfig
+from .variants import SCENARIOS, VARIANTS
 
 PROG = "physalpaca-train"
 #: Sub-commands with their own argument parsers, by module.

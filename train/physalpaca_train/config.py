@@ -1,4 +1,4 @@
-"""Every knob of one training run, in one dataclass (DESIGN §5, §7).
+"""Every knob of one training run, in one dataclass (docs/design.md#5-meta-training).
 
 Scenario-dependent defaults (observation noise, friction ranges) and
 variant-dependent ones (the weights of the parameter and orthogonality
@@ -13,15 +13,10 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
-VARIANTS = ("alpaca", "residual", "adaptive", "adaptive-orth")
-SCENARIOS = ("clean", "noisy", "friction")
-ACTIVATIONS = ("tanh", "relu")
+from . import variants
+from .variants import N_PHI, ORTHOGONAL, SCENARIO_TABLE, SCENARIOS, VARIANTS
 
-#: Observation noise σ of each scenario (DESIGN §7).
-SCENARIO_NOISE_STD = {"clean": 1e-3, "noisy": 1e-2, "friction": 1e-3}
-#: Per-task friction ranges of the ``friction`` scenario (DESIGN §7).
-FRICTION_CART_RANGE = (0.0, 1.0)
-FRICTION_PIVOT_RANGE = (0.0, 0.05)
+ACTIVATIONS = ("tanh", "relu")
 
 #: λ_param of the adaptive variants unless given (chosen by the ablation,
 #: ``python -m physalpaca_train.ablation``: 0.1 keeps θ_nom as calibrated as 1
@@ -64,14 +59,14 @@ class TrainConfig:
 
     # Network (docs/weights.md fixes 5 → 64 → 64 → 4·32).
     hidden: int = 64
-    n_phi: int = 32
+    n_phi: int = N_PHI
     activation: str = "tanh"
 
     # Loss weights; None = the variant's default (see __post_init__).
     lambda_param: Optional[float] = None
     lambda_orth: Optional[float] = None
 
-    # Task distribution (DESIGN §7); friction ranges None = by scenario.
+    # Task distribution (docs/design.md#defaults-and-ranges); friction ranges None = by scenario.
     mass_range: Tuple[float, float] = (0.1, 0.5)
     length_range: Tuple[float, float] = (0.5, 1.5)
     cart_friction_range: Optional[Tuple[float, float]] = None
@@ -113,30 +108,30 @@ class TrainConfig:
         self.mass_range = tuple(float(x) for x in self.mass_range)
         self.length_range = tuple(float(x) for x in self.length_range)
         self.force_band = tuple(float(x) for x in self.force_band)
-        friction = self.scenario == "friction"
+        scenario = SCENARIO_TABLE[self.scenario]
         if self.cart_friction_range is None:
-            self.cart_friction_range = FRICTION_CART_RANGE if friction else (0.0, 0.0)
+            self.cart_friction_range = scenario.cart_friction
         if self.pivot_damping_range is None:
-            self.pivot_damping_range = FRICTION_PIVOT_RANGE if friction else (0.0, 0.0)
+            self.pivot_damping_range = scenario.pivot_damping
         self.cart_friction_range = tuple(float(x) for x in self.cart_friction_range)
         self.pivot_damping_range = tuple(float(x) for x in self.pivot_damping_range)
         if self.noise_std is None:
-            self.noise_std = SCENARIO_NOISE_STD[self.scenario]
+            self.noise_std = scenario.noise_std
         if self.lambda_param is None:
             self.lambda_param = DEFAULT_LAMBDA_PARAM if self.adaptive else 0.0
         if self.lambda_orth is None:
-            self.lambda_orth = DEFAULT_LAMBDA_ORTH if self.variant == "adaptive-orth" else 0.0
+            self.lambda_orth = DEFAULT_LAMBDA_ORTH if self.variant == ORTHOGONAL else 0.0
         if self.lambda_param < 0 or self.lambda_orth < 0:
             raise ValueError("lambda_param and lambda_orth must be >= 0")
         if self.lambda_param > 0 and not self.adaptive:
             raise ValueError(f"lambda_param applies to the adaptive variants only, not {self.variant!r}")
-        if self.lambda_orth > 0 and self.variant != "adaptive-orth":
-            raise ValueError(f"lambda_orth is the adaptive-orth variant's term, not {self.variant!r}'s")
+        if self.lambda_orth > 0 and self.variant != ORTHOGONAL:
+            raise ValueError(f"lambda_orth is the {ORTHOGONAL} variant's term, not {self.variant!r}'s")
 
     @property
     def adaptive(self) -> bool:
-        """Whether θ holds the physical block θ_nom (adaptive, adaptive-orth)."""
-        return self.variant in ("adaptive", "adaptive-orth")
+        """Whether θ holds the physical block θ_nom (``variants.ADAPTIVE``)."""
+        return variants.is_adaptive(self.variant)
 
     @property
     def friction(self) -> bool:
@@ -146,7 +141,7 @@ class TrainConfig:
     @property
     def n_params(self) -> int:
         """P, the length of θ."""
-        return self.n_phi + (2 if self.adaptive else 0)
+        return variants.n_params(self.variant, self.n_phi)
 
     def replace(self, **changes) -> "TrainConfig":
         """A copy with some fields changed (already resolved defaults are kept)."""

@@ -1,4 +1,4 @@
-"""Task sampling (DESIGN §5, §7).
+"""Task sampling (docs/design.md#5-meta-training, docs/design.md#defaults-and-ranges).
 
 A task is one parameter draw ``(m_p, l[, b_c, b_p])`` and one rollout of
 ``horizon`` transitions from a random initial state under a band-limited

@@ -7,7 +7,7 @@ closed form, float64):
   ``l = θ₁/θ₀`` read from the posterior mean of θ_nom (adaptive variants;
   the baselines' own estimates);
 - ``nll_next``: mean over tasks of −log p(y_n) for the next transition
-  under the predictive of DESIGN §3 (with the log 2π term);
+  under the predictive of docs/design.md#4-posterior-update (with the log 2π term);
 - ``nll_rest``: the same averaged over all later transitions n..T−1 with
   the posterior frozen after n;
 - ``rmse``: per-component RMSE of the predictive mean over transitions n..T−1.
@@ -25,6 +25,7 @@ from .config import TrainConfig
 from .data import TaskBatch, sample_tasks
 from .loss import gaussian_nll
 from .model import PhysModel, covariance_from_precision, information_posterior
+from .variants import BASELINES
 
 #: Seed of the held-out tasks (never a training seed: those use [seed, 1]).
 HELDOUT_SEED = 20_201_130
@@ -72,7 +73,7 @@ def evaluate_model(model: PhysModel, batch: TaskBatch, n: int = 20) -> dict:
         est = np.stack([th[:, 0], th[:, 1] / th[:, 0]], axis=1)
         mp, ll = _relative_errors(est, batch)
         out["mp_err"], out["l_err"] = float(np.median(mp)), float(np.median(ll))
-        # 90% intervals: m_p from its marginal, l by the delta method (DESIGN §4).
+        # 90% intervals: m_p from its marginal, l by the delta method (docs/design.md#physical-read-out).
         l_hat = est[:, 1]
         sd_m = np.sqrt(C[:, 0, 0])
         sd_l = np.sqrt(np.maximum(C[:, 1, 1] - 2 * l_hat * C[:, 0, 1] + l_hat**2 * C[:, 0, 0], 0)) / np.abs(th[:, 0])
@@ -150,7 +151,7 @@ def main(argv=None) -> int:
         print(f"| {path} ({cfg.variant}) | {cfg.scenario} | {fmt(r['mp_err'])} | {fmt(r['l_err'])} | "
               f"{r['nll_next']:.2f} | {r['nll_rest']:.2f} | {rmse} |")
     for scenario, (cfg, batch) in scenarios.items():
-        for kind in ("nominal-ls", "inverse-ls"):
+        for kind in BASELINES:
             r = evaluate_least_squares(kind, batch, cfg, args.n)
             nll = "—" if math.isnan(r["nll_next"]) else f"{r['nll_next']:.2f}"
             rest = "—" if math.isnan(r["nll_rest"]) else f"{r['nll_rest']:.2f}"

@@ -22,11 +22,11 @@ from safetensors.numpy import save_file
 
 from .config import TrainConfig
 from .model import PhysModel
+from .variants import N_PHI, n_params
 
 FORMAT_VERSION = 1
 METADATA_KEY = "physalpaca"
-LAYER_SIZES = [5, 64, 64, 128]
-N_PHI = 32
+LAYER_SIZES = [5, 64, 64, 4 * N_PHI]
 METADATA_KEYS = (
     "format_version", "variant", "dt", "m_c", "g", "l_est", "layer_sizes", "n_phi", "activation",
     "input_scaling", "nominal_prior", "training_ranges", "scenario", "noise_std", "lambda_param",
@@ -40,7 +40,7 @@ class WeightsError(ValueError):
 
 def expected_shapes(variant: str, n_phi: int = N_PHI, hidden: int = 64) -> Dict[str, tuple]:
     """Tensor name → shape for ``variant``."""
-    p = n_phi + (2 if variant in ("adaptive", "adaptive-orth") else 0)
+    p = n_params(variant, n_phi)
     shapes = {
         "layers.0.weight": (hidden, 5), "layers.0.bias": (hidden,),
         "layers.1.weight": (hidden, hidden), "layers.1.bias": (hidden,),

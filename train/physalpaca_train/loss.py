@@ -1,4 +1,4 @@
-"""The ALPaCA meta-training loss (DESIGN §5), batched over tasks, float64.
+"""The ALPaCA meta-training loss (docs/design.md#meta-loss), batched over tasks, float64.
 
 Per task n with transitions t = 0..T−1 and a context size τ_n drawn
 uniformly in 0..=T_ctx:

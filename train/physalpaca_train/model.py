@@ -7,7 +7,7 @@ Exactly the contract of docs/weights.md:
 
     y = Φ θ + b + ε,   ε ~ N(0, Σ_ε),   θ ~ N(μ₀, P₀)
 
-with Φ, b, θ per variant (DESIGN §3). The network runs in float32 (what
+with Φ, b, θ per variant (docs/design.md#variants). The network runs in float32 (what
 the file stores); everything downstream of it — nominal features, prior,
 posterior, likelihood — is float64.
 """
@@ -41,7 +41,9 @@ def physical_prior(mass_range, length_range) -> Tuple[np.ndarray, np.ndarray]:
 
 def nominal_features(states: Tensor, forces: Tensor, m_c: float, g: float, l_est: float,
                      dt: float) -> Tuple[Tensor, Tensor]:
-    """``(Φ_nom (…, 4, 2), φ_nom (…, 4))`` of DESIGN §2 at states (…, 4), forces (…)."""
+    """``(Φ_nom (…, 4, 2), φ_nom (…, 4))`` at states (…, 4), forces (…).
+
+    The nominal model of docs/design.md#2-nominal-model-and-baselines."""
     v, omega = states[..., 1], states[..., 3]
     sin, cos = torch.sin(states[..., 2]), torch.cos(states[..., 2])
     dt_mc = dt / m_c
@@ -194,7 +196,7 @@ def _as_f64(x, device) -> Tensor:
 
 def information_posterior(Phi: Tensor, b: Tensor, y: Tensor, mask: Tensor, prior_mean: Tensor,
                           prior_cov: Tensor, noise_var: Tensor) -> Tuple[Tensor, Tensor]:
-    """Batched information-form posterior (DESIGN §4).
+    """Batched information-form posterior (docs/design.md#4-posterior-update).
 
     ``Phi`` (N, T, 4, P), ``b``, ``y`` (N, T, 4), ``mask`` (N, T) in {0, 1}
     (1 = transition in the context), ``noise_var`` (4,) the diagonal of Σ_ε.

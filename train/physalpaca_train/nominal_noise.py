@@ -2,7 +2,7 @@
 
     python -m physalpaca_train.nominal_noise [--tasks 500] [--horizon 100] [--seed 0]
 
-The nominal model (DESIGN §2: an Euler step with ``D ≈ m_c``) is wrong even
+The nominal model (docs/design.md#2-nominal-model-and-baselines: an Euler step with ``D ≈ m_c``) is wrong even
 at the true parameters, so its noise covariance has to cover that model
 error, not only the sensor noise. This prints ``Σ_ε = E[r rᵀ]`` of the
 residual ``r = y − Φ_nom θ_true − φ_nom`` over tasks of the ``clean``

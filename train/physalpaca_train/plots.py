@@ -15,7 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 #: The one colour map of every figure (the report's: ALPaCA orange, residual
-#: green, adaptive purple, least squares blue).
+#: green, adaptive purple, least squares blue), keyed by the shipped models'
+#: names (``variants.SHIPPED``, each with its own colour: checked in
+#: ``tests/test_reproduce.py``) and the other method labels.
 COLORS = {
     "alpaca": "tab:orange",
     "residual": "tab:green",

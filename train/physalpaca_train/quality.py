@@ -4,7 +4,7 @@
 
 For every variant (``alpaca``, ``residual``, ``adaptive``, ``adaptive-orth``)
 and the baselines ``nominal-ls`` and ``inverse-ls``, on held-out clean tasks
-from the training ranges and on tasks outside them (DESIGN §7), each a rollout
+from the training ranges and on tasks outside them (docs/design.md#defaults-and-ranges), each a rollout
 of 60 transitions with sensor noise σ = 1e-3 under the standard excitation:
 
 - one-step NLL (nats, with the log 2π term) of transition n+1 predicted after
@@ -37,11 +37,10 @@ import physalpaca
 
 from .config import TrainConfig
 from .data import TaskBatch, random_forces, random_states, sample_tasks, simulate
+from .variants import DEFAULT_WEIGHTS, VARIANTS, is_adaptive, weights_path
 
-VARIANTS = ["alpaca", "residual", "adaptive", "adaptive-orth"]
-BASELINES = ["nominal-ls", "inverse-ls"]
 #: Variants whose θ holds no physical block (their params_mean is not m_p, l).
-NON_PHYSICAL = ("alpaca", "residual")
+NON_PHYSICAL = tuple(v for v in VARIANTS if not is_adaptive(v))
 HORIZON = 60
 NLL_AT = (5, 20, 50)
 PARAM_AT = (10, 20, 50)
@@ -49,8 +48,6 @@ Z90 = 1.6448536269514722
 #: Seeds of the test sets (no training run uses them).
 IN_RANGE_SEED = 31_415
 OUT_OF_RANGE_SEED = 27_182
-
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights"
 
 
 def in_range_tasks(n: int, horizon: int = HORIZON, noise_std=None) -> TaskBatch:
@@ -258,7 +255,7 @@ def main(argv=None) -> int:
         scale = y.reshape(-1, 4).std(axis=0)
         rows = {}
         for v in VARIANTS:
-            path = args.weights / f"{v}.safetensors"
+            path = weights_path(v, args.weights)
             if not path.exists():
                 print(f"skipping {v}: {path} not found", file=sys.stderr)
                 continue

@@ -39,24 +39,28 @@ from . import quality
 from .config import TrainConfig
 from .data import random_forces, random_states
 from .quality import run_estimator
+from .variants import NOISE_STD, weights_path
 
 T_CHANGE = 100
 HORIZON = 200
 NAMED = ((0.2, 0.8), (0.45, 1.3))
 SEED = 4_242
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "crates" / "physalpaca" / "weights" / "adaptive.safetensors"
+#: The change detector's settings (``Estimator`` options), here and in ``reproduce``.
+DETECTION = dict(max_hypotheses=16, hazard=0.01, window=3, threshold=0.9)
+#: λ of ``adaptive + forgetting``.
+FORGETTING = 0.95
 METHODS = {
-    "adaptive + detection": dict(max_hypotheses=16, hazard=0.01, window=3, threshold=0.9),
+    "adaptive + detection": DETECTION,
     "adaptive": dict(max_hypotheses=1),
-    "adaptive + forgetting (λ = 0.95)": dict(max_hypotheses=1, forgetting=0.95),
+    f"adaptive + forgetting (λ = {FORGETTING:g})": dict(max_hypotheses=1, forgetting=FORGETTING),
     # The Bayesian form of nominal-ls (the nominal block alone, with the
     # training-range prior and its stated noise model): Estimator.nominal.
-    "nominal-ls (Bayesian) + detection": dict(nominal=True, max_hypotheses=16, hazard=0.01, window=3, threshold=0.9),
+    "nominal-ls (Bayesian) + detection": dict(nominal=True, **DETECTION),
     "nominal-ls (Bayesian)": dict(nominal=True, max_hypotheses=1),
 }
 
 
-def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = 1e-3,
+def switching_rollouts(pairs: np.ndarray, rng: np.random.Generator, noise_std: float = NOISE_STD["switch"],
                        horizon: int = HORIZON, t_change: int = T_CHANGE, with_truth: bool = False):
     """Observed states (N, T+1, 4) and forces (N, T) of rollouts whose
     parameters switch from ``pairs[:, 0]`` to ``pairs[:, 1]`` after
@@ -219,7 +223,7 @@ def speed_table(rows: dict) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="physalpaca-train switch", description=__doc__.splitlines()[0])
-    ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS)
+    ap.add_argument("--weights", type=Path, default=weights_path("adaptive"))
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)

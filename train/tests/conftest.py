@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from physalpaca_train.config import VARIANTS, TrainConfig
+from physalpaca_train.config import TrainConfig
 from physalpaca_train.data import input_statistics
 from physalpaca_train.model import PhysModel
+from physalpaca_train.variants import VARIANTS
 
 torch.set_num_threads(1)
 

@@ -12,6 +12,7 @@ from conftest import make_model
 from physalpaca_train import export
 from physalpaca_train.model import closed_form_posterior
 from physalpaca_train.data import sample_tasks
+from physalpaca_train.variants import VARIANTS, is_adaptive, n_params
 
 DOC_KEYS = {
     "format_version", "variant", "dt", "m_c", "g", "l_est", "layer_sizes", "n_phi", "activation",
@@ -20,7 +21,7 @@ DOC_KEYS = {
 }
 
 
-@pytest.mark.parametrize("variant", ["alpaca", "residual", "adaptive", "adaptive-orth"])
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_file_matches_the_contract(tmp_path, variant):
     model = make_model(variant)
     model.cfg.command = f"physalpaca-train fit --variant {variant} --out x.safetensors"
@@ -30,7 +31,7 @@ def test_file_matches_the_contract(tmp_path, variant):
         names = set(f.keys())
         arrays = {k: f.get_tensor(k) for k in names}
         meta = f.metadata()
-    p = 34 if variant.startswith("adaptive") else 32
+    p = n_params(variant)
     want = {"layers.0.weight": (64, 5), "layers.0.bias": (64,), "layers.1.weight": (64, 64),
             "layers.1.bias": (64,), "layers.2.weight": (128, 64), "layers.2.bias": (128,),
             "input_mean": (5,), "input_std": (5,), "prior_mean": (p,), "prior_cov": (p, p), "noise_cov": (4, 4)}
@@ -48,7 +49,7 @@ def test_file_matches_the_contract(tmp_path, variant):
     assert obj["command"].startswith("physalpaca-train fit")
     assert np.all(arrays["input_std"] > 0)
     # Row-major: layers.2.weight row i·32 + j produces Φ_net[i, j].
-    if variant.startswith("adaptive"):
+    if is_adaptive(variant):
         nom = np.array(obj["nominal_prior"]["cov"], dtype=np.float32)
         assert np.array_equal(arrays["prior_cov"][:2, :2], nom)
         assert np.array_equal(arrays["prior_mean"][:2], np.array(obj["nominal_prior"]["mean"], dtype=np.float32))
@@ -58,7 +59,7 @@ def test_file_matches_the_contract(tmp_path, variant):
     assert os.path.getsize(path) < 1_000_000
 
 
-@pytest.mark.parametrize("variant", ["alpaca", "residual", "adaptive"])
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_round_trip(tmp_path, variant):
     model = make_model(variant)
     path = tmp_path / "m.safetensors"

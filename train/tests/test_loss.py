@@ -9,11 +9,12 @@ import torch
 from conftest import make_model
 from physalpaca_train.data import sample_tasks
 from physalpaca_train.loss import alpaca_loss, draw_context_sizes, orthogonality
+from physalpaca_train.variants import ORTHOGONAL, VARIANTS
 
 
 def naive_loss(model, batch, tau):
-    """DESIGN §5 written as plainly as possible: one task at a time, the
-    posterior by recursive Kalman updates (DESIGN §4), one query at a time."""
+    """docs/design.md#meta-loss written as plainly as possible: one task at a time, the
+    posterior by recursive Kalman updates (docs/design.md#4-posterior-update), one query at a time."""
     cfg = model.cfg
     with torch.no_grad():
         Phi_all, b_all = (t.numpy() for t in model.features(torch.from_numpy(batch.states[:, :-1]),
@@ -53,10 +54,10 @@ def naive_loss(model, batch, tau):
     return total, nll, param, orth
 
 
-@pytest.mark.parametrize("variant", ["alpaca", "residual", "adaptive", "adaptive-orth"])
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_batched_loss_equals_naive_loop(variant):
     model = make_model(variant)
-    cfg = model.cfg.replace(horizon=9, max_context=6, lambda_orth=0.3 if variant == "adaptive-orth" else 0.0)
+    cfg = model.cfg.replace(horizon=9, max_context=6, lambda_orth=0.3 if variant == ORTHOGONAL else 0.0)
     model.cfg = cfg
     rng = np.random.default_rng(7)
     batch = sample_tasks(cfg, rng, 5)
@@ -67,12 +68,12 @@ def test_batched_loss_equals_naive_loop(variant):
         assert abs(float(g.detach()) - w) <= 1e-8 * max(1.0, abs(w)), (float(g.detach()), w)
     if cfg.adaptive:
         assert float(got.param.detach()) != 0.0
-    if variant == "adaptive-orth":
+    if variant == ORTHOGONAL:
         assert float(got.orth.detach()) > 0.0
 
 
 def test_loss_has_finite_gradients_for_every_learned_tensor():
-    model = make_model("adaptive-orth")
+    model = make_model(ORTHOGONAL)
     batch = sample_tasks(model.cfg, np.random.default_rng(2), 4)
     terms = alpaca_loss(model, batch, draw_context_sizes(np.random.default_rng(3), 4, model.cfg.max_context))
     terms.total.backward()

@@ -9,6 +9,7 @@ from physalpaca_train.config import TrainConfig
 from physalpaca_train.data import sample_tasks
 from physalpaca_train.model import (closed_form_posterior, features_numpy, nominal_features, physical_prior,
                                     predictive)
+from physalpaca_train.variants import SCENARIO_TABLE, VARIANTS, n_params
 
 
 @pytest.mark.parametrize("consts", [(1.0, 9.81, 1.0, 0.05), (0.7, 3.7, 0.6, 0.01)])
@@ -97,7 +98,8 @@ def test_variant_assembly_shapes_and_bias():
     s = torch.tensor([[0.1, 0.5, 2.0, -1.0]], dtype=torch.float64)
     f = torch.tensor([3.0], dtype=torch.float64)
     Phi_nom, phi_nom = nominal_features(s, f, 1.0, 9.81, 1.0, 0.05)
-    for variant, p in [("alpaca", 32), ("residual", 32), ("adaptive", 34), ("adaptive-orth", 34)]:
+    for variant in VARIANTS:
+        p = n_params(variant)
         m = make_model(variant)
         Phi, b = m.features(s, f)
         assert Phi.shape == (1, 4, p) and b.shape == (1, 4) and Phi.dtype == torch.float64
@@ -120,6 +122,7 @@ def test_config_refuses_misplaced_terms():
         TrainConfig(variant="alpaca", lambda_param=1.0)
     with pytest.raises(ValueError):
         TrainConfig(variant="adaptive", lambda_orth=0.1)
-    assert TrainConfig(variant="adaptive", scenario="noisy").noise_std == 1e-2
-    assert TrainConfig(variant="adaptive", scenario="friction").cart_friction_range == (0.0, 1.0)
-    assert TrainConfig(variant="adaptive").pivot_damping_range == (0.0, 0.0)
+    assert TrainConfig(variant="adaptive", scenario="noisy").noise_std == SCENARIO_TABLE["noisy"].noise_std
+    friction = SCENARIO_TABLE["friction"]
+    assert TrainConfig(variant="adaptive", scenario="friction").cart_friction_range == friction.cart_friction
+    assert TrainConfig(variant="adaptive").pivot_damping_range == SCENARIO_TABLE["clean"].pivot_damping == (0.0, 0.0)

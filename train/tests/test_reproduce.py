@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from physalpaca_train import cli, plots, reproduce
+from physalpaca_train import cli, plots, reproduce_stages
+from physalpaca_train.variants import SHIPPED
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -34,8 +35,7 @@ def test_every_scenario_has_its_rows_and_the_metrics_that_fit_the_horizon(tiny):
     for name, block in sc.items():
         assert block["info"]["tasks"] == 4
         rows = block["rows"]
-        for v in ("alpaca", "residual", "adaptive", "adaptive-orth", "adaptive + detection", "nominal-ls",
-                  "inverse-ls"):
+        for v in (*SHIPPED, "adaptive + detection", "nominal-ls", "inverse-ls"):
             assert v in rows, (name, v)
         if name == "switch":
             assert block["info"]["transitions"] == 40
@@ -77,16 +77,17 @@ def test_error_shape_measures_alternation_and_persistence():
     white = {"pred_mean": rng.standard_normal((N, T, 4))}
     walk = {"pred_mean": np.cumsum(rng.standard_normal((N, T, 4)), axis=1)}
     scale = np.ones(4)
-    assert reproduce.error_shape(truth, alternating, scale)["rho1"] < -0.95
-    assert abs(reproduce.error_shape(truth, white, scale)["rho1"]) < 0.05
-    assert reproduce.error_shape(truth, walk, scale)["rho1"] > 0.5
+    assert reproduce_stages.error_shape(truth, alternating, scale)["rho1"] < -0.95
+    assert abs(reproduce_stages.error_shape(truth, white, scale)["rho1"]) < 0.05
+    assert reproduce_stages.error_shape(truth, walk, scale)["rho1"] > 0.5
     # Leading NaN steps (nominal-ls before its third transition) are left out.
     white["pred_mean"][:, :3] = np.nan
-    assert np.isfinite(reproduce.error_shape(truth, white, scale)["nrmse_all"])
+    assert np.isfinite(reproduce_stages.error_shape(truth, white, scale)["nrmse_all"])
 
 
 def test_one_colour_per_method_in_every_figure():
-    labels = set(reproduce.methods("switch")) | {"adaptive + forgetting (λ = 0.95)", "nominal-ls (Bayesian)"}
+    labels = set(reproduce_stages.methods("switch")) | {"adaptive + forgetting (λ = 0.95)", "nominal-ls (Bayesian)"}
+    assert set(SHIPPED) <= set(plots.COLORS)
     colours = {name: plots.color(name) for name in labels}
     assert plots.color("adaptive + forgetting (λ = 0.95)") == plots.COLORS["adaptive + forgetting"]
     assert plots.COLORS["truth"] == "black" and "black" not in colours.values()

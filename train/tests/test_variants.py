@@ -1,0 +1,39 @@
+"""``variants``, the one list of each, against what ships: the weights files,
+their metadata and the wheel's embedded models."""
+
+import physalpaca
+import pytest
+from safetensors import safe_open
+
+from physalpaca_train import export
+from physalpaca_train.config import TrainConfig
+from physalpaca_train.variants import (ADAPTIVE, DEFAULT_WEIGHTS, ORTHOGONAL, SCENARIO_TABLE, SCENARIOS, SHIPPED,
+                                       VARIANTS, n_params, weights_path)
+
+
+def test_the_lists_hang_together():
+    assert set(ADAPTIVE) < set(VARIANTS) and ORTHOGONAL in ADAPTIVE
+    assert set(SCENARIOS) < set(SCENARIO_TABLE)
+    assert all(s.variant in VARIANTS and s.scenario in SCENARIOS for s in SHIPPED.values())
+
+
+def test_shipped_names_are_the_weights_files_and_the_wheels_models():
+    assert sorted(p.stem for p in DEFAULT_WEIGHTS.glob("*.safetensors")) == sorted(SHIPPED)
+    assert sorted(n for n in physalpaca.Estimator.pretrained_names() if n != "nominal-ls") == sorted(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_each_shipped_file_is_its_variant_trained_on_its_scenario_with_the_defaults(name):
+    path = weights_path(name)
+    meta = export.read_metadata(path)
+    shipped = SHIPPED[name]
+    assert (meta["variant"], meta["scenario"]) == shipped
+    # The whole recipe is the default one of that variant and scenario: the
+    # noise table, the friction ranges and the loss weights included.
+    want = TrainConfig(variant=shipped.variant, scenario=shipped.scenario, iters=meta["iters"], seed=meta["seed"])
+    assert export.config_from_metadata(meta) == want
+    assert meta["noise_std"] == SCENARIO_TABLE[shipped.scenario].noise_std
+    with safe_open(str(path), framework="np") as f:
+        assert f.get_tensor("prior_mean").shape == (n_params(shipped.variant),)
+    est = physalpaca.Estimator.pretrained(name)
+    assert est.variant == shipped.variant and est.dim == n_params(shipped.variant)
