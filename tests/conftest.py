@@ -1,7 +1,7 @@
 """Shared helpers for the Python test-suite of `physalpaca`.
 
 Everything here is an *independent* NumPy reference of the equations in
-DESIGN.md (sections 1-4), written from the document and not from the Rust
+docs/design.md (sections 1-4), written from the document and not from the Rust
 code, plus small assertion helpers for the error contract.
 
 The test modules import these with ``from conftest import ...``; the tests
@@ -23,12 +23,12 @@ if _HERE not in sys.path:
 G = 9.81
 
 # --------------------------------------------------------------------------
-# DESIGN §1: true cart-pole dynamics and classic RK4
+# docs/design.md#true-dynamics: true cart-pole dynamics and classic RK4
 # --------------------------------------------------------------------------
 
 
 def ref_derivative(s, force, m_p, l, m_c=1.0, g=G, b_c=0.0, b_p=0.0):
-    """ds/dt of DESIGN §1, with cart friction b_c and pivot damping b_p."""
+    """ds/dt of docs/design.md#true-dynamics, with cart friction b_c and pivot damping b_p."""
     x, v, th, om = s
     sn, cs = math.sin(th), math.cos(th)
     d = m_c + m_p * sn * sn
@@ -70,12 +70,12 @@ def ref_energy(s, m_p, l, m_c=1.0, g=G):
 
 
 # --------------------------------------------------------------------------
-# DESIGN §2: nominal model, affine in theta_nom = [m_p, m_p*l]
+# docs/design.md#2-nominal-model-and-baselines: nominal model, affine in theta_nom = [m_p, m_p*l]
 # --------------------------------------------------------------------------
 
 
 def ref_features(s, force, m_c=1.0, g=G, l_est=1.0, dt=0.05):
-    """(Phi_nom (4, 2), phi_nom (4,)) of DESIGN §2."""
+    """(Phi_nom (4, 2), phi_nom (4,)) of docs/design.md#2-nominal-model-and-baselines."""
     _, v, th, om = s
     sn, cs = math.sin(th), math.cos(th)
     Phi = np.zeros((4, 2))
@@ -94,7 +94,7 @@ def ref_features(s, force, m_c=1.0, g=G, l_est=1.0, dt=0.05):
 
 
 # --------------------------------------------------------------------------
-# DESIGN §3-4: Bayesian linear regression references
+# docs/design.md#4-posterior-update: Bayesian linear regression references
 # --------------------------------------------------------------------------
 
 
@@ -118,7 +118,7 @@ def info_form(mu0, P0, Se, obs):
 
 
 def kalman_update(mu, P, Se, Phi, b, y, forgetting=1.0):
-    """Hand-written measurement update of DESIGN §4 (after P <- P / lambda)."""
+    """Hand-written measurement update of docs/design.md#4-posterior-update (after P <- P / lambda)."""
     P = P / forgetting
     r = y - Phi @ mu - b
     S = Phi @ P @ Phi.T + Se
@@ -143,7 +143,7 @@ def rel_err(a, b):
 
 
 # --------------------------------------------------------------------------
-# DESIGN §7: excitation
+# docs/design.md#defaults-and-ranges: excitation
 # --------------------------------------------------------------------------
 
 

@@ -1,4 +1,4 @@
-"""The least-squares baselines of DESIGN §2: nominal-ls and inverse-ls."""
+"""The least-squares baselines of docs/design.md#classical-baselines: nominal-ls and inverse-ls."""
 
 import numpy as np
 import pytest
@@ -142,7 +142,7 @@ def test_inverse_ls_recovers_pole_from_clean_data(m_p, l, seed):
 
 
 def test_inverse_ls_is_misled_by_unmodelled_friction():
-    """DESIGN §2: the estimator knows nothing of friction; strong friction
+    """docs/design.md#classical-baselines: the estimator knows nothing of friction; strong friction
     biases m_p well beyond the clean-data error (so the clean test above
     measures something)."""
     em, _ = _inverse_ls_errors(0.3, 1.0, 4, damping=(1.0, 0.0))

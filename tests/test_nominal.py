@@ -1,4 +1,4 @@
-"""NominalModel.features against DESIGN §2 written out in NumPy."""
+"""NominalModel.features against docs/design.md#2-nominal-model-and-baselines written out in NumPy."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Posterior against closed-form Bayesian linear regression (DESIGN §3-4)."""
+"""Posterior against closed-form Bayesian linear regression (docs/design.md#4-posterior-update)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""CartPole and simulate_batch against an independent NumPy RK4 of DESIGN §1."""
+"""CartPole and simulate_batch against an independent NumPy RK4 of docs/design.md#true-dynamics."""
 
 import math
 

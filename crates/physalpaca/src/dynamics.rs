@@ -1,4 +1,4 @@
-//! The true cart-pole plant (DESIGN §1, report eq. 2), integrated by RK4.
+//! The true cart-pole plant (`docs/design.md#true-dynamics`, report eq. 2), integrated by RK4.
 //!
 //! With `D = m_c + m_p sin²θ` and the optional unmodelled effects, viscous
 //! cart friction `b_c` and pivot damping `b_p`:

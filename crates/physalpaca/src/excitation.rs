@@ -92,7 +92,7 @@ impl MultiSine {
         Self { amplitude, freq, phase, weight }
     }
 
-    /// The protocol's excitation (DESIGN §7): `|F| ≤ 10` N, 0.1–2 Hz.
+    /// The protocol's excitation (`docs/design.md#defaults-and-ranges`): `|F| ≤ 10` N, 0.1–2 Hz.
     pub fn standard(rng: &mut Rng) -> Self {
         Self::random(rng, 10.0, 0.1, 2.0)
     }
@@ -114,7 +114,7 @@ impl MultiSine {
     }
 }
 
-/// A random initial state (DESIGN §7): `x, v ∈ [−1, 1]`, θ over the whole
+/// A random initial state (`docs/design.md#defaults-and-ranges`): `x, v ∈ [−1, 1]`, θ over the whole
 /// circle, `ω ∈ [−2, 2]`.
 pub fn random_state<T: Real>(rng: &mut Rng) -> State<T> {
     State::new(

@@ -1,4 +1,4 @@
-//! Least-squares baselines (DESIGN §2): the report's forward regression on
+//! Least-squares baselines (`docs/design.md#classical-baselines`): the report's forward regression on
 //! the nominal model (`nominal-ls`, eq. 4) and exact inverse-dynamics
 //! regression (`inverse-ls`).
 //!

@@ -1,4 +1,4 @@
-//! The nominal physics model (DESIGN §2, report eq. 3): affine in
+//! The nominal physics model (`docs/design.md#2-nominal-model-and-baselines`, report eq. 3): affine in
 //! `θ_nom = [m_p, m_p·l]`.
 //!
 //! Approximating `D ≈ m_c` and using a fixed length guess `l_est` in the θ̈
@@ -47,7 +47,7 @@ impl<T: Real> NominalModel<T> {
         Ok(Self { cart_mass: pos(cart_mass, "cart_mass")?, gravity, l_est: pos(l_est, "l_est")?, dt: pos(dt, "dt")? })
     }
 
-    /// The protocol defaults of DESIGN §7: `m_c = 1`, `g = 9.81`,
+    /// The protocol defaults of `docs/design.md#defaults-and-ranges`: `m_c = 1`, `g = 9.81`,
     /// `l_est = 1`, `dt = 0.05`.
     pub fn standard() -> Self {
         Self { cart_mass: T::one(), gravity: T::lit(9.81), l_est: T::one(), dt: T::lit(0.05) }

@@ -1,4 +1,4 @@
-//! Physical read-out of the nominal block θ_nom = [m_p, m_p·l] (DESIGN §4).
+//! Physical read-out of the nominal block θ_nom = [m_p, m_p·l] (`docs/design.md#physical-read-out`).
 //!
 //! `m_p = θ₀`, `l = θ₁ / θ₀`. The standard deviation of `l` comes from the
 //! delta method (first-order propagation of the Gaussian belief through the
@@ -94,7 +94,7 @@ impl<T: Real> PhysicalEstimate<T> {
 
 /// Mean and covariance of `θ_nom = [m_p, m_p·l]` when `m_p` and `l` are
 /// independent and uniform on `[m_lo, m_hi]` and `[l_lo, l_hi]`: the
-/// physical prior of the nominal block (DESIGN §5), e.g. from the training
+/// physical prior of the nominal block (`docs/design.md#physical-prior`), e.g. from the training
 /// ranges `m_p ∈ [0.1, 0.5]`, `l ∈ [0.5, 1.5]`.
 pub fn prior_from_ranges<T: Real>(m_lo: T, m_hi: T, l_lo: T, l_hi: T) -> Result<(Vector2<T>, Matrix2<T>)> {
     if !(m_lo.finite() && m_hi.finite() && m_lo > T::zero() && m_hi > m_lo) {

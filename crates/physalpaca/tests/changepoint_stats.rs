@@ -1,5 +1,5 @@
 //! Change detection on a synthetic linear-Gaussian stream with known
-//! switches, over many seeds (DESIGN §6; fixed seeds, asserted with margins).
+//! switches, over many seeds (`docs/design.md#6-change-detection`; fixed seeds, asserted with margins).
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 use physalpaca::changepoint::{ChangeConfig, RunLengthPosterior};

@@ -1,5 +1,5 @@
 //! 10⁶ posterior updates with random features in f32: the covariance stays
-//! symmetric and positive definite (DESIGN §4), and close to the same
+//! symmetric and positive definite (`docs/design.md#4-posterior-update`), and close to the same
 //! stream run in f64.
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
