@@ -675,3 +675,43 @@ def test_fuzz_posterior(p):
             assert post.count == 0
             np.testing.assert_array_equal(post.mean, post.prior_mean)
             np.testing.assert_array_equal(post.cov, post.prior_cov)
+
+
+# ---------------------------------------------------------------------------
+# The bindings map core errors by kind (physalpaca::ErrorKind), never by
+# message text: one case per core error variant reachable from Python.
+# ---------------------------------------------------------------------------
+
+_NEAR_SINGULAR = np.array([[1.0, 1.0 - 1e-16], [1.0 - 1e-16, 1.0]])
+
+ERROR_KIND_CASES = [
+    # (core variant, exception class, call)
+    ("NonFinite", pa.InvalidInputError, lambda: pa.CartPole(0.3, 0.9).step([0.0, 0.0, NAN, 0.0], 0.0)),
+    ("InvalidArgument", pa.InvalidInputError, lambda: pa.CartPole(-0.3, 0.9)),
+    ("InvalidArgument (change settings)", pa.InvalidInputError, lambda: pa.Estimator.pretrained("adaptive", hazard=2.0)),
+    ("NotPositiveDefinite (an argument)", pa.InvalidInputError, lambda: pa.Posterior(np.zeros(2), -np.eye(2), np.eye(4))),
+    ("NumericalFailure", pa.NumericalError, lambda: pa.CartPole(0.3, 0.9).step([0.0, 0.0, 0.0, 1e200], 0.0)),
+    (
+        "Indefinite (formed during the computation)",
+        pa.NumericalError,
+        lambda: pa.Posterior(np.zeros(2), _NEAR_SINGULAR, 1e-300 * np.eye(4)).update(np.ones((4, 2)), np.zeros(4), np.ones(4)),
+    ),
+    ("InsufficientExcitation", pa.InsufficientDataError, lambda: pa.InverseLeastSquares().estimate()),
+]
+
+
+@pytest.mark.parametrize("variant, exc, call", ERROR_KIND_CASES, ids=[c[0] for c in ERROR_KIND_CASES])
+def test_each_core_error_kind_raises_its_exception_class(variant, exc, call):
+    with pytest.raises(pa.PhysalpacaError) as info:
+        call()
+    # Exactly this class: not a sibling, not only the base class.
+    assert type(info.value) is exc, f"{variant}: {type(info.value).__name__}"
+
+
+def test_a_refused_model_is_a_weights_error_and_a_refused_setting_is_not(tmp_path):
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00not json")
+    with pytest.raises(pa.WeightsError, match="not a safetensors file"):
+        pa.Estimator.from_file(bad)
+    with pytest.raises(pa.InvalidInputError, match="threshold"):
+        pa.Estimator.pretrained("alpaca", threshold=1.5)

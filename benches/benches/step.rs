@@ -10,6 +10,7 @@
 
 mod common;
 
+use physalpaca::OnlineEstimator;
 use std::hint::black_box;
 
 use common::{Est, N, adaptive, after, bench_estimator, config, long_run};

@@ -8,6 +8,7 @@
 //!
 //! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps.
 
+use physalpaca::OnlineEstimator;
 use physalpaca::Real;
 use physalpaca::estimator::Estimator;
 use physalpaca::weights::Variant;

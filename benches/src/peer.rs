@@ -115,6 +115,7 @@ impl Peer {
 mod tests {
     use super::*;
     use crate::{model, trajectory};
+    use physalpaca::OnlineEstimator;
     use physalpaca::estimator::Estimator;
     use physalpaca::weights::Variant;
 

@@ -1,13 +1,20 @@
 //! Compiles the shipped models in `weights/*.safetensors` into `static`
-//! arrays (`$OUT_DIR/builtin.rs`), checked by the same parser the `std`
-//! loader uses, so `Estimator::pretrained` needs no file, no parsing and no
-//! allocator at run time.
+//! arrays (`$OUT_DIR/builtin.rs`), checked by the same parser the loader
+//! uses and labelled by the same `Variant` enum, so `Estimator::pretrained`
+//! needs no file, no parsing and no allocator at run time.
 
 extern crate alloc;
 
+include!("src/weights/dims.rs");
+
+#[path = "src/weights/contract.rs"]
+#[allow(dead_code)]
+mod contract;
 #[path = "src/weights/format.rs"]
 #[allow(dead_code)]
 mod format;
+
+use contract::{Activation, Layer, Model, Variant};
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -20,9 +27,27 @@ fn array(out: &mut String, ident: &str, values: &[f32]) {
     out.push_str("];\n");
 }
 
+/// The Rust path of a variant, from the enum itself (no fallback).
+fn variant_path(v: Variant) -> &'static str {
+    match v {
+        Variant::Alpaca => "Variant::Alpaca",
+        Variant::Residual => "Variant::Residual",
+        Variant::Adaptive => "Variant::Adaptive",
+        Variant::AdaptiveOrth => "Variant::AdaptiveOrth",
+    }
+}
+
+fn activation_path(a: Activation) -> &'static str {
+    match a {
+        Activation::Tanh => "Activation::Tanh",
+        Activation::Relu => "Activation::Relu",
+    }
+}
+
 fn main() {
     println!("cargo:rerun-if-changed=weights");
     println!("cargo:rerun-if-changed=src/weights/format.rs");
+    println!("cargo:rerun-if-changed=src/weights/contract.rs");
     println!("cargo:rerun-if-changed=src/weights/dims.rs");
     let dir = Path::new("weights");
     let mut files: Vec<_> = std::fs::read_dir(dir)
@@ -41,39 +66,34 @@ fn main() {
         println!("cargo:rerun-if-changed={}", path.display());
         let name = path.file_stem().unwrap().to_string_lossy().to_string();
         let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-        let parsed =
+        let m: Model<Vec<f32>, String> =
             format::parse(&bytes).unwrap_or_else(|e| panic!("shipped model {} is refused: {e}", path.display()));
         let id = name.to_uppercase().replace('-', "_");
-        let t = &parsed.tensors;
-        for (tensor, suffix) in [
-            ("layers.0.weight", "W0"),
-            ("layers.0.bias", "B0"),
-            ("layers.1.weight", "W1"),
-            ("layers.1.bias", "B1"),
-            ("layers.2.weight", "W2"),
-            ("layers.2.bias", "B2"),
-            ("prior_mean", "PRIOR_MEAN"),
-            ("prior_cov", "PRIOR_COV"),
-        ] {
-            array(&mut out, &format!("{id}_{suffix}"), &t[tensor]);
+        let mut layers = String::new();
+        for (i, Layer { weight, bias }) in m.layers.iter().enumerate() {
+            array(&mut out, &format!("{id}_W{i}"), weight);
+            array(&mut out, &format!("{id}_B{i}"), bias);
+            write!(layers, "Layer {{ weight: &{id}_W{i}, bias: &{id}_B{i} }},").unwrap();
         }
-        let variant = match parsed.meta.variant.as_str() {
-            "alpaca" => "Alpaca",
-            "residual" => "Residual",
-            "adaptive" => "Adaptive",
-            _ => "AdaptiveOrth",
-        };
-        let activation = if parsed.meta.activation == "relu" { "Relu" } else { "Tanh" };
-        let guess = t.get("theta_guess").cloned().unwrap_or_else(|| vec![0.0, 0.0]);
-        let m = &parsed.meta;
+        array(&mut out, &format!("{id}_PRIOR_MEAN"), &m.prior_mean);
+        array(&mut out, &format!("{id}_PRIOR_COV"), &m.prior_cov);
         writeln!(
             arms,
-            "        {name:?} => Some(Model {{ variant: Variant::{variant}, activation: Activation::{activation}, \
-             dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, \
-             layers: [Layer {{ weight: &{id}_W0, bias: &{id}_B0 }}, Layer {{ weight: &{id}_W1, bias: &{id}_B1 }}, Layer {{ weight: &{id}_W2, bias: &{id}_B2 }}], \
+            "        {name:?} => Some(Model {{ variant: {}, activation: {}, \
+             dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, layers: [{layers}], \
              input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
              noise_cov: {:?}, theta_guess: {:?}, metadata: {:?} }}),",
-            m.dt, m.m_c, m.g, m.l_est, t["input_mean"], t["input_std"], t["noise_cov"], guess, parsed.meta_json
+            variant_path(m.variant),
+            activation_path(m.activation),
+            m.dt,
+            m.m_c,
+            m.g,
+            m.l_est,
+            m.input_mean,
+            m.input_std,
+            m.noise_cov,
+            m.theta_guess,
+            m.metadata
         )
         .unwrap();
         names.push(name);

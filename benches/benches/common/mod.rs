@@ -1,5 +1,6 @@
 //! Helpers shared by the bench targets.
 
+use physalpaca::OnlineEstimator;
 use std::time::Duration;
 
 use criterion::{BatchSize, Criterion};

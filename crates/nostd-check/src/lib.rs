@@ -4,6 +4,7 @@
 //! `check.c` calls the exported function from a plain C program.
 #![no_std]
 
+use physalpaca::OnlineEstimator;
 use nalgebra::{Matrix4, SMatrix, SVector};
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};

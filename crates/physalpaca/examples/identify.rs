@@ -12,6 +12,7 @@
 //! cargo run --release --example identify [-- m_p l [seed [m_p_after l_after]]]
 //! ```
 
+use physalpaca::OnlineEstimator;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
@@ -25,7 +26,7 @@ use physalpaca::physical::{PhysicalEstimate, PoleParams};
 const CHANGE: u32 = 200;
 const STEPS: u32 = 300;
 
-const READING: &str = "nominal-ls and the nominal block alone fit the Euler, D ≈ m_c approximation of DESIGN §2 and stay\n\
+const READING: &str = "nominal-ls and the nominal block alone fit the Euler, D ≈ m_c model of docs/design.md §2 and stay\n\
          biased; the meta-learned features absorb that model error, so the same physical block stacked with\n\
          them converges to the truth. inverse-ls regresses the exact force-form dynamics. After the change,\n\
          the plain posterior averages the two poles and stays confident about the wrong one; forgetting\n\
@@ -55,7 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut nominal_ls = NominalLeastSquares::new(NominalModel::new(1.0, 9.81, 1.0, dt)?);
     let mut inverse_ls = InverseLeastSquares::new(1.0, 9.81, dt)?;
     // The nominal block alone, Bayesian: training-range prior, and a noise
-    // covariance that covers the nominal model's own error (DESIGN §2).
+    // covariance that covers the nominal model's own error (`docs/design.md#bayesian-nominal-ls`).
     let mut nominal = NominalEstimator::<f64>::standard()?;
     let mut adaptive = Estimator::<f64, _, _>::pretrained("adaptive")?;
     let mut forgetting = Estimator::<f64, _, _>::pretrained("adaptive")?;
@@ -116,7 +117,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 pm(&physical(&adaptive)?),
                 ls(nominal_ls.estimate()),
                 ls(inverse_ls.estimate()),
-                pm(&nominal.physical()?)
+                pm(&nominal.physical().expect("the nominal block is physical")?)
             );
         }
         if k > CHANGE && [1, 2, 3, 5, 10, 20, 50, 100].contains(&(k - CHANGE)) {

@@ -1,5 +1,5 @@
 //! Bounded Bayesian online changepoint detection over the posterior
-//! (DESIGN §6; Adams & MacKay 2007, as MOCA uses it with ALPaCA).
+//! (`docs/design.md#6-change-detection`; Adams & MacKay 2007, as MOCA uses it with ALPaCA).
 //!
 //! A belief over the run length r (steps since the last change); each
 //! hypothesis keeps its own posterior `(μ_r, P_r)`, started from the prior
@@ -52,7 +52,8 @@ impl<T: Real> Default for ChangeConfig<T> {
 }
 
 impl<T: Real> ChangeConfig<T> {
-    fn check(&self) -> Result<()> {
+    /// Refuses a hazard or threshold outside its range.
+    pub fn check(&self) -> Result<()> {
         if !(self.hazard.finite() && self.hazard > T::zero() && self.hazard < T::one()) {
             return Err(Error::InvalidArgument { argument: "hazard", expected: "in (0, 1)" });
         }
@@ -72,9 +73,10 @@ struct Hypothesis<T: Real, const P: usize> {
     log_weight: T,
 }
 
-/// What one [`RunLengthPosterior::update`] reports.
+/// What one update reports: [`RunLengthPosterior::update`], and so every
+/// estimator's [`crate::OnlineEstimator::update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ChangeStep<T: Real> {
+pub struct Step<T: Real> {
     /// The moment-matched mixture prediction of this observation, made
     /// before it.
     pub prediction: Prediction<T>,
@@ -260,6 +262,28 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         (&self.hyps[best].mean, &self.hyps[best].cov)
     }
 
+    /// Writes the belief over θ into `mean` (N) and `cov` (N × N,
+    /// column-major): the plain posterior for K = 1, the moment-matched
+    /// mixture over run lengths otherwise.
+    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        if mean.len() != P {
+            return Err(Error::LengthMismatch { argument: "mean", expected: P, got: mean.len() });
+        }
+        if cov.len() != P * P {
+            return Err(Error::LengthMismatch { argument: "cov", expected: P * P, got: cov.len() });
+        }
+        if K == 1 {
+            let (m, c) = self.map_hypothesis();
+            mean.copy_from_slice(m.as_slice());
+            cov.copy_from_slice(c.as_slice());
+        } else {
+            let (m, c) = self.mixture();
+            mean.copy_from_slice(m.as_slice());
+            cov.copy_from_slice(c.as_slice());
+        }
+        Ok(())
+    }
+
     /// Returns to a single hypothesis at the prior.
     pub fn reset(&mut self) {
         self.hyps[0] = Hypothesis {
@@ -322,14 +346,14 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         inflate: T,
         noise: &Matrix4<T>,
         y: &Vector4<T>,
-    ) -> Result<ChangeStep<T>> {
+    ) -> Result<Step<T>> {
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
         let (upd, z) = kernel::prepare(h.mean.as_slice(), h.cov.as_slice(), inflate, noise, f, y, scratch)?;
         kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, scratch, &z);
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
-        Ok(ChangeStep {
+        Ok(Step {
             prediction: upd.prediction,
             log_likelihood: upd.log_likelihood,
             change_prob: T::zero(),
@@ -351,7 +375,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
 
     /// Absorbs one observation `y` at features `(Φ, b)`. On any error the
     /// belief is unchanged.
-    pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<ChangeStep<T>> {
+    pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
@@ -393,7 +417,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
             kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, self.scratch[0].as_slice(), &z[0]);
             h.run_length = h.run_length.saturating_add(1);
             let change_prob = self.change_prob();
-            return Ok(ChangeStep {
+            return Ok(Step {
                 prediction,
                 log_likelihood,
                 change_prob,
@@ -442,7 +466,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
             h.log_weight -= norm;
         }
         let change_prob = self.change_prob();
-        Ok(ChangeStep {
+        Ok(Step {
             prediction,
             log_likelihood,
             change_prob,

@@ -28,9 +28,16 @@ pub enum Error {
         /// The length it had.
         got: usize,
     },
-    /// A matrix that must be symmetric positive definite is not (its
-    /// Cholesky factorization failed).
+    /// A matrix passed in that must be symmetric positive definite is not
+    /// (its Cholesky factorization failed).
     NotPositiveDefinite {
+        /// Which matrix (the argument's name).
+        matrix: &'static str,
+    },
+    /// A matrix the computation formed from accepted inputs lost positive
+    /// definiteness (rounding or ill conditioning, e.g. the innovation
+    /// covariance of a posterior far outside its data).
+    Indefinite {
         /// Which matrix.
         matrix: &'static str,
     },
@@ -54,6 +61,9 @@ impl fmt::Display for Error {
                 write!(f, "`{argument}` must have length {expected}, got {got}")
             }
             Self::NotPositiveDefinite { matrix } => write!(f, "`{matrix}` is not symmetric positive definite"),
+            Self::Indefinite { matrix } => {
+                write!(f, "`{matrix}` is not symmetric positive definite (formed during the computation)")
+            }
             Self::NumericalFailure { during } => write!(f, "non-finite result during {during}"),
             Self::InsufficientExcitation => {
                 f.write_str("the observations so far do not determine the estimate (not enough excitation)")
@@ -63,3 +73,53 @@ impl fmt::Display for Error {
 }
 
 impl core::error::Error for Error {}
+
+/// The three kinds of refusal a caller handles differently; every
+/// [`Error`] variant has exactly one ([`Error::kind`]). The Python bindings
+/// map their exception classes from this, never from message text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// The caller passed something the call does not accept: fix the input.
+    InvalidInput,
+    /// Accepted input, but the arithmetic failed (divergence, overflow,
+    /// loss of definiteness).
+    Numerical,
+    /// The data so far do not determine the answer: observe more.
+    InsufficientData,
+}
+
+impl Error {
+    /// Which kind of refusal this is.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Self::NonFinite { .. }
+            | Self::InvalidArgument { .. }
+            | Self::LengthMismatch { .. }
+            | Self::NotPositiveDefinite { .. } => ErrorKind::InvalidInput,
+            Self::NumericalFailure { .. } | Self::Indefinite { .. } => ErrorKind::Numerical,
+            Self::InsufficientExcitation => ErrorKind::InsufficientData,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Error, ErrorKind};
+
+    #[test]
+    fn every_variant_has_its_kind() {
+        let cases = [
+            (Error::NonFinite { argument: "a" }, ErrorKind::InvalidInput),
+            (Error::InvalidArgument { argument: "a", expected: "b" }, ErrorKind::InvalidInput),
+            (Error::LengthMismatch { argument: "a", expected: 1, got: 2 }, ErrorKind::InvalidInput),
+            (Error::NotPositiveDefinite { matrix: "prior_cov" }, ErrorKind::InvalidInput),
+            (Error::Indefinite { matrix: "innovation covariance" }, ErrorKind::Numerical),
+            (Error::NumericalFailure { during: "x" }, ErrorKind::Numerical),
+            (Error::InsufficientExcitation, ErrorKind::InsufficientData),
+        ];
+        for (e, kind) in cases {
+            assert_eq!(e.kind(), kind, "{e}");
+        }
+    }
+}

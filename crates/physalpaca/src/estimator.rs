@@ -1,5 +1,5 @@
 //! The estimator: network features, nominal model and posterior composed
-//! for one variant (DESIGN §3), one Bayesian update per observed transition.
+//! for one variant (`docs/design.md#variants`), one Bayesian update per observed transition.
 //!
 //! ```text
 //! alpaca         Φ = Φ_net              b = 0                       θ = θ_net
@@ -12,7 +12,7 @@
 //! ([`Estimator::physical`]).
 //!
 //! ```
-//! use physalpaca::{State, estimator::Estimator};
+//! use physalpaca::{OnlineEstimator, State, estimator::Estimator};
 //! # if physalpaca::weights::BUILTIN.contains(&"adaptive") {
 //! let mut est = Estimator::<f64, _, _>::pretrained("adaptive")?;
 //! let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
@@ -25,9 +25,11 @@
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector2, Vector4};
 
-use crate::changepoint::{ChangeConfig, ChangeStep, RunLengthPosterior};
+pub use crate::changepoint::Step;
+use crate::changepoint::{ChangeConfig, RunLengthPosterior};
 use crate::mlp::{Mlp, NetFeatures, NetStore, network_input};
 use crate::nominal::NominalModel;
+use crate::online::OnlineEstimator;
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
@@ -53,35 +55,6 @@ macro_rules! on_belief {
             Belief::Stacked($p) => $body,
         }
     };
-}
-
-/// What one [`Estimator::update`] returns.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step<T: Real> {
-    /// The prediction of this transition made before observing it (the
-    /// moment-matched mixture over run lengths when K > 1).
-    pub prediction: Prediction<T>,
-    /// Its log density under that prediction.
-    pub log_likelihood: T,
-    /// `P(run length ≤ window)`: a change within the last `window` steps
-    /// (0 when K = 1).
-    pub change_prob: T,
-    /// The most probable run length (steps since the last change).
-    pub run_length: u64,
-    /// `change_prob > threshold`.
-    pub change_detected: bool,
-}
-
-impl<T: Real> From<ChangeStep<T>> for Step<T> {
-    fn from(c: ChangeStep<T>) -> Self {
-        Self {
-            prediction: c.prediction,
-            log_likelihood: c.log_likelihood,
-            change_prob: c.change_prob,
-            run_length: c.run_length,
-            change_detected: c.change_detected,
-        }
-    }
 }
 
 /// An online estimator for one trained [`Model`]; `S`, `M` are the model's
@@ -185,17 +158,6 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         })
     }
 
-    /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update;
-    /// 1 = none), the classic alternative to change detection.
-    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
-        on_belief!(&mut self.belief, p => p.set_forgetting(forgetting))
-    }
-
-    /// The change-detection settings.
-    pub fn change_config(&self) -> ChangeConfig<T> {
-        on_belief!(&self.belief, p => *p.config())
-    }
-
     fn borrow_mlp(model: &Model<S, M>) -> Mlp<'_> {
         fn borrow<S: AsRef<[f32]>>(x: &Layer<S>) -> Layer<&[f32]> {
             Layer { weight: x.weight.as_ref(), bias: x.bias.as_ref() }
@@ -212,15 +174,6 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
     pub fn variant(&self) -> Variant {
         self.model.variant
     }
-    /// The step (s) the model was trained at.
-    pub fn dt(&self) -> T {
-        self.nominal.dt()
-    }
-    /// The number of regression parameters P.
-    pub fn dim(&self) -> usize {
-        self.model.variant.dim()
-    }
-
     /// Φ_net at state `s` and force `force` (no checks).
     fn net_features(&self, s: &State<T>, force: T) -> NetFeatures<T> {
         let raw = network_input(s, force);
@@ -238,8 +191,43 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         Ok(self.net_features(state, force))
     }
 
-    /// Writes the full Φ (4 × P, column-major) into `phi` and returns b.
-    pub fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
+    /// b of the network-only variants.
+    fn net_offset(&self, a: &SMatrix<T, 4, 2>, b: &Vector4<T>) -> Vector4<T> {
+        if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
+    }
+
+    fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, P_STACKED> {
+        let mut phi = SMatrix::<T, 4, P_STACKED>::zeros();
+        phi.fixed_view_mut::<4, 2>(0, 0).copy_from(a);
+        phi.fixed_view_mut::<4, N_PHI>(0, 2).copy_from(net);
+        phi
+    }
+}
+
+impl<T: Real, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimator<T> for Estimator<T, S, M, K> {
+    type State = State<T>;
+    type Input = T;
+
+    fn name(&self) -> &str {
+        self.model.variant.name()
+    }
+    fn write_metadata(&self, out: &mut dyn core::fmt::Write) -> core::fmt::Result {
+        out.write_str(self.model.metadata.as_ref())
+    }
+    fn dim(&self) -> usize {
+        self.model.variant.dim()
+    }
+    fn dt(&self) -> T {
+        self.nominal.dt()
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn count(&self) -> u64 {
+        on_belief!(&self.belief, p => p.steps())
+    }
+
+    fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
         let p = self.dim();
         if phi.len() != 4 * p {
             return Err(Error::LengthMismatch { argument: "phi", expected: 4 * p, got: phi.len() });
@@ -259,21 +247,7 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         }
     }
 
-    /// b of the network-only variants.
-    fn net_offset(&self, a: &SMatrix<T, 4, 2>, b: &Vector4<T>) -> Vector4<T> {
-        if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
-    }
-
-    fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, P_STACKED> {
-        let mut phi = SMatrix::<T, 4, P_STACKED>::zeros();
-        phi.fixed_view_mut::<4, 2>(0, 0).copy_from(a);
-        phi.fixed_view_mut::<4, N_PHI>(0, 2).copy_from(net);
-        phi
-    }
-
-    /// The predictive distribution of the increment `s' − s` at `state`,
-    /// `force`.
-    pub fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
+    fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
         let net = self.network_features(state, force)?;
         let (a, b) = self.nominal.features_unchecked(state, force);
         match &self.belief {
@@ -282,26 +256,22 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         }
     }
 
-    /// Absorbs the observed transition `state —force→ next_state`. Returns
-    /// the prediction made before it; on error nothing changes.
-    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
         check_all_finite(next_state, "next_state")?;
         let net = self.network_features(state, force)?;
         let (a, b) = self.nominal.features_unchecked(state, force);
         let y = next_state - state;
         let offset = self.net_offset(&a, &b);
-        let upd = match &mut self.belief {
-            Belief::Net(p) => p.update(&net, &offset, &y)?,
-            Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y)?,
-        };
-        Ok(upd.into())
+        match &mut self.belief {
+            Belief::Net(p) => p.update(&net, &offset, &y),
+            Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y),
+        }
     }
 
     /// The pole's mass and length with delta-method uncertainty, for the
-    /// adaptive variants (`None` for the others, whose θ has no physical
-    /// meaning). With K > 1 it is read from the moment-matched mixture over
-    /// run lengths.
-    pub fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
+    /// adaptive variants (`None` for the others). With K > 1 it is read from
+    /// the moment-matched mixture over run lengths.
+    fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         match &self.belief {
             Belief::Net(_) => None,
             Belief::Stacked(p) => {
@@ -310,54 +280,32 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             }
         }
     }
-
-    /// Writes the belief over θ — the plain posterior for K = 1, the
-    /// moment-matched mixture over run lengths otherwise — into `mean` (P)
-    /// and `cov` (P × P, column-major).
-    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
-        let p = self.dim();
-        if mean.len() != p {
-            return Err(Error::LengthMismatch { argument: "mean", expected: p, got: mean.len() });
-        }
-        if cov.len() != p * p {
-            return Err(Error::LengthMismatch { argument: "cov", expected: p * p, got: cov.len() });
-        }
-        on_belief!(&self.belief, b => {
-            if K == 1 {
-                let (m, c) = b.map_hypothesis();
-                mean.copy_from_slice(m.as_slice());
-                cov.copy_from_slice(c.as_slice());
-            } else {
-                let (m, c) = b.mixture();
-                mean.copy_from_slice(m.as_slice());
-                cov.copy_from_slice(c.as_slice());
-            }
-        });
-        Ok(())
-    }
-
-    /// Prior mean of θ.
-    pub fn prior_mean(&self) -> &[T] {
+    fn prior_mean(&self) -> &[T] {
         on_belief!(&self.belief, p => p.prior().prior_mean().as_slice())
     }
-    /// Prior covariance of θ (column-major).
-    pub fn prior_cov(&self) -> &[T] {
+    fn prior_cov(&self) -> &[T] {
         on_belief!(&self.belief, p => p.prior().prior_cov().as_slice())
     }
-    /// Σ_ε.
-    pub fn noise_cov(&self) -> &Matrix4<T> {
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        on_belief!(&self.belief, p => p.posterior_into(mean, cov))
+    }
+    fn noise_cov(&self) -> &Matrix4<T> {
         on_belief!(&self.belief, p => p.prior().noise_cov())
     }
-    /// Transitions absorbed since the prior.
-    pub fn count(&self) -> u64 {
-        on_belief!(&self.belief, p => p.steps())
+
+    fn change_config(&self) -> ChangeConfig<T> {
+        on_belief!(&self.belief, p => *p.config())
     }
-    /// `P(run length ≤ window)` now (0 for K = 1).
-    pub fn change_prob(&self) -> T {
+    fn change_prob(&self) -> T {
         if K == 1 { T::zero() } else { on_belief!(&self.belief, p => p.change_prob()) }
     }
-    /// Returns to the prior.
-    pub fn reset(&mut self) {
+    fn forgetting(&self) -> T {
+        on_belief!(&self.belief, p => p.prior().forgetting())
+    }
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        on_belief!(&mut self.belief, p => p.set_forgetting(forgetting))
+    }
+    fn reset(&mut self) {
         on_belief!(&mut self.belief, p => p.reset());
     }
 }

@@ -5,7 +5,7 @@
 //! stacked with a meta-learned feature basis, adapted by one Bayesian
 //! linear-regression update per time step, with bounded change detection
 //! for plants that change mid-run. The definitions live in the
-//! project's `DESIGN.md`; this crate is their reference implementation.
+//! project's design document, `docs/design.md`; this crate is their reference implementation.
 //!
 //! Data flow, one module per idea:
 //! [`dynamics`] (true plant, RK4) → [`nominal`] (affine physics features) →
@@ -76,12 +76,14 @@ pub mod lsq;
 pub mod mlp;
 pub mod nominal;
 pub mod nominal_estimator;
+pub mod online;
 pub mod physical;
 pub mod posterior;
 mod scalar;
 pub mod weights;
 
-pub use error::Error;
+pub use error::{Error, ErrorKind};
+pub use online::{DynCartPoleEstimator, OnlineEstimator};
 pub use scalar::Real;
 
 /// The cart-pole state `[x, v, θ, ω]` in SI units (θ = 0 hangs down).

@@ -1,7 +1,7 @@
 //! The Bayesian form of the `nominal-ls` baseline: the nominal physics
-//! block alone (DESIGN §2–§3, `Φ = Φ_nom`, `b = φ_nom`, `θ = θ_nom =
+//! block alone (`docs/design.md#bayesian-nominal-ls`, `Φ = Φ_nom`, `b = φ_nom`, `θ = θ_nom =
 //! [m_p, m_p·l]`), with a prior and a stated noise model, so that it can run
-//! with change detection (DESIGN §6) and with forgetting like every other
+//! with change detection (`docs/design.md#6-change-detection`) and with forgetting like every other
 //! variant.
 //!
 //! `nominal-ls` itself is least squares with no prior and no noise model;
@@ -22,21 +22,22 @@
 //! detection that shows up as false alarms (`docs/switch.md`).
 //!
 //! ```
-//! use physalpaca::{State, nominal_estimator::NominalEstimator};
+//! use physalpaca::{OnlineEstimator, State, nominal_estimator::NominalEstimator};
 //! // K = 16 run-length hypotheses, default change-detection settings.
 //! let mut est = NominalEstimator::<f64, 16>::standard()?;
 //! let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
 //! assert!(step.log_likelihood.is_finite());
-//! let pole = est.physical()?;
+//! let pole = est.physical().expect("the nominal block is physical")?;
 //! assert!(pole.pole_mass_std > 0.0);
 //! # Ok::<(), physalpaca::Error>(())
 //! ```
 
 use nalgebra::{Matrix2, Matrix4, Vector2, Vector4};
 
+use crate::changepoint::Step;
 use crate::changepoint::{ChangeConfig, RunLengthPosterior};
-use crate::estimator::Step;
 use crate::nominal::NominalModel;
+use crate::online::OnlineEstimator;
 use crate::physical::{PhysicalEstimate, prior_from_ranges};
 use crate::posterior::{Posterior, Prediction};
 use crate::scalar::check_all_finite;
@@ -45,7 +46,7 @@ use crate::{Error, Real, Result, State};
 /// Default `Σ_ε` of [`NominalEstimator`] (row-major 4 × 4, SI units of the
 /// increment `[Δx, Δv, Δθ, Δω]`): `E[r rᵀ]` of the nominal model's residual
 /// `r = y − Φ_nom θ_true − φ_nom` at the true parameters, over 500 tasks ×
-/// 100 transitions of the `clean` scenario (DESIGN §7: training ranges,
+/// 100 transitions of the `clean` scenario (`docs/design.md#defaults-and-ranges`: training ranges,
 /// `dt = 0.05`, `m_c = 1`, `l_est = 1`, sensor noise σ = 1e-3, |F| ≤ 10 N).
 /// Printed by `python -m physalpaca_train.nominal_noise` (seed 0);
 /// `train/tests/test_nominal_noise.py` recomputes it on other tasks and
@@ -67,7 +68,7 @@ pub struct NominalEstimator<T: Real, const K: usize = 1> {
 }
 
 impl<T: Real, const K: usize> NominalEstimator<T, K> {
-    /// The defaults of DESIGN §7: [`NominalModel::standard`], the prior of
+    /// The defaults of `docs/design.md#defaults-and-ranges`: [`NominalModel::standard`], the prior of
     /// the training ranges, [`NOMINAL_NOISE_COV`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
@@ -105,27 +106,45 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
     pub fn nominal(&self) -> &NominalModel<T> {
         &self.nominal
     }
-    /// The step (s) of the nominal model.
-    pub fn dt(&self) -> T {
-        self.nominal.dt()
+}
+
+/// The name under which the nominal block alone is offered.
+pub const NAME: &str = "nominal-ls";
+
+impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
+    type State = State<T>;
+    type Input = T;
+
+    fn name(&self) -> &str {
+        NAME
     }
-    /// The number of regression parameters, 2.
-    pub fn dim(&self) -> usize {
+    fn write_metadata(&self, out: &mut dyn core::fmt::Write) -> core::fmt::Result {
+        let m = &self.nominal;
+        write!(
+            out,
+            r#"{{"variant": "{NAME}", "dt": {:?}, "m_c": {:?}, "g": {:?}, "l_est": {:?}, "noise": "stated: full 4 x 4 covariance of the nominal model's residual (NOMINAL_NOISE_COV by default)", "prior": "N(prior_mean, prior_cov) of [m_p, m_p*l] (the training ranges by default)"}}"#,
+            m.dt().widen(),
+            m.cart_mass().widen(),
+            m.gravity().widen(),
+            m.l_est().widen()
+        )
+    }
+    /// 2: θ = `[m_p, m_p·l]`.
+    fn dim(&self) -> usize {
         2
     }
-    /// The change-detection settings.
-    pub fn change_config(&self) -> ChangeConfig<T> {
-        *self.belief.config()
+    fn dt(&self) -> T {
+        self.nominal.dt()
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn count(&self) -> u64 {
+        self.belief.steps()
     }
 
-    /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update;
-    /// 1 = none).
-    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
-        self.belief.set_forgetting(forgetting)
-    }
-
-    /// Writes Φ_nom (4 × 2, column-major) into `phi` and returns φ_nom.
-    pub fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
+    /// Φ_nom (4 × 2, column-major) into `phi`; returns φ_nom.
+    fn features_into(&self, state: &State<T>, force: T, phi: &mut [T]) -> Result<Vector4<T>> {
         if phi.len() != 8 {
             return Err(Error::LengthMismatch { argument: "phi", expected: 8, got: phi.len() });
         }
@@ -133,66 +152,48 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
         phi.copy_from_slice(a.as_slice());
         Ok(b)
     }
-
-    /// The predictive distribution of the increment `s' − s` at `state`,
-    /// `force`.
-    pub fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
+    fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
         let (a, b) = self.nominal.features(state, force)?;
         self.belief.predict(&a, &b)
     }
-
-    /// Absorbs the observed transition `state —force→ next_state`. Returns
-    /// the prediction made before it; on error nothing changes.
-    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T>> {
         check_all_finite(next_state, "next_state")?;
         let (a, b) = self.nominal.features(state, force)?;
-        Ok(self.belief.update(&a, &b, &(next_state - state))?.into())
+        self.belief.update(&a, &b, &(next_state - state))
     }
 
     /// The pole's mass and length with delta-method uncertainty (from the
-    /// moment-matched mixture over run lengths when K > 1).
-    pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
+    /// moment-matched mixture over run lengths when K > 1); always `Some`.
+    fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         let (mean, cov) = self.belief.mixture_head();
-        PhysicalEstimate::from_nominal(&mean, &cov)
+        Some(PhysicalEstimate::from_nominal(&mean, &cov))
     }
-
-    /// Writes the belief over θ_nom (plain posterior for K = 1, the mixture
-    /// otherwise) into `mean` (2) and `cov` (2 × 2, column-major).
-    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
-        if mean.len() != 2 {
-            return Err(Error::LengthMismatch { argument: "mean", expected: 2, got: mean.len() });
-        }
-        if cov.len() != 4 {
-            return Err(Error::LengthMismatch { argument: "cov", expected: 4, got: cov.len() });
-        }
-        let (m, c) = self.belief.mixture_head();
-        mean.copy_from_slice(m.as_slice());
-        cov.copy_from_slice(c.as_slice());
-        Ok(())
-    }
-
-    /// Prior mean of θ_nom.
-    pub fn prior_mean(&self) -> &[T] {
+    fn prior_mean(&self) -> &[T] {
         self.belief.prior().prior_mean().as_slice()
     }
-    /// Prior covariance of θ_nom (column-major).
-    pub fn prior_cov(&self) -> &[T] {
+    fn prior_cov(&self) -> &[T] {
         self.belief.prior().prior_cov().as_slice()
     }
-    /// Σ_ε.
-    pub fn noise_cov(&self) -> &Matrix4<T> {
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        self.belief.posterior_into(mean, cov)
+    }
+    fn noise_cov(&self) -> &Matrix4<T> {
         self.belief.prior().noise_cov()
     }
-    /// Transitions absorbed since the prior.
-    pub fn count(&self) -> u64 {
-        self.belief.steps()
+
+    fn change_config(&self) -> ChangeConfig<T> {
+        *self.belief.config()
     }
-    /// `P(run length ≤ window)` now (0 for K = 1).
-    pub fn change_prob(&self) -> T {
+    fn change_prob(&self) -> T {
         if K == 1 { T::zero() } else { self.belief.change_prob() }
     }
-    /// Returns to the prior.
-    pub fn reset(&mut self) {
+    fn forgetting(&self) -> T {
+        self.belief.prior().forgetting()
+    }
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        self.belief.set_forgetting(forgetting)
+    }
+    fn reset(&mut self) {
         self.belief.reset();
     }
 }

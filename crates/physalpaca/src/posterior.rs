@@ -1,4 +1,4 @@
-//! Bayesian linear regression over θ ∈ R^P with 4 × P features (DESIGN §3–4).
+//! Bayesian linear regression over θ ∈ R^P with 4 × P features (`docs/design.md#4-posterior-update`).
 //!
 //! The model is `y = Φ θ + b + ε`, `ε ~ N(0, Σ_ε)`, `θ ~ N(μ, P)`. One
 //! observation updates the belief by the Kalman measurement update with a
@@ -47,7 +47,7 @@ impl<T: Real> Prediction<T> {
     /// Log density of `y` under this prediction (with the `log 2π` term).
     pub fn log_density(&self, y: &Vector4<T>) -> Result<T> {
         check_all_finite(y, "y")?;
-        let chol = Cholesky::new(self.cov).ok_or(Error::NotPositiveDefinite { matrix: "predictive covariance" })?;
+        let chol = Cholesky::new(self.cov).ok_or(Error::Indefinite { matrix: "predictive covariance" })?;
         let z = chol
             .l()
             .solve_lower_triangular(&(y - self.mean))
@@ -390,7 +390,7 @@ pub(crate) mod kernel {
         let p = mean.len();
         let fail = Error::NumericalFailure { during: "posterior update" };
         let (prediction, cov_max) = predict_with_max(mean, cov, inflate, noise, f, c)?;
-        let l = cholesky4(&prediction.cov).ok_or(Error::NotPositiveDefinite { matrix: "innovation covariance" })?;
+        let l = cholesky4(&prediction.cov).ok_or(Error::Indefinite { matrix: "innovation covariance" })?;
         let inv = [l[(0, 0)].recip(), l[(1, 1)].recip(), l[(2, 2)].recip(), l[(3, 3)].recip()];
         let z = forward4(&l, &inv, &(y - prediction.mean));
         // Columns of c become columns of W = c L⁻ᵀ: the 4 × 4 forward
@@ -772,7 +772,7 @@ mod tests {
         Data { mu0, p0, noise, obs }
     }
 
-    /// The batch information form of DESIGN §4, in f64 with dynamic matrices.
+    /// The batch information form of `docs/design.md#4-posterior-update`, in f64 with dynamic matrices.
     fn batch(d: &Data, n: usize) -> (DVector<f64>, DMatrix<f64>) {
         let p0_inv = DMatrix::from_column_slice(P, P, d.p0.as_slice()).try_inverse().unwrap();
         let noise_inv = DMatrix::from_column_slice(4, 4, d.noise.as_slice()).try_inverse().unwrap();

@@ -4,6 +4,7 @@
 //! while we count.
 #![allow(unsafe_code)]
 
+use physalpaca::OnlineEstimator;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -163,7 +164,7 @@ fn run_nominal<T: Real, const K: usize>() -> usize {
     let mut est = NominalEstimator::<T, K>::standard().unwrap();
     let total = count_rollout(|s, f, next| {
         est.update(s, f, next).unwrap();
-        est.physical().unwrap();
+        est.physical().map(Result::unwrap);
         est.predict(next, f).unwrap();
     });
     println!("nominal estimator K = {K} ({}): {total} allocations in 200 steps", core::any::type_name::<T>());

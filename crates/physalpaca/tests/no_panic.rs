@@ -2,6 +2,7 @@
 //! call panics, and a refused call leaves its object unchanged.
 
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
+use physalpaca::OnlineEstimator;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};

@@ -3,6 +3,7 @@
 //! a panic.
 
 use nalgebra::SMatrix;
+use physalpaca::OnlineEstimator;
 use physalpaca::State;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
@@ -10,7 +11,7 @@ use physalpaca::weights::{self, HIDDEN, INPUT, N_PHI, Variant};
 use serde_json::{Value, json};
 
 /// The estimator's posterior mean and covariance.
-fn belief<S: AsRef<[f32]>, M>(est: &Estimator<f64, S, M>) -> (Vec<f64>, Vec<f64>) {
+fn belief<S: AsRef<[f32]>, M: AsRef<str>>(est: &Estimator<f64, S, M>) -> (Vec<f64>, Vec<f64>) {
     let p = est.dim();
     let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
     est.posterior_into(&mut mean, &mut cov).unwrap();
@@ -66,14 +67,19 @@ fn tensors(variant: &str, seed: u64) -> Vec<(String, Vec<usize>, Vec<f32>)> {
     t
 }
 
-/// A safetensors file from parts; `dtype` lets a test lie about the type.
+/// A safetensors file from parts; `dtype` ("F32" or "F64") is the type the
+/// values are written in.
 fn encode(tensors: &[(String, Vec<usize>, Vec<f32>)], meta: &Value, dtype: &str) -> Vec<u8> {
     let mut header = serde_json::Map::new();
     let mut data = Vec::new();
     for (name, shape, values) in tensors {
         let begin = data.len();
         for v in values {
-            data.extend_from_slice(&v.to_le_bytes());
+            if dtype == "F64" {
+                data.extend_from_slice(&f64::from(*v).to_le_bytes());
+            } else {
+                data.extend_from_slice(&v.to_le_bytes());
+            }
         }
         header.insert(name.clone(), json!({"dtype": dtype, "shape": shape, "data_offsets": [begin, data.len()]}));
     }
@@ -186,7 +192,11 @@ fn refuses_truncated_and_hostile_files() {
     // A header length that claims the whole address space.
     let mut huge = good.clone();
     huge[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    refused(&huge, "not a safetensors file");
     refused(&huge, "exceeds the limit");
+    let mut not_json = good.clone();
+    not_json[8] = b'x';
+    refused(&not_json, "not a safetensors file");
     let mut long = good.clone();
     long[..8].copy_from_slice(&((1u64 << 20) - 1).to_le_bytes());
     refused(&long, "truncated");
@@ -199,7 +209,7 @@ fn refuses_truncated_and_hostile_files() {
     // Trailing bytes after the last tensor.
     let mut trailing = good.clone();
     trailing.extend_from_slice(&[0; 4]);
-    refused(&trailing, "after the last tensor");
+    refused(&trailing, "file not fully covered");
 }
 
 #[test]
@@ -220,10 +230,10 @@ fn refuses_bad_offsets() {
         out
     };
     let bias_end = header["layers.0.bias"]["data_offsets"][1].as_u64().unwrap();
-    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([bias_end, bias_end - 4])), "data_offsets");
-    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([0, 256])), "overlaps");
-    refused(&rewrite(&|h| h["noise_cov"]["data_offsets"] = json!([u64::MAX - 63, u64::MAX])), "data_offsets");
-    refused(&rewrite(&|h| h["layers.0.bias"]["shape"] = json!([-64])), "malformed shape");
+    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([bias_end, bias_end - 4])), "invalid offset");
+    refused(&rewrite(&|h| h["layers.0.bias"]["data_offsets"] = json!([0, 256])), "invalid offset");
+    refused(&rewrite(&|h| h["noise_cov"]["data_offsets"] = json!([u64::MAX - 63, u64::MAX])), "invalid offset");
+    refused(&rewrite(&|h| h["layers.0.bias"]["shape"] = json!([-64])), "malformed safetensors file");
 }
 
 #[test]

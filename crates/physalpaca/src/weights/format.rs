@@ -1,24 +1,29 @@
-//! The weights file format of `docs/weights.md`, parsed and checked.
+//! The weights file of `docs/weights.md`, read and checked.
 //!
-//! Self-contained (only `alloc` and `serde_json`), because two places use
-//! it: the crate's `std` loader for user files, and `build.rs`, which turns
-//! the shipped files into `static` arrays so that `no_std` users need no
-//! allocator and no file. One parser, one set of checks.
+//! The safetensors framing (header length, JSON header, offsets that tile
+//! the data exactly, overflow-checked sizes) is the `safetensors` crate's.
+//! On top of it this module keeps the project's own contract: a header cap
+//! read from the first 8 bytes before anything is parsed, the exact tensor
+//! set of the variant, dtype, shapes, finiteness and every metadata key.
+//!
+//! Only `alloc` and `serde_json`/`safetensors` are needed, because two
+//! places use it: the crate's loader ([`super::from_bytes`]) and `build.rs`,
+//! which turns the shipped files into `static` arrays so that `no_std`
+//! users need no allocator and no file. One parser, one set of checks.
 
-use alloc::collections::BTreeMap;
 use alloc::format;
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
 
+use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
-include!("dims.rs");
+use super::{Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
 
 /// Largest header accepted (bytes).
 pub const MAX_HEADER_BYTES: usize = 1 << 20;
-/// The variants a file may hold.
-pub const VARIANTS: [&str; 4] = ["alpaca", "residual", "adaptive", "adaptive-orth"];
 
+/// Metadata keys every file has.
 const META_KEYS: [&str; 19] = [
     "format_version",
     "variant",
@@ -41,42 +46,26 @@ const META_KEYS: [&str; 19] = [
     "command",
 ];
 
+/// Metadata keys a file may have (recorded by distributed training).
+const OPTIONAL_META_KEYS: [&str; 2] = ["world_size", "effective_batch_tasks"];
+
+/// The scenarios a model may have been trained on.
+const SCENARIOS: [&str; 3] = ["clean", "noisy", "friction"];
+
 /// The checked scalar metadata the numerics need.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Meta {
-    /// One of [`VARIANTS`].
-    pub variant: String,
-    /// Step (s).
-    pub dt: f64,
-    /// Cart mass (kg).
-    pub m_c: f64,
-    /// Gravity (m/s²).
-    pub g: f64,
-    /// Length guess of the nominal model (m).
-    pub l_est: f64,
-    /// `tanh` or `relu`.
-    pub activation: String,
-}
-
-/// A parsed, checked file: tensors by name (row-major f32) and metadata.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Parsed {
-    /// Tensor name → row-major values; shapes are those of the contract.
-    pub tensors: BTreeMap<String, Vec<f32>>,
-    /// The numerics' metadata.
-    pub meta: Meta,
-    /// The metadata JSON object as stored.
-    pub meta_json: String,
-}
-
-/// Number of regression parameters for a variant.
-pub fn dim_of(variant: &str) -> usize {
-    if variant.starts_with("adaptive") { 2 + N_PHI } else { N_PHI }
+struct Meta {
+    variant: Variant,
+    activation: Activation,
+    dt: f64,
+    m_c: f64,
+    g: f64,
+    l_est: f64,
 }
 
 /// The exact tensor set of a variant with shapes.
-pub fn expected_tensors(variant: &str) -> Vec<(&'static str, Vec<usize>)> {
-    let p = dim_of(variant);
+pub fn expected_tensors(variant: Variant) -> Vec<(&'static str, Vec<usize>)> {
+    let p = variant.dim();
     let mut t = alloc::vec![
         ("layers.0.weight", alloc::vec![HIDDEN, INPUT]),
         ("layers.0.bias", alloc::vec![HIDDEN]),
@@ -90,7 +79,7 @@ pub fn expected_tensors(variant: &str) -> Vec<(&'static str, Vec<usize>)> {
         ("prior_cov", alloc::vec![p, p]),
         ("noise_cov", alloc::vec![4, 4]),
     ];
-    if variant == "residual" {
+    if variant.has_theta_guess() {
         t.push(("theta_guess", alloc::vec![2]));
     }
     t
@@ -136,7 +125,7 @@ fn finite_list(v: &Value, len: usize, what: &str) -> Result<Vec<f64>, String> {
 
 fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
     for key in m.keys() {
-        if !META_KEYS.contains(&key.as_str()) {
+        if !META_KEYS.contains(&key.as_str()) && !OPTIONAL_META_KEYS.contains(&key.as_str()) {
             return Err(format!("unknown metadata key `{key}`"));
         }
     }
@@ -145,14 +134,16 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
             return Err(format!("metadata key `{key}` is missing"));
         }
     }
+    for key in OPTIONAL_META_KEYS {
+        if m.get(key).is_some_and(|v| v.as_u64().is_none_or(|n| n == 0)) {
+            return Err(format!("metadata `{key}` must be an integer >= 1"));
+        }
+    }
     match m["format_version"].as_u64() {
         Some(FORMAT_VERSION) => {}
         _ => return Err(format!("format_version must be {FORMAT_VERSION}, got {}", m["format_version"])),
     }
-    let variant = text(m, "variant")?;
-    if !VARIANTS.contains(&variant) {
-        return Err(format!("unknown variant `{variant}` (expected one of {})", VARIANTS.join(", ")));
-    }
+    let variant: Variant = text(m, "variant")?.parse().map_err(|e| format!("{e}"))?;
     let sizes: Option<Vec<u64>> = m["layer_sizes"].as_array().map(|a| a.iter().filter_map(Value::as_u64).collect());
     let expected_sizes = [INPUT as u64, HIDDEN as u64, HIDDEN as u64, 4 * N_PHI as u64];
     if sizes.as_deref() != Some(&expected_sizes[..]) {
@@ -161,10 +152,7 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
     if m["n_phi"].as_u64() != Some(N_PHI as u64) {
         return Err(format!("n_phi must be {N_PHI} (compiled dimension), got {}", m["n_phi"]));
     }
-    let activation = text(m, "activation")?;
-    if !matches!(activation, "tanh" | "relu") {
-        return Err(format!("unknown activation `{activation}` (expected tanh or relu)"));
-    }
+    let activation: Activation = text(m, "activation")?.parse().map_err(|e| format!("{e}"))?;
     if text(m, "input_scaling")? != "standardize" {
         return Err("input_scaling must be `standardize`".into());
     }
@@ -189,8 +177,8 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
         return Err("training_ranges must have exactly pole_mass, pole_length, cart_friction, pivot_damping".into());
     }
     let scenario = text(m, "scenario")?;
-    if !matches!(scenario, "clean" | "noisy" | "friction") {
-        return Err(format!("unknown scenario `{scenario}`"));
+    if !SCENARIOS.contains(&scenario) {
+        return Err(format!("unknown scenario `{scenario}` (expected one of {})", SCENARIOS.join(", ")));
     }
     non_negative(m, "noise_std")?;
     non_negative(m, "lambda_param")?;
@@ -200,39 +188,52 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
     }
     text(m, "command")?;
     Ok(Meta {
-        variant: variant.into(),
+        variant,
+        activation,
         dt: positive(m, "dt")?,
         m_c: positive(m, "m_c")?,
         g: non_negative(m, "g")?,
         l_est: positive(m, "l_est")?,
-        activation: activation.into(),
     })
 }
 
-/// Parses and checks a whole file. Never panics; allocates at most the
-/// header length plus the tensor data.
-pub fn parse(bytes: &[u8]) -> Result<Parsed, String> {
-    if bytes.len() < 8 {
+/// The header cap and the first look at a file, before the framing is
+/// parsed: what a file that is not safetensors at all is told.
+fn check_prefix(bytes: &[u8]) -> Result<(), String> {
+    let Some(len8) = bytes.first_chunk::<8>() else {
         return Err(format!(
             "truncated file: {} bytes, a safetensors file starts with an 8-byte header length",
             bytes.len()
         ));
-    }
-    let mut len8 = [0u8; 8];
-    len8.copy_from_slice(&bytes[..8]);
-    let header_len = u64::from_le_bytes(len8);
+    };
+    let header_len = u64::from_le_bytes(*len8);
     if header_len > MAX_HEADER_BYTES as u64 {
-        return Err(format!("header length {header_len} exceeds the limit of {MAX_HEADER_BYTES} bytes"));
+        return Err(format!(
+            "not a safetensors file: its first 8 bytes give a header length of {header_len} bytes, which exceeds the \
+             limit of {MAX_HEADER_BYTES} bytes"
+        ));
     }
     let header_len = header_len as usize;
     if 8 + header_len > bytes.len() {
         return Err(format!("truncated file: header of {header_len} bytes but only {} follow", bytes.len() - 8));
     }
-    let header = core::str::from_utf8(&bytes[8..8 + header_len]).map_err(|_| "header is not UTF-8".to_string())?;
-    let data = &bytes[8 + header_len..];
-    let root: Value = serde_json::from_str(header).map_err(|e| format!("header is not valid JSON: {e}"))?;
-    let root = root.as_object().ok_or("header must be a JSON object")?;
+    if bytes.get(8) != Some(&b'{') {
+        return Err("not a safetensors file: the header is not a JSON object".into());
+    }
+    Ok(())
+}
 
+/// Parses and checks a whole file into a model that owns its tensors.
+/// Never panics; allocates at most the header length plus the tensor data.
+pub fn parse(bytes: &[u8]) -> Result<Model<Vec<f32>, String>, String> {
+    check_prefix(bytes)?;
+    let file = SafeTensors::deserialize(bytes).map_err(|e| format!("malformed safetensors file: {e}"))?;
+
+    // The header is read twice (here and inside the crate) so that the
+    // metadata keeps its exact text and key set.
+    let header_len = u64::from_le_bytes(*bytes.first_chunk::<8>().ok_or("truncated file")?) as usize;
+    let root: Value =
+        serde_json::from_slice(&bytes[8..8 + header_len]).map_err(|e| format!("header is not valid JSON: {e}"))?;
     let meta_map = root.get("__metadata__").and_then(Value::as_object).ok_or("header has no `__metadata__` object")?;
     if meta_map.len() != 1 {
         return Err("`__metadata__` must hold exactly one key, `physalpaca`".into());
@@ -242,67 +243,64 @@ pub fn parse(bytes: &[u8]) -> Result<Parsed, String> {
     let meta_value: Value = serde_json::from_str(meta_json).map_err(|e| format!("metadata is not valid JSON: {e}"))?;
     let meta = check_meta(meta_value.as_object().ok_or("metadata must be a JSON object")?)?;
 
-    let expected = expected_tensors(&meta.variant);
-    let names: Vec<&String> = root.keys().filter(|k| *k != "__metadata__").collect();
-    for name in &names {
-        if !expected.iter().any(|(e, _)| e == name) {
+    let expected = expected_tensors(meta.variant);
+    for name in file.names() {
+        if !expected.iter().any(|(e, _)| e == &name) {
             return Err(format!("unexpected tensor `{name}` for variant `{}`", meta.variant));
         }
     }
-    let mut spans: Vec<(usize, usize)> = Vec::new();
-    let mut tensors = BTreeMap::new();
-    for (name, shape) in &expected {
-        let t = root.get(*name).and_then(Value::as_object).ok_or_else(|| format!("tensor `{name}` is missing"))?;
-        if t.len() != 3 {
-            return Err(format!("tensor `{name}` must have exactly dtype, shape and data_offsets"));
+    let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>, String> {
+        let view = file.tensor(name).map_err(|_| format!("tensor `{name}` is missing"))?;
+        if view.dtype() != Dtype::F32 {
+            return Err(format!("tensor `{name}` has dtype {}, expected F32", view.dtype()));
         }
-        let dtype = t.get("dtype").and_then(Value::as_str).unwrap_or("?");
-        if dtype != "F32" {
-            return Err(format!("tensor `{name}` has dtype {dtype}, expected F32"));
-        }
-        let got: Option<Vec<usize>> = t
-            .get("shape")
-            .and_then(Value::as_array)
-            .and_then(|a| a.iter().map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok())).collect());
-        let got = got.ok_or_else(|| format!("tensor `{name}` has a malformed shape"))?;
-        if &got != shape {
-            return Err(format!("tensor `{name}` has shape {}, expected {}", shape_str(&got), shape_str(shape)));
-        }
-        let offs: Option<Vec<usize>> = t
-            .get("data_offsets")
-            .and_then(Value::as_array)
-            .filter(|a| a.len() == 2)
-            .and_then(|a| a.iter().map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok())).collect());
-        let offs = offs.ok_or_else(|| format!("tensor `{name}` has malformed data_offsets"))?;
-        let (begin, end) = (offs[0], offs[1]);
-        let numel: usize = shape.iter().product();
-        if end < begin || end - begin != 4 * numel || end > data.len() {
+        if view.shape() != shape {
             return Err(format!(
-                "tensor `{name}` has data_offsets [{begin}, {end}] that do not fit {numel} f32 values in {} data bytes",
-                data.len()
+                "tensor `{name}` has shape {}, expected {}",
+                shape_str(view.shape()),
+                shape_str(shape)
             ));
         }
+        // The buffer has no alignment guarantee: decode byte by byte.
         let values: Vec<f32> =
-            data[begin..end].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         if !values.iter().all(|x| x.is_finite()) {
             return Err(format!("tensor `{name}` holds non-finite values"));
         }
-        spans.push((begin, end));
-        tensors.insert((*name).to_string(), values);
+        Ok(values)
+    };
+    let mut tensors: Vec<Vec<f32>> = Vec::with_capacity(expected.len());
+    for (name, shape) in &expected {
+        tensors.push(read(name, shape)?);
     }
-    spans.sort_unstable();
-    let mut at = 0;
-    for (begin, end) in spans {
-        if begin != at {
-            return Err("tensor data overlaps or leaves gaps".into());
-        }
-        at = end;
-    }
-    if at != data.len() {
-        return Err(format!("{} bytes after the last tensor", data.len() - at));
-    }
-    if !tensors["input_std"].iter().all(|&s| s > 0.0) {
+    let mut it = tensors.into_iter();
+    let mut next = || it.next().ok_or_else(|| "internal: tensor list".to_string());
+    let mut layer = || -> Result<Layer<Vec<f32>>, String> { Ok(Layer { weight: next()?, bias: next()? }) };
+    let layers = [layer()?, layer()?, layer()?];
+    let input_mean: [f32; INPUT] = next()?.try_into().map_err(|_| "input_mean")?;
+    let input_std: [f32; INPUT] = next()?.try_into().map_err(|_| "input_std")?;
+    if !input_std.iter().all(|&s| s > 0.0) {
         return Err("tensor `input_std` must be > 0 everywhere".into());
     }
-    Ok(Parsed { tensors, meta, meta_json: meta_json.to_string() })
+    let prior_mean = next()?;
+    let prior_cov = next()?;
+    let noise_cov: [f32; 16] = next()?.try_into().map_err(|_| "noise_cov")?;
+    let theta_guess: [f32; 2] =
+        if meta.variant.has_theta_guess() { next()?.try_into().map_err(|_| "theta_guess")? } else { [0.0; 2] };
+    Ok(Model {
+        variant: meta.variant,
+        activation: meta.activation,
+        dt: meta.dt,
+        m_c: meta.m_c,
+        g: meta.g,
+        l_est: meta.l_est,
+        layers,
+        input_mean,
+        input_std,
+        prior_mean,
+        prior_cov,
+        noise_cov,
+        theta_guess,
+        metadata: meta_json.to_string(),
+    })
 }

@@ -1,5 +1,5 @@
 //! Trained models: the weights contract of `docs/weights.md`, the shipped
-//! models, and (with `std`) a loader for files.
+//! models, and (with `alloc`) a loader for files.
 //!
 //! A [`Model`] is plain data: the network's layers, input scaling, prior,
 //! noise and the metadata the numerics need. Its tensors are any
@@ -7,7 +7,7 @@
 //! `build.rs` compiles into `static` arrays from `weights/*.safetensors`
 //! (so a `no_std` build without an allocator has them too, no file and no
 //! parsing at run time), or `Vec<f32>` for a file loaded with
-//! [`from_bytes`] / [`from_file`].
+//! `from_bytes` (feature `alloc`) or `from_file` (feature `std`).
 //!
 //! The loader checks every tensor's dtype and shape against the compiled
 //! dimensions ([`HIDDEN`], [`N_PHI`]) and every metadata key, and refuses
@@ -17,103 +17,11 @@
 
 include!("dims.rs");
 
-#[cfg(feature = "std")]
+mod contract;
+#[cfg(feature = "alloc")]
 mod format;
 
-/// The meta-learned variants (DESIGN §3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Variant {
-    /// Network features only, `b = 0`.
-    Alpaca,
-    /// Network features over the nominal model at a fixed guess (eq. 6).
-    Residual,
-    /// Nominal and network features stacked, both adapted (eq. 7).
-    Adaptive,
-    /// As [`Variant::Adaptive`], trained with the orthogonality term (eq. 8).
-    AdaptiveOrth,
-}
-
-impl Variant {
-    /// Every variant, in the order of DESIGN §3.
-    pub const ALL: [Self; 4] = [Self::Alpaca, Self::Residual, Self::Adaptive, Self::AdaptiveOrth];
-
-    /// The name used in files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Alpaca => "alpaca",
-            Self::Residual => "residual",
-            Self::Adaptive => "adaptive",
-            Self::AdaptiveOrth => "adaptive-orth",
-        }
-    }
-
-    /// The variant called `name`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|v| v.name() == name)
-    }
-
-    /// `true` if θ holds the physical block `[m_p, m_p·l]` first.
-    pub fn is_adaptive(self) -> bool {
-        matches!(self, Self::Adaptive | Self::AdaptiveOrth)
-    }
-
-    /// The number of regression parameters P.
-    pub fn dim(self) -> usize {
-        if self.is_adaptive() { 2 + N_PHI } else { N_PHI }
-    }
-}
-
-/// Hidden-layer activation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    /// `tanh`.
-    Tanh,
-    /// `max(0, x)`.
-    Relu,
-}
-
-/// One dense layer, `y = W x + b`, `W` row-major (outputs × inputs).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layer<S> {
-    /// Row-major weight matrix.
-    pub weight: S,
-    /// Bias vector.
-    pub bias: S,
-}
-
-/// A trained model as plain data (see `docs/weights.md` for the meaning
-/// of each field). [`crate::estimator::Estimator::new`] checks it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Model<S, M> {
-    /// Which variant the weights were trained as.
-    pub variant: Variant,
-    /// Hidden-layer activation.
-    pub activation: Activation,
-    /// Step (s) the model was trained at.
-    pub dt: f64,
-    /// Cart mass (kg).
-    pub m_c: f64,
-    /// Gravity (m/s²).
-    pub g: f64,
-    /// Length guess of the nominal model (m).
-    pub l_est: f64,
-    /// The layers 5 → HIDDEN → HIDDEN → 4·N_PHI.
-    pub layers: [Layer<S>; 3],
-    /// Input offset of `[v, sin θ, cos θ, ω, F]`.
-    pub input_mean: [f32; INPUT],
-    /// Input scale (> 0).
-    pub input_std: [f32; INPUT],
-    /// Prior mean of θ (length P).
-    pub prior_mean: S,
-    /// Prior covariance of θ, row-major P × P.
-    pub prior_cov: S,
-    /// Σ_ε, row-major 4 × 4.
-    pub noise_cov: [f32; 16],
-    /// `residual` only: the nominal guess `[m_p, m_p·l]` (zeros otherwise).
-    pub theta_guess: [f32; 2],
-    /// The metadata JSON object as stored in the file.
-    pub metadata: M,
-}
+pub use contract::{Activation, Layer, Model, UnknownName, Variant};
 
 impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
     /// A copy that owns its tensors and metadata.
@@ -155,80 +63,39 @@ pub fn builtin(name: &str) -> Option<Model<&'static [f32], &'static str>> {
 }
 
 /// Why a weights file was refused.
-#[cfg(feature = "std")]
+#[cfg(feature = "alloc")]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LoadError {
-    message: std::string::String,
+    message: alloc::string::String,
 }
 
-#[cfg(feature = "std")]
+#[cfg(feature = "alloc")]
 impl core::fmt::Display for LoadError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "weights refused: {}", self.message)
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for LoadError {}
+#[cfg(feature = "alloc")]
+impl core::error::Error for LoadError {}
 
-#[cfg(feature = "std")]
-fn refuse(message: impl Into<std::string::String>) -> LoadError {
+#[cfg(feature = "alloc")]
+fn refuse(message: impl Into<alloc::string::String>) -> LoadError {
     LoadError { message: message.into() }
 }
 
 /// Largest file [`from_file`] reads: far above any model of the compiled
 /// size, far below anything that could hurt.
-#[cfg(feature = "std")]
 pub const MAX_FILE_BYTES: u64 = 16 << 20;
 
-/// Parses and checks a weights file held in memory.
-#[cfg(feature = "std")]
-pub fn from_bytes(bytes: &[u8]) -> Result<Model<std::vec::Vec<f32>, std::string::String>, LoadError> {
-    let mut parsed = format::parse(bytes).map_err(refuse)?;
-    let mut take =
-        |name: &str| parsed.tensors.remove(name).ok_or_else(|| refuse(std::format!("tensor `{name}` is missing")));
-    let fixed = |v: std::vec::Vec<f32>, name: &str| -> Result<std::vec::Vec<f32>, LoadError> {
-        if v.is_empty() { Err(refuse(std::format!("tensor `{name}` is empty"))) } else { Ok(v) }
-    };
-    let layers = [
-        Layer { weight: take("layers.0.weight")?, bias: take("layers.0.bias")? },
-        Layer { weight: take("layers.1.weight")?, bias: take("layers.1.bias")? },
-        Layer { weight: take("layers.2.weight")?, bias: take("layers.2.bias")? },
-    ];
-    let arr = |v: std::vec::Vec<f32>, name: &str| -> Result<[f32; INPUT], LoadError> {
-        v.try_into().map_err(|_| refuse(std::format!("tensor `{name}` must have {INPUT} values")))
-    };
-    let input_mean = arr(take("input_mean")?, "input_mean")?;
-    let input_std = arr(take("input_std")?, "input_std")?;
-    let prior_mean = fixed(take("prior_mean")?, "prior_mean")?;
-    let prior_cov = fixed(take("prior_cov")?, "prior_cov")?;
-    let noise_cov: [f32; 16] = take("noise_cov")?.try_into().map_err(|_| refuse("tensor `noise_cov` must be 4 x 4"))?;
-    let variant = Variant::from_name(&parsed.meta.variant).ok_or_else(|| refuse("unknown variant"))?;
-    let theta_guess: [f32; 2] = if variant == Variant::Residual {
-        take("theta_guess")?.try_into().map_err(|_| refuse("tensor `theta_guess` must have 2 values"))?
-    } else {
-        [0.0; 2]
-    };
-    let activation = if parsed.meta.activation == "relu" { Activation::Relu } else { Activation::Tanh };
-    Ok(Model {
-        variant,
-        activation,
-        dt: parsed.meta.dt,
-        m_c: parsed.meta.m_c,
-        g: parsed.meta.g,
-        l_est: parsed.meta.l_est,
-        layers,
-        input_mean,
-        input_std,
-        prior_mean,
-        prior_cov,
-        noise_cov,
-        theta_guess,
-        metadata: parsed.meta_json,
-    })
+/// Parses and checks a weights file held in memory (needs `alloc`).
+#[cfg(feature = "alloc")]
+pub fn from_bytes(bytes: &[u8]) -> Result<Model<alloc::vec::Vec<f32>, alloc::string::String>, LoadError> {
+    format::parse(bytes).map_err(refuse)
 }
 
-/// Reads, parses and checks a weights file (at most [`MAX_FILE_BYTES`]).
+/// Reads, parses and checks a weights file (at most [`MAX_FILE_BYTES`];
+/// needs `std`).
 #[cfg(feature = "std")]
 pub fn from_file(
     path: impl AsRef<std::path::Path>,

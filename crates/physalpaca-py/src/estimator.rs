@@ -1,0 +1,449 @@
+//! The online estimators — every trained variant and the nominal block
+//! alone, with any compiled bound on the run-length hypotheses — behind one
+//! trait object ([`physalpaca::OnlineEstimator`]).
+
+use nalgebra::{Matrix2, Matrix4, Vector2};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use physalpaca::changepoint::{ChangeConfig, Step};
+use physalpaca::estimator::Estimator as CoreEstimator;
+use physalpaca::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
+use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
+
+use crate::convert::{Arr, read, read_matrix, shape_error, to_py1, to_py2, transition, vec4};
+use crate::errors::{IntoPyResult, InvalidInputError, py_err, weights_err};
+
+/// An estimator the bindings can hold, clone (for `run`, which works on a
+/// copy) and send between threads.
+trait Held: OnlineEstimator<f64, State = State<f64>, Input = f64> + Send + Sync {
+    fn clone_box(&self) -> Box<dyn Held>;
+    fn as_dyn(&self) -> &DynCartPoleEstimator<f64>;
+    fn as_dyn_mut(&mut self) -> &mut DynCartPoleEstimator<f64>;
+}
+
+impl<E> Held for E
+where
+    E: OnlineEstimator<f64, State = State<f64>, Input = f64> + Clone + Send + Sync + 'static,
+{
+    fn clone_box(&self) -> Box<dyn Held> {
+        Box::new(self.clone())
+    }
+    fn as_dyn(&self) -> &DynCartPoleEstimator<f64> {
+        self
+    }
+    fn as_dyn_mut(&mut self) -> &mut DynCartPoleEstimator<f64> {
+        self
+    }
+}
+
+/// The hypothesis bounds compiled into the wheel.
+const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
+
+/// How to build an estimator once its bound `K` is a compile-time constant.
+trait Recipe {
+    fn build<const K: usize>(self) -> PyResult<Box<dyn Held>>;
+}
+
+/// The one place a run-time bound becomes a compile-time one.
+fn with_bound(max_hypotheses: usize, recipe: impl Recipe) -> PyResult<Box<dyn Held>> {
+    match max_hypotheses {
+        1 => recipe.build::<1>(),
+        4 => recipe.build::<4>(),
+        16 => recipe.build::<16>(),
+        32 => recipe.build::<32>(),
+        k => Err(InvalidInputError::new_err(format!(
+            "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
+        ))),
+    }
+}
+
+/// A trained model.
+struct Trained {
+    model: weights::Model<Vec<f32>, String>,
+    config: ChangeConfig<f64>,
+    forgetting: f64,
+}
+
+impl Recipe for Trained {
+    fn build<const K: usize>(self) -> PyResult<Box<dyn Held>> {
+        // The settings are the caller's; anything the core refuses after
+        // them is the model's.
+        self.config.check().py()?;
+        let mut e = CoreEstimator::<f64, Vec<f32>, String, K>::with_change_detection(self.model, self.config)
+            .map_err(weights_err)?;
+        e.set_forgetting(self.forgetting).py()?;
+        Ok(Box::new(e))
+    }
+}
+
+/// The nominal block alone.
+struct Nominal {
+    model: nominal::NominalModel<f64>,
+    prior: (Vector2<f64>, Matrix2<f64>),
+    noise: Matrix4<f64>,
+    config: ChangeConfig<f64>,
+    forgetting: f64,
+}
+
+impl Recipe for Nominal {
+    fn build<const K: usize>(self) -> PyResult<Box<dyn Held>> {
+        let mut e =
+            NominalEstimator::<f64, K>::new(self.model, self.prior.0, self.prior.1, self.noise, self.config).py()?;
+        e.set_forgetting(self.forgetting).py()?;
+        Ok(Box::new(e))
+    }
+}
+
+fn change_config(hazard: f64, window: i64, threshold: f64) -> PyResult<ChangeConfig<f64>> {
+    let window = u64::try_from(window)
+        .map_err(|_| InvalidInputError::new_err(format!("`window` must be a non-negative integer, got {window}")))?;
+    Ok(ChangeConfig { hazard, window, threshold })
+}
+
+/// `([m_p, l], [std m_p, std l])`; NaN where there is no physical block or
+/// the read-out is undefined (m_p = 0 exactly).
+fn physical_pair(e: &DynCartPoleEstimator<f64>) -> ([f64; 2], [f64; 2]) {
+    match e.physical() {
+        Some(Ok(p)) => ([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]),
+        _ => ([f64::NAN; 2], [f64::NAN; 2]),
+    }
+}
+
+/// What `Estimator.update` returns: the prediction of the transition made
+/// before observing it, and the estimates after it.
+#[pyclass(module = "physalpaca", frozen, get_all)]
+pub struct Update {
+    /// Predictive mean (4,) of the increment `next_state - state`.
+    pred_mean: Py<PyArray1<f64>>,
+    /// Predictive covariance (4, 4).
+    pred_cov: Py<PyArray2<f64>>,
+    /// Log density of the observed increment under the prediction.
+    log_likelihood: f64,
+    /// `[m_p, l]` after the update (NaN for variants without a physical block).
+    params_mean: Py<PyArray1<f64>>,
+    /// Delta-method standard deviations of `[m_p, l]` (NaN likewise).
+    params_std: Py<PyArray1<f64>>,
+    /// `P(run length <= window)`: a change within the last `window` steps.
+    change_prob: f64,
+    /// The most probable run length (steps since the last change).
+    run_length: u64,
+    /// `change_prob > threshold`.
+    change_detected: bool,
+}
+
+#[pymethods]
+impl Update {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let r = |a: &Py<PyArray1<f64>>| a.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string());
+        format!(
+            "Update(log_likelihood={:?}, params_mean={}, params_std={}, change_prob={:?}, run_length={})",
+            self.log_likelihood,
+            r(&self.params_mean),
+            r(&self.params_std),
+            self.change_prob,
+            self.run_length
+        )
+    }
+}
+
+/// One step's numbers, before they become numpy arrays.
+struct StepOut {
+    step: Step<f64>,
+    mean: [f64; 2],
+    std: [f64; 2],
+}
+
+fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64>) -> physalpaca::Result<StepOut> {
+    let step = e.update(s, f, n)?;
+    let (mean, std) = physical_pair(e);
+    Ok(StepOut { step, mean, std })
+}
+
+/// The online estimator of a trained model: network features, nominal
+/// model and posterior for one variant, one Bayesian update per transition,
+/// optionally with change detection over at most `max_hypotheses` run
+/// lengths, or with a forgetting factor.
+#[pyclass(module = "physalpaca")]
+pub struct Estimator {
+    inner: Box<dyn Held>,
+}
+
+impl Estimator {
+    fn est(&self) -> &DynCartPoleEstimator<f64> {
+        self.inner.as_dyn()
+    }
+}
+
+#[pymethods]
+impl Estimator {
+    /// A shipped model by name (`Estimator.pretrained_names()`).
+    #[staticmethod]
+    #[pyo3(signature = (name, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
+    fn pretrained(
+        name: &str,
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+    ) -> PyResult<Self> {
+        let config = change_config(hazard, window, threshold)?;
+        if name == NOMINAL_NAME {
+            let prior = NominalEstimator::<f64>::standard_prior().py()?;
+            let recipe = Nominal {
+                model: nominal::NominalModel::standard(),
+                prior,
+                noise: NominalEstimator::<f64>::default_noise_cov(),
+                config,
+                forgetting,
+            };
+            return Ok(Self { inner: with_bound(max_hypotheses, recipe)? });
+        }
+        let model = weights::builtin(name).ok_or_else(|| {
+            InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
+        })?;
+        let recipe = Trained { model: model.to_owned_model(), config, forgetting };
+        Ok(Self { inner: with_bound(max_hypotheses, recipe)? })
+    }
+
+    /// A model from a weights file (docs/weights.md); anything that does not
+    /// match the contract raises `WeightsError`.
+    #[staticmethod]
+    #[pyo3(signature = (path, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
+    fn from_file(
+        path: std::path::PathBuf,
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+    ) -> PyResult<Self> {
+        let model = weights::from_file(&path).map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
+        let config = change_config(hazard, window, threshold)?;
+        Ok(Self { inner: with_bound(max_hypotheses, Trained { model, config, forgetting })? })
+    }
+
+    /// The Bayesian form of `nominal-ls`: the nominal physics block alone
+    /// (`Phi = Phi_nom`, `b = phi_nom`, `theta = [m_p, m_p*l]`) with a prior
+    /// and a stated Gaussian noise model, so that it can run with change
+    /// detection and forgetting like the trained variants. Defaults: the
+    /// prior of the training ranges and the nominal model's measured
+    /// residual covariance (`physalpaca_train.nominal_noise`);
+    /// `Estimator.pretrained("nominal-ls", ...)` is this with every default.
+    #[staticmethod]
+    #[pyo3(signature = (*, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0,
+                        prior_mean=None, prior_cov=None, noise_cov=None,
+                        cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn nominal(
+        max_hypotheses: usize,
+        hazard: f64,
+        window: i64,
+        threshold: f64,
+        forgetting: f64,
+        prior_mean: Option<Arr<'_>>,
+        prior_cov: Option<Arr<'_>>,
+        noise_cov: Option<Arr<'_>>,
+        cart_mass: f64,
+        gravity: f64,
+        l_est: f64,
+        dt: f64,
+    ) -> PyResult<Self> {
+        let config = change_config(hazard, window, threshold)?;
+        let model = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
+        let (m0, c0) = NominalEstimator::<f64>::standard_prior().py()?;
+        let mean = match prior_mean {
+            Some(a) => Vector2::from_column_slice(&read(&a, "prior_mean", &[Some(2)])?.1),
+            None => m0,
+        };
+        let cov = match prior_cov {
+            Some(a) => Matrix2::from_iterator(read_matrix(&a, "prior_cov", 2, 2)?.iter().copied()),
+            None => c0,
+        };
+        let noise = match noise_cov {
+            Some(a) => Matrix4::from_iterator(read_matrix(&a, "noise_cov", 4, 4)?.iter().copied()),
+            None => NominalEstimator::<f64>::default_noise_cov(),
+        };
+        let recipe = Nominal { model, prior: (mean, cov), noise, config, forgetting };
+        Ok(Self { inner: with_bound(max_hypotheses, recipe)? })
+    }
+
+    /// Names `Estimator.pretrained` accepts: the shipped models and
+    /// `"nominal-ls"` (the nominal block alone, `Estimator.nominal`).
+    #[staticmethod]
+    fn pretrained_names() -> Vec<&'static str> {
+        let mut names = weights::BUILTIN.to_vec();
+        names.push(NOMINAL_NAME);
+        names
+    }
+
+    /// Absorbs the transition `state —force→ next_state`; returns the
+    /// prediction made before it and the estimates after it. On error
+    /// nothing changes.
+    fn update(&mut self, py: Python<'_>, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<Update> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        let out = step(self.inner.as_dyn_mut(), &s, f, &n).py()?;
+        Ok(Update {
+            pred_mean: to_py1(py, out.step.prediction.mean.as_slice()).unbind(),
+            pred_cov: out.step.prediction.cov.to_pyarray(py).unbind(),
+            log_likelihood: out.step.log_likelihood,
+            params_mean: to_py1(py, &out.mean).unbind(),
+            params_std: to_py1(py, &out.std).unbind(),
+            change_prob: out.step.change_prob,
+            run_length: out.step.run_length,
+            change_detected: out.step.change_detected,
+        })
+    }
+
+    /// The predictive `(mean (4,), cov (4, 4))` of the increment at `state`,
+    /// `force`.
+    #[allow(clippy::type_complexity)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let p = self.est().predict(&s, force).py()?;
+        Ok((to_py1(py, p.mean.as_slice()), p.cov.to_pyarray(py)))
+    }
+
+    /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
+    /// current belief; returns a dict of `pred_mean (T, 4)`, `pred_cov
+    /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
+    /// `params_std (T, 2)`, `change_prob (T,)`, `run_length (T,)`,
+    /// `change_detected (T,)`. On error nothing changes.
+    fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sshape = states.shape().to_vec();
+        let (_, f) = read(&forces, "forces", &[None])?;
+        let t = f.len();
+        let (_, s) = read(&states, "states", &[Some(t + 1), Some(4)]).map_err(|_| {
+            shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
+        })?;
+        let mut work = self.inner.clone_box();
+        let mut pm = Vec::with_capacity(4 * t);
+        let mut pc = Vec::with_capacity(16 * t);
+        let mut ll = Vec::with_capacity(t);
+        let mut mm = Vec::with_capacity(2 * t);
+        let mut ms = Vec::with_capacity(2 * t);
+        let mut cp = Vec::with_capacity(t);
+        let mut rl = Vec::with_capacity(t);
+        let mut cd = Vec::with_capacity(t);
+        for k in 0..t {
+            let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
+            let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
+            let out = step(work.as_dyn_mut(), &a, f[k], &b)
+                .map_err(py_err)
+                .map_err(|e| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
+            pm.extend_from_slice(out.step.prediction.mean.as_slice());
+            // Row-major (4, 4) per step.
+            pc.extend(out.step.prediction.cov.transpose().iter().copied());
+            ll.push(out.step.log_likelihood);
+            mm.extend_from_slice(&out.mean);
+            ms.extend_from_slice(&out.std);
+            cp.push(out.step.change_prob);
+            rl.push(out.step.run_length);
+            cd.push(out.step.change_detected);
+        }
+        self.inner = work;
+        let d = PyDict::new(py);
+        d.set_item("pred_mean", PyArray1::from_vec(py, pm).reshape([t, 4])?)?;
+        d.set_item("pred_cov", PyArray1::from_vec(py, pc).reshape([t, 4, 4])?)?;
+        d.set_item("log_likelihood", PyArray1::from_vec(py, ll))?;
+        d.set_item("params_mean", PyArray1::from_vec(py, mm).reshape([t, 2])?)?;
+        d.set_item("params_std", PyArray1::from_vec(py, ms).reshape([t, 2])?)?;
+        d.set_item("change_prob", PyArray1::from_vec(py, cp))?;
+        d.set_item("run_length", PyArray1::from_vec(py, rl))?;
+        d.set_item("change_detected", PyArray1::from_vec(py, cd))?;
+        Ok(d)
+    }
+
+    /// `(Phi (4, P), b (4,))`: the model's features at `state`, `force`.
+    #[allow(clippy::type_complexity)]
+    fn features<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let p = self.dim();
+        let mut phi = vec![0.0; 4 * p];
+        let b = self.est().features_into(&s, force, &mut phi).py()?;
+        Ok((to_py2(py, &phi, 4, p), to_py1(py, b.as_slice())))
+    }
+
+    /// The prior `(mean (P,), cov (P, P))` of θ.
+    #[allow(clippy::type_complexity)]
+    fn prior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
+        let p = self.dim();
+        (to_py1(py, self.est().prior_mean()), to_py2(py, self.est().prior_cov(), p, p))
+    }
+
+    /// The current belief `(mean (P,), cov (P, P))` of θ: the posterior, or
+    /// with change detection its moment-matched mixture over run lengths.
+    #[allow(clippy::type_complexity)]
+    fn posterior<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let p = self.dim();
+        let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
+        self.est().posterior_into(&mut mean, &mut cov).py()?;
+        Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
+    }
+
+    /// Returns to the prior.
+    fn reset(&mut self) {
+        self.inner.as_dyn_mut().reset();
+    }
+
+    /// Σ_ε (4, 4).
+    #[getter]
+    fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.est().noise_cov().to_pyarray(py)
+    }
+    /// The variant's name.
+    #[getter]
+    fn variant(&self) -> String {
+        self.est().name().to_string()
+    }
+    /// The step (s) the model was trained at.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.est().dt()
+    }
+    /// The number of regression parameters P.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.est().dim()
+    }
+    /// Transitions absorbed since the prior.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.est().count()
+    }
+    /// The bound K on run-length hypotheses (1: no change detection).
+    #[getter]
+    fn max_hypotheses(&self) -> usize {
+        self.est().max_hypotheses()
+    }
+    /// The model's metadata (docs/weights.md) as a dict.
+    #[getter]
+    fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let mut text = String::new();
+        self.est()
+            .write_metadata(&mut text)
+            .map_err(|_| crate::errors::NumericalError::new_err("metadata could not be written"))?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Estimator(variant={:?}, dim={}, max_hypotheses={}, count={})",
+            self.variant(),
+            self.dim(),
+            self.max_hypotheses(),
+            self.count()
+        )
+    }
+}

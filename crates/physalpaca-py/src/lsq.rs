@@ -1,0 +1,119 @@
+//! The classical least-squares baselines: one Python base class,
+//! `LeastSquares`, holds the shared methods; `NominalLeastSquares` and
+//! `InverseLeastSquares` differ only in how they are built.
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+
+use physalpaca::{State, lsq, nominal};
+
+use crate::convert::{Arr, to_py1, transition};
+use crate::errors::IntoPyResult;
+
+/// Which baseline a `LeastSquares` object fits.
+#[derive(Clone)]
+enum Fit {
+    Nominal(lsq::NominalLeastSquares<f64>),
+    Inverse(lsq::InverseLeastSquares<f64>),
+}
+
+impl Fit {
+    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> physalpaca::Result<()> {
+        match self {
+            Self::Nominal(ls) => ls.update(s, f, n),
+            Self::Inverse(ls) => ls.update(s, f, n),
+        }
+    }
+    fn theta(&self) -> physalpaca::Result<nalgebra::Vector2<f64>> {
+        match self {
+            Self::Nominal(ls) => ls.theta(),
+            Self::Inverse(ls) => ls.theta_cart(),
+        }
+    }
+    fn estimate(&self) -> physalpaca::Result<physalpaca::physical::PoleParams<f64>> {
+        match self {
+            Self::Nominal(ls) => ls.estimate(),
+            Self::Inverse(ls) => ls.estimate(),
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            Self::Nominal(ls) => ls.reset(),
+            Self::Inverse(ls) => ls.reset(),
+        }
+    }
+    fn count(&self) -> u64 {
+        match self {
+            Self::Nominal(ls) => ls.count(),
+            Self::Inverse(ls) => ls.count(),
+        }
+    }
+}
+
+/// The shared interface of the least-squares baselines (not built directly:
+/// use `NominalLeastSquares` or `InverseLeastSquares`).
+#[pyclass(module = "physalpaca", subclass)]
+pub struct LeastSquares {
+    inner: Fit,
+}
+
+#[pymethods]
+impl LeastSquares {
+    /// Absorbs the transition `state —force→ next_state`.
+    fn update(&mut self, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<()> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        self.inner.update(&s, f, &n).py()
+    }
+
+    /// The fitted `[m_p, m_p·l]` (for `inverse-ls`, the cart equation's fit).
+    fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(to_py1(py, self.inner.theta().py()?.as_slice()))
+    }
+
+    /// The fitted `[m_p, l]`.
+    fn estimate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let e = self.inner.estimate().py()?;
+        Ok(to_py1(py, &[e.pole_mass, e.pole_length]))
+    }
+
+    /// Forgets all transitions.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// Transitions absorbed so far.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+}
+
+/// `nominal-ls`: the report's least squares on the nominal model (eq. 4).
+#[pyclass(module = "physalpaca", extends = LeastSquares)]
+pub struct NominalLeastSquares;
+
+#[pymethods]
+impl NominalLeastSquares {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<PyClassInitializer<Self>> {
+        let model = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
+        Ok(PyClassInitializer::from(LeastSquares { inner: Fit::Nominal(lsq::NominalLeastSquares::new(model)) })
+            .add_subclass(Self))
+    }
+}
+
+/// `inverse-ls`: exact inverse-dynamics least squares
+/// (`docs/design.md#classical-baselines`).
+#[pyclass(module = "physalpaca", extends = LeastSquares)]
+pub struct InverseLeastSquares;
+
+#[pymethods]
+impl InverseLeastSquares {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, dt: f64) -> PyResult<PyClassInitializer<Self>> {
+        let ls = lsq::InverseLeastSquares::new(cart_mass, gravity, dt).py()?;
+        Ok(PyClassInitializer::from(LeastSquares { inner: Fit::Inverse(ls) }).add_subclass(Self))
+    }
+}

@@ -1,0 +1,116 @@
+//! Bayesian linear regression at a run-time dimension, for users who bring
+//! their own features.
+
+use nalgebra::{Matrix4, Vector4};
+use numpy::{PyArray1, PyArray2, ToPyArray};
+use pyo3::prelude::*;
+
+use physalpaca::posterior::DynPosterior;
+
+use crate::convert::{Arr, read, read_matrix, to_py1, to_py2, vec4};
+use crate::errors::IntoPyResult;
+
+/// Bayesian linear regression `y = Phi θ + b + ε` over θ ∈ R^P (`docs/design.md#4-posterior-update`).
+#[pyclass(module = "physalpaca")]
+pub struct Posterior {
+    inner: DynPosterior<f64>,
+}
+
+impl Posterior {
+    /// `(Phi column-major, b)` after checking shapes against P.
+    fn features(&self, phi: &Arr<'_>, b: &Arr<'_>) -> PyResult<(Vec<f64>, Vector4<f64>)> {
+        let p = self.inner.dim();
+        let phi = read_matrix(phi, "Phi", 4, p)?;
+        Ok((phi.as_slice().to_vec(), vec4(b, "b")?))
+    }
+}
+
+#[pymethods]
+impl Posterior {
+    #[new]
+    #[pyo3(signature = (prior_mean, prior_cov, noise_cov, forgetting=1.0))]
+    fn new(prior_mean: Arr<'_>, prior_cov: Arr<'_>, noise_cov: Arr<'_>, forgetting: f64) -> PyResult<Self> {
+        let (_, mu) = read(&prior_mean, "prior_mean", &[None])?;
+        let p = mu.len();
+        let cov = read_matrix(&prior_cov, "prior_cov", p, p)?;
+        let noise = Matrix4::from_iterator(read_matrix(&noise_cov, "noise_cov", 4, 4)?.iter().copied());
+        let mut inner = DynPosterior::new(&mu, cov.as_slice(), noise).py()?;
+        inner.set_forgetting(forgetting).py()?;
+        Ok(Self { inner })
+    }
+
+    /// Absorbs `y (4,)` at features `Phi (4, P)`, `b (4,)`; returns the log
+    /// density of `y` under the prediction made before the update.
+    fn update(&mut self, Phi: Arr<'_>, b: Arr<'_>, y: Arr<'_>) -> PyResult<f64> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let y = vec4(&y, "y")?;
+        Ok(self.inner.update(&phi, &b, &y).py()?.log_likelihood)
+    }
+
+    /// The predictive `(mean (4,), cov (4, 4))` of the next observation.
+    #[allow(clippy::type_complexity)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        Phi: Arr<'py>,
+        b: Arr<'py>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let pred = self.inner.predict(&phi, &b).py()?;
+        Ok((to_py1(py, pred.mean.as_slice()), pred.cov.to_pyarray(py)))
+    }
+
+    /// Log density of `y` under `predict(Phi, b)`.
+    fn log_likelihood(&self, Phi: Arr<'_>, b: Arr<'_>, y: Arr<'_>) -> PyResult<f64> {
+        let (phi, b) = self.features(&Phi, &b)?;
+        let y = vec4(&y, "y")?;
+        self.inner.log_likelihood(&phi, &b, &y).py()
+    }
+
+    /// Returns to the prior.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    #[getter]
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, self.inner.mean())
+    }
+    #[getter]
+    fn cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, self.inner.cov(), self.inner.dim(), self.inner.dim())
+    }
+    #[getter]
+    fn prior_mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, self.inner.prior_mean())
+    }
+    #[getter]
+    fn prior_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        to_py2(py, self.inner.prior_cov(), self.inner.dim(), self.inner.dim())
+    }
+    #[getter]
+    fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.inner.noise_cov().to_pyarray(py)
+    }
+    #[getter]
+    fn forgetting(&self) -> f64 {
+        self.inner.forgetting()
+    }
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Posterior(dim={}, count={}, forgetting={:?})",
+            self.inner.dim(),
+            self.inner.count(),
+            self.inner.forgetting()
+        )
+    }
+}

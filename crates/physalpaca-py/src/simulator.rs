@@ -1,0 +1,263 @@
+//! The plant: the true cart-pole simulator (single steps, rollouts, and
+//! batches with the interpreter lock released) and the nominal model.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
+use pyo3::prelude::*;
+
+use physalpaca::State;
+use physalpaca::dynamics as dyn_;
+use physalpaca::excitation::Rng;
+use physalpaca::nominal;
+
+use crate::convert::{Arr, finite, read, shape_error, to_py1, vec4};
+use crate::errors::{IntoPyResult, InvalidInputError, NumericalError};
+
+pub fn substeps(n: i64) -> PyResult<u32> {
+    u32::try_from(n)
+        .ok()
+        .filter(|&n| n >= 1)
+        .ok_or_else(|| InvalidInputError::new_err(format!("`substeps` must be an integer >= 1, got {n}")))
+}
+
+fn cart_pole(
+    pole_mass: f64,
+    pole_length: f64,
+    cart_mass: f64,
+    gravity: f64,
+    cart_friction: f64,
+    pivot_damping: f64,
+    dt: f64,
+    substeps: u32,
+) -> physalpaca::Result<dyn_::CartPole<f64>> {
+    let p = dyn_::CartPoleParams::new(pole_mass, pole_length)?
+        .with_cart_mass(cart_mass)?
+        .with_gravity(gravity)?
+        .with_damping(cart_friction, pivot_damping)?;
+    dyn_::CartPole::new(p, dt, substeps)
+}
+
+/// The true cart-pole (`docs/design.md#true-dynamics`), integrated by RK4 with `substeps`
+/// sub-steps per `dt`. State `[x, v, θ, ω]`, θ = 0 hanging down.
+#[pyclass(module = "physalpaca", frozen)]
+pub struct CartPole {
+    inner: dyn_::CartPole<f64>,
+}
+
+#[pymethods]
+impl CartPole {
+    #[new]
+    #[pyo3(signature = (pole_mass, pole_length, cart_mass=1.0, gravity=9.81, cart_friction=0.0, pivot_damping=0.0, dt=0.05, substeps=1))]
+    fn new(
+        pole_mass: f64,
+        pole_length: f64,
+        cart_mass: f64,
+        gravity: f64,
+        cart_friction: f64,
+        pivot_damping: f64,
+        dt: f64,
+        substeps: i64,
+    ) -> PyResult<Self> {
+        let inner = cart_pole(
+            pole_mass,
+            pole_length,
+            cart_mass,
+            gravity,
+            cart_friction,
+            pivot_damping,
+            dt,
+            self::substeps(substeps)?,
+        )
+        .py()?;
+        Ok(Self { inner })
+    }
+
+    /// The state after one step `dt` under the constant `force`.
+    fn step<'py>(&self, py: Python<'py>, state: Arr<'py>, force: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = vec4(&state, "state")?;
+        let next = self.inner.step(&s, force).py()?;
+        Ok(to_py1(py, next.as_slice()))
+    }
+
+    /// The states `(T+1, 4)` from `state0` under `forces (T,)`.
+    fn rollout<'py>(&self, py: Python<'py>, state0: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let s0 = vec4(&state0, "state0")?;
+        let (_, f) = read(&forces, "forces", &[None])?;
+        let mut out = vec![State::zeros(); f.len() + 1];
+        self.inner.rollout(&s0, &f, &mut out).py()?;
+        let flat: Vec<f64> = out.iter().flat_map(|s| s.iter().copied()).collect();
+        PyArray1::from_vec(py, flat).reshape([out.len(), 4])
+    }
+
+    /// Total mechanical energy (J) of `state`.
+    fn energy(&self, state: Arr<'_>) -> PyResult<f64> {
+        let s = vec4(&state, "state")?;
+        finite(s.as_slice(), "state")?;
+        Ok(self.inner.params().energy(&s))
+    }
+
+    #[getter]
+    fn pole_mass(&self) -> f64 {
+        self.inner.params().pole_mass()
+    }
+    #[getter]
+    fn pole_length(&self) -> f64 {
+        self.inner.params().pole_length()
+    }
+    #[getter]
+    fn cart_mass(&self) -> f64 {
+        self.inner.params().cart_mass()
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.inner.params().gravity()
+    }
+    #[getter]
+    fn cart_friction(&self) -> f64 {
+        self.inner.params().cart_friction()
+    }
+    #[getter]
+    fn pivot_damping(&self) -> f64 {
+        self.inner.params().pivot_damping()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+    #[getter]
+    fn substeps(&self) -> u32 {
+        self.inner.substeps()
+    }
+
+    fn __repr__(&self) -> String {
+        let p = self.inner.params();
+        format!(
+            "CartPole(pole_mass={:?}, pole_length={:?}, cart_mass={:?}, gravity={:?}, cart_friction={:?}, pivot_damping={:?}, dt={:?}, substeps={})",
+            p.pole_mass(),
+            p.pole_length(),
+            p.cart_mass(),
+            p.gravity(),
+            p.cart_friction(),
+            p.pivot_damping(),
+            self.inner.dt(),
+            self.inner.substeps()
+        )
+    }
+}
+
+/// Independent noise stream of trajectory `i` for `seed`.
+fn trajectory_rng(seed: u64, i: usize) -> Rng {
+    let base = Rng::new(seed).next_u64();
+    Rng::new(base ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
+}
+
+/// Simulates N cart-poles at once: `(N, T+1, 4)` states from `states0 (N, 4)`
+/// under `forces (N, T)`, with `params` `(N, 2)` `[m_p, l]` or `(N, 4)`
+/// `[m_p, l, b_c, b_p]`. Releases the interpreter lock while it runs.
+#[pyfunction]
+#[pyo3(signature = (params, states0, forces, *, dt=0.05, substeps=1, cart_mass=1.0, gravity=9.81, noise_std=0.0, seed=0))]
+pub fn simulate_batch<'py>(
+    py: Python<'py>,
+    params: Arr<'py>,
+    states0: Arr<'py>,
+    forces: Arr<'py>,
+    dt: f64,
+    substeps: i64,
+    cart_mass: f64,
+    gravity: f64,
+    noise_std: f64,
+    seed: u64,
+) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
+    let substeps = self::substeps(substeps)?;
+    let pshape = params.shape().to_vec();
+    if !(pshape.len() == 2 && (pshape[1] == 2 || pshape[1] == 4)) {
+        return Err(shape_error("params", "(N, 2) or (N, 4)", &pshape));
+    }
+    let n = pshape[0];
+    let (_, p) = read(&params, "params", &[Some(n), Some(pshape[1])])?;
+    let (_, s0) = read(&states0, "states0", &[Some(n), Some(4)])?;
+    let fshape = forces.shape().to_vec();
+    let (_, f) = read(&forces, "forces", &[Some(n), None])?;
+    let t = fshape[1];
+    finite(&p, "params")?;
+    finite(&s0, "states0")?;
+    finite(&f, "forces")?;
+    if !(noise_std.is_finite() && noise_std >= 0.0) {
+        return Err(InvalidInputError::new_err(format!("`noise_std` must be finite and >= 0, got {noise_std}")));
+    }
+    let cols = pshape[1];
+    let sims = (0..n)
+        .map(|i| {
+            let row = &p[i * cols..(i + 1) * cols];
+            let (b_c, b_p) = if cols == 4 { (row[2], row[3]) } else { (0.0, 0.0) };
+            cart_pole(row[0], row[1], cart_mass, gravity, b_c, b_p, dt, substeps)
+                .map_err(|e| InvalidInputError::new_err(format!("params[{i}]: {e}")))
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let out = py.detach(|| -> Result<Vec<f64>, (usize, usize, physalpaca::Error)> {
+        let mut out = vec![0.0; n * (t + 1) * 4];
+        for (i, sim) in sims.iter().enumerate() {
+            let traj = &mut out[i * (t + 1) * 4..(i + 1) * (t + 1) * 4];
+            let mut s = State::from_column_slice(&s0[i * 4..i * 4 + 4]);
+            traj[..4].copy_from_slice(s.as_slice());
+            for k in 0..t {
+                s = sim.step(&s, f[i * t + k]).map_err(|e| (i, k, e))?;
+                traj[(k + 1) * 4..(k + 2) * 4].copy_from_slice(s.as_slice());
+            }
+            if noise_std > 0.0 {
+                let mut rng = trajectory_rng(seed, i);
+                for x in traj.iter_mut() {
+                    *x += noise_std * rng.normal();
+                }
+            }
+        }
+        Ok(out)
+    });
+    let out = out.map_err(|(i, k, e)| NumericalError::new_err(format!("trajectory {i}, step {k}: {e}")))?;
+    PyArray1::from_vec(py, out).reshape([n, t + 1, 4])
+}
+
+/// The nominal affine model (`docs/design.md#2-nominal-model-and-baselines`): features `Phi (4, 2)`, `phi (4,)`
+/// with `y ≈ Phi @ [m_p, m_p·l] + phi`.
+#[pyclass(module = "physalpaca", frozen)]
+pub struct NominalModel {
+    inner: nominal::NominalModel<f64>,
+}
+
+#[pymethods]
+impl NominalModel {
+    #[new]
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<Self> {
+        Ok(Self { inner: nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()? })
+    }
+
+    /// `(Phi (4, 2), phi (4,))` at `state` and `force`.
+    #[allow(clippy::type_complexity)]
+    fn features<'py>(
+        &self,
+        py: Python<'py>,
+        state: Arr<'py>,
+        force: f64,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let s = vec4(&state, "state")?;
+        let (a, b) = self.inner.features(&s, force).py()?;
+        Ok((a.to_pyarray(py), to_py1(py, b.as_slice())))
+    }
+
+    #[getter]
+    fn cart_mass(&self) -> f64 {
+        self.inner.cart_mass()
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.inner.gravity()
+    }
+    #[getter]
+    fn l_est(&self) -> f64 {
+        self.inner.l_est()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt()
+    }
+}

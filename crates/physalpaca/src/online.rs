@@ -1,0 +1,106 @@
+//! The contract every online estimator keeps: one trait, implemented by the
+//! trained-model [`Estimator`](crate::estimator::Estimator) and by the
+//! nominal block alone
+//! ([`NominalEstimator`](crate::nominal_estimator::NominalEstimator)).
+//!
+//! Code that runs an estimator — an evaluation loop, a controller, the
+//! Python bindings — is written once against [`OnlineEstimator`], and works
+//! for every variant and every bound `K` on the run-length hypotheses. The
+//! trait is object safe, so `&mut dyn OnlineEstimator<f64, State = State<f64>,
+//! Input = f64>` ([`DynCartPoleEstimator`]) holds any of them.
+//!
+//! The plant's state and input are associated types, so a plant other than
+//! the cart-pole brings its own. The observation `y = s' − s` is 4-dimensional
+//! for every estimator today (the posterior's kernel is 4 × N); the
+//! force-space model generalizes it.
+//!
+//! ```
+//! use physalpaca::{OnlineEstimator, State};
+//! use physalpaca::estimator::Estimator;
+//! use physalpaca::nominal_estimator::NominalEstimator;
+//!
+//! /// Absorbs one transition with any estimator and returns its log density.
+//! fn absorb(est: &mut dyn OnlineEstimator<f64, State = State<f64>, Input = f64>) -> physalpaca::Result<f64> {
+//!     let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+//!     Ok(step.log_likelihood)
+//! }
+//! let mut trained = Estimator::<f64, _, _>::pretrained("adaptive")?;
+//! let mut nominal = NominalEstimator::<f64, 16>::standard()?;
+//! assert!(absorb(&mut trained)?.is_finite() && absorb(&mut nominal)?.is_finite());
+//! assert_eq!((trained.count(), nominal.count()), (1, 1));
+//! assert_eq!((trained.name(), nominal.name()), ("adaptive", "nominal-ls"));
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+
+use core::fmt;
+
+use nalgebra::{Matrix4, Vector4};
+
+use crate::changepoint::{ChangeConfig, Step};
+use crate::physical::PhysicalEstimate;
+use crate::posterior::Prediction;
+use crate::{Real, Result, State};
+
+/// An online estimator: one Bayesian update per observed transition of a
+/// plant, a predictive density before each, and a read-out of the belief.
+///
+/// Every method that can refuse its input returns `Err` and leaves the
+/// estimator unchanged.
+pub trait OnlineEstimator<T: Real> {
+    /// The plant's state (the cart-pole: [`State<T>`], `[x, v, θ, ω]`).
+    type State;
+    /// The plant's input (the cart-pole: the force on the cart, `T`).
+    type Input: Copy;
+
+    /// The variant's or baseline's name (`"adaptive"`, `"nominal-ls"`, …).
+    fn name(&self) -> &str;
+    /// Writes the model's metadata, a JSON object (`docs/weights.md`).
+    fn write_metadata(&self, out: &mut dyn fmt::Write) -> fmt::Result;
+    /// The number of regression parameters `N` (the length of θ).
+    fn dim(&self) -> usize;
+    /// The time step (s) the model describes.
+    fn dt(&self) -> T;
+    /// The bound `K` on run-length hypotheses (1: no change detection).
+    fn max_hypotheses(&self) -> usize;
+    /// Transitions absorbed since the prior.
+    fn count(&self) -> u64;
+
+    /// Writes the full Φ (4 × N, column-major) at `state`, `input` into
+    /// `phi` and returns the offset b.
+    fn features_into(&self, state: &Self::State, input: Self::Input, phi: &mut [T]) -> Result<Vector4<T>>;
+    /// The predictive distribution of the increment `s' − s` at `state`,
+    /// `input` (the mixture over run lengths when K > 1).
+    fn predict(&self, state: &Self::State, input: Self::Input) -> Result<Prediction<T>>;
+    /// Absorbs the observed transition `state —input→ next_state`. Returns
+    /// the prediction made before it and the change-detection read-out.
+    fn update(&mut self, state: &Self::State, input: Self::Input, next_state: &Self::State) -> Result<Step<T>>;
+
+    /// The physical parameters with uncertainty, for an estimator with a
+    /// physical block (`None` otherwise, whose θ has no physical meaning).
+    fn physical(&self) -> Option<Result<PhysicalEstimate<T>>>;
+    /// Prior mean of θ (length N).
+    fn prior_mean(&self) -> &[T];
+    /// Prior covariance of θ (N × N, column-major).
+    fn prior_cov(&self) -> &[T];
+    /// Writes the belief over θ (the posterior for K = 1, the moment-matched
+    /// mixture over run lengths otherwise) into `mean` (N) and `cov` (N × N,
+    /// column-major).
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()>;
+    /// The observation noise covariance Σ_ε.
+    fn noise_cov(&self) -> &Matrix4<T>;
+
+    /// The change-detection settings.
+    fn change_config(&self) -> ChangeConfig<T>;
+    /// `P(run length ≤ window)` now (0 for K = 1).
+    fn change_prob(&self) -> T;
+    /// The forgetting factor λ ∈ (0, 1] (1 = none).
+    fn forgetting(&self) -> T;
+    /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update),
+    /// the classic alternative to change detection.
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()>;
+    /// Returns to the prior.
+    fn reset(&mut self);
+}
+
+/// Any estimator of the cart-pole, as a trait object.
+pub type DynCartPoleEstimator<T> = dyn OnlineEstimator<T, State = State<T>, Input = T>;
