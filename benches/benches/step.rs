@@ -16,7 +16,7 @@ use std::hint::black_box;
 use common::{Est, N, adaptive, after, bench_estimator, config, long_run};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{SMatrix, SVector, Vector4};
-use physalpaca::Real;
+use physalpaca::NetScalar;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
@@ -49,7 +49,7 @@ fn components(c: &mut Criterion) {
     posterior::<f32>(c, "posterior/update/P34/f32");
 }
 
-fn network<T: Real>(c: &mut Criterion, name: &str) {
+fn network<T: NetScalar>(c: &mut Criterion, name: &str) {
     let data = trajectory::<T>(N, 1);
     let est = Est::<T, 1>::new(adaptive()).expect("valid model");
     let mut k = 0;
@@ -64,18 +64,18 @@ fn network<T: Real>(c: &mut Criterion, name: &str) {
 
 /// The posterior update alone, on the estimator's own features (Φ with the
 /// nominal block's zero rows) and prior.
-fn posterior<T: Real>(c: &mut Criterion, name: &str) {
-    const P: usize = peer::P;
+fn posterior<T: NetScalar>(c: &mut Criterion, name: &str) {
+    const DIM: usize = peer::N;
     let est = Est::<T, 1>::new(adaptive()).expect("valid model");
-    let obs: Vec<(SMatrix<T, 4, P>, Vector4<T>, Vector4<T>)> = trajectory::<T>(N, 1)
+    let obs: Vec<(SMatrix<T, 4, DIM>, Vector4<T>, Vector4<T>)> = trajectory::<T>(N, 1)
         .iter()
         .map(|t| {
-            let mut phi = SMatrix::<T, 4, P>::zeros();
+            let mut phi = SMatrix::<T, 4, DIM>::zeros();
             let b = est.features_into(&t.state, t.force, phi.as_mut_slice()).expect("finite");
             (phi, b, t.next_state - t.state)
         })
         .collect();
-    let mut post = Posterior::<T, P>::new(
+    let mut post = Posterior::<T, DIM>::new(
         SVector::from_column_slice(est.prior_mean()),
         SMatrix::from_column_slice(est.prior_cov()),
         *est.noise_cov(),

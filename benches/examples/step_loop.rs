@@ -8,14 +8,14 @@
 //!
 //! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps.
 
+use physalpaca::NetScalar;
 use physalpaca::OnlineEstimator;
-use physalpaca::Real;
 use physalpaca::estimator::Estimator;
 use physalpaca::weights::Variant;
 use physalpaca_benches::peer::Peer;
 use physalpaca_benches::{OwnedModel, model, trajectory};
 
-fn run<T: Real, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
+fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
     let data = trajectory::<T>(1000, 1);
     let mut est = Estimator::<T, Vec<f32>, String, K>::new(m).expect("valid model");
     let mut acc = 0.0;

@@ -10,46 +10,15 @@ pub mod peer;
 
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::excitation::{MultiSine, Rng};
-use physalpaca::weights::{self, Activation, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
+use physalpaca::weights::{self, Model, Variant};
 use physalpaca::{Real, State};
 
 /// An owned model, whatever its source.
 pub type OwnedModel = Model<Vec<f32>, String>;
 
-/// An untrained model of the compiled sizes: random weights, a diagonal
-/// prior and noise (as `crates/physalpaca/tests/alloc_free.rs` builds it).
+/// An untrained model of the compiled sizes ([`Model::untrained`], seed 9).
 pub fn random_model(variant: Variant) -> OwnedModel {
-    let mut rng = Rng::new(9);
-    let mut rand = |n: usize, s: f64| (0..n).map(|_| (s * rng.normal()) as f32).collect::<Vec<f32>>();
-    let p = variant.dim();
-    let mut prior_cov = vec![0.0f32; p * p];
-    for i in 0..p {
-        prior_cov[i * p + i] = 0.1;
-    }
-    let mut noise_cov = [0.0f32; 16];
-    for i in 0..4 {
-        noise_cov[i * 5] = 1e-3;
-    }
-    Model {
-        variant,
-        activation: Activation::Tanh,
-        dt: 0.05,
-        m_c: 1.0,
-        g: 9.81,
-        l_est: 1.0,
-        layers: [
-            Layer { weight: rand(HIDDEN * INPUT, 0.3), bias: rand(HIDDEN, 0.1) },
-            Layer { weight: rand(HIDDEN * HIDDEN, 0.1), bias: rand(HIDDEN, 0.1) },
-            Layer { weight: rand(4 * N_PHI * HIDDEN, 0.01), bias: rand(4 * N_PHI, 0.01) },
-        ],
-        input_mean: [0.0; INPUT],
-        input_std: [1.0; INPUT],
-        prior_mean: vec![0.1; p],
-        prior_cov,
-        noise_cov,
-        theta_guess: [0.3, 0.3],
-        metadata: String::new(),
-    }
+    Model::untrained(variant, 9)
 }
 
 /// The shipped model of `variant` if the build embedded one, else

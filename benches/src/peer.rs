@@ -10,7 +10,7 @@ use physalpaca::State;
 use crate::OwnedModel;
 
 /// θ = [m_p, m_p·l, θ_net]: 2 + 32.
-pub const P: usize = 34;
+pub const N: usize = 34;
 
 /// What one step reports (the prediction made before the observation).
 #[derive(Debug, Clone, Copy)]
@@ -40,9 +40,9 @@ pub struct Peer {
     dt: f64,
     noise: Matrix4<f64>,
     /// Posterior mean μ.
-    pub mu: SVector<f64, P>,
+    pub mu: SVector<f64, N>,
     /// Posterior covariance.
-    pub cov: SMatrix<f64, P, P>,
+    pub cov: SMatrix<f64, N, N>,
 }
 
 impl Peer {
@@ -68,8 +68,8 @@ impl Peer {
         }
     }
 
-    /// Φ (4 × P) and b at `s`, `u`.
-    pub fn features(&self, s: &State<f64>, u: f64) -> (SMatrix<f64, 4, P>, Vector4<f64>) {
+    /// Φ (4 × N) and b at `s`, `u`.
+    pub fn features(&self, s: &State<f64>, u: f64) -> (SMatrix<f64, 4, N>, Vector4<f64>) {
         let (v, th, w) = (s[1], s[2], s[3]);
         let (sin, cos) = th.sin_cos();
         let z = (SVector::<f64, 5>::new(v, sin, cos, w, u) - self.input_mean).component_div(&self.input_std);
@@ -77,7 +77,7 @@ impl Peer {
         let h2 = (self.w1 * h1 + self.b1).map(f64::tanh);
         let o = self.w2 * h2 + self.b2;
         let (dt, m_c, g, l) = (self.dt, self.m_c, self.g, self.l_est);
-        let mut phi = SMatrix::<f64, 4, P>::zeros();
+        let mut phi = SMatrix::<f64, 4, N>::zeros();
         phi[(1, 0)] = dt / m_c * g * sin * cos;
         phi[(1, 1)] = dt / m_c * w * w * sin;
         phi[(3, 0)] = dt / m_c * (-g * sin - l * w * w * sin * cos) / l;
@@ -132,8 +132,8 @@ mod tests {
             assert!((a.prediction.cov - b.cov).amax() < 1e-9 * scale, "predictive covariance");
             assert!((a.log_likelihood - b.log_likelihood).abs() < 1e-8 * b.log_likelihood.abs().max(1.0));
         }
-        let mut mean = vec![0.0; P];
-        let mut cov = vec![0.0; P * P];
+        let mut mean = vec![0.0; N];
+        let mut cov = vec![0.0; N * N];
         est.posterior_into(&mut mean, &mut cov).unwrap();
         let scale = peer.cov.amax();
         assert!(peer.mu.iter().zip(&mean).all(|(a, b)| (a - b).abs() < 1e-8 * peer.mu.amax()), "posterior mean");

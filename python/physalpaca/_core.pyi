@@ -5,10 +5,12 @@ from typing import Any, Dict, List, Optional, Tuple, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import disjoint_base
 
 __all__ = [
     "CartPole",
     "InverseLeastSquares",
+    "LeastSquares",
     "NominalLeastSquares",
     "NominalModel",
     "Posterior",
@@ -101,6 +103,7 @@ class NominalModel:
     @property
     def dt(self) -> float: ...
 
+@disjoint_base
 class LeastSquares:
     """The shared interface of the least-squares baselines."""
 

@@ -48,9 +48,8 @@ def methods(scenario: str) -> dict:
     rows["adaptive + detection"] = ("est", "adaptive", DETECTION)
     if scenario == "switch":
         rows[f"adaptive + forgetting (λ = {FORGETTING:g})"] = ("est", "adaptive", {"forgetting": FORGETTING})
-    if "nominal-ls" in physalpaca.Estimator.pretrained_names():
-        rows["nominal-ls (Bayesian)"] = ("est", "nominal-ls", {})
-        rows["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
+    rows["nominal-ls (Bayesian)"] = ("est", "nominal-ls", {})
+    rows["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
     rows["nominal-ls"] = ("nominal-ls", None, {})
     rows["inverse-ls"] = ("inverse-ls", None, {})
     return rows
@@ -259,8 +258,7 @@ def named_switch(weights: Path, long_horizon: int):
         f"adaptive + forgetting (λ = {FORGETTING:g})": ("est", "adaptive", {"forgetting": FORGETTING}),
         "adaptive + detection": ("est", "adaptive", DETECTION),
     }
-    if "nominal-ls" in physalpaca.Estimator.pretrained_names():
-        specs["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
+    specs["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
     runs = {k: run_method(s, weights, states, forces) for k, s in specs.items()}
     return t_change, runs, {k: is_detector(s) for k, s in specs.items()}
 
@@ -339,9 +337,8 @@ def figures_2_4(figdir: Path, weights: Path, long_horizon: int, clean_runs) -> t
         "inverse-ls": [(ils["params"][c], None) for c in range(len(CONFIGS))],
         "adaptive": [(runs["adaptive"][c]["params"], runs["adaptive"][c]["params_std"]) for c in range(len(CONFIGS))],
     }
-    if "nominal-ls" in physalpaca.Estimator.pretrained_names():
-        bay = quality.run_estimator(estimator("nominal-ls", weights), observed, forces)
-        estimates["nominal-ls (Bayesian)"] = [(bay["params"][c], bay["params_std"][c]) for c in range(len(CONFIGS))]
+    bay = quality.run_estimator(estimator("nominal-ls", weights), observed, forces)
+    estimates["nominal-ls (Bayesian)"] = [(bay["params"][c], bay["params_std"][c]) for c in range(len(CONFIGS))]
     traces = [residual_trace(weights, observed[c], forces[c]) for c in range(len(CONFIGS))]
     moved = np.argsort(-np.abs(traces[0][0][-1]))[:RESIDUAL_SHOWN]
     figs["Fig. 4"] = (plots.fig4_parameters(figdir / "fig4_parameters.png", t, CONFIGS, estimates,

@@ -4,7 +4,7 @@ use physalpaca::OnlineEstimator;
 use std::time::Duration;
 
 use criterion::{BatchSize, Criterion};
-use physalpaca::Real;
+use physalpaca::NetScalar;
 use physalpaca::estimator::Estimator;
 use physalpaca::weights::Variant;
 use physalpaca_benches::{OwnedModel, Transition, model, trajectory};
@@ -22,7 +22,7 @@ pub fn adaptive() -> OwnedModel {
 }
 
 /// Steps `est` through `data` cyclically, one transition per iteration.
-pub fn bench_estimator<T: Real, const K: usize>(
+pub fn bench_estimator<T: NetScalar, const K: usize>(
     c: &mut Criterion,
     name: &str,
     model: OwnedModel,

@@ -4,8 +4,8 @@
 //! `check.c` calls the exported function from a plain C program.
 #![no_std]
 
-use physalpaca::OnlineEstimator;
 use nalgebra::{Matrix4, SMatrix, SVector};
+use physalpaca::OnlineEstimator;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;

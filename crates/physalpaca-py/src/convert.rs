@@ -10,6 +10,12 @@ use crate::errors::InvalidInputError;
 /// Any array-like of floats (converted to float64 if needed).
 pub type Arr<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
 
+/// A `(mean, covariance)` pair.
+pub type VectorMatrix<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
+
+/// A `(features, offset)` pair.
+pub type MatrixVector<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
 fn shape_str(shape: &[usize]) -> String {
     match shape {
         [n] => format!("({n},)"),

@@ -12,7 +12,9 @@ use physalpaca::estimator::Estimator as CoreEstimator;
 use physalpaca::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
 use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
 
-use crate::convert::{Arr, read, read_matrix, shape_error, to_py1, to_py2, transition, vec4};
+use crate::convert::{
+    Arr, MatrixVector, VectorMatrix, read, read_matrix, shape_error, to_py1, to_py2, transition, vec4,
+};
 use crate::errors::{IntoPyResult, InvalidInputError, py_err, weights_err};
 
 /// An estimator the bindings can hold, clone (for `run`, which works on a
@@ -168,11 +170,30 @@ fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64
 #[pyclass(module = "physalpaca")]
 pub struct Estimator {
     inner: Box<dyn Held>,
+    /// The variant's name.
+    #[pyo3(get)]
+    variant: String,
+    /// The step (s) the model was trained at.
+    #[pyo3(get)]
+    dt: f64,
+    /// The number of regression parameters N.
+    #[pyo3(get)]
+    dim: usize,
+    /// The bound K on run-length hypotheses (1: no change detection).
+    #[pyo3(get)]
+    max_hypotheses: usize,
 }
 
 impl Estimator {
     fn est(&self) -> &DynCartPoleEstimator<f64> {
         self.inner.as_dyn()
+    }
+
+    /// The Python object of a built estimator.
+    fn wrap(inner: PyResult<Box<dyn Held>>) -> PyResult<Self> {
+        let inner = inner?;
+        let e = inner.as_dyn();
+        Ok(Self { variant: e.name().to_string(), dt: e.dt(), dim: e.dim(), max_hypotheses: e.max_hypotheses(), inner })
     }
 }
 
@@ -199,13 +220,13 @@ impl Estimator {
                 config,
                 forgetting,
             };
-            return Ok(Self { inner: with_bound(max_hypotheses, recipe)? });
+            return Self::wrap(with_bound(max_hypotheses, recipe));
         }
         let model = weights::builtin(name).ok_or_else(|| {
             InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
         })?;
         let recipe = Trained { model: model.to_owned_model(), config, forgetting };
-        Ok(Self { inner: with_bound(max_hypotheses, recipe)? })
+        Self::wrap(with_bound(max_hypotheses, recipe))
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not
@@ -222,7 +243,7 @@ impl Estimator {
     ) -> PyResult<Self> {
         let model = weights::from_file(&path).map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
         let config = change_config(hazard, window, threshold)?;
-        Ok(Self { inner: with_bound(max_hypotheses, Trained { model, config, forgetting })? })
+        Self::wrap(with_bound(max_hypotheses, Trained { model, config, forgetting }))
     }
 
     /// The Bayesian form of `nominal-ls`: the nominal physics block alone
@@ -266,7 +287,7 @@ impl Estimator {
             None => NominalEstimator::<f64>::default_noise_cov(),
         };
         let recipe = Nominal { model, prior: (mean, cov), noise, config, forgetting };
-        Ok(Self { inner: with_bound(max_hypotheses, recipe)? })
+        Self::wrap(with_bound(max_hypotheses, recipe))
     }
 
     /// Names `Estimator.pretrained` accepts: the shipped models and
@@ -298,13 +319,7 @@ impl Estimator {
 
     /// The predictive `(mean (4,), cov (4, 4))` of the increment at `state`,
     /// `force`.
-    #[allow(clippy::type_complexity)]
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        state: Arr<'py>,
-        force: f64,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn predict<'py>(&self, py: Python<'py>, state: Arr<'py>, force: f64) -> PyResult<VectorMatrix<'py>> {
         let s = vec4(&state, "state")?;
         let p = self.est().predict(&s, force).py()?;
         Ok((to_py1(py, p.mean.as_slice()), p.cov.to_pyarray(py)))
@@ -360,33 +375,25 @@ impl Estimator {
         Ok(d)
     }
 
-    /// `(Phi (4, P), b (4,))`: the model's features at `state`, `force`.
-    #[allow(clippy::type_complexity)]
-    fn features<'py>(
-        &self,
-        py: Python<'py>,
-        state: Arr<'py>,
-        force: f64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    /// `(Phi (4, N), b (4,))`: the model's features at `state`, `force`.
+    fn features<'py>(&self, py: Python<'py>, state: Arr<'py>, force: f64) -> PyResult<MatrixVector<'py>> {
         let s = vec4(&state, "state")?;
-        let p = self.dim();
+        let p = self.dim;
         let mut phi = vec![0.0; 4 * p];
         let b = self.est().features_into(&s, force, &mut phi).py()?;
         Ok((to_py2(py, &phi, 4, p), to_py1(py, b.as_slice())))
     }
 
-    /// The prior `(mean (P,), cov (P, P))` of θ.
-    #[allow(clippy::type_complexity)]
-    fn prior<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>) {
-        let p = self.dim();
+    /// The prior `(mean (N,), cov (N, N))` of θ.
+    fn prior<'py>(&self, py: Python<'py>) -> VectorMatrix<'py> {
+        let p = self.dim;
         (to_py1(py, self.est().prior_mean()), to_py2(py, self.est().prior_cov(), p, p))
     }
 
-    /// The current belief `(mean (P,), cov (P, P))` of θ: the posterior, or
+    /// The current belief `(mean (N,), cov (N, N))` of θ: the posterior, or
     /// with change detection its moment-matched mixture over run lengths.
-    #[allow(clippy::type_complexity)]
-    fn posterior<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
-        let p = self.dim();
+    fn posterior<'py>(&self, py: Python<'py>) -> PyResult<VectorMatrix<'py>> {
+        let p = self.dim;
         let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
         self.est().posterior_into(&mut mean, &mut cov).py()?;
         Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
@@ -402,30 +409,10 @@ impl Estimator {
     fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         self.est().noise_cov().to_pyarray(py)
     }
-    /// The variant's name.
-    #[getter]
-    fn variant(&self) -> String {
-        self.est().name().to_string()
-    }
-    /// The step (s) the model was trained at.
-    #[getter]
-    fn dt(&self) -> f64 {
-        self.est().dt()
-    }
-    /// The number of regression parameters P.
-    #[getter]
-    fn dim(&self) -> usize {
-        self.est().dim()
-    }
     /// Transitions absorbed since the prior.
     #[getter]
     fn count(&self) -> u64 {
         self.est().count()
-    }
-    /// The bound K on run-length hypotheses (1: no change detection).
-    #[getter]
-    fn max_hypotheses(&self) -> usize {
-        self.est().max_hypotheses()
     }
     /// The model's metadata (docs/weights.md) as a dict.
     #[getter]
@@ -440,9 +427,9 @@ impl Estimator {
     fn __repr__(&self) -> String {
         format!(
             "Estimator(variant={:?}, dim={}, max_hypotheses={}, count={})",
-            self.variant(),
-            self.dim(),
-            self.max_hypotheses(),
+            self.variant,
+            self.dim,
+            self.max_hypotheses,
             self.count()
         )
     }

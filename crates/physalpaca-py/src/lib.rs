@@ -2,11 +2,11 @@
 //! and from the core's types, shape checks that name the argument, and one
 //! mapping of core errors to Python exceptions. No math lives here.
 //!
-//! One module per concern: [`errors`] (the exception hierarchy, mapped by
-//! `physalpaca::ErrorKind`), [`convert`] (arrays in and out), [`simulator`]
-//! (the plant and the nominal model), [`lsq`] (the least-squares
-//! baselines), [`posterior`] (Bayesian regression at a run-time dimension)
-//! and [`estimator`] (every online estimator behind one trait object).
+//! One module per concern: `errors` (the exception hierarchy, mapped by
+//! `physalpaca::ErrorKind`), `convert` (arrays in and out), `simulator`
+//! (the plant and the nominal model), `lsq` (the least-squares
+//! baselines), `posterior` (Bayesian regression at a run-time dimension)
+//! and `estimator` (every online estimator behind one trait object).
 #![allow(non_snake_case)]
 // pyo3's macros expand to code these pedantic lints do not like.
 #![allow(clippy::needless_pass_by_value, clippy::unused_self, clippy::too_many_arguments)]

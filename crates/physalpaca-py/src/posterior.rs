@@ -7,19 +7,25 @@ use pyo3::prelude::*;
 
 use physalpaca::posterior::DynPosterior;
 
-use crate::convert::{Arr, read, read_matrix, to_py1, to_py2, vec4};
+use crate::convert::{Arr, VectorMatrix, read, read_matrix, to_py1, to_py2, vec4};
 use crate::errors::IntoPyResult;
 
-/// Bayesian linear regression `y = Phi θ + b + ε` over θ ∈ R^P (`docs/design.md#4-posterior-update`).
+/// Bayesian linear regression `y = Phi θ + b + ε` over θ ∈ R^N (`docs/design.md#4-posterior-update`).
 #[pyclass(module = "physalpaca")]
 pub struct Posterior {
     inner: DynPosterior<f64>,
+    /// The number of parameters N.
+    #[pyo3(get)]
+    dim: usize,
+    /// The forgetting factor λ ∈ (0, 1] (1 = none).
+    #[pyo3(get)]
+    forgetting: f64,
 }
 
 impl Posterior {
-    /// `(Phi column-major, b)` after checking shapes against P.
+    /// `(Phi column-major, b)` after checking shapes against N.
     fn features(&self, phi: &Arr<'_>, b: &Arr<'_>) -> PyResult<(Vec<f64>, Vector4<f64>)> {
-        let p = self.inner.dim();
+        let p = self.inner.view().dim;
         let phi = read_matrix(phi, "Phi", 4, p)?;
         Ok((phi.as_slice().to_vec(), vec4(b, "b")?))
     }
@@ -36,10 +42,10 @@ impl Posterior {
         let noise = Matrix4::from_iterator(read_matrix(&noise_cov, "noise_cov", 4, 4)?.iter().copied());
         let mut inner = DynPosterior::new(&mu, cov.as_slice(), noise).py()?;
         inner.set_forgetting(forgetting).py()?;
-        Ok(Self { inner })
+        Ok(Self { dim: p, forgetting: inner.view().forgetting, inner })
     }
 
-    /// Absorbs `y (4,)` at features `Phi (4, P)`, `b (4,)`; returns the log
+    /// Absorbs `y (4,)` at features `Phi (4, N)`, `b (4,)`; returns the log
     /// density of `y` under the prediction made before the update.
     fn update(&mut self, Phi: Arr<'_>, b: Arr<'_>, y: Arr<'_>) -> PyResult<f64> {
         let (phi, b) = self.features(&Phi, &b)?;
@@ -48,13 +54,7 @@ impl Posterior {
     }
 
     /// The predictive `(mean (4,), cov (4, 4))` of the next observation.
-    #[allow(clippy::type_complexity)]
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        Phi: Arr<'py>,
-        b: Arr<'py>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn predict<'py>(&self, py: Python<'py>, Phi: Arr<'py>, b: Arr<'py>) -> PyResult<VectorMatrix<'py>> {
         let (phi, b) = self.features(&Phi, &b)?;
         let pred = self.inner.predict(&phi, &b).py()?;
         Ok((to_py1(py, pred.mean.as_slice()), pred.cov.to_pyarray(py)))
@@ -74,43 +74,35 @@ impl Posterior {
 
     #[getter]
     fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        to_py1(py, self.inner.mean())
+        to_py1(py, self.inner.view().mean)
     }
     #[getter]
     fn cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        to_py2(py, self.inner.cov(), self.inner.dim(), self.inner.dim())
+        to_py2(py, self.inner.view().cov, self.dim, self.dim)
     }
     #[getter]
     fn prior_mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        to_py1(py, self.inner.prior_mean())
+        to_py1(py, self.inner.view().prior_mean)
     }
     #[getter]
     fn prior_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        to_py2(py, self.inner.prior_cov(), self.inner.dim(), self.inner.dim())
+        to_py2(py, self.inner.view().prior_cov, self.dim, self.dim)
     }
     #[getter]
     fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        self.inner.noise_cov().to_pyarray(py)
-    }
-    #[getter]
-    fn forgetting(&self) -> f64 {
-        self.inner.forgetting()
+        self.inner.view().noise_cov.to_pyarray(py)
     }
     #[getter]
     fn count(&self) -> u64 {
-        self.inner.count()
-    }
-    #[getter]
-    fn dim(&self) -> usize {
-        self.inner.dim()
+        self.inner.view().count
     }
 
     fn __repr__(&self) -> String {
         format!(
             "Posterior(dim={}, count={}, forgetting={:?})",
-            self.inner.dim(),
-            self.inner.count(),
-            self.inner.forgetting()
+            self.inner.view().dim,
+            self.inner.view().count,
+            self.inner.view().forgetting
         )
     }
 }

@@ -9,7 +9,7 @@ use physalpaca::dynamics as dyn_;
 use physalpaca::excitation::Rng;
 use physalpaca::nominal;
 
-use crate::convert::{Arr, finite, read, shape_error, to_py1, vec4};
+use crate::convert::{Arr, MatrixVector, finite, read, shape_error, to_py1, vec4};
 use crate::errors::{IntoPyResult, InvalidInputError, NumericalError};
 
 pub fn substeps(n: i64) -> PyResult<u32> {
@@ -19,16 +19,15 @@ pub fn substeps(n: i64) -> PyResult<u32> {
         .ok_or_else(|| InvalidInputError::new_err(format!("`substeps` must be an integer >= 1, got {n}")))
 }
 
+/// A plant from `[m_p, l, b_c, b_p]` and the shared settings.
 fn cart_pole(
-    pole_mass: f64,
-    pole_length: f64,
+    pole: [f64; 4],
     cart_mass: f64,
     gravity: f64,
-    cart_friction: f64,
-    pivot_damping: f64,
     dt: f64,
     substeps: u32,
 ) -> physalpaca::Result<dyn_::CartPole<f64>> {
+    let [pole_mass, pole_length, cart_friction, pivot_damping] = pole;
     let p = dyn_::CartPoleParams::new(pole_mass, pole_length)?
         .with_cart_mass(cart_mass)?
         .with_gravity(gravity)?
@@ -41,6 +40,49 @@ fn cart_pole(
 #[pyclass(module = "physalpaca", frozen)]
 pub struct CartPole {
     inner: dyn_::CartPole<f64>,
+    /// Pole mass m_p (kg).
+    #[pyo3(get)]
+    pole_mass: f64,
+    /// Pole length l (m).
+    #[pyo3(get)]
+    pole_length: f64,
+    /// Cart mass m_c (kg).
+    #[pyo3(get)]
+    cart_mass: f64,
+    /// Gravity g (m/s²).
+    #[pyo3(get)]
+    gravity: f64,
+    /// Viscous cart friction b_c (N·s/m).
+    #[pyo3(get)]
+    cart_friction: f64,
+    /// Pivot damping b_p (N·m·s/rad).
+    #[pyo3(get)]
+    pivot_damping: f64,
+    /// Step (s).
+    #[pyo3(get)]
+    dt: f64,
+    /// RK4 sub-steps per step.
+    #[pyo3(get)]
+    substeps: u32,
+}
+
+impl CartPole {
+    /// The Python object of an accepted plant, its read-only attributes
+    /// taken from it.
+    fn wrap(inner: dyn_::CartPole<f64>) -> Self {
+        let p = *inner.params();
+        Self {
+            pole_mass: p.pole_mass(),
+            pole_length: p.pole_length(),
+            cart_mass: p.cart_mass(),
+            gravity: p.gravity(),
+            cart_friction: p.cart_friction(),
+            pivot_damping: p.pivot_damping(),
+            dt: inner.dt(),
+            substeps: inner.substeps(),
+            inner,
+        }
+    }
 }
 
 #[pymethods]
@@ -57,18 +99,9 @@ impl CartPole {
         dt: f64,
         substeps: i64,
     ) -> PyResult<Self> {
-        let inner = cart_pole(
-            pole_mass,
-            pole_length,
-            cart_mass,
-            gravity,
-            cart_friction,
-            pivot_damping,
-            dt,
-            self::substeps(substeps)?,
-        )
-        .py()?;
-        Ok(Self { inner })
+        let pole = [pole_mass, pole_length, cart_friction, pivot_damping];
+        let inner = cart_pole(pole, cart_mass, gravity, dt, self::substeps(substeps)?).py()?;
+        Ok(Self::wrap(inner))
     }
 
     /// The state after one step `dt` under the constant `force`.
@@ -95,51 +128,17 @@ impl CartPole {
         Ok(self.inner.params().energy(&s))
     }
 
-    #[getter]
-    fn pole_mass(&self) -> f64 {
-        self.inner.params().pole_mass()
-    }
-    #[getter]
-    fn pole_length(&self) -> f64 {
-        self.inner.params().pole_length()
-    }
-    #[getter]
-    fn cart_mass(&self) -> f64 {
-        self.inner.params().cart_mass()
-    }
-    #[getter]
-    fn gravity(&self) -> f64 {
-        self.inner.params().gravity()
-    }
-    #[getter]
-    fn cart_friction(&self) -> f64 {
-        self.inner.params().cart_friction()
-    }
-    #[getter]
-    fn pivot_damping(&self) -> f64 {
-        self.inner.params().pivot_damping()
-    }
-    #[getter]
-    fn dt(&self) -> f64 {
-        self.inner.dt()
-    }
-    #[getter]
-    fn substeps(&self) -> u32 {
-        self.inner.substeps()
-    }
-
     fn __repr__(&self) -> String {
-        let p = self.inner.params();
         format!(
             "CartPole(pole_mass={:?}, pole_length={:?}, cart_mass={:?}, gravity={:?}, cart_friction={:?}, pivot_damping={:?}, dt={:?}, substeps={})",
-            p.pole_mass(),
-            p.pole_length(),
-            p.cart_mass(),
-            p.gravity(),
-            p.cart_friction(),
-            p.pivot_damping(),
-            self.inner.dt(),
-            self.inner.substeps()
+            self.pole_mass,
+            self.pole_length,
+            self.cart_mass,
+            self.gravity,
+            self.cart_friction,
+            self.pivot_damping,
+            self.dt,
+            self.substeps
         )
     }
 }
@@ -189,7 +188,7 @@ pub fn simulate_batch<'py>(
         .map(|i| {
             let row = &p[i * cols..(i + 1) * cols];
             let (b_c, b_p) = if cols == 4 { (row[2], row[3]) } else { (0.0, 0.0) };
-            cart_pole(row[0], row[1], cart_mass, gravity, b_c, b_p, dt, substeps)
+            cart_pole([row[0], row[1], b_c, b_p], cart_mass, gravity, dt, substeps)
                 .map_err(|e| InvalidInputError::new_err(format!("params[{i}]: {e}")))
         })
         .collect::<PyResult<Vec<_>>>()?;
@@ -221,6 +220,18 @@ pub fn simulate_batch<'py>(
 #[pyclass(module = "physalpaca", frozen)]
 pub struct NominalModel {
     inner: nominal::NominalModel<f64>,
+    /// Cart mass m_c (kg).
+    #[pyo3(get)]
+    cart_mass: f64,
+    /// Gravity g (m/s²).
+    #[pyo3(get)]
+    gravity: f64,
+    /// The fixed length guess l_est (m).
+    #[pyo3(get)]
+    l_est: f64,
+    /// Step (s).
+    #[pyo3(get)]
+    dt: f64,
 }
 
 #[pymethods]
@@ -228,36 +239,14 @@ impl NominalModel {
     #[new]
     #[pyo3(signature = (cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
     fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<Self> {
-        Ok(Self { inner: nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()? })
+        let inner = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
+        Ok(Self { cart_mass: inner.cart_mass(), gravity: inner.gravity(), l_est: inner.l_est(), dt: inner.dt(), inner })
     }
 
     /// `(Phi (4, 2), phi (4,))` at `state` and `force`.
-    #[allow(clippy::type_complexity)]
-    fn features<'py>(
-        &self,
-        py: Python<'py>,
-        state: Arr<'py>,
-        force: f64,
-    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn features<'py>(&self, py: Python<'py>, state: Arr<'py>, force: f64) -> PyResult<MatrixVector<'py>> {
         let s = vec4(&state, "state")?;
         let (a, b) = self.inner.features(&s, force).py()?;
         Ok((a.to_pyarray(py), to_py1(py, b.as_slice())))
-    }
-
-    #[getter]
-    fn cart_mass(&self) -> f64 {
-        self.inner.cart_mass()
-    }
-    #[getter]
-    fn gravity(&self) -> f64 {
-        self.inner.gravity()
-    }
-    #[getter]
-    fn l_est(&self) -> f64 {
-        self.inner.l_est()
-    }
-    #[getter]
-    fn dt(&self) -> f64 {
-        self.inner.dt()
     }
 }

@@ -26,7 +26,7 @@
 
 use nalgebra::{Matrix4, RealField, SMatrix, SVector, Vector4};
 
-use crate::posterior::kernel::{self, Features};
+use crate::posterior::kernel::{self, Features, Moments};
 use crate::posterior::{Posterior, Prediction};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
@@ -66,9 +66,9 @@ impl<T: Real> ChangeConfig<T> {
 
 /// One run-length hypothesis.
 #[derive(Debug, Copy, PartialEq)]
-struct Hypothesis<T: Real, const P: usize> {
-    mean: SVector<T, P>,
-    cov: SMatrix<T, P, P>,
+struct Hypothesis<T: Real, const N: usize> {
+    mean: SVector<T, N>,
+    cov: SMatrix<T, N, N>,
     run_length: u64,
     log_weight: T,
 }
@@ -90,19 +90,19 @@ pub struct Step<T: Real> {
     pub change_detected: bool,
 }
 
-/// The run-length belief with at most `K` hypotheses over θ ∈ R^P.
+/// The run-length belief with at most `K` hypotheses over θ ∈ R^N.
 ///
 /// `Copy`, and cloned by `memcpy` (a field-wise clone of K fixed-size
 /// covariances is thousands of unrolled element copies for the compiler).
 #[derive(Debug, Copy)]
-pub struct RunLengthPosterior<T: Real, const P: usize, const K: usize> {
-    prior: Posterior<T, P>,
+pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
+    prior: Posterior<T, N>,
     config: ChangeConfig<T>,
-    hyps: [Hypothesis<T, P>; K],
+    hyps: [Hypothesis<T, N>; K],
     active: usize,
-    /// One `W` (P × 4) per hypothesis plus one for the fresh one.
-    scratch: [SMatrix<T, P, 4>; K],
-    fresh_scratch: SMatrix<T, P, 4>,
+    /// One `W` (N × 4) per hypothesis plus one for the fresh one.
+    scratch: [SMatrix<T, N, 4>; K],
+    fresh_scratch: SMatrix<T, N, 4>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
     steps: u64,
@@ -110,21 +110,21 @@ pub struct RunLengthPosterior<T: Real, const P: usize, const K: usize> {
 
 // A memcpy on purpose: the derived clone is field-wise (see the type's docs).
 #[allow(clippy::expl_impl_clone_on_copy)]
-impl<T: Real, const P: usize> Clone for Hypothesis<T, P> {
+impl<T: Real, const N: usize> Clone for Hypothesis<T, N> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
 #[allow(clippy::expl_impl_clone_on_copy)]
-impl<T: Real, const P: usize, const K: usize> Clone for RunLengthPosterior<T, P, K> {
+impl<T: Real, const N: usize, const K: usize> Clone for RunLengthPosterior<T, N, K> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
 /// Equal beliefs (the scratch space is not part of the state).
-impl<T: Real, const P: usize, const K: usize> PartialEq for RunLengthPosterior<T, P, K> {
+impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T, N, K> {
     fn eq(&self, other: &Self) -> bool {
         self.prior == other.prior
             && self.config == other.config
@@ -142,10 +142,10 @@ fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     max + values.fold(T::zero(), |acc, x| acc + (x - max).exp()).ln()
 }
 
-impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
+impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// A detector whose every hypothesis starts from `prior` (its mean,
     /// covariance, noise and forgetting factor).
-    pub fn new(prior: Posterior<T, P>, config: ChangeConfig<T>) -> Result<Self> {
+    pub fn new(prior: Posterior<T, N>, config: ChangeConfig<T>) -> Result<Self> {
         if K == 0 {
             return Err(Error::InvalidArgument { argument: "K", expected: ">= 1" });
         }
@@ -173,7 +173,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         self.active
     }
     /// The prior every hypothesis starts from.
-    pub fn prior(&self) -> &Posterior<T, P> {
+    pub fn prior(&self) -> &Posterior<T, N> {
         &self.prior
     }
     /// Observations absorbed since the start (or the last reset).
@@ -217,13 +217,13 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     }
 
     /// Moment-matched mixture mean and covariance of θ.
-    pub fn mixture(&self) -> (SVector<T, P>, SMatrix<T, P, P>) {
+    pub fn mixture(&self) -> (SVector<T, N>, SMatrix<T, N, N>) {
         let w = self.weights();
-        let mut mean = SVector::<T, P>::zeros();
+        let mut mean = SVector::<T, N>::zeros();
         for j in 0..self.active {
             mean += self.hyps[j].mean * w[j];
         }
-        let mut cov = SMatrix::<T, P, P>::zeros();
+        let mut cov = SMatrix::<T, N, N>::zeros();
         for j in 0..self.active {
             let d = self.hyps[j].mean - mean;
             cov += (self.hyps[j].cov + d * d.transpose()) * w[j];
@@ -232,7 +232,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     }
 
     /// Mixture mean and covariance of the first two entries of θ (the
-    /// physical block of the adaptive variants), without the full P × P
+    /// physical block of the adaptive variants), without the full N × N
     /// mixture.
     pub fn mixture_head(&self) -> (nalgebra::Vector2<T>, nalgebra::Matrix2<T>) {
         let w = self.weights();
@@ -252,7 +252,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
 
     /// The mean and covariance of the most probable hypothesis (for K = 1,
     /// the plain posterior's).
-    pub fn map_hypothesis(&self) -> (&SVector<T, P>, &SMatrix<T, P, P>) {
+    pub fn map_hypothesis(&self) -> (&SVector<T, N>, &SMatrix<T, N, N>) {
         let mut best = 0;
         for j in 1..self.active {
             if self.hyps[j].log_weight > self.hyps[best].log_weight {
@@ -266,11 +266,11 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     /// column-major): the plain posterior for K = 1, the moment-matched
     /// mixture over run lengths otherwise.
     pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
-        if mean.len() != P {
-            return Err(Error::LengthMismatch { argument: "mean", expected: P, got: mean.len() });
+        if mean.len() != N {
+            return Err(Error::LengthMismatch { argument: "mean", expected: N, got: mean.len() });
         }
-        if cov.len() != P * P {
-            return Err(Error::LengthMismatch { argument: "cov", expected: P * P, got: cov.len() });
+        if cov.len() != N * N {
+            return Err(Error::LengthMismatch { argument: "cov", expected: N * N, got: cov.len() });
         }
         if K == 1 {
             let (m, c) = self.map_hypothesis();
@@ -301,22 +301,21 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     }
 
     /// The mixture prediction of the next observation at `(Φ, b)`.
-    pub fn predict(&self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         let w = self.weights();
-        let mut c = SMatrix::<T, P, 4>::zeros();
+        let mut c = SMatrix::<T, N, 4>::zeros();
         let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
         for j in 0..self.active {
             let h = &self.hyps[j];
-            preds[j] = kernel::predict(
-                h.mean.as_slice(),
-                h.cov.as_slice(),
-                self.inflate(),
-                self.prior.noise_cov(),
-                &f,
-                c.as_mut_slice(),
-            )?;
+            let m = Moments {
+                mean: h.mean.as_slice(),
+                cov: h.cov.as_slice(),
+                inflate: self.inflate(),
+                noise: self.prior.noise_cov(),
+            };
+            preds[j] = kernel::predict(m, &f, c.as_mut_slice())?.0;
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
     }
@@ -349,7 +348,8 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     ) -> Result<Step<T>> {
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
-        let (upd, z) = kernel::prepare(h.mean.as_slice(), h.cov.as_slice(), inflate, noise, f, y, scratch)?;
+        let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, noise };
+        let (upd, z) = kernel::prepare(m, f, y, scratch)?;
         kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, scratch, &z);
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
@@ -363,7 +363,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
     }
 
     /// The fresh hypothesis: the prior, updated in its slot (in place, so no
-    /// P × P copy beyond the prior's).
+    /// N × N copy beyond the prior's).
     fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, z: &Vector4<T>) {
         let new = &mut self.hyps[slot];
         new.mean = *self.prior.prior_mean();
@@ -375,7 +375,7 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
 
     /// Absorbs one observation `y` at features `(Φ, b)`. On any error the
     /// belief is unchanged.
-    pub fn update(&mut self, phi: &SMatrix<T, 4, P>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
+    pub fn update(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
@@ -391,15 +391,8 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
         let mut z = [Vector4::zeros(); K];
         for j in 0..self.active {
             let h = &self.hyps[j];
-            let (upd, zj) = kernel::prepare(
-                h.mean.as_slice(),
-                h.cov.as_slice(),
-                inflate,
-                &noise,
-                &f,
-                y,
-                self.scratch[j].as_mut_slice(),
-            )?;
+            let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, noise: &noise };
+            let (upd, zj) = kernel::prepare(m, &f, y, self.scratch[j].as_mut_slice())?;
             preds[j] = upd.prediction;
             ll[j] = upd.log_likelihood;
             z[j] = zj;
@@ -425,15 +418,13 @@ impl<T: Real, const P: usize, const K: usize> RunLengthPosterior<T, P, K> {
                 change_detected: change_prob > self.config.threshold,
             });
         }
-        let (_, z_fresh) = kernel::prepare(
-            self.prior.prior_mean().as_slice(),
-            self.prior.prior_cov().as_slice(),
+        let prior = Moments {
+            mean: self.prior.prior_mean().as_slice(),
+            cov: self.prior.prior_cov().as_slice(),
             inflate,
-            &noise,
-            &f,
-            y,
-            self.fresh_scratch.as_mut_slice(),
-        )?;
+            noise: &noise,
+        };
+        let (_, z_fresh) = kernel::prepare(prior, &f, y, self.fresh_scratch.as_mut_slice())?;
         let log_h = self.config.hazard.ln();
         let log_1mh = (T::one() - self.config.hazard).ln();
         let mut grown = [T::zero(); K];
@@ -481,9 +472,9 @@ mod tests {
     use super::*;
     use crate::excitation::Rng;
 
-    const P: usize = 3;
+    const N: usize = 3;
 
-    fn prior() -> Posterior<f64, P> {
+    fn prior() -> Posterior<f64, N> {
         Posterior::new(SVector::zeros(), SMatrix::identity(), Matrix4::identity() * 0.01).unwrap()
     }
 
@@ -493,15 +484,15 @@ mod tests {
         n: usize,
         jumps: &[usize],
         jump: f64,
-    ) -> Vec<(SMatrix<f64, 4, P>, Vector4<f64>, Vector4<f64>)> {
+    ) -> Vec<(SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>)> {
         let mut rng = Rng::new(seed);
-        let mut theta: SVector<f64, P> = SVector::from_fn(|_, _| rng.normal());
+        let mut theta: SVector<f64, N> = SVector::from_fn(|_, _| rng.normal());
         (0..n)
             .map(|t| {
                 if jumps.contains(&t) {
                     theta += SVector::from_fn(|_, _| jump * rng.normal());
                 }
-                let phi: SMatrix<f64, 4, P> = SMatrix::from_fn(|_, _| rng.normal());
+                let phi: SMatrix<f64, 4, N> = SMatrix::from_fn(|_, _| rng.normal());
                 let b = Vector4::from_fn(|_, _| rng.normal());
                 let y = phi * theta + b + Vector4::from_fn(|_, _| 0.1 * rng.normal());
                 (phi, b, y)
@@ -512,7 +503,7 @@ mod tests {
     #[test]
     fn one_hypothesis_is_the_plain_posterior_bit_for_bit() {
         let mut plain = prior().with_forgetting(0.98).unwrap();
-        let mut rl = RunLengthPosterior::<f64, P, 1>::new(plain, ChangeConfig::default()).unwrap();
+        let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
         for (phi, b, y) in stream(1, 200, &[100], 3.0) {
             let a = plain.update(&phi, &b, &y).unwrap();
             let c = rl.update(&phi, &b, &y).unwrap();
@@ -527,7 +518,7 @@ mod tests {
 
     #[test]
     fn hypotheses_stay_bounded_and_weights_normalized() {
-        let mut rl = RunLengthPosterior::<f64, P, 4>::new(prior(), ChangeConfig::default()).unwrap();
+        let mut rl = RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig::default()).unwrap();
         for (k, (phi, b, y)) in stream(2, 500, &[], 0.0).into_iter().enumerate() {
             rl.update(&phi, &b, &y).unwrap();
             assert_eq!(rl.active(), (k + 1).min(4));
@@ -542,7 +533,7 @@ mod tests {
     fn detects_a_jump_quickly() {
         let mut delays = Vec::new();
         for seed in 0..50 {
-            let mut rl = RunLengthPosterior::<f64, P, 8>::new(prior(), ChangeConfig::default()).unwrap();
+            let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior(), ChangeConfig::default()).unwrap();
             let data = stream(100 + seed, 120, &[60], 2.0);
             let mut delay = None;
             for (t, (phi, b, y)) in data.iter().enumerate() {
@@ -562,7 +553,7 @@ mod tests {
         let mut alarms = 0;
         let mut steps = 0;
         for seed in 0..20 {
-            let mut rl = RunLengthPosterior::<f64, P, 8>::new(prior(), ChangeConfig::default()).unwrap();
+            let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior(), ChangeConfig::default()).unwrap();
             for (phi, b, y) in stream(500 + seed, 300, &[], 0.0) {
                 alarms += usize::from(rl.update(&phi, &b, &y).unwrap().change_detected);
                 steps += 1;
@@ -573,7 +564,7 @@ mod tests {
 
     #[test]
     fn refused_input_leaves_the_belief_unchanged() {
-        let mut rl = RunLengthPosterior::<f64, P, 4>::new(prior(), ChangeConfig::default()).unwrap();
+        let mut rl = RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig::default()).unwrap();
         let data = stream(3, 5, &[], 0.0);
         for (phi, b, y) in &data {
             rl.update(phi, b, y).unwrap();
@@ -585,11 +576,11 @@ mod tests {
         assert!(rl.update(&(phi * 1e300), &b, &y).is_err());
         assert_eq!(rl, before);
         assert!(
-            RunLengthPosterior::<f64, P, 4>::new(prior(), ChangeConfig { hazard: 0.0, ..ChangeConfig::default() })
+            RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig { hazard: 0.0, ..ChangeConfig::default() })
                 .is_err()
         );
         assert!(
-            RunLengthPosterior::<f64, P, 4>::new(prior(), ChangeConfig { threshold: 2.0, ..ChangeConfig::default() })
+            RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig { threshold: 2.0, ..ChangeConfig::default() })
                 .is_err()
         );
     }

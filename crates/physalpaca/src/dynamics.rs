@@ -253,21 +253,35 @@ mod tests {
     /// Large swings: near the top, and over the top.
     const SWINGS: [[f64; 4]; 3] = [[0.0, 0.0, 3.0, 0.0], [0.0, 0.5, 1.0, 4.0], [0.2, -1.0, -2.0, 7.0]];
 
+    /// For every parameter set (with the given damping) and every large
+    /// swing: the parameters and the 10 s unforced trajectory at dt = 0.005
+    /// (2001 states, one RK4 sub-step).
+    fn swings(damping: (f64, f64)) -> Vec<(CartPoleParams<f64>, Vec<State<f64>>)> {
+        let mut out = Vec::new();
+        for p in swing_params() {
+            let p = p.with_damping(damping.0, damping.1).unwrap();
+            let sim = CartPole::new(p, 0.005, 1).unwrap();
+            for s0 in SWINGS {
+                let mut traj = vec![State::from(s0); 2001];
+                sim.rollout(&State::from(s0), &[0.0; 2000], &mut traj).unwrap();
+                out.push((p, traj));
+            }
+        }
+        out
+    }
+
+    /// The energy scale `max(|E₀|, m_p g l)`, since E itself may pass through 0.
+    fn energy_scale(p: &CartPoleParams<f64>, e0: f64) -> f64 {
+        e0.abs().max(p.pole_mass() * p.gravity() * p.pole_length())
+    }
+
     #[test]
     fn energy_is_conserved_without_force_or_damping() {
         let mut worst: f64 = 0.0;
-        for p in swing_params() {
-            let sim = CartPole::new(p, 0.005, 1).unwrap();
-            for s0 in SWINGS {
-                let mut s = State::from(s0);
-                let e0 = p.energy(&s);
-                // Relative to the energy scale m_p g l, since E itself may pass through 0.
-                let scale = e0.abs().max(p.pole_mass() * p.gravity() * p.pole_length());
-                for _ in 0..2000 {
-                    s = sim.step(&s, 0.0).unwrap();
-                    worst = worst.max((p.energy(&s) - e0).abs() / scale);
-                }
-            }
+        for (p, traj) in swings((0.0, 0.0)) {
+            let e0 = p.energy(&traj[0]);
+            let scale = energy_scale(&p, e0);
+            worst = traj.iter().fold(worst, |w, s| w.max((p.energy(s) - e0).abs() / scale));
         }
         eprintln!("energy: worst relative drift over 10 s at dt = 0.005: {worst:e}");
         assert!(worst < 1e-6, "relative energy drift {worst:e}");
@@ -275,40 +289,25 @@ mod tests {
 
     #[test]
     fn damping_only_removes_energy() {
-        for p in swing_params() {
-            let p = p.with_damping(0.5, 0.02).unwrap();
-            let sim = CartPole::new(p, 0.005, 1).unwrap();
-            for s0 in SWINGS {
-                let mut s = State::from(s0);
-                let e_start = p.energy(&s);
-                let scale = e_start.abs().max(p.pole_mass() * p.gravity() * p.pole_length());
-                let mut e_prev = e_start;
-                for _ in 0..2000 {
-                    s = sim.step(&s, 0.0).unwrap();
-                    let e = p.energy(&s);
-                    // Allow the undamped integration error step to step.
-                    assert!(e <= e_prev + 1e-6 * scale, "energy rose from {e_prev} to {e}");
-                    e_prev = e;
-                }
-                assert!(e_prev < e_start - 1e-3 * scale, "damping removed no energy: {e_start} -> {e_prev}");
+        for (p, traj) in swings((0.5, 0.02)) {
+            let energy: Vec<f64> = traj.iter().map(|s| p.energy(s)).collect();
+            let scale = energy_scale(&p, energy[0]);
+            for w in energy.windows(2) {
+                // Allow the undamped integration error step to step.
+                assert!(w[1] <= w[0] + 1e-6 * scale, "energy rose from {} to {}", w[0], w[1]);
             }
+            let (first, last) = (energy[0], energy[energy.len() - 1]);
+            assert!(last < first - 1e-3 * scale, "damping removed no energy: {first} -> {last}");
         }
     }
 
     #[test]
     fn horizontal_momentum_is_conserved() {
         let mut worst: f64 = 0.0;
-        for p in swing_params() {
-            let sim = CartPole::new(p, 0.005, 1).unwrap();
-            for s0 in SWINGS {
-                let mut s = State::from(s0);
-                let m0 = p.horizontal_momentum(&s);
-                let scale = (p.pole_mass() * p.pole_length() * s0[3]).abs().max(1.0);
-                for _ in 0..2000 {
-                    s = sim.step(&s, 0.0).unwrap();
-                }
-                worst = worst.max((p.horizontal_momentum(&s) - m0).abs() / scale);
-            }
+        for (p, traj) in swings((0.0, 0.0)) {
+            let m0 = p.horizontal_momentum(&traj[0]);
+            let scale = (p.pole_mass() * p.pole_length() * traj[0][3]).abs().max(1.0);
+            worst = worst.max((p.horizontal_momentum(&traj[traj.len() - 1]) - m0).abs() / scale);
         }
         // The invariant is not linear in the state, so RK4 keeps it only to
         // its truncation error (measured: at most 3.5e-8 here).

@@ -27,7 +27,7 @@ use nalgebra::{Matrix4, SMatrix, SVector, Vector2, Vector4};
 
 pub use crate::changepoint::Step;
 use crate::changepoint::{ChangeConfig, RunLengthPosterior};
-use crate::mlp::{Mlp, NetFeatures, NetStore, network_input};
+use crate::mlp::{Mlp, NetFeatures, NetScalar, NetStore, network_input};
 use crate::nominal::NominalModel;
 use crate::online::OnlineEstimator;
 use crate::physical::PhysicalEstimate;
@@ -36,15 +36,15 @@ use crate::scalar::{check_all_finite, check_finite};
 use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
 use crate::{Error, Real, Result, State};
 
-/// P of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
-pub const P_STACKED: usize = N_PHI + 2;
+/// N of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
+pub const N_STACKED: usize = N_PHI + 2;
 
 /// The belief, sized by the variant at compile time, with at most `K`
 /// run-length hypotheses (K = 1: the plain posterior).
 #[derive(Debug, Clone, PartialEq)]
 enum Belief<T: Real, const K: usize> {
     Net(RunLengthPosterior<T, N_PHI, K>),
-    Stacked(RunLengthPosterior<T, P_STACKED, K>),
+    Stacked(RunLengthPosterior<T, N_STACKED, K>),
 }
 
 /// Calls the same method on whichever belief the variant has.
@@ -62,14 +62,14 @@ macro_rules! on_belief {
 /// shipped models); `K` bounds the run-length hypotheses of change
 /// detection (1, the default, is the plain posterior).
 #[derive(Debug, Clone)]
-pub struct Estimator<T: Real, S, M, const K: usize = 1> {
+pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     model: Model<S, M>,
     nominal: NominalModel<T>,
     theta_guess: Vector2<T>,
     input_mean: [T; INPUT],
     input_inv_std: [T; INPUT],
-    /// The network as the arithmetic reads it ([`Real::Network`]).
-    net: T::Network,
+    /// The network as the arithmetic reads it ([`NetScalar::Store`]).
+    net: T::Store,
     belief: Belief<T, K>,
 }
 
@@ -87,19 +87,19 @@ fn to_t<T: Real>(x: f32) -> T {
     T::lit(f64::from(x))
 }
 
-/// The run-length belief at the prior `N(mean, cov)` (row-major P × P, f32).
-fn run_length_belief<T: Real, const P: usize, const K: usize>(
+/// The run-length belief at the prior `N(mean, cov)` (row-major N × N, f32).
+fn run_length_belief<T: Real, const N: usize, const K: usize>(
     mean: &[f32],
     cov: &[f32],
     noise: Matrix4<T>,
     config: ChangeConfig<T>,
-) -> Result<RunLengthPosterior<T, P, K>> {
+) -> Result<RunLengthPosterior<T, N, K>> {
     let prior =
-        Posterior::new(SVector::from_fn(|i, _| to_t(mean[i])), SMatrix::from_fn(|i, j| to_t(cov[i * P + j])), noise)?;
+        Posterior::new(SVector::from_fn(|i, _| to_t(mean[i])), SMatrix::from_fn(|i, j| to_t(cov[i * N + j])), noise)?;
     RunLengthPosterior::new(prior, config)
 }
 
-impl<T: Real, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
+impl<T: NetScalar, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
     /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate.
     pub fn pretrained(name: &str) -> Result<Self> {
         let model = crate::weights::builtin(name).ok_or(Error::InvalidArgument {
@@ -110,7 +110,7 @@ impl<T: Real, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
     }
 }
 
-impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
+impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
     /// An estimator at the model's prior, with the default change-detection
     /// settings ([`ChangeConfig::default`]; irrelevant for K = 1). Checks
     /// every length, value and the definiteness of the prior and noise
@@ -129,8 +129,8 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         check_len(l[1].bias.as_ref(), HIDDEN, "layers.1.bias", "64 values")?;
         check_len(l[2].weight.as_ref(), 4 * N_PHI * HIDDEN, "layers.2.weight", "128 x 64 values")?;
         check_len(l[2].bias.as_ref(), 4 * N_PHI, "layers.2.bias", "128 values")?;
-        check_len(model.prior_mean.as_ref(), p, "prior_mean", "P values (variant dimension)")?;
-        check_len(model.prior_cov.as_ref(), p * p, "prior_cov", "P x P values (variant dimension)")?;
+        check_len(model.prior_mean.as_ref(), p, "prior_mean", "N values (variant dimension)")?;
+        check_len(model.prior_cov.as_ref(), p * p, "prior_cov", "N x N values (variant dimension)")?;
         check_len(&model.input_mean, INPUT, "input_mean", "5 values")?;
         check_len(&model.noise_cov, 16, "noise_cov", "4 x 4 values")?;
         check_len(&model.theta_guess, 2, "theta_guess", "2 values")?;
@@ -146,7 +146,7 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         } else {
             Belief::Net(run_length_belief(mean, cov, noise, config)?)
         };
-        let net = T::Network::new(&Self::borrow_mlp(&model));
+        let net = T::Store::new(&Self::borrow_mlp(&model));
         Ok(Self {
             net,
             nominal,
@@ -196,15 +196,15 @@ impl<T: Real, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
     }
 
-    fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, P_STACKED> {
-        let mut phi = SMatrix::<T, 4, P_STACKED>::zeros();
+    fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, N_STACKED> {
+        let mut phi = SMatrix::<T, 4, N_STACKED>::zeros();
         phi.fixed_view_mut::<4, 2>(0, 0).copy_from(a);
         phi.fixed_view_mut::<4, N_PHI>(0, 2).copy_from(net);
         phi
     }
 }
 
-impl<T: Real, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimator<T> for Estimator<T, S, M, K> {
+impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimator<T> for Estimator<T, S, M, K> {
     type State = State<T>;
     type Input = T;
 

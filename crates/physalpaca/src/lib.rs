@@ -27,8 +27,10 @@
 //!
 //! * `T` is the scalar, `f32` or `f64` ([`Real`]); `f32` is what a
 //!   microcontroller runs.
-//! * `P` is the number of regression parameters θ (columns of the 4 × P
+//! * `N` is the number of regression parameters θ (columns of the 4 × N
 //!   feature matrix Φ); it is a compile-time constant, so no step allocates.
+//!   `P` always means a covariance of θ (`θ ~ N(μ, P)`), never a dimension.
+//! * `K` bounds the run-length hypotheses of change detection (1: none).
 //!
 //! ## Example
 //!
@@ -83,6 +85,7 @@ mod scalar;
 pub mod weights;
 
 pub use error::{Error, ErrorKind};
+pub use mlp::NetScalar;
 pub use online::{DynCartPoleEstimator, OnlineEstimator};
 pub use scalar::Real;
 

@@ -7,7 +7,7 @@
 //! (constant memory, O(1) per step) and solves the 2 × 2 normal equations
 //! on demand, which is exactly the batch least-squares fit without prior.
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix1, SMatrix, SVector, Vector1, Vector2};
 
 use crate::nominal::NominalModel;
 use crate::physical::PoleParams;
@@ -21,9 +21,39 @@ fn check_transition<T: Real>(state: &State<T>, force: T, next_state: &State<T>) 
     check_all_finite(next_state, "next_state")
 }
 
+/// The sufficient statistics `AᵀA`, `Aᵀb` of a least-squares fit of `N`
+/// parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Normal<T: Real, const N: usize> {
+    ata: SMatrix<T, N, N>,
+    atb: SVector<T, N>,
+    /// Transitions absorbed.
+    count: u64,
+}
+
+impl<T: Real, const N: usize> Normal<T, N> {
+    fn zeros() -> Self {
+        Self { ata: SMatrix::zeros(), atb: SVector::zeros(), count: 0 }
+    }
+
+    /// The statistics with the rows `A θ ≈ b` of one more transition added,
+    /// or an error if a sum left the finite range (then nothing should
+    /// change).
+    fn added<const R: usize>(&self, a: &SMatrix<T, R, N>, b: &SVector<T, R>) -> Result<Self> {
+        let ata = self.ata + a.transpose() * a;
+        let atb = self.atb + a.transpose() * b;
+        if ata.iter().chain(atb.iter()).all(|x| x.finite()) {
+            Ok(Self { ata, atb, count: self.count + 1 })
+        } else {
+            Err(Error::NumericalFailure { during: "least-squares update" })
+        }
+    }
+}
+
 /// Solves the normal equations `(AᵀA) θ = Aᵀb`, refusing a rank-deficient
 /// system (relative determinant below ~1e3·ε).
-fn solve_normal<T: Real>(ata: &Matrix2<T>, atb: &Vector2<T>) -> Result<Vector2<T>> {
+fn solve_normal<T: Real>(normal: &Normal<T, 2>) -> Result<Vector2<T>> {
+    let (ata, atb) = (&normal.ata, &normal.atb);
     let det = ata[(0, 0)] * ata[(1, 1)] - ata[(0, 1)] * ata[(1, 0)];
     let tr = ata[(0, 0)] + ata[(1, 1)];
     if !(tr > T::zero() && det > T::default_epsilon() * T::lit(1e3) * tr * tr) {
@@ -48,15 +78,13 @@ fn to_pole<T: Real>(pole_mass: T, pole_length: T) -> Result<PoleParams<T>> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct NominalLeastSquares<T: Real> {
     model: NominalModel<T>,
-    ata: Matrix2<T>,
-    atb: Vector2<T>,
-    count: u64,
+    normal: Normal<T, 2>,
 }
 
 impl<T: Real> NominalLeastSquares<T> {
     /// An empty fit on the nominal model `model`.
     pub fn new(model: NominalModel<T>) -> Self {
-        Self { model, ata: Matrix2::zeros(), atb: Vector2::zeros(), count: 0 }
+        Self { model, normal: Normal::zeros() }
     }
 
     /// The nominal model the fit uses.
@@ -65,7 +93,7 @@ impl<T: Real> NominalLeastSquares<T> {
     }
     /// Transitions absorbed so far.
     pub fn count(&self) -> u64 {
-        self.count
+        self.normal.count
     }
 
     /// Absorbs the transition `state —force→ next_state`. On error nothing
@@ -74,20 +102,13 @@ impl<T: Real> NominalLeastSquares<T> {
         check_transition(state, force, next_state)?;
         let (a, phi) = self.model.features_unchecked(state, force);
         let target = next_state - state - phi;
-        let ata = self.ata + a.transpose() * a;
-        let atb = self.atb + a.transpose() * target;
-        check_all_finite(&ata, "state")
-            .and(check_all_finite(&atb, "state"))
-            .map_err(|_| Error::NumericalFailure { during: "least-squares update" })?;
-        self.ata = ata;
-        self.atb = atb;
-        self.count += 1;
+        self.normal = self.normal.added(&a, &target)?;
         Ok(())
     }
 
     /// The fitted `θ_nom = [m_p, m_p·l]`.
     pub fn theta(&self) -> Result<Vector2<T>> {
-        solve_normal(&self.ata, &self.atb)
+        solve_normal(&self.normal)
     }
 
     /// The fitted pole: `m_p = θ₀`, `l = θ₁/θ₀`.
@@ -119,11 +140,10 @@ pub struct InverseLeastSquares<T: Real> {
     cart_mass: T,
     gravity: T,
     dt: T,
-    cart_ata: Matrix2<T>,
-    cart_atb: Vector2<T>,
-    pole_aa: T,
-    pole_ab: T,
-    count: u64,
+    /// The cart equation, in `[m_p, m_p·l]`.
+    cart: Normal<T, 2>,
+    /// The pole equation, in `l`.
+    pole: Normal<T, 1>,
 }
 
 impl<T: Real> InverseLeastSquares<T> {
@@ -136,17 +156,14 @@ impl<T: Real> InverseLeastSquares<T> {
             cart_mass: m.cart_mass(),
             gravity: m.gravity(),
             dt: m.dt(),
-            cart_ata: Matrix2::zeros(),
-            cart_atb: Vector2::zeros(),
-            pole_aa: T::zero(),
-            pole_ab: T::zero(),
-            count: 0,
+            cart: Normal::zeros(),
+            pole: Normal::zeros(),
         })
     }
 
     /// Transitions absorbed so far.
     pub fn count(&self) -> u64 {
-        self.count
+        self.cart.count
     }
 
     /// Absorbs the transition `state —force→ next_state`. Angles may be
@@ -163,43 +180,31 @@ impl<T: Real> InverseLeastSquares<T> {
         let row = Vector2::new(a, alpha * cos - omega * omega * sin);
         let rhs = force - self.cart_mass * a;
         let pole_rhs = -a * cos - self.gravity * sin;
-        let cart_ata = self.cart_ata + row * row.transpose();
-        let cart_atb = self.cart_atb + row * rhs;
-        let pole_aa = self.pole_aa + alpha * alpha;
-        let pole_ab = self.pole_ab + alpha * pole_rhs;
-        if !(cart_ata.iter().chain(cart_atb.iter()).all(|x| x.finite()) && pole_aa.finite() && pole_ab.finite()) {
-            return Err(Error::NumericalFailure { during: "least-squares update" });
-        }
-        self.cart_ata = cart_ata;
-        self.cart_atb = cart_atb;
-        self.pole_aa = pole_aa;
-        self.pole_ab = pole_ab;
-        self.count += 1;
+        let cart = self.cart.added(&row.transpose(), &Vector1::new(rhs))?;
+        let pole = self.pole.added(&Matrix1::new(alpha), &Vector1::new(pole_rhs))?;
+        (self.cart, self.pole) = (cart, pole);
         Ok(())
     }
 
     /// The cart equation's fit of `[m_p, m_p·l]`.
     pub fn theta_cart(&self) -> Result<Vector2<T>> {
-        solve_normal(&self.cart_ata, &self.cart_atb)
+        solve_normal(&self.cart)
     }
 
     /// The fitted pole: `m_p` from the cart equation, `l` from the pole
     /// equation.
     pub fn estimate(&self) -> Result<PoleParams<T>> {
         let th = self.theta_cart()?;
-        if !(self.pole_aa > T::zero()) {
+        let (aa, ab) = (self.pole.ata[(0, 0)], self.pole.atb[0]);
+        if !(aa > T::zero()) {
             return Err(Error::InsufficientExcitation);
         }
-        to_pole(th[0], self.pole_ab / self.pole_aa)
+        to_pole(th[0], ab / aa)
     }
 
     /// Forgets all transitions.
     pub fn reset(&mut self) {
-        self.cart_ata = Matrix2::zeros();
-        self.cart_atb = Vector2::zeros();
-        self.pole_aa = T::zero();
-        self.pole_ab = T::zero();
-        self.count = 0;
+        (self.cart, self.pole) = (Normal::zeros(), Normal::zeros());
     }
 }
 

@@ -194,9 +194,28 @@ pub struct Mlp<'a> {
     pub activation: Activation,
 }
 
+/// A scalar the network runs in: [`Real`] plus how an estimator holds the
+/// network's weights for it. `f32` reads the model's `f32` weights where
+/// they live; `f64` keeps a copy converted once. Implemented for `f32` and
+/// `f64`; generic code that builds an [`crate::estimator::Estimator`] bounds
+/// its scalar by this trait.
+pub trait NetScalar: Real {
+    /// The network as the arithmetic of this scalar reads it.
+    #[doc(hidden)]
+    type Store: NetStore<Self>;
+}
+
+impl NetScalar for f32 {
+    type Store = ();
+}
+
+impl NetScalar for f64 {
+    type Store = Converted;
+}
+
 /// How an estimator holds the network for the scalar `T` (see
-/// [`Real::Network`]): an implementation detail, public only because
-/// [`Real`] names it.
+/// [`NetScalar`]): an implementation detail, public only because
+/// [`NetScalar`] names it.
 #[doc(hidden)]
 pub trait NetStore<T>: Clone + core::fmt::Debug + Send + Sync + 'static {
     /// Built once from the model's checked `f32` layers.

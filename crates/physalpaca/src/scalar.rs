@@ -13,15 +13,9 @@ pub trait Real: RealField + Copy {
     fn widen(self) -> f64;
     /// `true` unless NaN or ±∞.
     fn finite(self) -> bool;
-    /// How an estimator holds the network's weights in this scalar (an
-    /// implementation detail: `f32` reads the model's `f32` weights where
-    /// they live, `f64` keeps a copy converted once).
-    #[doc(hidden)]
-    type Network: crate::mlp::NetStore<Self>;
 }
 
 impl Real for f32 {
-    type Network = ();
     #[inline]
     fn lit(x: f64) -> Self {
         x as f32
@@ -37,7 +31,6 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
-    type Network = crate::mlp::Converted;
     #[inline]
     fn lit(x: f64) -> Self {
         x

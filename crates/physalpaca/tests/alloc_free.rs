@@ -11,13 +11,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
-use physalpaca::excitation::Rng;
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
 use physalpaca::nominal_estimator::NominalEstimator;
 use physalpaca::posterior::Posterior;
-use physalpaca::weights::{Activation, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
-use physalpaca::{Real, State};
+use physalpaca::weights::{Model, Variant};
+use physalpaca::{NetScalar, Real, State};
 
 struct Counting;
 
@@ -50,14 +49,14 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
     (r, ALLOCATIONS.load(Ordering::SeqCst) - before)
 }
 
-const P: usize = 18;
+const N: usize = 18;
 
-fn run<T: Real>(name: &str) -> usize {
+fn run<T: NetScalar>(name: &str) -> usize {
     let c = T::lit;
     let sim = CartPole::new(CartPoleParams::new(c(0.3), c(0.9)).unwrap(), c(0.05), 4).unwrap();
     let model = NominalModel::new(c(1.0), c(9.81), c(1.0), c(0.05)).unwrap();
     let mut post =
-        Posterior::<T, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
+        Posterior::<T, N>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
     let mut nls = NominalLeastSquares::new(model);
     let mut ils = InverseLeastSquares::new(c(1.0), c(9.81), c(0.05)).unwrap();
     let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
@@ -66,11 +65,11 @@ fn run<T: Real>(name: &str) -> usize {
         let f = c(3.0 * (0.1 * f64::from(k as u32)).sin());
         let (next, n_sim) = count(|| sim.step(&s, f).unwrap());
         let ((a, b), n_feat) = count(|| model.features(&s, f).unwrap());
-        let mut phi = SMatrix::<T, 4, P>::zeros();
+        let mut phi = SMatrix::<T, 4, N>::zeros();
         phi.fixed_view_mut::<4, 2>(0, 0).copy_from(&a);
         for i in 0..4 {
-            for j in 2..P {
-                phi[(i, j)] = c(((i * P + j + k) as f64 * 0.37).sin() * 0.1);
+            for j in 2..N {
+                phi[(i, j)] = c(((i * N + j + k) as f64 * 0.37).sin() * 0.1);
             }
         }
         let y = next - s;
@@ -98,41 +97,6 @@ impl<T: Real> Matrix4Ext<T> for nalgebra::Matrix4<T> {
     }
 }
 
-/// An untrained model of the compiled sizes (random weights).
-fn random_model(variant: Variant) -> Model<Vec<f32>, String> {
-    let mut rng = Rng::new(9);
-    let mut rand = |n: usize, s: f64| (0..n).map(|_| (s * rng.normal()) as f32).collect::<Vec<f32>>();
-    let p = variant.dim();
-    let mut prior_cov = vec![0.0f32; p * p];
-    for i in 0..p {
-        prior_cov[i * p + i] = 0.1;
-    }
-    let mut noise_cov = [0.0f32; 16];
-    for i in 0..4 {
-        noise_cov[i * 5] = 1e-3;
-    }
-    Model {
-        variant,
-        activation: Activation::Tanh,
-        dt: 0.05,
-        m_c: 1.0,
-        g: 9.81,
-        l_est: 1.0,
-        layers: [
-            Layer { weight: rand(HIDDEN * INPUT, 0.3), bias: rand(HIDDEN, 0.1) },
-            Layer { weight: rand(HIDDEN * HIDDEN, 0.1), bias: rand(HIDDEN, 0.1) },
-            Layer { weight: rand(4 * N_PHI * HIDDEN, 0.01), bias: rand(4 * N_PHI, 0.01) },
-        ],
-        input_mean: [0.0; INPUT],
-        input_std: [1.0; INPUT],
-        prior_mean: vec![0.1; p],
-        prior_cov,
-        noise_cov,
-        theta_guess: [0.3, 0.3],
-        metadata: String::new(),
-    }
-}
-
 /// Allocations counted over the `step` calls of a 200-transition rollout
 /// (`step(state, force, next_state)`; the simulation is not counted).
 fn count_rollout<T: Real>(mut step: impl FnMut(&State<T>, T, &State<T>)) -> usize {
@@ -149,8 +113,8 @@ fn count_rollout<T: Real>(mut step: impl FnMut(&State<T>, T, &State<T>)) -> usiz
     total
 }
 
-fn run_estimator<T: Real>(variant: Variant) -> usize {
-    let mut est = Estimator::<T, _, _>::new(random_model(variant)).unwrap();
+fn run_estimator<T: NetScalar>(variant: Variant) -> usize {
+    let mut est = Estimator::<T, _, _>::new(Model::untrained(variant, 9)).unwrap();
     let total = count_rollout(|s, f, next| {
         est.update(s, f, next).unwrap();
         est.physical().map(Result::unwrap);

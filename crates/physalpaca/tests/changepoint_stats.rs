@@ -6,16 +6,16 @@ use physalpaca::changepoint::{ChangeConfig, RunLengthPosterior};
 use physalpaca::excitation::Rng;
 use physalpaca::posterior::Posterior;
 
-const P: usize = 3;
+const N: usize = 3;
 const SIGMA: f64 = 0.1;
 
-fn prior() -> Posterior<f64, P> {
+fn prior() -> Posterior<f64, N> {
     Posterior::new(SVector::zeros(), SMatrix::identity(), Matrix4::identity() * (SIGMA * SIGMA)).unwrap()
 }
 
 struct Stream {
     rng: Rng,
-    theta: SVector<f64, P>,
+    theta: SVector<f64, N>,
 }
 
 impl Stream {
@@ -28,10 +28,10 @@ impl Stream {
     /// output then moves by `size` in root mean square: `size = 5σ` is a
     /// switch of 5 predictive standard deviations once the posterior is tight.
     fn switch(&mut self, size: f64) {
-        let d: SVector<f64, P> = SVector::from_fn(|_, _| self.rng.normal());
+        let d: SVector<f64, N> = SVector::from_fn(|_, _| self.rng.normal());
         self.theta += d / d.norm() * size;
     }
-    fn next(&mut self) -> (SMatrix<f64, 4, P>, Vector4<f64>, Vector4<f64>) {
+    fn next(&mut self) -> (SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>) {
         let phi = SMatrix::from_fn(|_, _| self.rng.normal());
         let b = Vector4::from_fn(|_, _| self.rng.normal());
         let y = phi * self.theta + b + Vector4::from_fn(|_, _| SIGMA * self.rng.normal());
@@ -39,7 +39,7 @@ impl Stream {
     }
 }
 
-fn detector<const K: usize>() -> RunLengthPosterior<f64, P, K> {
+fn detector<const K: usize>() -> RunLengthPosterior<f64, N, K> {
     RunLengthPosterior::new(prior(), ChangeConfig::default()).unwrap()
 }
 

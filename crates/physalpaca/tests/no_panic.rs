@@ -30,7 +30,7 @@ fn vec4() -> impl Strategy<Value = Vector4<f64>> {
     proptest::array::uniform4(wild()).prop_map(Vector4::from)
 }
 
-const P: usize = 3;
+const N: usize = 3;
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
@@ -79,9 +79,9 @@ proptest! {
         y in vec4(),
         lambda in wild(),
     ) {
-        let _ = Posterior::<f64, P>::new(SVector::from(mu), SMatrix::from_column_slice(&cov), Matrix4::from_column_slice(&noise));
-        let mut post = Posterior::<f64, P>::new(SVector::zeros(), SMatrix::identity(), Matrix4::identity() * 1e-3).unwrap();
-        let phi = SMatrix::<f64, 4, P>::from_column_slice(&phi);
+        let _ = Posterior::<f64, N>::new(SVector::from(mu), SMatrix::from_column_slice(&cov), Matrix4::from_column_slice(&noise));
+        let mut post = Posterior::<f64, N>::new(SVector::zeros(), SMatrix::identity(), Matrix4::identity() * 1e-3).unwrap();
+        let phi = SMatrix::<f64, 4, N>::from_column_slice(&phi);
         for _ in 0..3 {
             let before = post;
             if let Ok(u) = post.update(&phi, &b, &y) {

@@ -131,7 +131,7 @@ fn refuses_wrong_structure() {
     let v = "adaptive";
     let t = tensors(v, 2);
     let m = metadata(v);
-    // Wrong variant for the tensors: alpaca expects P = 32, not 34.
+    // Wrong variant for the tensors: alpaca expects N = 32, not 34.
     let mut other = m.clone();
     other["variant"] = json!("alpaca");
     refused(&encode(&t, &other, "F32"), "prior_mean");

@@ -1,0 +1,155 @@
+//! Bayesian linear regression over θ ∈ R^N with 4 × N features (`docs/design.md#4-posterior-update`).
+//!
+//! The model is `y = Φ θ + b + ε`, `ε ~ N(0, Σ_ε)`, `θ ~ N(μ, P)`. One
+//! observation updates the belief by the Kalman measurement update with a
+//! static state:
+//!
+//! ```text
+//! r = y − Φμ − b                 innovation
+//! S = Φ P Φᵀ + Σ_ε = L Lᵀ        4 × 4, Cholesky-factored
+//! W = P Φᵀ L⁻ᵀ                   N × 4
+//! μ ← μ + W L⁻¹ r
+//! P ← P − W Wᵀ
+//! ```
+//!
+//! ## Update form
+//!
+//! `P − W Wᵀ` equals the textbook `P − G S Gᵀ` (with `G = P Φᵀ S⁻¹`) but is
+//! a *symmetric rank-4 downdate*: entry `(i, j)` and entry `(j, i)` are
+//! the same expression with the factors of each product swapped, and IEEE
+//! multiplication commutes exactly, so the stored covariance (symmetrized
+//! exactly when it is set) stays exactly symmetric by construction. This keeps P symmetric positive definite through 10⁶
+//! updates in `f32` (a test checks it with a Cholesky factorization at the
+//! end), at a fraction of the cost of the Joseph form.
+//!
+//! ## Forgetting
+//!
+//! With a forgetting factor `λ ∈ (0, 1]` the covariance is inflated,
+//! `P ← P/λ`, as the time update before each observation; [`Posterior::predict`]
+//! includes that inflation, so a prediction is always the predictive density
+//! of the *next* observation. `λ = 1` is exact Bayesian regression.
+
+#[cfg(feature = "alloc")]
+mod dynamic;
+mod fixed;
+pub(crate) mod kernel;
+#[cfg(test)]
+mod tests;
+
+#[cfg(feature = "alloc")]
+pub use dynamic::{DynPosterior, View};
+pub use fixed::Posterior;
+
+use nalgebra::{Cholesky, Matrix4, Vector4};
+
+use crate::scalar::check_all_finite;
+use crate::{Error, Real, Result};
+
+/// A predictive distribution `N(mean, cov)` of the 4-dimensional increment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction<T: Real> {
+    /// Predictive mean `Φμ + b`.
+    pub mean: Vector4<T>,
+    /// Predictive covariance `S = Φ P Φᵀ + Σ_ε`.
+    pub cov: Matrix4<T>,
+}
+
+impl<T: Real> Prediction<T> {
+    /// Log density of `y` under this prediction (with the `log 2π` term).
+    pub fn log_density(&self, y: &Vector4<T>) -> Result<T> {
+        check_all_finite(y, "y")?;
+        let chol = Cholesky::new(self.cov).ok_or(Error::Indefinite { matrix: "predictive covariance" })?;
+        let z = chol
+            .l()
+            .solve_lower_triangular(&(y - self.mean))
+            .ok_or(Error::NumericalFailure { during: "log density" })?;
+        Ok(gaussian_log_density(&chol.l(), &z))
+    }
+}
+
+/// `log N` from the Cholesky factor `L` of the covariance and the whitened
+/// residual `z = L⁻¹ r`.
+fn gaussian_log_density<T: Real>(l: &Matrix4<T>, z: &Vector4<T>) -> T {
+    // log det L: one logarithm of the product of the diagonal, unless that
+    // product leaves the normal range (then one per entry).
+    let prod = l[(0, 0)] * l[(1, 1)] * l[(2, 2)] * l[(3, 3)];
+    let half_log_det = if prod > T::lit(1e-30) && prod < T::lit(1e30) {
+        prod.ln()
+    } else {
+        (0..4).fold(T::zero(), |acc, i| acc + l[(i, i)].ln())
+    };
+    -(z.norm_squared() * T::lit(0.5)) - half_log_det - T::lit(2.0 * LN_2PI)
+}
+
+/// `ln 2π`.
+const LN_2PI: f64 = 1.837_877_066_409_345_3;
+
+/// What one [`Posterior::update`] returns: the prediction made *before* the
+/// observation and the observation's log density under it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Update<T: Real> {
+    /// The predictive distribution before this observation.
+    pub prediction: Prediction<T>,
+    /// `log N(y; prediction)`: what change detection scores.
+    pub log_likelihood: T,
+}
+
+/// Refuses a non-finite, asymmetric or not positive definite square matrix
+/// (column-major slice of side `n`) and symmetrizes it exactly in place.
+/// Asymmetry is tolerated up to 1e4·ε relative to the largest entry.
+/// `scratch` (same length) receives a Cholesky factor.
+pub(crate) fn check_spd<T: Real>(m: &mut [T], n: usize, scratch: &mut [T], argument: &'static str) -> Result<()> {
+    if !m.iter().all(|x| x.finite()) {
+        return Err(Error::NonFinite { argument });
+    }
+    let scale = m.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
+    let tol = T::default_epsilon() * T::lit(1e4) * scale;
+    for j in 0..n {
+        for i in 0..j {
+            if (m[i + n * j] - m[j + n * i]).abs() > tol {
+                return Err(Error::InvalidArgument { argument, expected: "a symmetric matrix" });
+            }
+        }
+    }
+    for j in 0..n {
+        for i in 0..j {
+            let avg = (m[i + n * j] + m[j + n * i]) * T::lit(0.5);
+            m[i + n * j] = avg;
+            m[j + n * i] = avg;
+        }
+    }
+    scratch.copy_from_slice(m);
+    if cholesky_in_place(scratch, n) { Ok(()) } else { Err(Error::NotPositiveDefinite { matrix: argument }) }
+}
+
+/// Lower Cholesky factor of the column-major `n × n` matrix `a`, in place;
+/// `false` if `a` is not (numerically) positive definite.
+fn cholesky_in_place<T: Real>(a: &mut [T], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j + n * j];
+        for k in 0..j {
+            d -= a[j + n * k] * a[j + n * k];
+        }
+        if !(d > T::zero() && d.finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j + n * j] = d;
+        for i in j + 1..n {
+            let mut x = a[i + n * j];
+            for k in 0..j {
+                x -= a[i + n * k] * a[j + n * k];
+            }
+            a[i + n * j] = x / d;
+        }
+    }
+    true
+}
+
+pub(crate) fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {
+    if forgetting.finite() && forgetting > T::zero() && forgetting <= T::one() {
+        Ok(forgetting)
+    } else {
+        Err(Error::InvalidArgument { argument: "forgetting", expected: "in (0, 1]" })
+    }
+}
