@@ -6,11 +6,15 @@
 //! valgrind --tool=callgrind target/release/examples/step_loop adaptive 1 f64 2000
 //! ```
 //!
-//! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps.
+//! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps. With
+//! `STEP_LOOP_NOISE=scaled` in the environment the estimator runs with an
+//! unknown noise scale (`NoiseModel::scaled()`), otherwise with the known
+//! noise of the model.
 
 use physalpaca::NetScalar;
 use physalpaca::OnlineEstimator;
 use physalpaca::estimator::Estimator;
+use physalpaca::posterior::NoiseModel;
 use physalpaca::weights::Variant;
 use physalpaca_benches::peer::Peer;
 use physalpaca_benches::{OwnedModel, model, trajectory};
@@ -18,6 +22,9 @@ use physalpaca_benches::{OwnedModel, model, trajectory};
 fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
     let data = trajectory::<T>(1000, 1);
     let mut est = Estimator::<T, Vec<f32>, String, K>::new(m).expect("valid model");
+    if std::env::var("STEP_LOOP_NOISE").is_ok_and(|v| v == "scaled") {
+        est.set_noise_model(NoiseModel::scaled()).expect("valid noise model");
+    }
     let mut acc = 0.0;
     for k in 0..steps {
         let t = &data[k % data.len()];

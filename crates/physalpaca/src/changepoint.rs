@@ -27,7 +27,7 @@
 use nalgebra::{Matrix4, RealField, SMatrix, SVector, Vector4};
 
 use crate::posterior::kernel::{self, Features, Moments};
-use crate::posterior::{Posterior, Prediction};
+use crate::posterior::{NoiseModel, Posterior, Prediction, Scale};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
 
@@ -69,6 +69,8 @@ impl<T: Real> ChangeConfig<T> {
 struct Hypothesis<T: Real, const N: usize> {
     mean: SVector<T, N>,
     cov: SMatrix<T, N, N>,
+    /// Its own noise-scale statistics (unused when the noise is known).
+    scale: Scale<T>,
     run_length: u64,
     log_weight: T,
 }
@@ -86,8 +88,16 @@ pub struct Step<T: Real> {
     pub change_prob: T,
     /// The most probable run length after the update.
     pub run_length: u64,
-    /// `change_prob > threshold`.
+    /// An alarm onset: `change_prob` rose above the threshold at this step
+    /// (one event per crossing, and at least `window + 1` steps after the
+    /// previous onset), not every step it stays above.
     pub change_detected: bool,
+    /// The estimated noise scale `E[s]` after the update (`Σ = s·Σ_ε`; the
+    /// mixture over run lengths; 1 when the noise is known).
+    pub noise_scale: T,
+    /// Degrees of freedom of the Student-t predictive (of the most probable
+    /// hypothesis when K > 1); infinite when the noise is known (Gaussian).
+    pub dof: T,
 }
 
 /// The run-length belief with at most `K` hypotheses over θ ∈ R^N.
@@ -106,6 +116,10 @@ pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
     steps: u64,
+    /// Steps since the last alarm onset (`u64::MAX`: none yet), and whether
+    /// `change_prob` has been at or below the threshold since.
+    since_onset: u64,
+    armed: bool,
 }
 
 // A memcpy on purpose: the derived clone is field-wise (see the type's docs).
@@ -130,6 +144,8 @@ impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T
             && self.config == other.config
             && self.active == other.active
             && self.steps == other.steps
+            && self.since_onset == other.since_onset
+            && self.armed == other.armed
             && self.hyps[..self.active] == other.hyps[..other.active]
     }
 }
@@ -150,14 +166,21 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             return Err(Error::InvalidArgument { argument: "K", expected: ">= 1" });
         }
         config.check()?;
-        let first =
-            Hypothesis { mean: *prior.prior_mean(), cov: *prior.prior_cov(), run_length: 0, log_weight: T::zero() };
+        let first = Hypothesis {
+            mean: *prior.prior_mean(),
+            cov: *prior.prior_cov(),
+            scale: prior.noise_model().prior_scale(),
+            run_length: 0,
+            log_weight: T::zero(),
+        };
         Ok(Self {
             hyps: [first; K],
             active: 1,
             scratch: [SMatrix::zeros(); K],
             fresh_scratch: SMatrix::zeros(),
             steps: 0,
+            since_onset: u64::MAX,
+            armed: true,
             prior,
             config,
         })
@@ -183,6 +206,47 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// Sets the forgetting factor of every hypothesis (`(0, 1]`, 1 = none).
     pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
         self.prior.set_forgetting(forgetting)
+    }
+
+    /// Sets the noise model of every hypothesis; their scale statistics
+    /// restart from its prior.
+    pub fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        self.prior.set_noise_model(noise_model)?;
+        for h in &mut self.hyps {
+            h.scale = noise_model.prior_scale();
+        }
+        Ok(())
+    }
+
+    /// Sets the process noise `Q = diag(q)` of every hypothesis
+    /// ([`Posterior::set_process_noise`]).
+    pub fn set_process_noise(&mut self, q: SVector<T, N>) -> Result<()> {
+        self.prior.set_process_noise(q)
+    }
+
+    /// Sets the process noise `Q = q·diag(P₀)`: per step, every parameter's
+    /// variance grows by the fraction `q ≥ 0` of its prior variance.
+    pub fn set_relative_process_noise(&mut self, q: T) -> Result<()> {
+        if !(q.finite() && q >= T::zero()) {
+            return Err(Error::InvalidArgument { argument: "process_noise", expected: "finite and >= 0" });
+        }
+        let diag = self.prior.prior_cov().diagonal() * q;
+        self.prior.set_process_noise(diag)
+    }
+
+    /// `E[s]` under each hypothesis' statistics (1 when the noise is
+    /// known): the factor from `P` to the covariance of θ.
+    fn cov_factor(&self, j: usize) -> T {
+        self.prior.cov_factor(self.hyps[j].scale)
+    }
+
+    /// The mixture's estimate of the noise scale `E[s]`.
+    pub fn noise_scale(&self) -> T {
+        if self.prior.noise_model() == NoiseModel::Known {
+            return T::one();
+        }
+        let w = self.weights();
+        (0..self.active).fold(T::zero(), |acc, j| acc + w[j] * self.cov_factor(j))
     }
 
     /// Normalized weights of the live hypotheses.
@@ -226,7 +290,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         let mut cov = SMatrix::<T, N, N>::zeros();
         for j in 0..self.active {
             let d = self.hyps[j].mean - mean;
-            cov += (self.hyps[j].cov + d * d.transpose()) * w[j];
+            cov += (self.hyps[j].cov * self.cov_factor(j) + d * d.transpose()) * w[j];
         }
         (mean, cov)
     }
@@ -245,13 +309,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             let h = &self.hyps[j];
             let d = nalgebra::Vector2::new(h.mean[0], h.mean[1]) - mean;
             let c = nalgebra::Matrix2::new(h.cov[(0, 0)], h.cov[(0, 1)], h.cov[(1, 0)], h.cov[(1, 1)]);
-            cov += (c + d * d.transpose()) * w[j];
+            cov += (c * self.cov_factor(j) + d * d.transpose()) * w[j];
         }
         (mean, cov)
     }
 
-    /// The mean and covariance of the most probable hypothesis (for K = 1,
-    /// the plain posterior's).
+    /// The mean and `P` of the most probable hypothesis (for K = 1, the
+    /// plain posterior's; under an unknown noise scale the covariance of θ
+    /// is `E[s]·P`).
     pub fn map_hypothesis(&self) -> (&SVector<T, N>, &SMatrix<T, N, N>) {
         let mut best = 0;
         for j in 1..self.active {
@@ -276,6 +341,12 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             let (m, c) = self.map_hypothesis();
             mean.copy_from_slice(m.as_slice());
             cov.copy_from_slice(c.as_slice());
+            let factor = self.cov_factor(0);
+            if factor != T::one() {
+                for x in cov.iter_mut() {
+                    *x *= factor;
+                }
+            }
         } else {
             let (m, c) = self.mixture();
             mean.copy_from_slice(m.as_slice());
@@ -289,11 +360,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         self.hyps[0] = Hypothesis {
             mean: *self.prior.prior_mean(),
             cov: *self.prior.prior_cov(),
+            scale: self.prior.noise_model().prior_scale(),
             run_length: 0,
             log_weight: T::zero(),
         };
         self.active = 1;
         self.steps = 0;
+        self.since_onset = u64::MAX;
+        self.armed = true;
     }
 
     fn inflate(&self) -> T {
@@ -309,13 +383,16 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
         for j in 0..self.active {
             let h = &self.hyps[j];
+            let (scale, q) = self.prior.time_update(h.scale);
             let m = Moments {
                 mean: h.mean.as_slice(),
                 cov: h.cov.as_slice(),
                 inflate: self.inflate(),
+                q: self.prior.q_slice(&q),
                 noise: self.prior.noise_cov(),
             };
             preds[j] = kernel::predict(m, &f, c.as_mut_slice())?.0;
+            preds[j].cov *= self.prior.cov_factor(scale);
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
     }
@@ -336,6 +413,27 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         Prediction { mean, cov }
     }
 
+    /// The degrees of freedom of a prediction from time-updated statistics.
+    fn dof(&self, scale: Scale<T>) -> T {
+        match self.prior.noise_model() {
+            NoiseModel::Known => T::lit(f64::INFINITY),
+            NoiseModel::Scaled { .. } => T::lit(2.0) * scale.shape,
+        }
+    }
+
+    /// The alarm onset for the new `change_prob`, and the detector's
+    /// bookkeeping for the next step.
+    fn onset(&mut self, change_prob: T) -> bool {
+        let above = change_prob > self.config.threshold;
+        self.since_onset = self.since_onset.saturating_add(1);
+        let fire = above && self.armed && self.since_onset > self.config.window;
+        if fire {
+            self.since_onset = 0;
+        }
+        self.armed = !above;
+        fire
+    }
+
     /// [`Self::update`] for K = 1: one hypothesis of weight 1, so the
     /// mixture is the hypothesis, its log weight stays 0 and the evidence is
     /// its log likelihood (the general path computes the same numbers).
@@ -346,11 +444,18 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         noise: &Matrix4<T>,
         y: &Vector4<T>,
     ) -> Result<Step<T>> {
+        let (scale, q) = self.prior.time_update(self.hyps[0].scale);
+        let qs = self.prior.q_slice(&q);
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
-        let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, noise };
-        let (upd, z) = kernel::prepare(m, f, y, scratch)?;
-        kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, scratch, &z);
+        let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
+        let prepared = kernel::prepare(m, f, y, scratch)?;
+        let (upd, new_scale) = self.prior.observe(&prepared, scale);
+        if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
+            return Err(Error::NumericalFailure { during: "posterior update" });
+        }
+        kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
+        h.scale = new_scale;
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
         Ok(Step {
@@ -358,19 +463,102 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             log_likelihood: upd.log_likelihood,
             change_prob: T::zero(),
             run_length: h.run_length,
-            change_detected: T::zero() > self.config.threshold,
+            change_detected: false,
+            noise_scale: self.prior.cov_factor(new_scale),
+            dof: self.dof(scale),
         })
     }
 
-    /// The fresh hypothesis: the prior, updated in its slot (in place, so no
-    /// N × N copy beyond the prior's).
-    fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, z: &Vector4<T>) {
+    /// The fresh hypothesis: the prior with statistics `scale`, updated in
+    /// its slot (in place, so no N × N copy beyond the prior's).
+    fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N>) {
+        let qs = self.prior.q_slice(&fresh.q);
         let new = &mut self.hyps[slot];
         new.mean = *self.prior.prior_mean();
         new.cov = *self.prior.prior_cov();
+        new.scale = fresh.scale;
         new.run_length = 0;
         new.log_weight = log_weight;
-        kernel::commit(new.mean.as_mut_slice(), new.cov.as_mut_slice(), inflate, self.fresh_scratch.as_slice(), z);
+        kernel::commit(
+            new.mean.as_mut_slice(),
+            new.cov.as_mut_slice(),
+            inflate,
+            qs,
+            self.fresh_scratch.as_slice(),
+            &fresh.z,
+        );
+    }
+
+    /// Phase 1 of [`Self::update`] for the live hypotheses: predictions,
+    /// log densities and updates, nothing written but the scratch.
+    fn prepare_grown(
+        &mut self,
+        f: &Features<'_, T>,
+        y: &Vector4<T>,
+        inflate: T,
+        noise: &Matrix4<T>,
+    ) -> Result<Grown<T, N, K>> {
+        let mut g = Grown {
+            preds: [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K],
+            ll: [T::zero(); K],
+            z: [Vector4::zeros(); K],
+            scales: [self.hyps[0].scale; K],
+            qs: [None; K],
+            map: 0,
+        };
+        for j in 0..self.active {
+            let h = &self.hyps[j];
+            let (scale, q) = self.prior.time_update(h.scale);
+            g.qs[j] = q;
+            let m = Moments {
+                mean: h.mean.as_slice(),
+                cov: h.cov.as_slice(),
+                inflate,
+                q: self.prior.q_slice(&g.qs[j]),
+                noise,
+            };
+            let prepared = kernel::prepare(m, f, y, self.scratch[j].as_mut_slice())?;
+            let (upd, new_scale) = self.prior.observe(&prepared, scale);
+            g.preds[j] = upd.prediction;
+            g.ll[j] = upd.log_likelihood;
+            g.z[j] = prepared.z;
+            g.scales[j] = new_scale;
+            if h.log_weight > self.hyps[g.map].log_weight {
+                g.map = j;
+            }
+        }
+        Ok(g)
+    }
+
+    /// The fresh hypothesis of this step, nothing written but its scratch.
+    /// It starts from the prior over θ and from the current estimate of the
+    /// noise scale (not from the prior's), so that a change of the plant is
+    /// not mistaken for a change of the noise.
+    fn prepare_fresh(
+        &mut self,
+        f: &Features<'_, T>,
+        y: &Vector4<T>,
+        inflate: T,
+        noise: &Matrix4<T>,
+        w_before: &[T; K],
+    ) -> Result<Fresh<T, N>> {
+        let fresh_prior = match self.prior.noise_model() {
+            NoiseModel::Known => self.prior.noise_model().prior_scale(),
+            NoiseModel::Scaled { shape, .. } => {
+                let point = (0..self.active).fold(T::zero(), |acc, j| acc + w_before[j] * self.hyps[j].scale.point());
+                Scale { shape, rate: shape * point }
+            }
+        };
+        let (fresh_scale, fresh_q) = self.prior.time_update(fresh_prior);
+        let prior = Moments {
+            mean: self.prior.prior_mean().as_slice(),
+            cov: self.prior.prior_cov().as_slice(),
+            inflate,
+            q: self.prior.q_slice(&fresh_q),
+            noise,
+        };
+        let prepared = kernel::prepare(prior, f, y, self.fresh_scratch.as_mut_slice())?;
+        Ok(Fresh { scale: self.prior.observe(&prepared, fresh_scale).1, q: fresh_q, z: prepared.z })
     }
 
     /// Absorbs one observation `y` at features `(Φ, b)`. On any error the
@@ -386,61 +574,57 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         }
         let w_before = self.weights();
         // Phase 1, nothing written: every hypothesis' prediction and update.
-        let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
-        let mut ll = [T::zero(); K];
-        let mut z = [Vector4::zeros(); K];
-        for j in 0..self.active {
-            let h = &self.hyps[j];
-            let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, noise: &noise };
-            let (upd, zj) = kernel::prepare(m, &f, y, self.scratch[j].as_mut_slice())?;
-            preds[j] = upd.prediction;
-            ll[j] = upd.log_likelihood;
-            z[j] = zj;
-        }
+        let Grown { preds, ll, z, scales, qs, map } = self.prepare_grown(&f, y, inflate, &noise)?;
+        let dof = self.dof(self.prior.time_update(self.hyps[map].scale).0);
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
-        let joint = |j: usize| ll[j] + self.hyps[j].log_weight;
+        let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
+        let joint = |j: usize| ll[j] + log_w[j];
         let evidence = log_sum_exp((0..self.active).map(joint));
         let old_norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         let log_likelihood = evidence - old_norm;
+        if !(log_likelihood.finite() && scales[..self.active].iter().all(|s| s.rate.finite())) {
+            return Err(Error::NumericalFailure { during: "run-length update" });
+        }
         // The very first observation: a change before any data is the same
         // hypothesis as no change, so no second one is spawned.
         if self.steps == 0 {
             self.steps += 1;
+            let q = self.prior.q_slice(&qs[0]);
             let h = &mut self.hyps[0];
-            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, self.scratch[0].as_slice(), &z[0]);
+            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[0].as_slice(), &z[0]);
+            h.scale = scales[0];
             h.run_length = h.run_length.saturating_add(1);
             let change_prob = self.change_prob();
+            let change_detected = self.onset(change_prob);
             return Ok(Step {
                 prediction,
                 log_likelihood,
                 change_prob,
                 run_length: self.hyps[0].run_length,
-                change_detected: change_prob > self.config.threshold,
+                change_detected,
+                noise_scale: self.noise_scale(),
+                dof,
             });
         }
-        let prior = Moments {
-            mean: self.prior.prior_mean().as_slice(),
-            cov: self.prior.prior_cov().as_slice(),
-            inflate,
-            noise: &noise,
-        };
-        let (_, z_fresh) = kernel::prepare(prior, &f, y, self.fresh_scratch.as_mut_slice())?;
+        let fresh = self.prepare_fresh(&f, y, inflate, &noise, &w_before)?;
         let log_h = self.config.hazard.ln();
         let log_1mh = (T::one() - self.config.hazard).ln();
         let mut grown = [T::zero(); K];
         for (j, g) in grown.iter_mut().enumerate().take(self.active) {
             *g = log_1mh + joint(j);
         }
-        let fresh = log_h + evidence;
-        if !(fresh.finite() && grown[..self.active].iter().all(|x| x.finite())) {
+        let fresh_weight = log_h + evidence;
+        if !(fresh_weight.finite() && fresh.scale.rate.finite() && grown[..self.active].iter().all(|x| x.finite())) {
             return Err(Error::NumericalFailure { during: "run-length update" });
         }
         // Phase 2: commit. The fresh hypothesis takes a free slot, or the
         // slot of the least probable grown one.
         self.steps += 1;
         for j in 0..self.active {
+            let q = self.prior.q_slice(&qs[j]);
             let h = &mut self.hyps[j];
-            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, self.scratch[j].as_slice(), &z[j]);
+            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[j].as_slice(), &z[j]);
+            h.scale = scales[j];
             h.run_length = h.run_length.saturating_add(1);
             h.log_weight = grown[j];
         }
@@ -450,21 +634,42 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         } else {
             (1..K).fold(0, |best, j| if grown[j] < grown[best] { j } else { best })
         };
-        self.place_fresh(slot, fresh, inflate, &z_fresh);
+        self.place_fresh(slot, fresh_weight, inflate, &fresh);
         // Renormalize in log space so the weights cannot drift to ±∞.
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         for h in &mut self.hyps[..self.active] {
             h.log_weight -= norm;
         }
         let change_prob = self.change_prob();
+        let change_detected = self.onset(change_prob);
         Ok(Step {
             prediction,
             log_likelihood,
             change_prob,
             run_length: self.map_run_length(),
-            change_detected: change_prob > self.config.threshold,
+            change_detected,
+            noise_scale: self.noise_scale(),
+            dof,
         })
     }
+}
+
+/// Phase 1 of an update for the live hypotheses.
+struct Grown<T: Real, const N: usize, const K: usize> {
+    preds: [Prediction<T>; K],
+    ll: [T; K],
+    z: [Vector4<T>; K],
+    scales: [Scale<T>; K],
+    qs: [Option<SVector<T, N>>; K],
+    /// The most probable hypothesis before the update.
+    map: usize,
+}
+
+/// The fresh hypothesis of a step, decided before anything is written.
+struct Fresh<T: Real, const N: usize> {
+    scale: Scale<T>,
+    q: Option<SVector<T, N>>,
+    z: Vector4<T>,
 }
 
 #[cfg(test)]
@@ -560,6 +765,117 @@ mod tests {
             }
         }
         assert!(alarms * 1000 < steps, "{alarms} false alarms in {steps} steps");
+    }
+
+    /// A stream whose noise is `noise_scale` times the stated Σ_ε
+    /// (0.01·I) and whose θ jumps at `jumps`.
+    fn noisy_stream(
+        seed: u64,
+        n: usize,
+        jumps: &[usize],
+        noise_scale: f64,
+    ) -> Vec<(SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>)> {
+        let mut rng = Rng::new(seed);
+        let mut theta: SVector<f64, N> = SVector::from_fn(|_, _| rng.normal());
+        (0..n)
+            .map(|t| {
+                if jumps.contains(&t) {
+                    theta += SVector::from_fn(|_, _| 2.0 * rng.normal());
+                }
+                let phi: SMatrix<f64, 4, N> = SMatrix::from_fn(|_, _| rng.normal());
+                let b = Vector4::from_fn(|_, _| rng.normal());
+                let y = phi * theta + b + Vector4::from_fn(|_, _| 0.1 * noise_scale.sqrt() * rng.normal());
+                (phi, b, y)
+            })
+            .collect()
+    }
+
+    #[test]
+    #[allow(clippy::float_cmp)] // bit for bit on purpose
+    fn one_hypothesis_is_the_plain_posterior_under_an_unknown_noise_scale() {
+        let q = SVector::from_element(1e-4);
+        let mut plain = prior()
+            .with_noise_model(NoiseModel::scaled())
+            .unwrap()
+            .with_process_noise(q)
+            .unwrap()
+            .with_forgetting(0.99)
+            .unwrap();
+        let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
+        for (phi, b, y) in noisy_stream(3, 200, &[100], 25.0) {
+            let a = plain.update(&phi, &b, &y).unwrap();
+            let c = rl.update(&phi, &b, &y).unwrap();
+            assert_eq!(a.prediction, c.prediction);
+            assert_eq!(a.log_likelihood.to_bits(), c.log_likelihood.to_bits());
+            assert_eq!(c.noise_scale, plain.scale().mean());
+            assert!((c.dof - 2.0 * (plain.scale().shape - 2.0)).abs() < 1e-12, "dof {}", c.dof);
+        }
+        assert_eq!(rl.map_hypothesis().0, plain.mean());
+    }
+
+    /// Alarm onsets per 1000 steps on stationary streams whose noise is 25×
+    /// what Σ_ε states, and detection delays of jumps in the same noise.
+    fn alarms_under_misstated_noise(noise_model: NoiseModel<f64>) -> (f64, usize) {
+        let config = ChangeConfig::default();
+        let mut onsets = 0;
+        let mut steps = 0;
+        for seed in 0..10 {
+            let prior = prior().with_noise_model(noise_model).unwrap();
+            let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior, config).unwrap();
+            for (phi, b, y) in noisy_stream(700 + seed, 300, &[], 25.0) {
+                onsets += usize::from(rl.update(&phi, &b, &y).unwrap().change_detected);
+                steps += 1;
+            }
+        }
+        let mut delays = Vec::new();
+        for seed in 0..20 {
+            let prior = prior().with_noise_model(noise_model).unwrap();
+            let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior, config).unwrap();
+            let delay = noisy_stream(800 + seed, 140, &[80], 25.0)
+                .iter()
+                .enumerate()
+                .find(|(t, (phi, b, y))| rl.update(phi, b, y).unwrap().change_detected && *t >= 80)
+                .map_or(1000, |(t, _)| t - 80);
+            delays.push(delay);
+        }
+        delays.sort_unstable();
+        (1000.0 * onsets as f64 / f64::from(steps), delays[10])
+    }
+
+    #[test]
+    fn an_unknown_noise_scale_keeps_the_detector_quiet_when_the_noise_is_misstated() {
+        let (known, _) = alarms_under_misstated_noise(NoiseModel::Known);
+        let (scaled, delay) = alarms_under_misstated_noise(NoiseModel::scaled());
+        eprintln!(
+            "onsets / 1000 steps with 25x the stated noise: known {known:.1}, scaled {scaled:.1}; median delay {delay}"
+        );
+        assert!(known > 50.0, "the misstated Gaussian should alarm often: {known}");
+        assert!(scaled < 5.0, "the scaled model should stay quiet: {scaled}");
+        assert!(delay <= 5, "and still find the jumps: median delay {delay}");
+    }
+
+    #[test]
+    fn change_detected_marks_onsets_only() {
+        let config = ChangeConfig::default();
+        let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior(), config).unwrap();
+        let (mut onsets, mut above_steps, mut rising_edges, mut was_above) = (0, 0, 0, false);
+        let mut last_onset: Option<usize> = None;
+        for (t, (phi, b, y)) in stream(41, 600, &[100, 250, 400], 3.0).iter().enumerate() {
+            let s = rl.update(phi, b, y).unwrap();
+            let above = s.change_prob > config.threshold;
+            above_steps += usize::from(above);
+            rising_edges += usize::from(above && !was_above);
+            was_above = above;
+            if s.change_detected {
+                assert!(above, "an onset is above the threshold");
+                assert!(last_onset.is_none_or(|l| t - l > 3), "onsets at {last_onset:?} and {t}");
+                onsets += 1;
+                last_onset = Some(t);
+            }
+        }
+        assert!(onsets >= 3, "every jump is found: {onsets} onsets");
+        assert!(onsets <= rising_edges, "{onsets} onsets for {rising_edges} crossings");
+        assert!(above_steps > onsets, "the signal stays above for several steps ({above_steps}), the alarm does not");
     }
 
     #[test]

@@ -31,7 +31,7 @@ use crate::mlp::{Mlp, NetFeatures, NetScalar, NetStore, network_input};
 use crate::nominal::NominalModel;
 use crate::online::OnlineEstimator;
 use crate::physical::PhysicalEstimate;
-use crate::posterior::{Posterior, Prediction};
+use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
 use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
 use crate::{Error, Real, Result, State};
@@ -304,6 +304,15 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     }
     fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
         on_belief!(&mut self.belief, p => p.set_forgetting(forgetting))
+    }
+    fn noise_model(&self) -> NoiseModel<T> {
+        on_belief!(&self.belief, p => p.prior().noise_model())
+    }
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        on_belief!(&mut self.belief, p => p.set_noise_model(noise_model))
+    }
+    fn set_process_noise(&mut self, q: T) -> Result<()> {
+        on_belief!(&mut self.belief, p => p.set_relative_process_noise(q))
     }
     fn reset(&mut self) {
         on_belief!(&mut self.belief, p => p.reset());

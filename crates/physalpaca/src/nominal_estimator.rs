@@ -39,7 +39,7 @@ use crate::changepoint::{ChangeConfig, RunLengthPosterior};
 use crate::nominal::NominalModel;
 use crate::online::OnlineEstimator;
 use crate::physical::{PhysicalEstimate, prior_from_ranges};
-use crate::posterior::{Posterior, Prediction};
+use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result, State};
 
@@ -192,6 +192,15 @@ impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
     }
     fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
         self.belief.set_forgetting(forgetting)
+    }
+    fn noise_model(&self) -> NoiseModel<T> {
+        self.belief.prior().noise_model()
+    }
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        self.belief.set_noise_model(noise_model)
+    }
+    fn set_process_noise(&mut self, q: T) -> Result<()> {
+        self.belief.set_relative_process_noise(q)
     }
     fn reset(&mut self) {
         self.belief.reset();

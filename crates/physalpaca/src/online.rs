@@ -38,7 +38,7 @@ use nalgebra::{Matrix4, Vector4};
 
 use crate::changepoint::{ChangeConfig, Step};
 use crate::physical::PhysicalEstimate;
-use crate::posterior::Prediction;
+use crate::posterior::{NoiseModel, Prediction};
 use crate::{Real, Result, State};
 
 /// An online estimator: one Bayesian update per observed transition of a
@@ -98,6 +98,15 @@ pub trait OnlineEstimator<T: Real> {
     /// Sets the forgetting factor λ ∈ (0, 1] (`P ← P/λ` before each update),
     /// the classic alternative to change detection.
     fn set_forgetting(&mut self, forgetting: T) -> Result<()>;
+    /// The observation-noise model (known, or an unknown scale).
+    fn noise_model(&self) -> NoiseModel<T>;
+    /// Sets the observation-noise model of every hypothesis; the scale
+    /// statistics restart from its prior, the belief over θ is kept.
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()>;
+    /// Sets the process noise `Q = q·diag(P₀)`: per step, every parameter's
+    /// variance grows by the fraction `q ≥ 0` of its prior variance (a
+    /// random walk on θ in θ's own units; 0 = none).
+    fn set_process_noise(&mut self, q: T) -> Result<()>;
     /// Returns to the prior.
     fn reset(&mut self);
 }

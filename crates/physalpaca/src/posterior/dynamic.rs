@@ -122,6 +122,7 @@ impl<T: Real> DynPosterior<T> {
             mean: &self.mean,
             cov: &self.cov,
             inflate: self.forgetting.recip(),
+            q: &[],
             noise: &self.noise_cov,
         };
         kernel::predict(m, &f, &mut c).map(|(p, _)| p)
@@ -138,7 +139,9 @@ impl<T: Real> DynPosterior<T> {
         let f = self.features(phi, b)?;
         check_all_finite(y, "y")?;
         let inflate = self.forgetting.recip();
-        let upd = kernel::update(&mut self.mean, &mut self.cov, inflate, &self.noise_cov, &f, y, &mut self.scratch)?;
+        let upd =
+            kernel::update(&mut self.mean, &mut self.cov, inflate, &[], &self.noise_cov, &f, y, &mut self.scratch)?
+                .update;
         self.count += 1;
         Ok(upd)
     }

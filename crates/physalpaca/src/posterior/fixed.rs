@@ -3,11 +3,13 @@
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 
-use super::{Prediction, Update, check_forgetting, check_spd, kernel};
+use super::{NoiseModel, Prediction, Scale, Update, check_forgetting, check_spd, kernel, student_log_density};
 use crate::scalar::check_all_finite;
-use crate::{Real, Result};
+use crate::{Error, Real, Result};
 
-/// The Gaussian belief `N(μ, P)` over θ ∈ R^N, with its prior and noise.
+/// The belief `N(μ, P)` over θ ∈ R^N, with its prior, its noise model
+/// (known, or scaled by an unknown `s` with the statistics `(a, b)`: then
+/// `θ | s ~ N(μ, s·P)`), forgetting and process noise.
 ///
 /// `Copy`, and cloned by `memcpy`: a field-wise clone of the fixed-size
 /// matrices makes the compiler unroll thousands of element copies.
@@ -17,8 +19,13 @@ pub struct Posterior<T: Real, const N: usize> {
     prior_cov: SMatrix<T, N, N>,
     noise_cov: Matrix4<T>,
     forgetting: T,
+    noise_model: NoiseModel<T>,
+    /// The diagonal of Q (absolute units of θ², per step); `has_q` skips it.
+    process_noise: SVector<T, N>,
+    has_q: bool,
     mean: SVector<T, N>,
     cov: SMatrix<T, N, N>,
+    scale: Scale<T>,
     count: u64,
 }
 
@@ -40,7 +47,20 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         check_spd(prior_cov.as_mut_slice(), N, scratch.as_mut_slice(), "prior_cov")?;
         let mut scratch4 = noise_cov;
         check_spd(noise_cov.as_mut_slice(), 4, scratch4.as_mut_slice(), "noise_cov")?;
-        Ok(Self { prior_mean, prior_cov, noise_cov, forgetting: T::one(), mean: prior_mean, cov: prior_cov, count: 0 })
+        let noise_model = NoiseModel::Known;
+        Ok(Self {
+            prior_mean,
+            prior_cov,
+            noise_cov,
+            forgetting: T::one(),
+            noise_model,
+            process_noise: SVector::zeros(),
+            has_q: false,
+            mean: prior_mean,
+            cov: prior_cov,
+            scale: noise_model.prior_scale(),
+            count: 0,
+        })
     }
 
     /// The same posterior with forgetting factor `forgetting ∈ (0, 1]`
@@ -59,6 +79,101 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// The forgetting factor λ.
     pub fn forgetting(&self) -> T {
         self.forgetting
+    }
+
+    /// The same posterior with the noise model `noise_model`.
+    pub fn with_noise_model(mut self, noise_model: NoiseModel<T>) -> Result<Self> {
+        self.set_noise_model(noise_model)?;
+        Ok(self)
+    }
+
+    /// Sets the noise model; the scale statistics restart from its prior
+    /// (the belief over θ is kept).
+    pub fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        noise_model.check()?;
+        self.noise_model = noise_model;
+        self.scale = noise_model.prior_scale();
+        Ok(())
+    }
+
+    /// The noise model.
+    pub fn noise_model(&self) -> NoiseModel<T> {
+        self.noise_model
+    }
+
+    /// The scale statistics `(a, b)` now (meaningful for
+    /// [`NoiseModel::Scaled`]).
+    pub fn scale(&self) -> Scale<T> {
+        self.scale
+    }
+
+    /// The same posterior with process noise `Q = diag(q)`: `P ← P/λ + Q`
+    /// before each observation, a random walk on θ in θ's own (absolute)
+    /// units, also under an unknown noise scale.
+    pub fn with_process_noise(mut self, q: SVector<T, N>) -> Result<Self> {
+        self.set_process_noise(q)?;
+        Ok(self)
+    }
+
+    /// Sets the process noise `Q = diag(q)` (every entry finite and ≥ 0; all
+    /// zero: none).
+    pub fn set_process_noise(&mut self, q: SVector<T, N>) -> Result<()> {
+        if !q.iter().all(|x| x.finite() && *x >= T::zero()) {
+            return Err(Error::InvalidArgument { argument: "process_noise", expected: "finite and >= 0" });
+        }
+        self.process_noise = q;
+        self.has_q = q.iter().any(|x| *x > T::zero());
+        Ok(())
+    }
+
+    /// The diagonal of the process noise Q.
+    pub fn process_noise(&self) -> &SVector<T, N> {
+        &self.process_noise
+    }
+
+    /// The time update before an observation from statistics `scale`: the
+    /// discounted statistics and the process noise in the belief's units
+    /// (`Q/ŝ` under an unknown scale, since `θ | s ~ N(μ, s·P)`).
+    pub(crate) fn time_update(&self, scale: Scale<T>) -> (Scale<T>, Option<SVector<T, N>>) {
+        let scale = scale.discounted(self.noise_model.discount());
+        let q = match self.noise_model {
+            _ if !self.has_q => None,
+            NoiseModel::Scaled { .. } => Some(self.process_noise / scale.point()),
+            NoiseModel::Known => Some(self.process_noise),
+        };
+        (scale, q)
+    }
+
+    /// The diagonal of Q for the kernel: empty when there is none, so the
+    /// known-noise path without process noise is the plain update.
+    pub(crate) fn q_slice<'a>(&self, q: &'a Option<SVector<T, N>>) -> &'a [T] {
+        q.as_ref().map_or(&[], |q| q.as_slice())
+    }
+
+    /// The prediction and density of an observation under the noise model,
+    /// from the kernel's Gaussian ones: with an unknown scale the Student-t
+    /// with `2a` degrees of freedom, covariance `E[s]·S`, and the updated
+    /// statistics.
+    pub(crate) fn observe(&self, prepared: &kernel::Prepared<T>, scale: Scale<T>) -> (Update<T>, Scale<T>) {
+        match self.noise_model {
+            NoiseModel::Known => (prepared.update, scale),
+            NoiseModel::Scaled { .. } => {
+                let z2 = prepared.z.norm_squared();
+                let mut prediction = prepared.update.prediction;
+                prediction.cov *= scale.mean();
+                let log_likelihood = student_log_density(z2, prepared.half_log_det, scale);
+                (Update { prediction, log_likelihood }, scale.observed(z2))
+            }
+        }
+    }
+
+    /// The predictive covariance factor of the noise model (`E[s]` of the
+    /// time-updated statistics, 1 when the noise is known).
+    pub(crate) fn cov_factor(&self, scale: Scale<T>) -> T {
+        match self.noise_model {
+            NoiseModel::Known => T::one(),
+            NoiseModel::Scaled { .. } => scale.mean(),
+        }
     }
     /// The posterior mean μ.
     pub fn mean(&self) -> &SVector<T, N> {
@@ -85,31 +200,40 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         self.count
     }
 
-    /// Returns to the prior (forgetting and noise are kept).
+    /// Returns to the prior (forgetting, noise model and process noise are
+    /// kept; the scale statistics restart).
     pub fn reset(&mut self) {
         self.mean = self.prior_mean;
         self.cov = self.prior_cov;
+        self.scale = self.noise_model.prior_scale();
         self.count = 0;
     }
 
-    /// The predictive distribution `N(Φμ + b, Φ (P/λ) Φᵀ + Σ_ε)` of the next
-    /// observation at features `(Φ, b)`.
+    /// The predictive distribution of the next observation at features
+    /// `(Φ, b)`: mean `Φμ + b`, covariance `Φ (P/λ + Q) Φᵀ + Σ_ε` (times
+    /// `E[s]` under an unknown noise scale, where it is a Student-t).
     pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
         let f = kernel::Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         let mut c = SMatrix::<T, N, 4>::zeros();
+        let (scale, q) = self.time_update(self.scale);
         let m = kernel::Moments {
             mean: self.mean.as_slice(),
             cov: self.cov.as_slice(),
             inflate: self.forgetting.recip(),
+            q: self.q_slice(&q),
             noise: &self.noise_cov,
         };
-        kernel::predict(m, &f, c.as_mut_slice()).map(|(prediction, _)| prediction)
+        let (mut prediction, _) = kernel::predict(m, &f, c.as_mut_slice())?;
+        prediction.cov *= self.cov_factor(scale);
+        Ok(prediction)
     }
 
-    /// Log density of `y` under [`Self::predict`]`(Φ, b)`.
+    /// Log density of `y` under [`Self::predict`]`(Φ, b)` (the Student-t
+    /// under an unknown noise scale). Nothing changes.
     pub fn log_likelihood(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<T> {
-        self.predict(phi, b)?.log_density(y)
+        let mut copy = *self;
+        copy.update(phi, b, y).map(|u| u.log_likelihood)
     }
 
     /// Absorbs one observation `y` at features `(Φ, b)`.
@@ -134,15 +258,22 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         check_all_finite(y, "y")?;
         let mut c = SMatrix::<T, N, 4>::zeros();
         let inflate = self.forgetting.recip();
-        let upd = kernel::update(
-            self.mean.as_mut_slice(),
-            self.cov.as_mut_slice(),
+        let (scale, q) = self.time_update(self.scale);
+        let qs = self.q_slice(&q);
+        let m = kernel::Moments {
+            mean: self.mean.as_slice(),
+            cov: self.cov.as_slice(),
             inflate,
-            &self.noise_cov,
-            &f,
-            y,
-            c.as_mut_slice(),
-        )?;
+            q: qs,
+            noise: &self.noise_cov,
+        };
+        let prepared = kernel::prepare(m, &f, y, c.as_mut_slice())?;
+        let (upd, scale) = self.observe(&prepared, scale);
+        if !(upd.log_likelihood.finite() && scale.rate.finite()) {
+            return Err(Error::NumericalFailure { during: "posterior update" });
+        }
+        kernel::commit(self.mean.as_mut_slice(), self.cov.as_mut_slice(), inflate, qs, c.as_slice(), &prepared.z);
+        self.scale = scale;
         self.count += 1;
         Ok(upd)
     }

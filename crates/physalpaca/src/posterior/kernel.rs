@@ -3,7 +3,7 @@
 //! `DynPosterior` (heap storage, for the Python bindings): one
 //! implementation, two ways to hold the numbers.
 
-use super::{Prediction, Update, gaussian_log_density};
+use super::{Prediction, Update, gaussian_log_density, half_log_det};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
 use nalgebra::{Matrix4, Vector4};
@@ -16,13 +16,26 @@ pub(crate) struct Features<'a, T> {
 }
 
 /// The belief a prediction is made from, borrowed: `N(μ, P)` of side
-/// `p = mean.len()` (column-major P), the inflation `1/λ` and Σ_ε.
+/// `p = mean.len()` (column-major P), the time update `P ← P/λ + Q` (the
+/// inflation `1/λ` and the diagonal of Q, empty for none) and Σ_ε.
 #[derive(Clone, Copy)]
 pub(crate) struct Moments<'a, T> {
     pub(crate) mean: &'a [T],
     pub(crate) cov: &'a [T],
     pub(crate) inflate: T,
+    pub(crate) q: &'a [T],
     pub(crate) noise: &'a Matrix4<T>,
+}
+
+/// What [`prepare`] decided, for [`commit`] and for a density other than
+/// the Gaussian one.
+pub(crate) struct Prepared<T: Real> {
+    /// The Gaussian prediction and log density.
+    pub(crate) update: Update<T>,
+    /// The whitened innovation `z = L⁻¹ r`.
+    pub(crate) z: Vector4<T>,
+    /// `ln |L|`, half the log determinant of the predictive covariance.
+    pub(crate) half_log_det: T,
 }
 
 pub(crate) fn check<T: Real>(f: &Features<'_, T>) -> Result<()> {
@@ -52,7 +65,7 @@ fn columns<T>(c: &mut [T], p: usize) -> [&mut [T]; 4] {
 #[allow(clippy::inline_always)]
 #[inline(always)]
 pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [T]) -> Result<(Prediction<T>, T)> {
-    let Moments { mean, cov, inflate, noise } = m;
+    let Moments { mean, cov, inflate, q, noise } = m;
     let p = mean.len();
     let phi = &f.phi[..4 * p];
     let cov = &cov[..p * p];
@@ -102,13 +115,23 @@ pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [
             col[i] = a;
         }
     }
-    let cov_max = mx.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
+    let mut cov_max = mx.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
     if inflate != T::one() {
         for col in &mut cols {
             for x in col.iter_mut() {
                 *x *= inflate;
             }
         }
+    }
+    // Process noise: c += Q Φᵀ, Q diagonal.
+    if !q.is_empty() {
+        let q = &q[..p];
+        for (k, col) in cols.iter_mut().enumerate() {
+            for i in 0..p {
+                col[i] += q[i] * phi[4 * i + k];
+            }
+        }
+        cov_max += q.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
     }
     // Φμ + b and the lower triangle of Φ c: fourteen independent sums,
     // each over j in order.
@@ -187,24 +210,26 @@ fn forward4<T: Real>(l: &Matrix4<T>, inv: &[T; 4], r: &Vector4<T>) -> Vector4<T>
     Vector4::new(z0, z1, z2, z3)
 }
 
-/// One measurement update in place; on error nothing is written.
-/// `c` is scratch of length `4p`.
+/// One measurement update in place (after the time update `P/λ + Q`); on
+/// error nothing is written. `c` is scratch of length `4p`.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn update<T: Real>(
     mean: &mut [T],
     cov: &mut [T],
     inflate: T,
+    q: &[T],
     noise: &Matrix4<T>,
     f: &Features<'_, T>,
     y: &Vector4<T>,
     c: &mut [T],
-) -> Result<Update<T>> {
-    let (upd, z) = prepare(Moments { mean, cov, inflate, noise }, f, y, c)?;
-    commit(mean, cov, inflate, c, &z);
-    Ok(upd)
+) -> Result<Prepared<T>> {
+    let prepared = prepare(Moments { mean, cov, inflate, q, noise }, f, y, c)?;
+    commit(mean, cov, inflate, q, c, &prepared.z);
+    Ok(prepared)
 }
 
 /// Everything of an update that can fail, without writing the belief:
-/// leaves `W = (P/λ) Φᵀ L⁻ᵀ` (p × 4) in `c` and returns the prediction,
+/// leaves `W = (P/λ + Q) Φᵀ L⁻ᵀ` (p × 4) in `c` and returns the prediction,
 /// the log likelihood and the whitened innovation `z = L⁻¹ r` for
 /// [`commit`].
 // Inlined so that a compile-time N (Posterior, RunLengthPosterior) gives
@@ -216,8 +241,8 @@ pub(crate) fn prepare<T: Real>(
     f: &Features<'_, T>,
     y: &Vector4<T>,
     c: &mut [T],
-) -> Result<(Update<T>, Vector4<T>)> {
-    let Moments { mean, cov, inflate, .. } = m;
+) -> Result<Prepared<T>> {
+    let Moments { mean, cov, inflate, q, .. } = m;
     let p = mean.len();
     let fail = Error::NumericalFailure { during: "posterior update" };
     let (prediction, cov_max) = predict(m, f, c)?;
@@ -245,20 +270,24 @@ pub(crate) fn prepare<T: Real>(
             let a = w.abs();
             w_max = if w_max > a { w_max } else { a };
         }
-        let d = cov[i + p * i] * inflate - w0 * w0 - w1 * w1 - w2 * w2 - w3 * w3;
+        let mut d = cov[i + p * i] * inflate - w0 * w0 - w1 * w1 - w2 * w2 - w3 * w3;
+        if !q.is_empty() {
+            d += q[i];
+        }
         let m = mean[i] + w0 * z[0] + w1 * z[1] + w2 * z[2] + w3 * z[3];
         ok &= d > T::zero() && m.finite();
     }
     let bound = cov_max * inflate + T::lit(4.0) * w_max * w_max;
-    let log_likelihood = gaussian_log_density(&l, &z);
+    let half_log_det = half_log_det(&l);
+    let log_likelihood = gaussian_log_density(z.norm_squared(), half_log_det);
     if !(ok && bound.finite() && z.iter().all(|x| x.finite()) && log_likelihood.finite()) {
         return Err(fail);
     }
-    Ok((Update { prediction, log_likelihood }, z))
+    Ok(Prepared { update: Update { prediction, log_likelihood }, z, half_log_det })
 }
 
 /// Writes the update [`prepare`] decided: `μ ← μ + W z`,
-/// `P ← P/λ − W Wᵀ`. Only the lower triangle is computed, each column
+/// `P ← P/λ + Q − W Wᵀ`. Only the lower triangle is computed, each column
 /// one contiguous, vectorizable loop; the upper triangle is then copied
 /// from it. The copied entry `(i, j)` equals what its own expression
 /// would give — the expression of `(j, i)` with the factors of each
@@ -269,7 +298,7 @@ pub(crate) fn prepare<T: Real>(
 // the loops known trip counts.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T], z: &Vector4<T>) {
+pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, q: &[T], c: &[T], z: &Vector4<T>) {
     let p = mean.len();
     let (w0, rest) = c[..4 * p].split_at(p);
     let (w1, rest) = rest.split_at(p);
@@ -296,6 +325,11 @@ pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, c: &[T]
             for i in 0..n {
                 x[i] = x[i] - a[i] * wj[0] - b[i] * wj[1] - c[i] * wj[2] - d[i] * wj[3];
             }
+        }
+        // Process noise on the diagonal, after the downdate (the order
+        // [`prepare`] checked it in).
+        if !q.is_empty() {
+            x[0] += q[j];
         }
         // Rows above the diagonal: row j of the finished columns.
         for (x, finished) in col[..j].iter_mut().zip(done.chunks_exact(p)) {

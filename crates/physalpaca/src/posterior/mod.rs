@@ -63,22 +63,133 @@ impl<T: Real> Prediction<T> {
             .l()
             .solve_lower_triangular(&(y - self.mean))
             .ok_or(Error::NumericalFailure { during: "log density" })?;
-        Ok(gaussian_log_density(&chol.l(), &z))
+        Ok(gaussian_log_density(z.norm_squared(), half_log_det(&chol.l())))
     }
 }
 
-/// `log N` from the Cholesky factor `L` of the covariance and the whitened
-/// residual `z = L⁻¹ r`.
-fn gaussian_log_density<T: Real>(l: &Matrix4<T>, z: &Vector4<T>) -> T {
-    // log det L: one logarithm of the product of the diagonal, unless that
-    // product leaves the normal range (then one per entry).
+/// `ln |L|` of a lower triangular 4 × 4 Cholesky factor: one logarithm of
+/// the product of the diagonal, unless that product leaves the normal range
+/// (then one per entry).
+fn half_log_det<T: Real>(l: &Matrix4<T>) -> T {
     let prod = l[(0, 0)] * l[(1, 1)] * l[(2, 2)] * l[(3, 3)];
-    let half_log_det = if prod > T::lit(1e-30) && prod < T::lit(1e30) {
+    if prod > T::lit(1e-30) && prod < T::lit(1e30) {
         prod.ln()
     } else {
         (0..4).fold(T::zero(), |acc, i| acc + l[(i, i)].ln())
-    };
-    -(z.norm_squared() * T::lit(0.5)) - half_log_det - T::lit(2.0 * LN_2PI)
+    }
+}
+
+/// `log N(r; 0, S)` from `zᵀz` (`z = L⁻¹ r`, `S = L Lᵀ`) and `ln |L|`.
+fn gaussian_log_density<T: Real>(z2: T, half_log_det: T) -> T {
+    -(z2 * T::lit(0.5)) - half_log_det - T::lit(2.0 * LN_2PI)
+}
+
+/// `log t(r; 0, (b/a)·S, ν = 2a)`, the 4-dimensional Student-t of the
+/// Normal-Inverse-Gamma predictive, from `zᵀz`, `ln |L|` and the scale
+/// statistics `(a, b)`. With `d = 4` the Gamma functions cancel to
+/// `Γ(a + 2)/Γ(a) = a (a + 1)`:
+///
+/// ```text
+/// log p = ln a + ln(a + 1) − 2 ln(2π b) − ln|L| − (a + 2) ln(1 + zᵀz / (2b))
+/// ```
+pub(crate) fn student_log_density<T: Real>(z2: T, half_log_det: T, scale: Scale<T>) -> T {
+    let Scale { shape: a, rate: b } = scale;
+    a.ln() + (a + T::one()).ln()
+        - T::lit(2.0) * (T::two_pi() * b).ln()
+        - half_log_det
+        - (a + T::lit(2.0)) * (z2 / (T::lit(2.0) * b)).ln_1p()
+}
+
+/// How the observation noise is modelled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NoiseModel<T> {
+    /// `ε ~ N(0, Σ_ε)`: the trained (or stated) covariance, known.
+    Known,
+    /// `ε ~ N(0, s·Σ_ε)` with an unknown scale, the Normal-Inverse-Gamma
+    /// conjugate: `s ~ InvGamma(a, b)` and `θ | s ~ N(μ, s·P)`, starting
+    /// from `(shape, rate)`; `(a, b)` are discounted by `discount` per step
+    /// so that `s` can track (1: no discount). The predictive is a
+    /// Student-t with `2a` degrees of freedom.
+    Scaled {
+        /// Prior shape `a₀ > 1` (so that the predictive covariance exists).
+        shape: T,
+        /// Prior rate `b₀ > 0`; `b₀/a₀` is the prior point scale.
+        rate: T,
+        /// Discount `δ ∈ (0, 1]` of `(a, b)` per step, with `δ·a₀ > 1`.
+        discount: T,
+    },
+}
+
+impl<T: Real> NoiseModel<T> {
+    /// `a₀ = b₀ = 2`, `δ = 0.95`: prior point scale 1 (the trained Σ_ε),
+    /// and an effective memory of about 20 steps for the scale.
+    pub fn scaled() -> Self {
+        Self::Scaled { shape: T::lit(2.0), rate: T::lit(2.0), discount: T::lit(0.95) }
+    }
+
+    /// Refuses a shape, rate or discount outside its range.
+    pub fn check(&self) -> Result<()> {
+        if let Self::Scaled { shape, rate, discount } = *self {
+            if !(shape.finite() && shape > T::one()) {
+                return Err(Error::InvalidArgument { argument: "scale_shape", expected: "finite and > 1" });
+            }
+            if !(rate.finite() && rate > T::zero()) {
+                return Err(Error::InvalidArgument { argument: "scale_rate", expected: "finite and > 0" });
+            }
+            if !(discount.finite() && discount > T::zero() && discount <= T::one() && discount * shape > T::one()) {
+                return Err(Error::InvalidArgument {
+                    argument: "scale_discount",
+                    expected: "in (0, 1] with discount * scale_shape > 1",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The starting statistics (unused for [`NoiseModel::Known`]).
+    pub(crate) fn prior_scale(&self) -> Scale<T> {
+        match *self {
+            Self::Known => Scale { shape: T::one(), rate: T::one() },
+            Self::Scaled { shape, rate, .. } => Scale { shape, rate },
+        }
+    }
+
+    /// The discount, 1 when the noise is known.
+    pub(crate) fn discount(&self) -> T {
+        match *self {
+            Self::Known => T::one(),
+            Self::Scaled { discount, .. } => discount,
+        }
+    }
+}
+
+/// The noise-scale statistics `(a, b)` of `s ~ InvGamma(a, b)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scale<T> {
+    /// Shape `a`; the predictive has `2a` degrees of freedom.
+    pub shape: T,
+    /// Rate `b`.
+    pub rate: T,
+}
+
+impl<T: Real> Scale<T> {
+    /// The point scale `b/a` (the Student-t's scale factor on `S`).
+    pub fn point(&self) -> T {
+        self.rate / self.shape
+    }
+    /// `E[s] = b/(a − 1)`: what turns a scale matrix into a covariance.
+    pub fn mean(&self) -> T {
+        self.rate / (self.shape - T::one())
+    }
+    /// The time update: `(a, b) ← δ·(a, b)`.
+    pub(crate) fn discounted(self, discount: T) -> Self {
+        if discount == T::one() { self } else { Self { shape: self.shape * discount, rate: self.rate * discount } }
+    }
+    /// The measurement update with `zᵀz = eᵀS⁻¹e` of one 4-dimensional
+    /// observation: `a += 2`, `b += zᵀz/2`.
+    pub(crate) fn observed(self, z2: T) -> Self {
+        Self { shape: self.shape + T::lit(2.0), rate: self.rate + z2 * T::lit(0.5) }
+    }
 }
 
 /// `ln 2π`.

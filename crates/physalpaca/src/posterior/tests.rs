@@ -235,3 +235,137 @@ fn refuses_invalid_priors() {
     nan_mean[0] = f64::NAN;
     assert_eq!(Posterior::new(nan_mean, d.p0, d.noise).unwrap_err(), Error::NonFinite { argument: "prior_mean" });
 }
+
+/// The data of [`data`] with the noise `scale` times larger than Σ_ε says.
+fn scaled_data(seed: u64, n: usize, scale: f64) -> Data {
+    let mut d = data(seed, n);
+    let mut rng = Rng::new(seed ^ 0xA5A5);
+    let l = d.noise.cholesky().unwrap().l();
+    let truth: SVector<f64, N> = random_matrix(&mut rng, 1.0);
+    for (phi, b, y) in &mut d.obs {
+        let eps: Vector4<f64> = l * random_matrix::<4, 1>(&mut rng, scale.sqrt());
+        *y = *phi * truth + *b + eps;
+    }
+    d
+}
+
+/// The batch Normal-Inverse-Gamma posterior after `n` observations (no
+/// discount): `(μ, P, a, b)` of `θ | s ~ N(μ, s·P)`, `s ~ InvGamma(a, b)`,
+/// and the log marginal likelihood of the `n` observations.
+fn batch_nig(d: &Data, n: usize, a0: f64, b0: f64) -> (DVector<f64>, DMatrix<f64>, f64, f64, f64) {
+    let p0 = DMatrix::from_column_slice(N, N, d.p0.as_slice());
+    let p0_inv = p0.clone().try_inverse().unwrap();
+    let noise = DMatrix::from_column_slice(4, 4, d.noise.as_slice());
+    let noise_inv = noise.clone().try_inverse().unwrap();
+    let mu0 = DVector::from_column_slice(d.mu0.as_slice());
+    let mut info = p0_inv.clone();
+    let mut eta = &p0_inv * &mu0;
+    let mut quad = 0.0;
+    for (phi, b, y) in &d.obs[..n] {
+        let phi = DMatrix::from_column_slice(4, N, phi.as_slice());
+        let r = DVector::from_column_slice((y - b).as_slice());
+        info += phi.transpose() * &noise_inv * &phi;
+        eta += phi.transpose() * &noise_inv * &r;
+        quad += (r.transpose() * &noise_inv * &r)[0];
+    }
+    let cov = info.clone().try_inverse().unwrap();
+    let mean = &cov * &eta;
+    let a = a0 + 2.0 * n as f64;
+    let b = b0 + 0.5 * (quad + (mu0.transpose() * &p0_inv * &mu0)[0] - (mean.transpose() * &info * &mean)[0]);
+    let lgamma = libm::lgamma;
+    let log_ml = -2.0 * n as f64 * (2.0 * core::f64::consts::PI).ln() - 0.5 * n as f64 * noise.determinant().ln()
+        + 0.5 * (cov.determinant().ln() - p0.determinant().ln())
+        + a0 * b0.ln()
+        - a * b.ln()
+        + lgamma(a)
+        - lgamma(a0);
+    (mean, cov, a, b, log_ml)
+}
+
+#[test]
+fn unknown_noise_scale_recursion_equals_the_batch_conjugate_posterior() {
+    let d = scaled_data(11, 60, 9.0);
+    let (a0, b0) = (2.0, 2.0);
+    let model = NoiseModel::Scaled { shape: a0, rate: b0, discount: 1.0 };
+    let mut post = Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_noise_model(model).unwrap();
+    let mut sum_ll = 0.0;
+    for n in 1..=d.obs.len() {
+        let (phi, b, y) = &d.obs[n - 1];
+        sum_ll += post.update(phi, b, y).unwrap().log_likelihood;
+        if [1, 3, 10, 60].contains(&n) {
+            let (mean, cov, a, bb, log_ml) = batch_nig(&d, n, a0, b0);
+            assert!(rel_err(post.mean().as_slice(), mean.as_slice()) < 1e-10, "mean after {n}");
+            assert!(rel_err(post.cov().as_slice(), cov.as_slice()) < 1e-10, "P after {n}");
+            let s = post.scale();
+            assert!((s.shape - a).abs() < 1e-12 * a, "a after {n}: {} vs {a}", s.shape);
+            assert!((s.rate - bb).abs() < 1e-10 * bb, "b after {n}: {} vs {bb}", s.rate);
+            // The chain rule: the sum of one-step Student-t log densities is
+            // the log marginal likelihood of the batch.
+            assert!((sum_ll - log_ml).abs() < 1e-8 * log_ml.abs().max(1.0), "evidence after {n}: {sum_ll} vs {log_ml}");
+        }
+    }
+    // The scale was learned: 9× the stated noise.
+    let s = post.scale();
+    assert!((s.mean() - 9.0).abs() < 3.0, "E[s] = {}", s.mean());
+}
+
+/// `log t_ν(r; 0, Λ)` of a 4-dimensional Student-t, evaluated directly.
+fn student_t_direct(r: &Vector4<f64>, shape: &Matrix4<f64>, nu: f64) -> f64 {
+    let q = (r.transpose() * shape.try_inverse().unwrap() * r)[0];
+    libm::lgamma(0.5 * (nu + 4.0))
+        - libm::lgamma(0.5 * nu)
+        - 2.0 * (nu * core::f64::consts::PI).ln()
+        - 0.5 * shape.determinant().ln()
+        - 0.5 * (nu + 4.0) * (q / nu).ln_1p()
+}
+
+#[test]
+fn unknown_noise_scale_predictive_is_the_student_t() {
+    let d = scaled_data(12, 12, 4.0);
+    let model = NoiseModel::Scaled { shape: 2.5, rate: 1.5, discount: 0.9 };
+    let mut post = Posterior::new(d.mu0, d.p0, d.noise).unwrap().with_noise_model(model).unwrap();
+    for (phi, b, y) in &d.obs {
+        let s = post.scale().discounted(0.9);
+        let nu = 2.0 * s.shape;
+        let shape = (phi * post.cov() * phi.transpose() + d.noise) * (s.rate / s.shape);
+        let r = y - phi * post.mean() - b;
+        let direct = student_t_direct(&r, &shape, nu);
+        let pred = post.predict(phi, b).unwrap();
+        // The reported covariance is the t's: shape · ν / (ν − 2).
+        assert!((pred.cov - shape * (nu / (nu - 2.0))).amax() < 1e-12 * shape.amax());
+        let ll = post.log_likelihood(phi, b, y).unwrap();
+        assert!((ll - direct).abs() < 1e-10 * direct.abs().max(1.0), "{ll} vs {direct}");
+        let upd = post.update(phi, b, y).unwrap();
+        assert!((upd.log_likelihood - direct).abs() < 1e-10 * direct.abs().max(1.0));
+    }
+}
+
+#[test]
+#[allow(clippy::float_cmp)] // bit for bit on purpose
+fn known_noise_is_unchanged_and_process_noise_is_the_random_walk_filter() {
+    let d = data(13, 20);
+    let mut plain = Posterior::new(d.mu0, d.p0, d.noise).unwrap();
+    let mut explicit = plain.with_noise_model(NoiseModel::Known).unwrap().with_process_noise(SVector::zeros()).unwrap();
+    let q = SVector::<f64, N>::from_fn(|i, _| 1e-3 * (i + 1) as f64);
+    let mut walk = plain.with_process_noise(q).unwrap();
+    let (mut mean, mut cov) = (d.mu0, d.p0);
+    for (phi, b, y) in &d.obs {
+        assert_eq!(plain.update(phi, b, y).unwrap(), explicit.update(phi, b, y).unwrap());
+        // A Kalman filter with a random-walk state: P ← P + Q, then update.
+        let p = cov + SMatrix::from_diagonal(&q);
+        let s = phi * p * phi.transpose() + d.noise;
+        let gain = p * phi.transpose() * s.try_inverse().unwrap();
+        mean += gain * (y - phi * mean - b);
+        cov = p - gain * s * gain.transpose();
+        walk.update(phi, b, y).unwrap();
+        assert!(rel_err(walk.mean().as_slice(), mean.as_slice()) < 1e-9);
+        assert!(rel_err(walk.cov().as_slice(), cov.as_slice()) < 1e-9);
+    }
+    assert_eq!(plain.mean(), explicit.mean());
+    assert!(plain.with_process_noise(SVector::from_element(-1.0)).is_err());
+    let bad = NoiseModel::Scaled { shape: 1.0, rate: 1.0, discount: 1.0 };
+    assert_eq!(
+        plain.with_noise_model(bad).unwrap_err(),
+        Error::InvalidArgument { argument: "scale_shape", expected: "finite and > 1" }
+    );
+}
