@@ -27,7 +27,7 @@
 use nalgebra::{Matrix4, RealField, SMatrix, SVector, Vector4};
 
 use crate::posterior::kernel::{self, Features, Moments};
-use crate::posterior::{NoiseModel, Posterior, Prediction, Scale};
+use crate::posterior::{NoiseModel, Posterior, Prediction, Scale, q_slice};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
 
@@ -388,7 +388,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 mean: h.mean.as_slice(),
                 cov: h.cov.as_slice(),
                 inflate: self.inflate(),
-                q: self.prior.q_slice(&q),
+                q: q_slice(q.as_ref()),
                 noise: self.prior.noise_cov(),
             };
             preds[j] = kernel::predict(m, &f, c.as_mut_slice())?.0;
@@ -445,7 +445,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         y: &Vector4<T>,
     ) -> Result<Step<T>> {
         let (scale, q) = self.prior.time_update(self.hyps[0].scale);
-        let qs = self.prior.q_slice(&q);
+        let qs = q_slice(q.as_ref());
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
         let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
@@ -472,7 +472,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// The fresh hypothesis: the prior with statistics `scale`, updated in
     /// its slot (in place, so no N × N copy beyond the prior's).
     fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N>) {
-        let qs = self.prior.q_slice(&fresh.q);
+        let qs = q_slice(fresh.q.as_ref());
         let new = &mut self.hyps[slot];
         new.mean = *self.prior.prior_mean();
         new.cov = *self.prior.prior_cov();
@@ -514,7 +514,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 mean: h.mean.as_slice(),
                 cov: h.cov.as_slice(),
                 inflate,
-                q: self.prior.q_slice(&g.qs[j]),
+                q: q_slice(g.qs[j].as_ref()),
                 noise,
             };
             let prepared = kernel::prepare(m, f, y, self.scratch[j].as_mut_slice())?;
@@ -554,7 +554,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             mean: self.prior.prior_mean().as_slice(),
             cov: self.prior.prior_cov().as_slice(),
             inflate,
-            q: self.prior.q_slice(&fresh_q),
+            q: q_slice(fresh_q.as_ref()),
             noise,
         };
         let prepared = kernel::prepare(prior, f, y, self.fresh_scratch.as_mut_slice())?;
@@ -589,7 +589,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         // hypothesis as no change, so no second one is spawned.
         if self.steps == 0 {
             self.steps += 1;
-            let q = self.prior.q_slice(&qs[0]);
+            let q = q_slice(qs[0].as_ref());
             let h = &mut self.hyps[0];
             kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[0].as_slice(), &z[0]);
             h.scale = scales[0];
@@ -621,7 +621,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         // slot of the least probable grown one.
         self.steps += 1;
         for j in 0..self.active {
-            let q = self.prior.q_slice(&qs[j]);
+            let q = q_slice(qs[j].as_ref());
             let h = &mut self.hyps[j];
             kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[j].as_slice(), &z[j]);
             h.scale = scales[j];

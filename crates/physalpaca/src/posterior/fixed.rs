@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 
-use super::{NoiseModel, Prediction, Scale, Update, check_forgetting, check_spd, kernel, student_log_density};
+use super::{NoiseModel, Prediction, Scale, Update, check_forgetting, check_spd, kernel, q_slice, student_log_density};
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
 
@@ -144,12 +144,6 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         (scale, q)
     }
 
-    /// The diagonal of Q for the kernel: empty when there is none, so the
-    /// known-noise path without process noise is the plain update.
-    pub(crate) fn q_slice<'a>(&self, q: &'a Option<SVector<T, N>>) -> &'a [T] {
-        q.as_ref().map_or(&[], |q| q.as_slice())
-    }
-
     /// The prediction and density of an observation under the noise model,
     /// from the kernel's Gaussian ones: with an unknown scale the Student-t
     /// with `2a` degrees of freedom, covariance `E[s]·S`, and the updated
@@ -221,7 +215,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
             mean: self.mean.as_slice(),
             cov: self.cov.as_slice(),
             inflate: self.forgetting.recip(),
-            q: self.q_slice(&q),
+            q: q_slice(q.as_ref()),
             noise: &self.noise_cov,
         };
         let (mut prediction, _) = kernel::predict(m, &f, c.as_mut_slice())?;
@@ -259,7 +253,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         let mut c = SMatrix::<T, N, 4>::zeros();
         let inflate = self.forgetting.recip();
         let (scale, q) = self.time_update(self.scale);
-        let qs = self.q_slice(&q);
+        let qs = q_slice(q.as_ref());
         let m = kernel::Moments {
             mean: self.mean.as_slice(),
             cov: self.cov.as_slice(),

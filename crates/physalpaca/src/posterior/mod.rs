@@ -100,6 +100,12 @@ pub(crate) fn student_log_density<T: Real>(z2: T, half_log_det: T, scale: Scale<
         - (a + T::lit(2.0)) * (z2 / (T::lit(2.0) * b)).ln_1p()
 }
 
+/// The diagonal of Q for the kernel: empty when there is none, so the
+/// path without process noise is the plain update.
+pub(crate) fn q_slice<T: Real, const N: usize>(q: Option<&nalgebra::SVector<T, N>>) -> &[T] {
+    q.map_or(&[], |q| q.as_slice())
+}
+
 /// How the observation noise is modelled.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum NoiseModel<T> {
