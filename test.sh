@@ -46,7 +46,7 @@ step "Python: virtual environment, dependencies, pip install . (maturin)"
 command -v python3 >/dev/null || { echo "python3 not found (>= 3.9 needed)" >&2; exit 1; }
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet "maturin>=1.9.4,<2" "numpy>=1.21" "pytest>=7" "mypy>=1.10"
+.venv/bin/python -m pip install --quiet "maturin>=1.9.4,<2" "numpy>=1.21" "pytest>=7" "mypy>=1.10" "scipy>=1.10"
 .venv/bin/python -m pip install --quiet --force-reinstall --no-deps .
 # A leftover extension from `maturin develop` would shadow nothing (tests
 # import the installed package), but would confuse a reader: drop it.

@@ -1,11 +1,11 @@
 """Type stubs of the compiled extension (hand-written; checked by mypy.stubtest)."""
 
 from os import PathLike
-from typing import Any, Dict, List, Optional, Tuple, Union, final
+from typing import Any, Dict, List, Literal, Optional, Tuple, TypedDict, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from typing_extensions import disjoint_base
+from typing_extensions import Unpack, disjoint_base
 
 __all__ = [
     "CartPole",
@@ -28,6 +28,20 @@ __all__ = [
 __version__: str
 
 _Array = NDArray[np.float64]
+
+class _EstimatorOptions(TypedDict, total=False):
+    """The keyword options of `Estimator.pretrained`, `from_file` and `nominal`."""
+
+    max_hypotheses: int  # 1 (no change detection), 4, 16 or 32
+    hazard: float  # change detection: prior probability of a change per step
+    window: int  # change_prob = P(run length <= window)
+    threshold: float  # an alarm onset when change_prob crosses it
+    forgetting: float  # λ in (0, 1], P ← P/λ before each update
+    noise: Literal["known", "scaled"]  # "scaled": unknown noise scale, Student-t predictive
+    scale_shape: float  # prior shape a0 of the noise scale (noise="scaled")
+    scale_rate: float  # prior rate b0 (noise="scaled")
+    scale_discount: float  # discount of (a, b) per step (noise="scaled")
+    process_noise: float  # per-step variance growth, a fraction of the prior variance
 
 class PhysalpacaError(ValueError):
     """Base class of every error physalpaca raises."""
@@ -168,38 +182,21 @@ class Update:
     @property
     def run_length(self) -> int: ...
     @property
+    def noise_scale(self) -> float: ...
+    @property
+    def dof(self) -> float: ...
+    @property
     def change_detected(self) -> bool: ...
 
 @final
 class Estimator:
     @staticmethod
-    def pretrained(
-        name: str,
-        *,
-        max_hypotheses: int = 1,
-        hazard: float = 0.01,
-        window: int = 3,
-        threshold: float = 0.9,
-        forgetting: float = 1.0,
-    ) -> Estimator: ...
+    def pretrained(name: str, **options: Unpack[_EstimatorOptions]) -> Estimator: ...
     @staticmethod
-    def from_file(
-        path: Union[str, PathLike[str]],
-        *,
-        max_hypotheses: int = 1,
-        hazard: float = 0.01,
-        window: int = 3,
-        threshold: float = 0.9,
-        forgetting: float = 1.0,
-    ) -> Estimator: ...
+    def from_file(path: Union[str, PathLike[str]], **options: Unpack[_EstimatorOptions]) -> Estimator: ...
     @staticmethod
     def nominal(
         *,
-        max_hypotheses: int = 1,
-        hazard: float = 0.01,
-        window: int = 3,
-        threshold: float = 0.9,
-        forgetting: float = 1.0,
         prior_mean: Optional[ArrayLike] = None,
         prior_cov: Optional[ArrayLike] = None,
         noise_cov: Optional[ArrayLike] = None,
@@ -207,6 +204,7 @@ class Estimator:
         gravity: float = 9.81,
         l_est: float = 1.0,
         dt: float = 0.05,
+        **options: Unpack[_EstimatorOptions],
     ) -> Estimator: ...
     @staticmethod
     def pretrained_names() -> List[str]: ...
@@ -229,5 +227,7 @@ class Estimator:
     def count(self) -> int: ...
     @property
     def max_hypotheses(self) -> int: ...
+    @property
+    def noise(self) -> str: ...
     @property
     def metadata(self) -> Dict[str, Any]: ...

@@ -4,12 +4,14 @@
 
 use nalgebra::{Matrix2, Matrix4, Vector2};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use physalpaca::changepoint::{ChangeConfig, Step};
 use physalpaca::estimator::Estimator as CoreEstimator;
 use physalpaca::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
+use physalpaca::posterior::NoiseModel;
 use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
 
 use crate::convert::{
@@ -62,46 +64,138 @@ fn with_bound(max_hypotheses: usize, recipe: impl Recipe) -> PyResult<Box<dyn He
 }
 
 /// A trained model.
-struct Trained {
+struct Trained<'o> {
     model: weights::Model<Vec<f32>, String>,
-    config: ChangeConfig<f64>,
-    forgetting: f64,
+    options: &'o Options,
 }
 
-impl Recipe for Trained {
+impl Recipe for Trained<'_> {
     fn build<const K: usize>(self) -> PyResult<Box<dyn Held>> {
         // The settings are the caller's; anything the core refuses after
         // them is the model's.
-        self.config.check().py()?;
-        let mut e = CoreEstimator::<f64, Vec<f32>, String, K>::with_change_detection(self.model, self.config)
+        self.options.config.check().py()?;
+        let mut e = CoreEstimator::<f64, Vec<f32>, String, K>::with_change_detection(self.model, self.options.config)
             .map_err(weights_err)?;
-        e.set_forgetting(self.forgetting).py()?;
+        self.options.apply(&mut e)?;
         Ok(Box::new(e))
     }
 }
 
 /// The nominal block alone.
-struct Nominal {
+struct Nominal<'o> {
     model: nominal::NominalModel<f64>,
     prior: (Vector2<f64>, Matrix2<f64>),
     noise: Matrix4<f64>,
-    config: ChangeConfig<f64>,
-    forgetting: f64,
+    options: &'o Options,
 }
 
-impl Recipe for Nominal {
+impl Recipe for Nominal<'_> {
     fn build<const K: usize>(self) -> PyResult<Box<dyn Held>> {
-        let mut e =
-            NominalEstimator::<f64, K>::new(self.model, self.prior.0, self.prior.1, self.noise, self.config).py()?;
-        e.set_forgetting(self.forgetting).py()?;
+        let config = self.options.config;
+        let mut e = NominalEstimator::<f64, K>::new(self.model, self.prior.0, self.prior.1, self.noise, config).py()?;
+        self.options.apply(&mut e)?;
         Ok(Box::new(e))
     }
 }
 
-fn change_config(hazard: f64, window: i64, threshold: f64) -> PyResult<ChangeConfig<f64>> {
-    let window = u64::try_from(window)
-        .map_err(|_| InvalidInputError::new_err(format!("`window` must be a non-negative integer, got {window}")))?;
-    Ok(ChangeConfig { hazard, window, threshold })
+/// The options every constructor takes as keywords, parsed in one place.
+struct Options {
+    max_hypotheses: usize,
+    config: ChangeConfig<f64>,
+    forgetting: f64,
+    noise: NoiseModel<f64>,
+    process_noise: f64,
+}
+
+/// The keyword options of `Estimator.pretrained`, `from_file` and `nominal`.
+const OPTIONS: [&str; 10] = [
+    "max_hypotheses",
+    "hazard",
+    "window",
+    "threshold",
+    "forgetting",
+    "noise",
+    "scale_shape",
+    "scale_rate",
+    "scale_discount",
+    "process_noise",
+];
+
+fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
+    options: Option<&Bound<'_, PyDict>>,
+    key: &str,
+    default: T,
+) -> PyResult<T> {
+    match options.map(|o| o.get_item(key)).transpose()?.flatten() {
+        None => Ok(default),
+        Some(v) => v.extract().map_err(|_| {
+            let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
+            PyTypeError::new_err(format!("`{key}` must be a {}, got {type_name}", std::any::type_name::<T>()))
+        }),
+    }
+}
+
+impl Options {
+    /// Reads the options from the keywords, refusing an unknown one.
+    fn from_kwargs(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        if let Some(o) = options {
+            for key in o.keys() {
+                let key: String = key.extract()?;
+                if !OPTIONS.contains(&key.as_str()) {
+                    return Err(PyTypeError::new_err(format!(
+                        "unexpected option `{key}` (expected one of {})",
+                        OPTIONS.join(", ")
+                    )));
+                }
+            }
+        }
+        let window: i64 = option(options, "window", 3)?;
+        let window = u64::try_from(window).map_err(|_| {
+            InvalidInputError::new_err(format!("`window` must be a non-negative integer, got {window}"))
+        })?;
+        let config = ChangeConfig {
+            hazard: option(options, "hazard", 0.01)?,
+            window,
+            threshold: option(options, "threshold", 0.9)?,
+        };
+        let noise_name: String = option(options, "noise", "known".to_string())?;
+        let default = NoiseModel::<f64>::scaled();
+        let NoiseModel::Scaled { shape, rate, discount } = default else { unreachable!("scaled() is Scaled") };
+        let noise = match noise_name.as_str() {
+            "known" => {
+                for key in ["scale_shape", "scale_rate", "scale_discount"] {
+                    if options.is_some_and(|o| o.contains(key).unwrap_or(false)) {
+                        return Err(InvalidInputError::new_err(format!("`{key}` applies only with noise=\"scaled\"")));
+                    }
+                }
+                NoiseModel::Known
+            }
+            "scaled" => NoiseModel::Scaled {
+                shape: option(options, "scale_shape", shape)?,
+                rate: option(options, "scale_rate", rate)?,
+                discount: option(options, "scale_discount", discount)?,
+            },
+            other => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`noise` must be \"known\" or \"scaled\", got {other:?}"
+                )));
+            }
+        };
+        Ok(Self {
+            max_hypotheses: option(options, "max_hypotheses", 1)?,
+            config,
+            forgetting: option(options, "forgetting", 1.0)?,
+            noise,
+            process_noise: option(options, "process_noise", 0.0)?,
+        })
+    }
+
+    /// Applies the settings that every estimator has after it is built.
+    fn apply(&self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
+        e.set_forgetting(self.forgetting).py()?;
+        e.set_noise_model(self.noise).py()?;
+        e.set_process_noise(self.process_noise).py()
+    }
 }
 
 /// `([m_p, l], [std m_p, std l])`; NaN where there is no physical block or
@@ -131,8 +225,12 @@ pub struct Update {
     change_prob: f64,
     /// The most probable run length (steps since the last change).
     run_length: u64,
-    /// `change_prob > threshold`.
+    /// An alarm onset: `change_prob` crossed the threshold at this step.
     change_detected: bool,
+    /// The estimated noise scale `E[s]` (`Σ = s·Σ_ε`; 1 with known noise).
+    noise_scale: f64,
+    /// Degrees of freedom of the Student-t predictive (inf with known noise).
+    dof: f64,
 }
 
 #[pymethods]
@@ -199,51 +297,36 @@ impl Estimator {
 
 #[pymethods]
 impl Estimator {
-    /// A shipped model by name (`Estimator.pretrained_names()`).
+    /// A shipped model by name (`Estimator.pretrained_names()`). Options
+    /// (keywords): `max_hypotheses` (1, 4, 16 or 32), `hazard`, `window`,
+    /// `threshold` (change detection), `forgetting`, `noise` (`"known"` or
+    /// `"scaled"`: an unknown noise scale, with `scale_shape`, `scale_rate`,
+    /// `scale_discount`) and `process_noise` (per-step growth of each
+    /// parameter's variance, as a fraction of its prior variance).
     #[staticmethod]
-    #[pyo3(signature = (name, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
-    fn pretrained(
-        name: &str,
-        max_hypotheses: usize,
-        hazard: f64,
-        window: i64,
-        threshold: f64,
-        forgetting: f64,
-    ) -> PyResult<Self> {
-        let config = change_config(hazard, window, threshold)?;
+    #[pyo3(signature = (name, **options))]
+    fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let options = Options::from_kwargs(options)?;
         if name == NOMINAL_NAME {
             let prior = NominalEstimator::<f64>::standard_prior().py()?;
-            let recipe = Nominal {
-                model: nominal::NominalModel::standard(),
-                prior,
-                noise: NominalEstimator::<f64>::default_noise_cov(),
-                config,
-                forgetting,
-            };
-            return Self::wrap(with_bound(max_hypotheses, recipe));
+            let model = nominal::NominalModel::standard();
+            let noise = NominalEstimator::<f64>::default_noise_cov();
+            return Self::wrap(with_bound(options.max_hypotheses, Nominal { model, prior, noise, options: &options }));
         }
         let model = weights::builtin(name).ok_or_else(|| {
             InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
         })?;
-        let recipe = Trained { model: model.to_owned_model(), config, forgetting };
-        Self::wrap(with_bound(max_hypotheses, recipe))
+        Self::wrap(with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options: &options }))
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not
-    /// match the contract raises `WeightsError`.
+    /// match the contract raises `WeightsError`. Options as `pretrained`.
     #[staticmethod]
-    #[pyo3(signature = (path, *, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0))]
-    fn from_file(
-        path: std::path::PathBuf,
-        max_hypotheses: usize,
-        hazard: f64,
-        window: i64,
-        threshold: f64,
-        forgetting: f64,
-    ) -> PyResult<Self> {
+    #[pyo3(signature = (path, **options))]
+    fn from_file(path: std::path::PathBuf, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let model = weights::from_file(&path).map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
-        let config = change_config(hazard, window, threshold)?;
-        Self::wrap(with_bound(max_hypotheses, Trained { model, config, forgetting }))
+        let options = Options::from_kwargs(options)?;
+        Self::wrap(with_bound(options.max_hypotheses, Trained { model, options: &options }))
     }
 
     /// The Bayesian form of `nominal-ls`: the nominal physics block alone
@@ -253,16 +336,11 @@ impl Estimator {
     /// prior of the training ranges and the nominal model's measured
     /// residual covariance (`physalpaca_train.nominal_noise`);
     /// `Estimator.pretrained("nominal-ls", ...)` is this with every default.
+    /// Options as `pretrained`.
     #[staticmethod]
-    #[pyo3(signature = (*, max_hypotheses=1, hazard=0.01, window=3, threshold=0.9, forgetting=1.0,
-                        prior_mean=None, prior_cov=None, noise_cov=None,
-                        cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05))]
+    #[pyo3(signature = (*, prior_mean=None, prior_cov=None, noise_cov=None,
+                        cart_mass=1.0, gravity=9.81, l_est=1.0, dt=0.05, **options))]
     fn nominal(
-        max_hypotheses: usize,
-        hazard: f64,
-        window: i64,
-        threshold: f64,
-        forgetting: f64,
         prior_mean: Option<Arr<'_>>,
         prior_cov: Option<Arr<'_>>,
         noise_cov: Option<Arr<'_>>,
@@ -270,8 +348,9 @@ impl Estimator {
         gravity: f64,
         l_est: f64,
         dt: f64,
+        options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let config = change_config(hazard, window, threshold)?;
+        let options = Options::from_kwargs(options)?;
         let model = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
         let (m0, c0) = NominalEstimator::<f64>::standard_prior().py()?;
         let mean = match prior_mean {
@@ -286,8 +365,8 @@ impl Estimator {
             Some(a) => Matrix4::from_iterator(read_matrix(&a, "noise_cov", 4, 4)?.iter().copied()),
             None => NominalEstimator::<f64>::default_noise_cov(),
         };
-        let recipe = Nominal { model, prior: (mean, cov), noise, config, forgetting };
-        Self::wrap(with_bound(max_hypotheses, recipe))
+        let recipe = Nominal { model, prior: (mean, cov), noise, options: &options };
+        Self::wrap(with_bound(options.max_hypotheses, recipe))
     }
 
     /// Names `Estimator.pretrained` accepts: the shipped models and
@@ -314,6 +393,8 @@ impl Estimator {
             change_prob: out.step.change_prob,
             run_length: out.step.run_length,
             change_detected: out.step.change_detected,
+            noise_scale: out.step.noise_scale,
+            dof: out.step.dof,
         })
     }
 
@@ -346,6 +427,8 @@ impl Estimator {
         let mut cp = Vec::with_capacity(t);
         let mut rl = Vec::with_capacity(t);
         let mut cd = Vec::with_capacity(t);
+        let mut ns = Vec::with_capacity(t);
+        let mut dof = Vec::with_capacity(t);
         for k in 0..t {
             let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
             let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
@@ -361,6 +444,8 @@ impl Estimator {
             cp.push(out.step.change_prob);
             rl.push(out.step.run_length);
             cd.push(out.step.change_detected);
+            ns.push(out.step.noise_scale);
+            dof.push(out.step.dof);
         }
         self.inner = work;
         let d = PyDict::new(py);
@@ -372,6 +457,8 @@ impl Estimator {
         d.set_item("change_prob", PyArray1::from_vec(py, cp))?;
         d.set_item("run_length", PyArray1::from_vec(py, rl))?;
         d.set_item("change_detected", PyArray1::from_vec(py, cd))?;
+        d.set_item("noise_scale", PyArray1::from_vec(py, ns))?;
+        d.set_item("dof", PyArray1::from_vec(py, dof))?;
         Ok(d)
     }
 
@@ -408,6 +495,15 @@ impl Estimator {
     #[getter]
     fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         self.est().noise_cov().to_pyarray(py)
+    }
+    /// The observation-noise model: `"known"` (the model's Σ_ε) or
+    /// `"scaled"` (an unknown scale, Student-t predictive).
+    #[getter]
+    fn noise(&self) -> &'static str {
+        match self.est().noise_model() {
+            NoiseModel::Known => "known",
+            NoiseModel::Scaled { .. } => "scaled",
+        }
     }
     /// Transitions absorbed since the prior.
     #[getter]
