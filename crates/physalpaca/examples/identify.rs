@@ -21,6 +21,7 @@ use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
 use physalpaca::nominal_estimator::NominalEstimator;
 use physalpaca::physical::{PhysicalEstimate, PoleParams};
+use physalpaca::posterior::NoiseModel;
 
 /// Steps of the run; the pole changes after `CHANGE`.
 const CHANGE: u32 = 200;
@@ -43,6 +44,14 @@ fn ls(r: physalpaca::Result<PoleParams<f64>>) -> String {
     }
 }
 
+/// The alarm onsets of a run, relative to the change.
+fn onsets(alarms: &[u32]) -> String {
+    let after: Vec<String> = alarms.iter().filter(|&&k| k > CHANGE).map(|k| format!("+{}", k - CHANGE)).collect();
+    let before = alarms.iter().filter(|&&k| k <= CHANGE).count();
+    let after = if after.is_empty() { "none".to_string() } else { after.join(", ") };
+    format!("alarm onsets at steps {after} after the change; {before} false alarm(s) in the {CHANGE} steps before it")
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: f64| args.get(i).map_or(Ok(default), |a| a.parse::<f64>());
@@ -63,6 +72,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     forgetting.set_forgetting(0.95)?;
     let mut detecting = Estimator::<f64, _, _, 16>::pretrained("adaptive")?; // ChangeConfig::default()
     let config = detecting.change_config();
+    // The same detector with an unknown noise scale (Student-t predictive).
+    let mut scaled = Estimator::<f64, _, _, 16>::pretrained("adaptive")?;
+    scaled.set_noise_model(NoiseModel::scaled())?;
 
     let mut rng = Rng::new(seed);
     let force = MultiSine::standard(&mut rng);
@@ -83,7 +95,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{:>5} | {:>16} {:>16} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}",
         "", "m_p", "l", "m_p", "l", "m_p", "l", "m_p", "l"
     );
-    let (mut alarms, mut alarm_on) = (Vec::new(), false);
+    let (mut alarms, mut scaled_alarms) = (Vec::new(), Vec::new());
     for k in 1..=STEPS {
         if k == CHANGE + 1 {
             println!("\nPart 2: the pole changes to {m_p2:.3} kg, {l2:.3} m (steps after the change)");
@@ -105,10 +117,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         adaptive.update(&obs, f, &next_obs)?;
         forgetting.update(&obs, f, &next_obs)?;
         let step = detecting.update(&obs, f, &next_obs)?;
-        if step.change_detected && !alarm_on {
-            alarms.push(k); // an alarm's onset
+        // `change_detected` marks an alarm's onset, once per crossing.
+        if step.change_detected {
+            alarms.push(k);
         }
-        alarm_on = step.change_detected;
+        if scaled.update(&obs, f, &next_obs)?.change_detected {
+            scaled_alarms.push(k);
+        }
         obs = next_obs;
         let physical = |e: &Estimator<f64, _, _>| e.physical().expect("adaptive has a physical block");
         if k <= CHANGE && [1, 2, 5, 10, 20, 50, 100, 200].contains(&k) {
@@ -132,16 +147,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    let after: Vec<String> = alarms.iter().filter(|&&k| k > CHANGE).map(|k| format!("+{}", k - CHANGE)).collect();
-    let before = alarms.iter().filter(|&&k| k <= CHANGE).count();
     println!(
-        "\nchange detection (K = 16, hazard {}, P(run length ≤ {}) > {}): alarms at steps {} after the change; \
-         {before} false alarm(s) in the {CHANGE} steps before it.",
+        "\nchange detection (K = 16, hazard {}, P(run length ≤ {}) > {}): {}.",
         config.hazard,
         config.window,
         config.threshold,
-        if after.is_empty() { "none".to_string() } else { after.join(", ") }
+        onsets(&alarms)
     );
+    println!("with an unknown noise scale (NoiseModel::scaled()): {}.", onsets(&scaled_alarms));
     println!("\n{READING}");
     Ok(())
 }
