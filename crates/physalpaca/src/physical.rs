@@ -28,6 +28,16 @@ pub struct PoleParams<T> {
     pub pole_length: T,
 }
 
+/// A point estimate of the viscous friction the nominal model leaves out
+/// (`inverse-ls` with friction regressors; `docs/design.md#classical-baselines`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrictionParams<T> {
+    /// Viscous cart friction `b_c` (N·s/m).
+    pub cart_friction: T,
+    /// Pivot damping `b_p` (N·m·s/rad).
+    pub pivot_damping: T,
+}
+
 /// The pole's mass and length with delta-method standard deviations.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhysicalEstimate<T> {
