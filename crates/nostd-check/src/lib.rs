@@ -24,7 +24,12 @@ fn panic(_: &core::panic::PanicInfo) -> ! {
 /// negative code on error.
 #[unsafe(no_mangle)]
 pub extern "C" fn physalpaca_nostd_estimator(out: &mut [f32; 2]) -> i32 {
-    match estimate() {
+    write_out(estimate(), out)
+}
+
+/// Writes an `Ok` result to `out` and returns 0; returns -1 on error.
+fn write_out<const K: usize>(result: Result<[f32; K], physalpaca::Error>, out: &mut [f32; K]) -> i32 {
+    match result {
         Ok(p) => {
             *out = p;
             0
@@ -72,4 +77,27 @@ fn run() -> Result<f32, physalpaca::Error> {
         s = next;
     }
     Ok(ls.estimate()?.pole_length)
+}
+
+/// Identifies a (0.3 kg, 0.9 m) pole with cart friction 0.5 N·s/m and pivot
+/// damping 0.02 N·m·s/rad in f32 with the friction form of inverse least
+/// squares, writing `[m_p, l, b_c, b_p]` to `out`; returns 0, or a negative
+/// code on error.
+#[unsafe(no_mangle)]
+pub extern "C" fn physalpaca_nostd_friction(out: &mut [f32; 4]) -> i32 {
+    write_out(friction(), out)
+}
+
+fn friction() -> Result<[f32; 4], physalpaca::Error> {
+    let sim = CartPole::new(CartPoleParams::new(0.3f32, 0.9)?.with_damping(0.5, 0.02)?, 0.05, 4)?;
+    let mut ls = InverseLeastSquares::with_friction(1.0f32, 9.81, 0.05)?;
+    let mut s = State::new(0.0f32, 0.0, 1.0, 0.0);
+    for k in 0..200u16 {
+        let force = 5.0 * libm::sinf(0.37 * f32::from(k)) + 2.0 * libm::sinf(1.3 * f32::from(k));
+        let next = sim.step(&s, force)?;
+        ls.update(&s, force, &next)?;
+        s = next;
+    }
+    let (pole, friction) = (ls.estimate()?, ls.friction()?);
+    Ok([pole.pole_mass, pole.pole_length, friction.cart_friction, friction.pivot_damping])
 }

@@ -1,7 +1,7 @@
 //! Zero heap allocations on the per-step path: a counting global allocator
-//! around a simulator step, a nominal-feature evaluation and a posterior
-//! update (f32 and f64). `harness = false`, so no test thread allocates
-//! while we count.
+//! around a simulator step, a nominal-feature evaluation, a posterior
+//! update and the least-squares baselines, `inverse-ls` in both forms (f32
+//! and f64). `harness = false`, so no test thread allocates while we count.
 #![allow(unsafe_code)]
 
 use physalpaca::OnlineEstimator;
@@ -59,6 +59,7 @@ fn run<T: NetScalar>(name: &str) -> usize {
         Posterior::<T, N>::new(SVector::zeros(), SMatrix::identity(), Matrix4Ext::scaled_identity(c(1e-4))).unwrap();
     let mut nls = NominalLeastSquares::new(model);
     let mut ils = InverseLeastSquares::new(c(1.0), c(9.81), c(0.05)).unwrap();
+    let mut fls = InverseLeastSquares::with_friction(c(1.0), c(9.81), c(0.05)).unwrap();
     let mut s = State::new(c(0.0), c(0.1), c(2.0), c(0.5));
     let mut total = 0;
     for k in 0..1000 {
@@ -78,7 +79,8 @@ fn run<T: NetScalar>(name: &str) -> usize {
         let (_, n_ls) = count(|| {
             nls.update(&s, f, &next).unwrap();
             ils.update(&s, f, &next).unwrap();
-            (nls.estimate(), ils.estimate())
+            fls.update(&s, f, &next).unwrap();
+            (nls.estimate(), ils.estimate(), fls.estimate(), fls.friction())
         });
         total += n_sim + n_feat + n_post + n_pred + n_ls;
         s = next;

@@ -59,13 +59,19 @@ proptest! {
         let _ = model.increment(&s, f, &Vector2::from(th));
         let mut nls = NominalLeastSquares::new(model);
         let mut ils = InverseLeastSquares::new(m[0], m[1], m[3]).unwrap_or_else(|_| InverseLeastSquares::new(1.0, 9.81, 0.05).unwrap());
+        let mut fls = InverseLeastSquares::with_friction(m[0], m[1], m[3]).unwrap_or_else(|_| InverseLeastSquares::with_friction(1.0, 9.81, 0.05).unwrap());
         for _ in 0..3 {
-            let (n0, i0) = (nls.clone(), ils.clone());
+            let (n0, i0, f0) = (nls.clone(), ils.clone(), fls.clone());
             if nls.update(&s, f, &s2).is_err() { prop_assert_eq!(&nls, &n0); }
             if ils.update(&s, f, &s2).is_err() { prop_assert_eq!(&ils, &i0); }
+            if fls.update(&s, f, &s2).is_err() { prop_assert_eq!(&fls, &f0); }
         }
         if let Ok(e) = nls.estimate() { prop_assert!(e.pole_mass.is_finite() && e.pole_length.is_finite()); }
-        if let Ok(e) = ils.estimate() { prop_assert!(e.pole_mass.is_finite() && e.pole_length.is_finite()); }
+        for ls in [&ils, &fls] {
+            if let Ok(e) = ls.estimate() { prop_assert!(e.pole_mass.is_finite() && e.pole_length.is_finite()); }
+            if let Ok(e) = ls.friction() { prop_assert!(e.cart_friction.is_finite() && e.pivot_damping.is_finite()); }
+        }
+        prop_assert!(ils.friction().is_err());
         let _ = PhysicalEstimate::from_nominal(&Vector2::from(th), &Matrix2::new(m[0], m[1], m[1], m[2]));
     }
 
