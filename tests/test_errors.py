@@ -38,10 +38,25 @@ def _assert_post_unchanged(post, snap):
     assert post.forgetting == forgetting
 
 
+def _friction_ls(**kw):
+    """inverse-ls with friction regressors, built like the other classes."""
+    return pa.InverseLeastSquares(**kw, friction=True)
+
+
+# Every least-squares form: nominal-ls, inverse-ls, inverse-ls with friction.
+LS_FORMS = (pa.NominalLeastSquares, pa.InverseLeastSquares, _friction_ls)
+
+
+def _ls_readouts(ls):
+    """The read-out methods of a least-squares object: estimate, theta and,
+    for the friction form, friction_estimate."""
+    methods = [ls.estimate] + ([ls.theta] if hasattr(ls, "theta") else [])
+    return methods + ([ls.friction_estimate] if getattr(ls, "friction", False) else [])
+
+
 def _ls_snapshot(ls):
     out = [ls.count]
-    methods = [ls.estimate] + ([ls.theta] if hasattr(ls, "theta") else [])
-    for m in methods:
+    for m in _ls_readouts(ls):
         ok, res = call(m)
         out.append(("ok", res.copy()) if ok else ("err", type(res)))
     return out
@@ -105,7 +120,7 @@ def test_rollout_empty_forces():
 def test_features_and_lsq_state_shapes(shape):
     bad = np.zeros(shape)
     expect_shape_error(pa.NominalModel().features, bad, 1.0, argument="state", got=shape)
-    for cls in (pa.NominalLeastSquares, pa.InverseLeastSquares):
+    for cls in LS_FORMS:
         ls = cls()
         expect_shape_error(ls.update, bad, 1.0, S0, argument="state", got=shape)
         expect_shape_error(ls.update, S0, 1.0, bad, argument="next_state", got=shape)
@@ -206,7 +221,7 @@ def test_non_finite_model_and_lsq_inputs(bad):
     for i in range(4):
         expect_named_value_error(model.features, _with(S0, i, bad), 0.0, argument="state")
     expect_named_value_error(model.features, S0, bad, argument="force")
-    for cls in (pa.NominalLeastSquares, pa.InverseLeastSquares):
+    for cls in LS_FORMS:
         ls = _trained_ls(cls)
         snap = _ls_snapshot(ls)
         for i in range(4):
@@ -341,7 +356,7 @@ def test_lists_and_int_arrays_are_accepted():
     m = pa.NominalModel()
     for x, y in zip(m.features([0, 1, 2, -1], 3), m.features(np.array([0.0, 1, 2, -1]), 3.0)):
         np.testing.assert_array_equal(x, y)
-    for cls in (pa.NominalLeastSquares, pa.InverseLeastSquares):
+    for cls in LS_FORMS:
         ls = cls()
         ls.update([0, 0, 1, 0], 2, [0, 1, 1, 0])
         ls.update(np.array([0, 0, 2, 1]), 1, np.array([0, 1, 2, 2]))
@@ -404,7 +419,7 @@ WRONG = ["abc", None, {}, {"a": 1}, [[1.0, 2.0], [3.0]], object(), [1.0, "x", 2.
 def _type_cases():
     cp = pa.CartPole(0.2, 1.0)
     model = pa.NominalModel()
-    nls, ils = pa.NominalLeastSquares(), pa.InverseLeastSquares()
+    nls, ils, fls = pa.NominalLeastSquares(), pa.InverseLeastSquares(), _friction_ls()
     post = _posterior(2)
     P2, b4 = np.zeros((4, 2)), np.zeros(4)
     prm, st, fr = np.full((2, 2), 0.5), np.zeros((2, 4)), np.zeros((2, 3))
@@ -437,17 +452,17 @@ def _type_cases():
     for kw in ("cart_mass", "gravity", "l_est", "dt"):
         cases.append((f"NominalModel.{kw}", lambda w, kw=kw: pa.NominalModel(**{kw: w})))
         cases.append((f"NominalLeastSquares.{kw}", lambda w, kw=kw: pa.NominalLeastSquares(**{kw: w})))
-    for kw in ("cart_mass", "gravity", "dt"):
+    for kw in ("cart_mass", "gravity", "dt", "friction"):
         cases.append((f"InverseLeastSquares.{kw}", lambda w, kw=kw: pa.InverseLeastSquares(**{kw: w})))
-    for ls in (nls, ils):
+    for ls in (nls, ils, fls):
         cases.append((f"{type(ls).__name__}.state", lambda w, ls=ls: ls.update(w, 0.0, S0)))
         cases.append((f"{type(ls).__name__}.force", lambda w, ls=ls: ls.update(S0, w, S0)))
         cases.append((f"{type(ls).__name__}.next_state", lambda w, ls=ls: ls.update(S0, 0.0, w)))
-    return cases, (post, nls, ils)
+    return cases, (post, nls, ils, fls)
 
 
 def test_wrong_types_raise_type_or_value_error():
-    cases, (post, nls, ils) = _type_cases()
+    cases, (post, nls, ils, fls) = _type_cases()
     snap = _post_snapshot(post)
     for label, fn in cases:
         for w in WRONG:
@@ -463,7 +478,7 @@ def test_wrong_types_raise_type_or_value_error():
         assert not call(pa.CartPole, 0.2, 1.0, substeps=w)[0]
         assert not call(pa.simulate_batch, np.full((1, 2), 0.5), np.zeros((1, 4)), np.zeros((1, 2)), seed=w)[0]
     _assert_post_unchanged(post, snap)
-    assert nls.count == ils.count == 0
+    assert nls.count == ils.count == fls.count == 0
 
 
 # --------------------------------------------------------------------------
@@ -504,16 +519,23 @@ def test_overflow_in_posterior_is_numerical_error_and_changes_nothing():
 
 
 def test_overflow_in_least_squares_is_numerical_error_and_changes_nothing():
-    for cls in (pa.NominalLeastSquares, pa.InverseLeastSquares):
+    fast = np.array([0.0, 1e200, 0.5, 0.0])
+    for cls in LS_FORMS:
         ls = _trained_ls(cls)
         snap = _ls_snapshot(ls)
         # omega^2 (nominal features) or the squared angular acceleration overflows.
         expect_error(pa.NumericalError, ls.update, np.array([0.0, 0.0, 0.5, 1e200]), 0.0, S0)
-        if cls is pa.InverseLeastSquares:
+        if cls is not pa.NominalLeastSquares:
             # The squared finite-difference accelerations overflow.
             expect_error(pa.NumericalError, ls.update, S0, 0.0, np.array([0.0, 0.0, 0.5, -1e200]))
             expect_error(pa.NumericalError, ls.update, S0, 1e300, np.array([0.0, 1e300, 0.5, 1e300]))
+        if cls is _friction_ls:
+            # The friction column alone, the midpoint cart velocity, overflows.
+            expect_error(pa.NumericalError, ls.update, fast, 0.0, fast)
         _assert_ls_unchanged(ls, snap)
+    # The frictionless form has no such column.
+    ls = _trained_ls(pa.InverseLeastSquares)
+    ls.update(fast, 0.0, fast)
 
 
 def test_log_likelihood_is_never_nan():
@@ -626,7 +648,7 @@ def test_fuzz_simulator():
 def test_fuzz_models_and_least_squares():
     rng = np.random.default_rng(73)
     model = pa.NominalModel(1.2, 9.81, 0.8, 0.05)
-    estimators = [_trained_ls(pa.NominalLeastSquares), _trained_ls(pa.InverseLeastSquares), pa.NominalLeastSquares(), pa.InverseLeastSquares()]
+    estimators = [_trained_ls(cls) for cls in LS_FORMS] + [cls() for cls in LS_FORMS]
     for _ in range(500):
         s, s2, f = _wild(rng, (4,)), _wild(rng, (4,)), _wild_scalar(rng)
         ok, out = call(model.features, s, f)
@@ -640,7 +662,7 @@ def test_fuzz_models_and_least_squares():
                 assert ls.count == snap[0] + 1
             else:
                 _assert_ls_unchanged(ls, snap)
-            for m in [ls.estimate] + ([ls.theta] if hasattr(ls, "theta") else []):
+            for m in _ls_readouts(ls):
                 ok, est = call(m)
                 if ok:
                     assert est.shape == (2,) and np.all(np.isfinite(est))
@@ -696,6 +718,7 @@ ERROR_KIND_CASES = [
         pa.NumericalError,
         lambda: pa.Posterior(np.zeros(2), _NEAR_SINGULAR, 1e-300 * np.eye(4)).update(np.ones((4, 2)), np.zeros(4), np.ones(4)),
     ),
+    ("InvalidArgument (friction of a frictionless fit)", pa.InvalidInputError, lambda: pa.InverseLeastSquares().friction_estimate()),
     ("InsufficientExcitation", pa.InsufficientDataError, lambda: pa.InverseLeastSquares().estimate()),
 ]
 

@@ -122,7 +122,12 @@ class NominalLeastSquares(LeastSquares):
 
 @final
 class InverseLeastSquares(LeastSquares):
-    def __new__(cls, cart_mass: float = 1.0, gravity: float = 9.81, dt: float = 0.05) -> InverseLeastSquares: ...
+    def __new__(
+        cls, cart_mass: float = 1.0, gravity: float = 9.81, dt: float = 0.05, *, friction: bool = False
+    ) -> InverseLeastSquares: ...
+    def friction_estimate(self) -> _Array: ...
+    @property
+    def friction(self) -> bool: ...
 
 @final
 class Posterior:

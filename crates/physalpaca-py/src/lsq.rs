@@ -1,8 +1,10 @@
 //! The classical least-squares baselines: one Python base class,
 //! `LeastSquares`, holds the shared methods; `NominalLeastSquares` and
-//! `InverseLeastSquares` differ only in how they are built.
+//! `InverseLeastSquares` differ in how they are built, and
+//! `InverseLeastSquares` adds the friction read-out of its friction form.
 
 use numpy::PyArray1;
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
 use physalpaca::{State, lsq, nominal};
@@ -48,6 +50,13 @@ impl Fit {
             Self::Inverse(ls) => ls.count(),
         }
     }
+    /// The `inverse-ls` fit, which is what an `InverseLeastSquares` holds.
+    fn inverse(&self) -> Option<&lsq::InverseLeastSquares<f64>> {
+        match self {
+            Self::Nominal(_) => None,
+            Self::Inverse(ls) => Some(ls),
+        }
+    }
 }
 
 /// The shared interface of the least-squares baselines (not built directly:
@@ -65,7 +74,8 @@ impl LeastSquares {
         self.inner.update(&s, f, &n).py()
     }
 
-    /// The fitted `[m_p, m_p·l]` (for `inverse-ls`, the cart equation's fit).
+    /// The fitted `[m_p, m_p·l]` (for `inverse-ls`, the cart equation's fit;
+    /// with friction, its first two parameters).
     fn theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(to_py1(py, self.inner.theta().py()?.as_slice()))
     }
@@ -104,16 +114,42 @@ impl NominalLeastSquares {
 }
 
 /// `inverse-ls`: exact inverse-dynamics least squares
-/// (`docs/design.md#classical-baselines`).
+/// (`docs/design.md#classical-baselines`); with `friction=True` it also fits
+/// viscous cart friction `b_c` and pivot damping `b_p`.
 #[pyclass(module = "physalpaca", extends = LeastSquares)]
 pub struct InverseLeastSquares;
+
+impl InverseLeastSquares {
+    fn fit<'a>(slf: &'a PyRef<'_, Self>) -> PyResult<&'a lsq::InverseLeastSquares<f64>> {
+        slf.as_super().inner.inverse().ok_or_else(|| PyTypeError::new_err("not an inverse-ls fit"))
+    }
+}
 
 #[pymethods]
 impl InverseLeastSquares {
     #[new]
-    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, dt=0.05))]
-    fn new(cart_mass: f64, gravity: f64, dt: f64) -> PyResult<PyClassInitializer<Self>> {
-        let ls = lsq::InverseLeastSquares::new(cart_mass, gravity, dt).py()?;
+    #[pyo3(signature = (cart_mass=1.0, gravity=9.81, dt=0.05, *, friction=false))]
+    fn new(cart_mass: f64, gravity: f64, dt: f64, friction: bool) -> PyResult<PyClassInitializer<Self>> {
+        let ls = if friction {
+            lsq::InverseLeastSquares::with_friction(cart_mass, gravity, dt)
+        } else {
+            lsq::InverseLeastSquares::new(cart_mass, gravity, dt)
+        }
+        .py()?;
         Ok(PyClassInitializer::from(LeastSquares { inner: Fit::Inverse(ls) }).add_subclass(Self))
+    }
+
+    /// The fitted `[b_c, b_p]`: viscous cart friction (N·s/m) and pivot
+    /// damping (N·m·s/rad). Built without `friction=True` it raises
+    /// `InvalidInputError` naming `friction`.
+    fn friction_estimate<'py>(slf: PyRef<'_, Self>, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let f = Self::fit(&slf)?.friction().py()?;
+        Ok(to_py1(py, &[f.cart_friction, f.pivot_damping]))
+    }
+
+    /// Whether friction and damping are fitted (`friction=True`).
+    #[getter]
+    fn friction(slf: PyRef<'_, Self>) -> PyResult<bool> {
+        Ok(Self::fit(&slf)?.has_friction())
     }
 }
