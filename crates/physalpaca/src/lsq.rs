@@ -458,19 +458,17 @@ mod tests {
         CartPoleParams::new(m_p, l).unwrap().with_damping(b_c, b_p).unwrap()
     }
 
-    /// The worst over the plants [`DAMPED`] of the median errors (m_p, l,
-    /// b_c, b_p) of the friction form on 20 rollouts of one second each, at
-    /// step `dt`, noise-free.
+    /// The median errors (m_p, l, b_c, b_p) of the friction form on 20
+    /// noise-free rollouts of one second each of the plant `DAMPED[i]`, at
+    /// step `dt`.
+    fn clean_errors(i: usize, dt: f64) -> [f64; 4] {
+        let steps = (1.0 / dt).round() as usize;
+        inverse_ls_errors(damped(i), true, 0.0, (20, steps, dt), 10 + i as u64).map(median)
+    }
+
+    /// The worst over the plants [`DAMPED`] of [`clean_errors`].
     fn clean_friction_errors(dt: f64) -> [f64; 4] {
-        let mut out = [0.0f64; 4];
-        for i in 0..DAMPED.len() {
-            let steps = (1.0 / dt).round() as usize;
-            let e = inverse_ls_errors(damped(i), true, 0.0, (20, steps, dt), 10 + i as u64).map(median);
-            for (o, e) in out.iter_mut().zip(e) {
-                *o = o.max(e);
-            }
-        }
-        out
+        (0..DAMPED.len()).map(|i| clean_errors(i, dt)).fold([0.0; 4], |w, e| [0, 1, 2, 3].map(|k| w[k].max(e[k])))
     }
 
     #[test]
@@ -507,6 +505,23 @@ mod tests {
                     "m_p={m_p} l={l} b_c={b_c} b_p={b_p}: frictionless {rm:.3} vs {em:.3}"
                 );
             }
+        }
+    }
+
+    /// The numbers behind the tolerances above and `docs/design.md#classical-baselines`:
+    /// `cargo test -p physalpaca --lib print_friction_errors -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "prints a table"]
+    fn print_friction_errors() {
+        let show = |e: [f64; 4]| e.map(|x| format!("{x:.2e}")).join("  ");
+        println!("median errors m_p, l (relative), b_c, b_p (in units of {FRICTION_SCALE:?})");
+        for (i, plant) in DAMPED.iter().enumerate() {
+            for dt in [0.05, 0.025, 0.0125] {
+                println!("{plant:?} noise-free, dt = {dt}: {}", show(clean_errors(i, dt)));
+            }
+            let noisy = inverse_ls_errors(damped(i), true, 1e-3, SHORT, 20 + i as u64).map(median);
+            let rigid = inverse_ls_errors(damped(i), false, 1e-3, SHORT, 20 + i as u64).map(median);
+            println!("{plant:?} sigma = 1e-3, dt = 0.05: {}; frictionless: {}", show(noisy), show(rigid));
         }
     }
 
