@@ -223,3 +223,17 @@ def expect_named_value_error(fn, *args, argument, **kwargs):
     names = (argument,) if isinstance(argument, str) else tuple(argument)
     assert any(names_argument(msg, n) for n in names), f"none of {names} named in: {msg}"
     return e
+
+
+def random_rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
+    """One rollout of the wheel's simulator under a random multisine force
+    (|F| ≤ 10 N) from a random state: observed states (T+1, 4) and forces (T,)."""
+    import physalpaca
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) * 0.05
+    forces = sum(w * np.sin(2 * np.pi * f * t + p) for w, f, p in zip(rng.uniform(0.2, 1, 6), rng.uniform(0.1, 2, 6), rng.uniform(0, 6.28, 6)))
+    forces = 10 * forces / 6
+    s0 = np.array([[rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2)]])
+    states = physalpaca.simulate_batch([[m_p, l]], s0, forces[None], substeps=4, noise_std=noise, seed=seed)[0]
+    return states, forces

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import physalpaca
+from conftest import random_rollout
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
 # The shipped set, pinned on purpose (the bindings' tests do not import the
@@ -21,13 +22,7 @@ SHIPPED = ["adaptive", "adaptive-friction", "adaptive-orth", "alpaca", "residual
 
 
 def rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
-    rng = np.random.default_rng(seed)
-    t = np.arange(T) * 0.05
-    forces = sum(w * np.sin(2 * np.pi * f * t + p) for w, f, p in zip(rng.uniform(0.2, 1, 6), rng.uniform(0.1, 2, 6), rng.uniform(0, 6.28, 6)))
-    forces = 10 * forces / 6
-    s0 = np.array([[rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2)]])
-    states = physalpaca.simulate_batch([[m_p, l]], s0, forces[None], substeps=4, noise_std=noise, seed=seed)[0]
-    return states, forces
+    return random_rollout(m_p, l, T, seed, noise)
 
 
 def test_every_shipped_model_is_embedded():

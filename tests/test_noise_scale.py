@@ -9,17 +9,11 @@ import pytest
 from scipy import stats
 
 import physalpaca
-from conftest import names_argument
+from conftest import random_rollout, names_argument
 
 
 def rollout(m_p=0.3, l=0.9, T=60, seed=0, noise=1e-3):
-    rng = np.random.default_rng(seed)
-    t = np.arange(T) * 0.05
-    forces = sum(w * np.sin(2 * np.pi * f * t + p) for w, f, p in zip(rng.uniform(0.2, 1, 6), rng.uniform(0.1, 2, 6), rng.uniform(0, 6.28, 6)))
-    forces = 10 * forces / 6
-    s0 = np.array([[rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2)]])
-    states = physalpaca.simulate_batch([[m_p, l]], s0, forces[None], substeps=4, noise_std=noise, seed=seed)[0]
-    return states, forces
+    return random_rollout(m_p, l, T, seed, noise)
 
 
 @pytest.mark.parametrize("name", ["adaptive", "alpaca", "nominal-ls"])

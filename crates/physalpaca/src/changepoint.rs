@@ -690,8 +690,20 @@ mod tests {
         jumps: &[usize],
         jump: f64,
     ) -> Vec<(SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>)> {
+        stream_with_noise(seed, n, jumps, jump, 1.0)
+    }
+
+    /// [`stream`] with noise `noise_scale` times the stated Σ_ε (0.01·I).
+    fn stream_with_noise(
+        seed: u64,
+        n: usize,
+        jumps: &[usize],
+        jump: f64,
+        noise_scale: f64,
+    ) -> Vec<(SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>)> {
         let mut rng = Rng::new(seed);
         let mut theta: SVector<f64, N> = SVector::from_fn(|_, _| rng.normal());
+        let sigma = 0.1 * noise_scale.sqrt();
         (0..n)
             .map(|t| {
                 if jumps.contains(&t) {
@@ -699,7 +711,7 @@ mod tests {
                 }
                 let phi: SMatrix<f64, 4, N> = SMatrix::from_fn(|_, _| rng.normal());
                 let b = Vector4::from_fn(|_, _| rng.normal());
-                let y = phi * theta + b + Vector4::from_fn(|_, _| 0.1 * rng.normal());
+                let y = phi * theta + b + Vector4::from_fn(|_, _| sigma * rng.normal());
                 (phi, b, y)
             })
             .collect()
@@ -767,29 +779,6 @@ mod tests {
         assert!(alarms * 1000 < steps, "{alarms} false alarms in {steps} steps");
     }
 
-    /// A stream whose noise is `noise_scale` times the stated Σ_ε
-    /// (0.01·I) and whose θ jumps at `jumps`.
-    fn noisy_stream(
-        seed: u64,
-        n: usize,
-        jumps: &[usize],
-        noise_scale: f64,
-    ) -> Vec<(SMatrix<f64, 4, N>, Vector4<f64>, Vector4<f64>)> {
-        let mut rng = Rng::new(seed);
-        let mut theta: SVector<f64, N> = SVector::from_fn(|_, _| rng.normal());
-        (0..n)
-            .map(|t| {
-                if jumps.contains(&t) {
-                    theta += SVector::from_fn(|_, _| 2.0 * rng.normal());
-                }
-                let phi: SMatrix<f64, 4, N> = SMatrix::from_fn(|_, _| rng.normal());
-                let b = Vector4::from_fn(|_, _| rng.normal());
-                let y = phi * theta + b + Vector4::from_fn(|_, _| 0.1 * noise_scale.sqrt() * rng.normal());
-                (phi, b, y)
-            })
-            .collect()
-    }
-
     #[test]
     #[allow(clippy::float_cmp)] // bit for bit on purpose
     fn one_hypothesis_is_the_plain_posterior_under_an_unknown_noise_scale() {
@@ -802,7 +791,7 @@ mod tests {
             .with_forgetting(0.99)
             .unwrap();
         let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
-        for (phi, b, y) in noisy_stream(3, 200, &[100], 25.0) {
+        for (phi, b, y) in stream_with_noise(3, 200, &[100], 2.0, 25.0) {
             let a = plain.update(&phi, &b, &y).unwrap();
             let c = rl.update(&phi, &b, &y).unwrap();
             assert_eq!(a.prediction, c.prediction);
@@ -822,7 +811,7 @@ mod tests {
         for seed in 0..10 {
             let prior = prior().with_noise_model(noise_model).unwrap();
             let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior, config).unwrap();
-            for (phi, b, y) in noisy_stream(700 + seed, 300, &[], 25.0) {
+            for (phi, b, y) in stream_with_noise(700 + seed, 300, &[], 2.0, 25.0) {
                 onsets += usize::from(rl.update(&phi, &b, &y).unwrap().change_detected);
                 steps += 1;
             }
@@ -831,7 +820,7 @@ mod tests {
         for seed in 0..20 {
             let prior = prior().with_noise_model(noise_model).unwrap();
             let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior, config).unwrap();
-            let delay = noisy_stream(800 + seed, 140, &[80], 25.0)
+            let delay = stream_with_noise(800 + seed, 140, &[80], 2.0, 25.0)
                 .iter()
                 .enumerate()
                 .find(|(t, (phi, b, y))| rl.update(phi, b, y).unwrap().change_detected && *t >= 80)
