@@ -2,6 +2,8 @@
 
 Writes PATH (the safetensors weights, docs/weights.md), and beside it
 PATH with suffix ``.csv`` (the training curve) and ``.png`` (its plot).
+Under ``torchrun`` every process trains (data-parallel, ``distributed.py``)
+and rank 0 alone writes these.
 
 ``physalpaca-train quality [...]`` measures the quality table of the shipped
 models (``quality.py``); ``physalpaca-train switch [...]`` the change-detection
@@ -42,7 +44,15 @@ def parser() -> argparse.ArgumentParser:
     fit.add_argument("--scenario", default="clean", choices=SCENARIOS)
     fit.add_argument("--iters", type=int, default=d.iters, help=f"optimizer steps (default {d.iters})")
     fit.add_argument("--seed", type=int, default=0, help="training seed (same seed: same weights on CPU)")
-    fit.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    fit.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                     help="where the network and loss run (the simulation stays on the CPU)")
+    fit.add_argument("--batch-tasks", type=int, default=d.batch_tasks,
+                     help=f"tasks per step and process (default {d.batch_tasks}); under torchrun a step "
+                          "sees world_size times as many")
+    fit.add_argument("--lr", type=float, default=d.lr, help=f"peak learning rate (default {d.lr:g})")
+    fit.add_argument("--prefetch", action=argparse.BooleanOptionalAction, default=None,
+                     help="simulate the next batch on a worker thread (default: on with --device cuda); "
+                          "same result either way")
     fit.add_argument("--lambda-param", type=float, default=None,
                      help=f"weight of the parameter term (adaptive variants; default {DEFAULT_LAMBDA_PARAM:g})")
     fit.add_argument("--lambda-orth", type=float, default=None,
@@ -60,6 +70,7 @@ def command_line(argv: List[str]) -> str:
 
 def run_fit(args: argparse.Namespace, command: str) -> int:
     from . import export
+    from .distributed import World, device_for, session
     from .fit import plot_curve, train
 
     out: Path = args.out
@@ -70,14 +81,21 @@ def run_fit(args: argparse.Namespace, command: str) -> int:
         import torch
 
         if not torch.cuda.is_available():
-            print(f"{PROG}: --device cuda but CUDA is not available", file=sys.stderr)
+            print(f"{PROG}: --device cuda but CUDA is not available (torch {torch.__version__}, "
+                  f"CUDA build {torch.version.cuda or 'none'}); use --device cpu", file=sys.stderr)
             return 2
+    world = World.from_env()
     cfg = TrainConfig(variant=args.variant, scenario=args.scenario, iters=args.iters, seed=args.seed,
-                      device=args.device, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
+                      device=device_for(args.device, world), batch_tasks=args.batch_tasks, lr=args.lr,
+                      world_size=world.size, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
                       command=command)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if world.is_main:
+        out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    model, curve = train(cfg, progress=not args.quiet)
+    with session(world, cfg.device):
+        model, curve = train(cfg, progress=not args.quiet, world=world, prefetch=args.prefetch)
+    if not world.is_main:
+        return 0
     export.save(model, out)
     curve.write_csv(out.with_suffix(".csv"))
     plot_curve(curve, out.with_suffix(".png"), f"{cfg.variant} ({cfg.scenario}), seed {cfg.seed}")
@@ -85,7 +103,9 @@ def run_fit(args: argparse.Namespace, command: str) -> int:
     it, loss, nll, param, orth, _ = curve.final
     print(f"{PROG}: wrote {out} ({os.path.getsize(out)} bytes) in {wall:.1f} s; "
           f"final loss {loss:.4f} (nll {nll:.4f}, param {param:.4f}, orth {orth:.4f})"
-          + (f", {curve.skipped} batches skipped" if curve.skipped else ""))
+          + (f", {curve.skipped} batches skipped" if curve.skipped else "")
+          + f"; {curve.tasks_per_second:.0f} tasks/s over {world.size} process(es), "
+            f"{cfg.effective_batch_tasks} tasks per step")
     return 0
 
 

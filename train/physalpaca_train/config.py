@@ -42,7 +42,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
 
-    # Tasks per batch, transitions per task, largest context size τ.
+    # Tasks per batch (per process), transitions per task, largest context size τ.
     batch_tasks: int = 32
     horizon: int = 60
     max_context: int = 50
@@ -91,6 +91,10 @@ class TrainConfig:
     # Rows of the training curve (.csv): one per ceil(iters / log_rows) steps.
     log_rows: int = 1000
 
+    # Processes training together (torchrun, distributed.py); each draws
+    # batch_tasks tasks per step, so a step sees world_size × batch_tasks.
+    world_size: int = 1
+
     # Not part of the model: the command that produced it (for metadata).
     command: str = field(default="", compare=False)
 
@@ -103,6 +107,10 @@ class TrainConfig:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         if self.iters < 0:
             raise ValueError(f"iters must be >= 0, got {self.iters}")
+        if self.batch_tasks < 1 or self.world_size < 1:
+            raise ValueError(f"need batch_tasks >= 1 and world_size >= 1, got {self.batch_tasks}, {self.world_size}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0 <= self.max_context < self.horizon:
             raise ValueError(f"need 0 <= max_context < horizon, got {self.max_context}, {self.horizon}")
         self.mass_range = tuple(float(x) for x in self.mass_range)
@@ -137,6 +145,11 @@ class TrainConfig:
     def friction(self) -> bool:
         """Whether the tasks carry cart friction or pivot damping."""
         return max(self.cart_friction_range[1], self.pivot_damping_range[1]) > 0.0
+
+    @property
+    def effective_batch_tasks(self) -> int:
+        """Tasks per optimizer step over all processes."""
+        return self.world_size * self.batch_tasks
 
     @property
     def n_params(self) -> int:

@@ -36,6 +36,10 @@ class TaskBatch:
     def __len__(self) -> int:
         return self.states.shape[0]
 
+    def take(self, tasks: slice) -> "TaskBatch":
+        """The batch of the tasks ``tasks`` selects."""
+        return TaskBatch(params=self.params[tasks], states=self.states[tasks], forces=self.forces[tasks])
+
     @property
     def horizon(self) -> int:
         """T, transitions per task."""

@@ -1,7 +1,8 @@
 """The weights file of docs/weights.md (format version 1): writer and reader.
 
 One safetensors file: the tensors below, all F32, and one metadata key
-``physalpaca`` whose value is a JSON object with exactly ``METADATA_KEYS``.
+``physalpaca`` whose value is a JSON object with exactly ``METADATA_KEYS``,
+plus ``OPTIONAL_METADATA_KEYS`` for a model trained by more than one process.
 The writer refuses a model that is non-finite or whose covariances are not
 symmetric positive definite *after* rounding to float32, so that it never
 writes a file the Rust loader would refuse.
@@ -32,6 +33,8 @@ METADATA_KEYS = (
     "input_scaling", "nominal_prior", "training_ranges", "scenario", "noise_std", "lambda_param",
     "lambda_orth", "iters", "seed", "command",
 )
+#: Written only by data-parallel training (world_size > 1), integers >= 1.
+OPTIONAL_METADATA_KEYS = ("world_size", "effective_batch_tasks")
 
 
 class WeightsError(ValueError):
@@ -58,7 +61,7 @@ def metadata(model: PhysModel) -> dict:
     c = model.cfg
     nom_mean = model.nominal_mean.cpu().numpy()
     nom_cov = model.nominal_cov.cpu().numpy()
-    return {
+    meta = {
         "format_version": FORMAT_VERSION,
         "variant": c.variant,
         "dt": float(c.dt),
@@ -84,6 +87,10 @@ def metadata(model: PhysModel) -> dict:
         "seed": int(c.seed),
         "command": c.command,
     }
+    if c.world_size > 1:
+        meta["world_size"] = int(c.world_size)
+        meta["effective_batch_tasks"] = int(c.effective_batch_tasks)
+    return meta
 
 
 def _spd(name: str, a: np.ndarray) -> None:
@@ -161,9 +168,13 @@ def read_metadata(path) -> dict:
     if set(meta) != {METADATA_KEY}:
         raise WeightsError(f"metadata must hold exactly the key {METADATA_KEY!r}, found {sorted(meta)}")
     obj = json.loads(meta[METADATA_KEY])
-    if set(obj) != set(METADATA_KEYS):
-        missing, extra = set(METADATA_KEYS) - set(obj), set(obj) - set(METADATA_KEYS)
+    missing, extra = set(METADATA_KEYS) - set(obj), set(obj) - set(METADATA_KEYS) - set(OPTIONAL_METADATA_KEYS)
+    if missing or extra:
         raise WeightsError(f"metadata keys: missing {sorted(missing)}, unknown {sorted(extra)}")
+    for key in OPTIONAL_METADATA_KEYS:
+        value = obj.get(key, 1)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise WeightsError(f"metadata {key} must be an integer >= 1, got {value!r}")
     if obj["format_version"] != FORMAT_VERSION:
         raise WeightsError(f"format_version {obj['format_version']} is not {FORMAT_VERSION}")
     return obj
@@ -173,6 +184,8 @@ def config_from_metadata(meta: dict) -> TrainConfig:
     """The training config a file records (fields it does not record keep their defaults)."""
     r = meta["training_ranges"]
     sizes = meta["layer_sizes"]
+    world_size = meta.get("world_size", 1)
+    batch = {"batch_tasks": meta["effective_batch_tasks"] // world_size} if "effective_batch_tasks" in meta else {}
     return TrainConfig(
         variant=meta["variant"], scenario=meta["scenario"], iters=meta["iters"], seed=meta["seed"],
         hidden=sizes[1], n_phi=meta["n_phi"], activation=meta["activation"],
@@ -180,7 +193,7 @@ def config_from_metadata(meta: dict) -> TrainConfig:
         mass_range=tuple(r["pole_mass"]), length_range=tuple(r["pole_length"]),
         cart_friction_range=tuple(r["cart_friction"]), pivot_damping_range=tuple(r["pivot_damping"]),
         noise_std=meta["noise_std"], dt=meta["dt"], m_c=meta["m_c"], g=meta["g"], l_est=meta["l_est"],
-        command=meta["command"],
+        command=meta["command"], world_size=world_size, **batch,
     )
 
 

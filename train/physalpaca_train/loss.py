@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import torch
@@ -49,16 +50,31 @@ def gaussian_nll(r: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
     return 0.5 * ((w * w).sum(-1) + logdet + r.shape[-1] * LOG_2PI)
 
 
-def orthogonality(Phi: torch.Tensor) -> torch.Tensor:
-    """Σ_i ‖I − Φ_iᵀΦ_i / B‖²_F, Phi (B, 4, P) the full features of B inputs."""
-    B, _, P = Phi.shape
-    gram = torch.einsum("bip,biq->ipq", Phi, Phi) / B
-    eye = torch.eye(P, dtype=Phi.dtype, device=Phi.device)
+def gram_sum(Phi: torch.Tensor) -> torch.Tensor:
+    """Φ_iᵀΦ_i summed over the B inputs (4, P, P), Phi (B, 4, P)."""
+    return torch.einsum("bip,biq->ipq", Phi, Phi)
+
+
+def gram_penalty(gram: torch.Tensor) -> torch.Tensor:
+    """Σ_i ‖I − G_i‖²_F of the mean Grams G (4, P, P)."""
+    eye = torch.eye(gram.shape[-1], dtype=gram.dtype, device=gram.device)
     return ((eye - gram) ** 2).sum()
 
 
-def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray) -> LossTerms:
-    """The loss of one batch with context sizes ``tau`` (N,)."""
+def orthogonality(Phi: torch.Tensor) -> torch.Tensor:
+    """Σ_i ‖I − Φ_iᵀΦ_i / B‖²_F, Phi (B, 4, P) the full features of B inputs."""
+    return gram_penalty(gram_sum(Phi) / Phi.shape[0])
+
+
+def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray,
+                orth_term: Callable[[torch.Tensor], torch.Tensor] = orthogonality) -> LossTerms:
+    """The loss of one batch with context sizes ``tau`` (N,).
+
+    ``orth_term`` computes the orthogonality term from the batch's features
+    (N·T, 4, P); data-parallel training passes the global batch's
+    (``distributed.Sync.orthogonality``). It runs last, after every step that
+    can raise ``torch.linalg.LinAlgError``.
+    """
     cfg = model.cfg
     dev = model.input_mean.device
     f64 = torch.float64
@@ -98,7 +114,7 @@ def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray) -> LossTerm
 
     orth = zero
     if cfg.lambda_orth > 0:
-        orth = orthogonality(Phi.reshape(N * T, 4, P))
+        orth = orth_term(Phi.reshape(N * T, 4, P))
 
     total = nll + cfg.lambda_param * param + cfg.lambda_orth * orth
     return LossTerms(total=total, nll=nll, param=param, orth=orth)
