@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
-from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, TrainConfig
+from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, NOISE_MODELS, TrainConfig
 from .variants import SCENARIOS, VARIANTS
 
 PROG = "physalpaca-train"
@@ -57,6 +57,33 @@ def parser() -> argparse.ArgumentParser:
                      help=f"weight of the parameter term (adaptive variants; default {DEFAULT_LAMBDA_PARAM:g})")
     fit.add_argument("--lambda-orth", type=float, default=None,
                      help=f"weight of the orthogonality term (adaptive-orth; default {DEFAULT_LAMBDA_ORTH:g})")
+    tasks = fit.add_argument_group("task distribution (issue #16; defaults: the scenario's tasks, byte for byte)")
+    tasks.add_argument("--horizon", type=int, default=d.horizon, help=f"transitions per task (default {d.horizon})")
+    tasks.add_argument("--max-context", type=int, default=d.max_context,
+                       help=f"largest context size τ (default {d.max_context})")
+    tasks.add_argument("--noise-std-range", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                       help="observation noise σ of each task log-uniform in [LO, HI] (default: the scenario's σ)")
+    tasks.add_argument("--cart-friction", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                       help="b_c range (default: the scenario's)")
+    tasks.add_argument("--pivot-damping", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                       help="b_p range (default: the scenario's)")
+    tasks.add_argument("--friction-zero-prob", type=float, default=d.friction_zero_prob,
+                       help="probability that b_c, b_p (each, independently) is exactly 0 "
+                            f"(default {d.friction_zero_prob:g})")
+    tasks.add_argument("--initial-speed", type=float, nargs=2, metavar=("V", "OMEGA"), default=d.initial_speed,
+                       help="initial v uniform in [−V, V] and ω in [−OMEGA, OMEGA] (default %(default)s)")
+    tasks.add_argument("--force-amplitude-range", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                       help=f"force bound of each task uniform in [LO, HI] (default {d.force_amplitude:g} N)")
+    noise = fit.add_argument_group("noise model of the meta-loss (docs/design.md#unknown-noise-scale)")
+    noise.add_argument("--noise-model", default=d.noise_model, choices=NOISE_MODELS,
+                       help="known: Gaussian with Σ_ε; scaled: the estimator's noise=\"scaled\" Student-t "
+                            f"(default {d.noise_model})")
+    noise.add_argument("--scale-shape", type=float, default=d.scale_shape,
+                       help=f"a₀ of the noise scale (default {d.scale_shape:g})")
+    noise.add_argument("--scale-rate", type=float, default=d.scale_rate,
+                       help=f"b₀ of the noise scale (default {d.scale_rate:g})")
+    noise.add_argument("--scale-discount", type=float, default=d.scale_discount,
+                       help=f"discount δ of (a, b) per step (default {d.scale_discount:g})")
     fit.add_argument("--quiet", action="store_true", help="no progress bar")
     for name, (_, text) in DELEGATED.items():
         sub.add_parser(name, help=f"{text}; see `{PROG} {name} --help`", add_help=False)
@@ -88,6 +115,11 @@ def run_fit(args: argparse.Namespace, command: str) -> int:
     cfg = TrainConfig(variant=args.variant, scenario=args.scenario, iters=args.iters, seed=args.seed,
                       device=device_for(args.device, world), batch_tasks=args.batch_tasks, lr=args.lr,
                       world_size=world.size, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
+                      horizon=args.horizon, max_context=args.max_context, noise_std_range=args.noise_std_range,
+                      cart_friction_range=args.cart_friction, pivot_damping_range=args.pivot_damping,
+                      friction_zero_prob=args.friction_zero_prob, initial_speed=tuple(args.initial_speed),
+                      force_amplitude_range=args.force_amplitude_range, noise_model=args.noise_model,
+                      scale_shape=args.scale_shape, scale_rate=args.scale_rate, scale_discount=args.scale_discount,
                       command=command)
     if world.is_main:
         out.parent.mkdir(parents=True, exist_ok=True)

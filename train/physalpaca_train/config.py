@@ -10,6 +10,7 @@ metadata are the same object.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
@@ -17,6 +18,10 @@ from . import variants
 from .variants import N_PHI, ORTHOGONAL, SCENARIO_TABLE, SCENARIOS, VARIANTS
 
 ACTIVATIONS = ("tanh", "relu")
+#: ``noise_model``: the meta-loss's likelihood, as the estimator's ``noise=``
+#: (docs/design.md#unknown-noise-scale): ``known`` Σ_ε, or ``scaled`` s·Σ_ε
+#: with s ~ InvGamma(a, b) (Student-t predictive).
+NOISE_MODELS = ("known", "scaled")
 
 #: λ_param of the adaptive variants unless given (chosen by the ablation,
 #: ``python -m physalpaca_train.ablation``: 0.1 keeps θ_nom as calibrated as 1
@@ -72,6 +77,22 @@ class TrainConfig:
     cart_friction_range: Optional[Tuple[float, float]] = None
     pivot_damping_range: Optional[Tuple[float, float]] = None
     noise_std: Optional[float] = None
+    # Wider tasks (issue #16); the defaults are today's tasks, byte for byte.
+    # σ of each task log-uniform in this range (None: every task noise_std);
+    # each of b_c, b_p exactly 0 with this probability, independently per task
+    # (else uniform in its range); half-widths of the initial v and ω;
+    # per-task force bound uniform in this range (None: force_amplitude).
+    noise_std_range: Optional[Tuple[float, float]] = None
+    friction_zero_prob: float = 0.0
+    initial_speed: Tuple[float, float] = (1.0, 2.0)
+    force_amplitude_range: Optional[Tuple[float, float]] = None
+
+    # The meta-loss's noise model and, for "scaled", the estimator's
+    # scale_shape a₀, scale_rate b₀ and scale_discount δ (its defaults).
+    noise_model: str = "known"
+    scale_shape: float = 2.0
+    scale_rate: float = 2.0
+    scale_discount: float = 0.95
 
     # Physics and excitation.
     dt: float = 0.05
@@ -113,6 +134,8 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not 0 <= self.max_context < self.horizon:
             raise ValueError(f"need 0 <= max_context < horizon, got {self.max_context}, {self.horizon}")
+        self._check_wider_tasks()
+        self._check_noise_model()
         self.mass_range = tuple(float(x) for x in self.mass_range)
         self.length_range = tuple(float(x) for x in self.length_range)
         self.force_band = tuple(float(x) for x in self.force_band)
@@ -135,6 +158,40 @@ class TrainConfig:
             raise ValueError(f"lambda_param applies to the adaptive variants only, not {self.variant!r}")
         if self.lambda_orth > 0 and self.variant != ORTHOGONAL:
             raise ValueError(f"lambda_orth is the {ORTHOGONAL} variant's term, not {self.variant!r}'s")
+
+    def _check_wider_tasks(self) -> None:
+        if self.noise_std_range is not None:
+            self.noise_std_range = tuple(float(x) for x in self.noise_std_range)
+            lo, hi = self.noise_std_range
+            if not 0 < lo <= hi < math.inf:
+                raise ValueError(f"noise_std_range must be 0 < lo <= hi, got {self.noise_std_range}")
+        if not 0.0 <= self.friction_zero_prob <= 1.0:
+            raise ValueError(f"friction_zero_prob must be in [0, 1], got {self.friction_zero_prob}")
+        self.initial_speed = tuple(float(x) for x in self.initial_speed)
+        if len(self.initial_speed) != 2 or not all(0 <= x < math.inf for x in self.initial_speed):
+            raise ValueError(f"initial_speed must be two half-widths >= 0 (v, ω), got {self.initial_speed}")
+        if self.force_amplitude_range is not None:
+            self.force_amplitude_range = tuple(float(x) for x in self.force_amplitude_range)
+            lo, hi = self.force_amplitude_range
+            if not 0 <= lo <= hi < math.inf:
+                raise ValueError(f"force_amplitude_range must be 0 <= lo <= hi, got {self.force_amplitude_range}")
+
+    def _check_noise_model(self) -> None:
+        """The noise model and the estimator's own refusals of its statistics."""
+        if self.noise_model not in NOISE_MODELS:
+            raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {self.noise_model!r}")
+        a, b, d = self.scale_shape, self.scale_rate, self.scale_discount
+        if not (math.isfinite(a) and a > 1):
+            raise ValueError(f"scale_shape must be finite and > 1, got {a}")
+        if not (math.isfinite(b) and b > 0):
+            raise ValueError(f"scale_rate must be finite and > 0, got {b}")
+        if not (0 < d <= 1 and d * a > 1):
+            raise ValueError(f"scale_discount must be in (0, 1] with scale_discount * scale_shape > 1, got {d}")
+
+    @property
+    def recorded_noise_std(self) -> float:
+        """The σ the metadata records: ``noise_std``, or the top of ``noise_std_range``."""
+        return self.noise_std if self.noise_std_range is None else self.noise_std_range[1]
 
     @property
     def adaptive(self) -> bool:

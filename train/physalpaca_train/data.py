@@ -10,6 +10,7 @@ Everything is a deterministic function of a ``numpy.random.Generator``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import physalpaca
@@ -32,13 +33,17 @@ class TaskBatch:
     params: np.ndarray
     states: np.ndarray
     forces: np.ndarray
+    #: σ of each task's observation noise (N,), where it is drawn per task.
+    noise_std: Optional[np.ndarray] = None
 
     def __len__(self) -> int:
         return self.states.shape[0]
 
     def take(self, tasks: slice) -> "TaskBatch":
         """The batch of the tasks ``tasks`` selects."""
-        return TaskBatch(params=self.params[tasks], states=self.states[tasks], forces=self.forces[tasks])
+        noise = None if self.noise_std is None else self.noise_std[tasks]
+        return TaskBatch(params=self.params[tasks], states=self.states[tasks], forces=self.forces[tasks],
+                         noise_std=noise)
 
     @property
     def horizon(self) -> int:
@@ -56,9 +61,9 @@ class TaskBatch:
         return np.stack([self.params[:, 0], self.params[:, 0] * self.params[:, 1]], axis=1)
 
 
-def random_forces(rng: np.random.Generator, n: int, horizon: int, dt: float, amplitude: float = 10.0,
+def random_forces(rng: np.random.Generator, n: int, horizon: int, dt: float, amplitude=10.0,
                   band=(0.1, 2.0)) -> np.ndarray:
-    """Band-limited random forces (n, horizon), ``|F| ≤ amplitude``.
+    """Band-limited random forces (n, horizon), ``|F| ≤ amplitude`` (a number, or one per task (n,)).
 
     Each is a sum of 6 sinusoids with frequencies uniform in ``band`` (Hz),
     uniform phases and weights uniform in [0.2, 1] normalized to sum 1, so
@@ -71,43 +76,71 @@ def random_forces(rng: np.random.Generator, n: int, horizon: int, dt: float, amp
     weight /= weight.sum(axis=1, keepdims=True)
     t = np.arange(horizon) * dt
     arg = 2.0 * np.pi * freq[:, None, :] * t[None, :, None] + phase[:, None, :]
+    amplitude = np.asarray(amplitude, dtype=np.float64)
+    if amplitude.ndim:
+        amplitude = amplitude[:, None]
     return amplitude * np.einsum("nk,ntk->nt", weight, np.sin(arg))
 
 
-def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Initial states (n, 4): ``x, v ∈ [−1, 1]``, ``θ ∈ [−π, π)``, ``ω ∈ [−2, 2]``."""
-    lo = np.array([-1.0, -1.0, -np.pi, -2.0])
-    hi = np.array([1.0, 1.0, np.pi, 2.0])
+def random_states(rng: np.random.Generator, n: int, speed=(1.0, 2.0)) -> np.ndarray:
+    """Initial states (n, 4): ``x ∈ [−1, 1]``, ``θ ∈ [−π, π)``, and ``v``, ``ω``
+    within ``±speed`` (default ``v ∈ [−1, 1]``, ``ω ∈ [−2, 2]``)."""
+    v, w = speed
+    lo = np.array([-1.0, -v, -np.pi, -w])
+    hi = np.array([1.0, v, np.pi, w])
     return rng.uniform(lo, hi, size=(n, 4))
 
 
 def sample_params(cfg: TrainConfig, rng: np.random.Generator, n: int) -> np.ndarray:
-    """Task parameters (n, 4) ``m_p, l, b_c, b_p``, uniform in the training ranges."""
+    """Task parameters (n, 4) ``m_p, l, b_c, b_p``, uniform in the training ranges;
+    with ``cfg.friction_zero_prob`` > 0 each of ``b_c``, ``b_p`` is then set to
+    exactly 0 with that probability, independently."""
     ranges = [cfg.mass_range, cfg.length_range, cfg.cart_friction_range, cfg.pivot_damping_range]
-    return np.stack([rng.uniform(lo, hi, size=n) for lo, hi in ranges], axis=1)
+    params = np.stack([rng.uniform(lo, hi, size=n) for lo, hi in ranges], axis=1)
+    if cfg.friction_zero_prob > 0:
+        params[:, 2:][rng.random((n, 2)) < cfg.friction_zero_prob] = 0.0
+    return params
 
 
 def simulate(cfg: TrainConfig, params: np.ndarray, states0: np.ndarray, forces: np.ndarray,
-             noise_seed: int) -> np.ndarray:
-    """Observed trajectories (N, T+1, 4) from the Rust simulator."""
+             noise_seed: int, noise_std: Optional[np.ndarray] = None) -> np.ndarray:
+    """Observed trajectories (N, T+1, 4) from the Rust simulator, with noise of
+    σ ``cfg.noise_std``, or of σ ``noise_std[n]`` (N,) on task n: then the
+    simulator's clean states plus Gaussian noise from a generator seeded
+    with ``noise_seed``."""
     # (N, 2) when there is no friction: the plain eq. 2 path of the simulator.
     p = params if cfg.friction else params[:, :2]
-    return physalpaca.simulate_batch(
+    states = physalpaca.simulate_batch(
         np.ascontiguousarray(p), np.ascontiguousarray(states0), np.ascontiguousarray(forces),
         dt=cfg.dt, substeps=cfg.substeps, cart_mass=cfg.m_c, gravity=cfg.g,
-        noise_std=cfg.noise_std, seed=int(noise_seed),
+        noise_std=cfg.noise_std if noise_std is None else 0.0, seed=int(noise_seed),
     )
+    if noise_std is not None:
+        noise = np.random.default_rng(int(noise_seed)).standard_normal(states.shape)
+        states = states + noise_std[:, None, None] * noise
+    return states
 
 
 def sample_tasks(cfg: TrainConfig, rng: np.random.Generator, n: int, horizon: int | None = None) -> TaskBatch:
-    """``n`` fresh tasks with ``horizon`` (default ``cfg.horizon``) transitions each."""
+    """``n`` fresh tasks with ``horizon`` (default ``cfg.horizon``) transitions each.
+
+    The draws of the wider-task options (``config.py``) are made only when
+    an option is set, so that the default config draws today's tasks byte for byte.
+    """
     horizon = cfg.horizon if horizon is None else horizon
     params = sample_params(cfg, rng, n)
-    states0 = random_states(rng, n)
-    forces = random_forces(rng, n, horizon, cfg.dt, cfg.force_amplitude, cfg.force_band)
+    states0 = random_states(rng, n, cfg.initial_speed)
+    amplitude = cfg.force_amplitude
+    if cfg.force_amplitude_range is not None:
+        amplitude = rng.uniform(*cfg.force_amplitude_range, size=n)
+    forces = random_forces(rng, n, horizon, cfg.dt, amplitude, cfg.force_band)
+    noise_std = None
+    if cfg.noise_std_range is not None:
+        lo, hi = np.log(cfg.noise_std_range)
+        noise_std = np.exp(rng.uniform(lo, hi, size=n))
     noise_seed = int(rng.integers(0, 2**63 - 1))
-    states = simulate(cfg, params, states0, forces, noise_seed)
-    return TaskBatch(params=params, states=states, forces=forces)
+    states = simulate(cfg, params, states0, forces, noise_seed, noise_std)
+    return TaskBatch(params=params, states=states, forces=forces, noise_std=noise_std)
 
 
 def network_inputs(states: np.ndarray, forces: np.ndarray) -> np.ndarray:

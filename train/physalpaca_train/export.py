@@ -80,7 +80,7 @@ def metadata(model: PhysModel) -> dict:
             "pivot_damping": list(map(float, c.pivot_damping_range)),
         },
         "scenario": c.scenario,
-        "noise_std": float(c.noise_std),
+        "noise_std": float(c.recorded_noise_std),
         "lambda_param": float(c.lambda_param),
         "lambda_orth": float(c.lambda_orth),
         "iters": int(c.iters),

@@ -10,13 +10,26 @@ uniformly in 0..=T_ctx:
 - orthogonality term (adaptive-orth, eq. 8 read as a batch Gram): with all
   B = N·T inputs of the batch, Σ_i ‖I − Φ_iᵀΦ_i / B‖²_F over the four rows
   i of the full Φ.
+
+With ``noise_model = "scaled"`` (docs/design.md#unknown-noise-scale) the
+densities are the estimator's online ones under an unknown noise scale:
+
+- the scale statistics (a, b) after the context run the estimator's
+  recursion over the τ_n context transitions, (a, b) ← δ·(a, b), then
+  a += 2, b += ½ z_kᵀz_k, with z_k the whitened one-step innovation of
+  transition k under the posterior after the first k (``prefix_innovations``);
+- every query is scored, as above, with the posterior after the context and
+  the statistics time-updated once more, δ·(a, b): the Student-t the
+  estimator would use for the next observation (``nig_log_density``);
+- the parameter term is the NIG marginal of θ_nom, a Student-t with 2a
+  degrees of freedom and scale (b/a)·P[:2, :2] (a, b after the context).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 import torch
@@ -42,12 +55,101 @@ def draw_context_sizes(rng: np.random.Generator, n: int, max_context: int) -> np
     return rng.integers(0, max_context + 1, size=n)
 
 
-def gaussian_nll(r: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
-    """−log N(r; 0, S) over the last axes: r (…, d), S (…, d, d)."""
+def whiten(r: torch.Tensor, S: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(zᵀz, ln|L|)`` with ``z = L⁻¹r``, ``S = LLᵀ``: r (…, d), S (…, d, d)."""
     L = torch.linalg.cholesky(S)
     w = torch.linalg.solve_triangular(L, r[..., None], upper=False)[..., 0]
-    logdet = 2.0 * torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)
-    return 0.5 * ((w * w).sum(-1) + logdet + r.shape[-1] * LOG_2PI)
+    return (w * w).sum(-1), torch.log(torch.diagonal(L, dim1=-2, dim2=-1)).sum(-1)
+
+
+def gaussian_nll(r: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
+    """−log N(r; 0, S) over the last axes: r (…, d), S (…, d, d)."""
+    z2, half_logdet = whiten(r, S)
+    return 0.5 * (z2 + 2.0 * half_logdet + r.shape[-1] * LOG_2PI)
+
+
+def student_t_nll(r: torch.Tensor, S: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
+    """−log t_ν(r; 0, S), the multivariate Student-t with ν (…) degrees of
+    freedom and scale matrix S (…, d, d), over the last axes of r (…, d)."""
+    z2, half_logdet = whiten(r, S)
+    d = r.shape[-1]
+    log_p = (torch.lgamma(0.5 * (nu + d)) - torch.lgamma(0.5 * nu) - 0.5 * d * torch.log(math.pi * nu)
+             - half_logdet - 0.5 * (nu + d) * torch.log1p(z2 / nu))
+    return -log_p
+
+
+def nig_log_density(z2: torch.Tensor, half_logdet: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """The estimator's log density of a 4-dim observation under an unknown noise
+    scale (``student_log_density`` in crates/physalpaca/src/posterior): the
+    Student-t with ν = 2a, scale (b/a)·S, from ``zᵀz = eᵀS⁻¹e`` and ``ln|L|``,
+    ``S = LLᵀ`` unscaled (Γ(a + 2)/Γ(a) = a(a + 1) for d = 4)."""
+    return (torch.log(a) + torch.log(a + 1.0) - 2.0 * torch.log(2.0 * math.pi * b) - half_logdet
+            - (a + 2.0) * torch.log1p(z2 / (2.0 * b)))
+
+
+def prefix_innovations(Phi: torch.Tensor, b: torch.Tensor, y: torch.Tensor, K: int, prior_mean: torch.Tensor,
+                       prior_cov: torch.Tensor, noise_var: torch.Tensor) -> torch.Tensor:
+    """``z_kᵀz_k`` (N, K) for k < K: transition k's innovation ``e = y_k − Φ_k μ_k − b_k``
+    whitened by ``S = Φ_k P_k Φ_kᵀ + Σ_ε``, with ``(μ_k, P_k)`` the posterior
+    after transitions 0..k−1 — what the estimator computes online, step by step.
+
+    All at once: the first K targets of a task, stacked (4K,), are jointly
+    Gaussian with covariance ``C = A P₀ Aᵀ + I ⊗ Σ_ε`` (A the stacked Φ_k), and
+    block k of ``L⁻¹(ỹ − Aμ₀)``, ``C = LLᵀ``, is ``L_kk⁻¹ e_k`` with ``L_kk L_kkᵀ = S_k``
+    (the Cholesky factor of the innovations). Shapes as
+    ``model.information_posterior``; ``K ≤ T``.
+    """
+    N, _, _, P = Phi.shape
+    if K == 0:
+        return torch.zeros(N, 0, dtype=Phi.dtype, device=Phi.device)
+    A = Phi[:, :K].reshape(N, 4 * K, P)
+    e = (y[:, :K] - b[:, :K]).reshape(N, 4 * K) - A @ prior_mean
+    AL = A @ torch.linalg.cholesky(prior_cov)
+    C = AL @ AL.mT + torch.diag(noise_var.repeat(K))
+    L, info = torch.linalg.cholesky_ex(C)
+    if bool(info.any()):
+        raise torch.linalg.LinAlgError("the covariance of the context targets is not positive definite")
+    w = torch.linalg.solve_triangular(L, e[..., None], upper=False)[..., 0]
+    return (w * w).reshape(N, K, 4).sum(-1)
+
+
+#: Tasks per group in ``context_innovations``.
+INNOVATION_GROUP = 8
+
+
+def context_innovations(Phi: torch.Tensor, b: torch.Tensor, y: torch.Tensor, tau: np.ndarray,
+                        prior_mean: torch.Tensor, prior_cov: torch.Tensor, noise_var: torch.Tensor) -> torch.Tensor:
+    """``prefix_innovations`` (N, max τ) of each task's context, zero past τ_n.
+
+    For speed only: the tasks, sorted by τ, go in groups of ``INNOVATION_GROUP``,
+    each with the K of its largest τ (the cost grows as K³; this is ~3× faster
+    at N = 32, T_ctx = 50 than one K for all). Each task's values are its own.
+    """
+    tau = np.asarray(tau)
+    N = len(tau)
+    K = int(tau.max()) if N else 0
+    order = np.argsort(tau, kind="stable")
+    parts = []
+    for idx in np.array_split(order, max(1, -(-N // INNOVATION_GROUP))):
+        k = int(tau[idx].max()) if len(idx) else 0
+        z2 = prefix_innovations(Phi[idx], b[idx], y[idx], k, prior_mean, prior_cov, noise_var)
+        parts.append(torch.nn.functional.pad(z2, (0, K - k)))
+    return torch.cat(parts)[np.argsort(order)]
+
+
+def scale_statistics(z2: torch.Tensor, tau: torch.Tensor, shape: float, rate: float,
+                     discount: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(a, b)`` (N,) after τ_n transitions with innovations ``z2`` (N, ≥ max τ):
+    per transition the estimator's time update ``(a, b) ← δ·(a, b)`` and then
+    ``a += 2``, ``b += ½ zᵀz``, from ``(a₀, b₀) = (shape, rate)``."""
+    N = tau.shape[0]
+    a = torch.full((N,), shape, dtype=z2.dtype, device=z2.device)
+    b = torch.full((N,), rate, dtype=z2.dtype, device=z2.device)
+    for k in range(int(tau.max()) if N else 0):
+        seen = k < tau
+        a = torch.where(seen, a * discount + 2.0, a)
+        b = torch.where(seen, b * discount + z2[:, k] * 0.5, b)
+    return a, b
 
 
 def gram_sum(Phi: torch.Tensor) -> torch.Tensor:
@@ -66,15 +168,28 @@ def orthogonality(Phi: torch.Tensor) -> torch.Tensor:
     return gram_penalty(gram_sum(Phi) / Phi.shape[0])
 
 
-def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray,
-                orth_term: Callable[[torch.Tensor], torch.Tensor] = orthogonality) -> LossTerms:
-    """The loss of one batch with context sizes ``tau`` (N,).
+@dataclass
+class Scores:
+    """Each task's posterior after its context and the density of every transition.
 
-    ``orth_term`` computes the orthogonality term from the batch's features
-    (N·T, 4, P); data-parallel training passes the global batch's
-    (``distributed.Sync.orthogonality``). It runs last, after every step that
-    can raise ``torch.linalg.LinAlgError``.
+    ``nll_t`` (N, T): −log predictive density of transition t under the
+    posterior after the context (the loss averages it over ``query``, (N, T)
+    in {0, 1}); ``mean`` (N, P) and ``L_lam`` (N, P, P): the posterior and the
+    Cholesky factor of its precision; ``Phi`` (N, T, 4, P); ``scale``: the
+    statistics (a, b) (N,) after the context (``noise_model = "scaled"``), else None.
     """
+
+    nll_t: torch.Tensor
+    query: torch.Tensor
+    mean: torch.Tensor
+    L_lam: torch.Tensor
+    Phi: torch.Tensor
+    scale: Optional[Tuple[torch.Tensor, torch.Tensor]]
+
+
+def score_tasks(model: PhysModel, batch: TaskBatch, tau: np.ndarray) -> Scores:
+    """The posterior after the first ``tau[n]`` transitions of each task and the
+    one-step density of every transition under it (module docstring)."""
     cfg = model.cfg
     dev = model.input_mean.device
     f64 = torch.float64
@@ -97,8 +212,34 @@ def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray,
     B = torch.linalg.solve_triangular(L_lam.mT, Phi_flat, upper=True, left=False).reshape(N * T, 4, P)
     S = (B @ B.mT).reshape(N, T, 4, 4) + torch.diag(noise_var)
     r = y - (Phi_flat @ mean[..., None]).reshape(N, T, 4) - b
-    nll_t = gaussian_nll(r, S)  # (N, T)
-    nll = ((nll_t * query).sum(1) / query.sum(1)).mean()
+    scale = None
+    if cfg.noise_model == "scaled":
+        z2 = context_innovations(Phi, b, y, np.asarray(tau), mu0, P0, noise_var)
+        scale = a, b_s = scale_statistics(z2, tau_t, cfg.scale_shape, cfg.scale_rate, cfg.scale_discount)
+        d = cfg.scale_discount
+        # Every query: the Student-t of the next observation after the context.
+        nll_t = -nig_log_density(*whiten(r, S), (a * d)[:, None], (b_s * d)[:, None])
+    else:
+        nll_t = gaussian_nll(r, S)  # (N, T)
+    return Scores(nll_t=nll_t, query=query, mean=mean, L_lam=L_lam, Phi=Phi, scale=scale)
+
+
+def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray,
+                orth_term: Callable[[torch.Tensor], torch.Tensor] = orthogonality) -> LossTerms:
+    """The loss of one batch with context sizes ``tau`` (N,).
+
+    ``orth_term`` computes the orthogonality term from the batch's features
+    (N·T, 4, P); data-parallel training passes the global batch's
+    (``distributed.Sync.orthogonality``). It runs last, after every step that
+    can raise ``torch.linalg.LinAlgError``.
+    """
+    cfg = model.cfg
+    dev = model.input_mean.device
+    f64 = torch.float64
+    sc = score_tasks(model, batch, tau)
+    query = sc.query
+    nll = ((sc.nll_t * query).sum(1) / query.sum(1)).mean()
+    N, T, _, P = sc.Phi.shape
 
     zero = torch.zeros((), dtype=f64, device=dev)
     param = zero
@@ -107,14 +248,20 @@ def alpaca_loss(model: PhysModel, batch: TaskBatch, tau: np.ndarray,
         E = torch.zeros(N, P, 2, dtype=f64, device=dev)
         E[:, 0, 0] = 1.0
         E[:, 1, 1] = 1.0
-        X = torch.linalg.solve_triangular(L_lam, E, upper=False)
+        X = torch.linalg.solve_triangular(sc.L_lam, E, upper=False)
         cov_nom = X.transpose(1, 2) @ X
         theta_true = torch.as_tensor(batch.theta_nom, dtype=f64, device=dev)
-        param = gaussian_nll(theta_true - mean[:, :2], cov_nom).mean()
+        r_nom = theta_true - sc.mean[:, :2]
+        if sc.scale is not None:
+            # The NIG marginal of θ_nom: Student-t, 2a dof, scale (b/a)·P[:2, :2].
+            a, b = sc.scale
+            param = student_t_nll(r_nom, (b / a)[:, None, None] * cov_nom, 2.0 * a).mean()
+        else:
+            param = gaussian_nll(r_nom, cov_nom).mean()
 
     orth = zero
     if cfg.lambda_orth > 0:
-        orth = orth_term(Phi.reshape(N * T, 4, P))
+        orth = orth_term(sc.Phi.reshape(N * T, 4, P))
 
     total = nll + cfg.lambda_param * param + cfg.lambda_orth * orth
     return LossTerms(total=total, nll=nll, param=param, orth=orth)
