@@ -49,3 +49,23 @@ def test_refuses_lambda_param_for_alpaca(tmp_path, capsys):
     assert cli.main(argv) == 1
     assert "lambda_param" in capsys.readouterr().err
     assert not (tmp_path / "a.safetensors").exists()
+
+
+def test_fit_with_the_wider_tasks_and_the_scaled_loss_loads_in_rust(tmp_path):
+    import physalpaca
+
+    path = tmp_path / "wide.safetensors"
+    options = ["--scenario", "friction", "--noise-model", "scaled", "--scale-discount", "0.9",
+               "--noise-std-range", "1e-3", "1e-2", "--friction-zero-prob", "0.25", "--initial-speed", "3", "10",
+               "--force-amplitude-range", "8", "12", "--horizon", "40", "--max-context", "30"]
+    argv = ["fit", "--variant", "adaptive", "--out", str(path), "--iters", "3", "--quiet", *options]
+    assert cli.main(argv) == 0
+    est = physalpaca.Estimator.from_file(str(path), noise="scaled", scale_discount=0.9)
+    meta = est.metadata
+    # The contract's keys only: the options live in the recorded command.
+    assert meta["scenario"] == "friction" and meta["noise_std"] == 0.01
+    assert meta["command"] == "physalpaca-train " + " ".join(argv)
+    states = physalpaca.simulate_batch([[0.3, 0.9, 0.2, 0.01]], [[0.0, 0.0, 0.5, 8.0]], np.full((1, 5), 3.0),
+                                       substeps=4, noise_std=3e-3, seed=1)[0]
+    upd = est.run(states, np.full(5, 3.0))
+    assert np.all(np.isfinite(upd["log_likelihood"]))
