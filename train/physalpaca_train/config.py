@@ -36,6 +36,13 @@ DEFAULT_LAMBDA_PARAM = 0.1
 #: the report's finding that orthogonality does not help, with the term active.
 DEFAULT_LAMBDA_ORTH = 0.1
 
+#: The wider tasks proposed for retraining (issue #16), as TrainConfig fields
+#: (with ``scenario="friction"``; train/README.md has the commands):
+#: σ log-uniform in [1e-3, 1e-2]; b_c ∈ [0, 1], b_p ∈ [0, 0.05], each exactly 0
+#: with probability 1/4; initial |v| ≤ 3, |ω| ≤ 10 so that 60-step tasks
+#: reach the speeds of 1000-step runs (``python -m physalpaca_train.coverage``).
+WIDE_TASKS = dict(noise_std_range=(1e-3, 1e-2), friction_zero_prob=0.25, initial_speed=(3.0, 10.0))
+
 
 @dataclass
 class TrainConfig:

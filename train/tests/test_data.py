@@ -145,3 +145,16 @@ def test_initial_speeds_and_force_bounds_widen():
 def test_config_refuses_bad_task_options(bad):
     with pytest.raises(ValueError):
         TrainConfig(**bad)
+
+
+def test_coverage_reports_the_speeds_and_the_wide_tasks_reach_further():
+    from physalpaca_train.coverage import rows, speed_quantiles
+
+    states = np.zeros((2, 3, 4))
+    states[..., 3] = [[-4.0, 1.0, 2.0], [0.0, 3.0, -5.0]]
+    q = speed_quantiles(states, (0.5, 1.0))
+    assert q["omega"].tolist() == [2.5, 5.0] and q["v"].tolist() == [0.0, 0.0]
+    table = dict(rows(300, 0))
+    wide = table["wide tasks (config.WIDE_TASKS), T=60"]
+    today = table["today's tasks, clean, T=60"]
+    assert wide["omega"][2] > today["omega"][2] + 1.0 and wide["v"][2] > today["v"][2]
