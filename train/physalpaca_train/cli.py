@@ -9,7 +9,9 @@ and rank 0 alone writes these.
 models (``quality.py``); ``physalpaca-train switch [...]`` the change-detection
 table on the cart-pole (``switch.py``); ``physalpaca-train reproduce --out DIR``
 the report's figures and the results table of every scenario
-(``reproduce.py``). All run the Rust estimator.
+(``reproduce.py``); ``physalpaca-train calibration --out DIR`` the calibration
+evaluation on conditions training never used (``calibration.py``). All run the
+Rust estimator.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ DELEGATED = {
     "quality": ("physalpaca_train.quality", "quality table of the shipped models (Rust estimator)"),
     "switch": ("physalpaca_train.switch", "change detection on the cart-pole (report Fig. 5)"),
     "reproduce": ("physalpaca_train.reproduce", "the report's experiments: figures, results.md and results.json"),
+    "calibration": ("physalpaca_train.calibration", "honest uncertainty on unseen conditions: calibration.md"),
 }
 
 

@@ -74,6 +74,18 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, Python {platform.python_version()}"
 
 
+@contextmanager
+def timed_stage(bar, seconds: dict, name: str, prog: str = PROG):
+    """One stage of a command: its name on the progress bar, its wall time
+    into ``seconds[name]`` and one line when it is done."""
+    start = time.perf_counter()
+    bar.set_postfix_str(name)
+    yield
+    seconds[name] = time.perf_counter() - start
+    bar.update(1)
+    tqdm.write(f"{prog}: {name} done in {seconds[name]:.1f} s", file=sys.stderr)
+
+
 def git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
@@ -107,14 +119,8 @@ def main(argv=None) -> int:
     bar = tqdm(total=len(scenarios) + len(STAGES), desc="reproduce", unit="stage", file=sys.stderr,
                dynamic_ncols=True)
 
-    @contextmanager
     def stage(name):
-        start = time.perf_counter()
-        bar.set_postfix_str(name)
-        yield
-        stages[name] = time.perf_counter() - start
-        bar.update(1)
-        tqdm.write(f"{PROG}: {name} done in {stages[name]:.1f} s", file=sys.stderr)
+        return timed_stage(bar, stages, name)
 
     clean_runs = None
     for s in scenarios:

@@ -1,0 +1,1200 @@
+"""Calibration of the online estimator on conditions training never used (issue #16).
+
+    python -m physalpaca_train.calibration --out DIR [--tasks 40] [--steps 1000] [--seed 16016] [--quick]
+
+Writes ``DIR/calibration.md``, ``DIR/calibration.json`` and
+``DIR/figures/calibration_*.png``. Every run goes through the wheel's Rust
+estimator (``Estimator.run`` over whole trajectories) with the shipped
+weights; nothing is trained, and the same ``--seed`` gives the same numbers.
+
+Tasks (none of them a training distribution; training used 60–100-step
+rollouts under a 6-sine multisine, docs/design.md#defaults-and-ranges):
+
+- **excitations** (|F| ≤ 10 N at every step): ``sines+steps``, 3 random
+  sines (0.05–3 Hz) plus random force doublets (a level held for 3–20
+  steps, then its negative for as long, so the cart's speed stays bounded),
+  mixed with a random weight; ``chirp``, one sine whose frequency sweeps
+  linearly between 0.1–0.3 Hz and 1.5–3 Hz (up or down) over the run, random
+  amplitude 3–10 N and phase;
+- **no-change runs** of ``--steps`` transitions from random initial states
+  (θ over the whole circle), poles from the training ranges, at σ ∈ {1e-3,
+  3e-3, 1e-2}, with and without unmodelled friction (b_c ∈ [0, 1] N·s/m,
+  b_p ∈ [0, 0.05] N·m·s/rad per task); within a family every σ and the
+  friction conditions share the poles, initial states, forces and the unit
+  noise draws, so the rows differ only in what the row names;
+- **a uniform rod** of mass m and length L: exactly the point mass
+  m_p = 3m/4 at l = 2L/3 with m/4 added to the cart, simulated with
+  ``cart_mass = 1 + m/4`` (the estimators assume 1); the truth is
+  (3m/4, 2L/3), drawn inside the training ranges;
+- **switch runs**: m_p and l each move by ≥ 30% at a random transition in
+  [0.2, 0.6]·T (200–600 of 1000), the rollout continuing from the state;
+- **drift**: m_p ramps by +50% over the last T/2 transitions (constant
+  within 10-step chunks), l fixed.
+
+Metrics (one-step ones over transitions 20..T−1, where ``e`` is the observed
+increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
+
+- ``cov90``: share of steps with ``eᵀC⁻¹e`` below the χ²(4) 0.9 quantile
+  (7.78). With ``noise="scaled"`` the predictive is a Student-t (a mixture
+  of them with K > 1) whose covariance C is reported, so this is approximate;
+  ``cov90_z``: share of (step, component) with ``|e_i| < 1.645·√C_ii``;
+- ``nll``: mean −log_likelihood per step;
+- false alarms per 1000 transitions: the alarm onsets (``change_detected``)
+  on the no-change runs;
+- parameter coverage at n ∈ {20, 100, T}: share of tasks whose
+  ``mean ± 1.645·std`` after n transitions holds the truth (m_p, l apart);
+  half-width: median ``1.645·std / truth``; errors: median
+  ``|estimate / truth − 1|``;
+- switch: delay = transitions from the first one with the new pole to the
+  first alarm onset at or after it; missed = no onset within 50 (counted
+  as never in the median); errors 50 transitions after the change;
+- drift: errors after the last transition against the last true m_p and l.
+
+The process-noise level q of the ``+ q`` rows is picked first, on tuning
+tasks of their own seed (:func:`choose_q`); the hazard/window/threshold
+sweep runs ``adaptive scaled`` on the switch runs and the no-change runs of
+sines+steps at σ = 1e-3 (:func:`sweep_stage`, :func:`best_setting`).
+Not wired into ``physalpaca-train`` yet; run it as a module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import physalpaca
+from tqdm import tqdm
+
+from . import plots, switch
+from .config import TrainConfig
+from .data import random_states, sample_tasks
+from .reproduce import git_commit, machine, timed_stage
+from .reproduce_report import num, pct
+from .reproduce_stages import estimator, param_coverage
+from .variants import DEFAULT_WEIGHTS, SCENARIO_TABLE
+
+PROG = "python -m physalpaca_train.calibration"
+CFG = TrainConfig()
+FRICTION = SCENARIO_TABLE["friction"]
+SIGMAS = (1e-3, 3e-3, 1e-2)
+#: χ²(4) 0.9 quantile: 1 − e^{−x/2}(1 + x/2) = 0.9.
+CHI2_4_90 = 7.779440339734858
+Z90 = plots.Z90
+#: First transition of the one-step metrics.
+START = 20
+#: An alarm later than this many transitions after a change counts as missed.
+MISS_WITHIN = 50
+#: Errors are read this many transitions after a change.
+AFTER = 50
+FORGETTING = 0.98
+#: Process-noise levels tried by :func:`choose_q` (0: none).
+Q_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2)
+K = 16
+#: The hazard/threshold/window grid of the detector sweep.
+SWEEP = {"hazard": (1e-3, 1e-2, 3e-2), "threshold": (0.5, 0.9, 0.99), "window": (1, 3, 10)}
+#: The detector's defaults (``Estimator`` options).
+DEFAULTS = {"hazard": 0.01, "threshold": 0.9, "window": 3}
+DRIFT_CHUNK = 10
+SWITCH_MOVE = 0.3
+QUICK = {"tasks": 6, "steps": 300}
+TRAINING = "training (multisine, 60 steps)"
+
+# --------------------------------------------------------------------------- excitations
+
+
+def forces_sines_steps(rng: np.random.Generator, n: int, T: int, dt: float = CFG.dt,
+                       amplitude: float = CFG.force_amplitude) -> np.ndarray:
+    """Family (a), (n, T): ``A·(w·sines + (1 − w)·doublets)`` with A ∈ [0.5, 1]·amplitude,
+    w ∈ [0.3, 0.7]; sines: 3 components, 0.05–3 Hz, weights summing to 1;
+    doublets: a level uniform in [−1, 1] for 3–20 steps, then its negative
+    for as long. |F| ≤ amplitude by construction."""
+    scale = amplitude * rng.uniform(0.5, 1.0, n)
+    mix = rng.uniform(0.3, 0.7, n)
+    freq = rng.uniform(0.05, 3.0, (n, 3))
+    phase = rng.uniform(0.0, 2.0 * np.pi, (n, 3))
+    weight = rng.uniform(0.2, 1.0, (n, 3))
+    weight /= weight.sum(axis=1, keepdims=True)
+    t = np.arange(T) * dt
+    arg = 2.0 * np.pi * freq[:, None, :] * t[None, :, None] + phase[:, None, :]
+    sines = np.einsum("nk,ntk->nt", weight, np.sin(arg))
+    steps = np.empty((n, T))
+    for i in range(n):
+        k = 0
+        while k < T:
+            d, level = int(rng.integers(3, 21)), rng.uniform(-1.0, 1.0)
+            steps[i, k:k + d], steps[i, k + d:k + 2 * d] = level, -level
+            k += 2 * d
+    return scale[:, None] * (mix[:, None] * sines + (1.0 - mix[:, None]) * steps)
+
+
+def forces_chirp(rng: np.random.Generator, n: int, T: int, dt: float = CFG.dt,
+                 amplitude: float = CFG.force_amplitude) -> np.ndarray:
+    """Family (b), (n, T): a linear chirp between f_lo ∈ [0.1, 0.3] Hz and
+    f_hi ∈ [1.5, 3] Hz over the whole run (up or down at random), amplitude
+    uniform in [0.3, 1]·amplitude, random phase."""
+    amp = amplitude * rng.uniform(0.3, 1.0, n)
+    lo, hi = rng.uniform(0.1, 0.3, n), rng.uniform(1.5, 3.0, n)
+    up = rng.random(n) < 0.5
+    f0, f1 = np.where(up, lo, hi), np.where(up, hi, lo)
+    phase = rng.uniform(0.0, 2.0 * np.pi, n)
+    t = np.arange(T) * dt
+    arg = 2.0 * np.pi * (f0[:, None] * t + (f1 - f0)[:, None] * t**2 / (2.0 * T * dt)) + phase[:, None]
+    return amp[:, None] * np.sin(arg)
+
+
+FAMILIES = {"sines+steps": forces_sines_steps, "chirp": forces_chirp}
+
+# --------------------------------------------------------------------------- tasks
+
+
+def rollouts(params: np.ndarray, states0: np.ndarray, forces: np.ndarray, cart_mass=None) -> np.ndarray:
+    """Noise-free states (N, T+1, 4) under ``params`` (N, P) or per transition
+    (N, T, P) (P = 2: [m_p, l]; 4: with b_c, b_p), simulated segment by
+    segment between the transitions where any task's parameters change, each
+    segment continuing from the state the last one reached. ``cart_mass``
+    (N,) per task (default 1)."""
+    N, T = forces.shape
+    params = np.asarray(params, dtype=float)
+    if params.ndim == 2:
+        params = np.repeat(params[:, None], T, axis=1)
+    if params.shape[2] == 4 and not np.any(params[..., 2:]):
+        params = params[..., :2]  # the frictionless path of the simulator
+    masses = np.full(N, CFG.m_c) if cart_mass is None else np.asarray(cart_mass, dtype=float)
+    cuts = [0, *np.flatnonzero(np.any(params[:, 1:] != params[:, :-1], axis=(0, 2))) + 1, T]
+    clean = np.empty((N, T + 1, 4))
+    clean[:, 0] = states0
+    for mass in np.unique(masses):
+        idx = np.flatnonzero(masses == mass)
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            clean[idx, a:b + 1] = physalpaca.simulate_batch(
+                np.ascontiguousarray(params[idx, a]), np.ascontiguousarray(clean[idx, a]),
+                np.ascontiguousarray(forces[idx, a:b]), dt=CFG.dt, substeps=CFG.substeps, cart_mass=float(mass))
+    return clean
+
+
+def uniform(rng: np.random.Generator, ranges, n: int) -> np.ndarray:
+    """(n, len(ranges)) draws, column j uniform in ``ranges[j]``."""
+    return np.stack([rng.uniform(lo, hi, n) for lo, hi in ranges], axis=1)
+
+
+class Condition(NamedTuple):
+    family: str
+    sigma: float
+    friction: bool = False
+    rod: bool = False
+
+    @property
+    def name(self) -> str:
+        return f"{self.family}, σ = {self.sigma:g}" + ", friction" * self.friction + ", rod" * self.rod
+
+
+def conditions() -> list:
+    """Every no-change condition: both families × σ × friction, and the rod at σ = 1e-3."""
+    out = [Condition(f, s, fr) for f in FAMILIES for fr in (False, True) for s in SIGMAS]
+    return out + [Condition(f, SIGMAS[0], rod=True) for f in FAMILIES]
+
+
+class Base(NamedTuple):
+    """One family's draws, shared by its conditions."""
+
+    point: np.ndarray  # (N, 2) m_p, l
+    rod: np.ndarray  # (N, 2) m, L of the rod
+    friction: np.ndarray  # (N, 2) b_c, b_p
+    states0: np.ndarray
+    forces: np.ndarray
+    noise: np.ndarray  # (N, T+1, 4) unit normal
+
+
+def base_draws(seed: int, family: str, n: int, T: int) -> Base:
+    rng = np.random.default_rng([seed, list(FAMILIES).index(family)])
+    point = uniform(rng, (CFG.mass_range, CFG.length_range), n)
+    # (3m/4, 2L/3) inside the training ranges.
+    rod = uniform(rng, (tuple(4 / 3 * x for x in CFG.mass_range), tuple(1.5 * x for x in CFG.length_range)), n)
+    friction = uniform(rng, (FRICTION.cart_friction, FRICTION.pivot_damping), n)
+    states0 = random_states(rng, n)
+    forces = FAMILIES[family](rng, n, T)
+    return Base(point, rod, friction, states0, forces, rng.standard_normal((n, T + 1, 4)))
+
+
+class Tasks(NamedTuple):
+    truth: np.ndarray  # (N, 2) of the physical block, or (N, T, 2) per transition
+    states: np.ndarray  # observed (N, T+1, 4)
+    forces: np.ndarray
+
+
+def condition_tasks(cond: Condition, base: Base, cache: dict) -> Tasks:
+    """The observed rollouts of one condition (the noise-free ones cached per
+    family, friction and rod in ``cache``)."""
+    N = len(base.point)
+    if cond.rod:
+        m, L = base.rod.T
+        truth, cart_mass = np.stack([0.75 * m, 2.0 / 3.0 * L], axis=1), CFG.m_c + m / 4.0
+    else:
+        truth, cart_mass = base.point, None
+    key = (cond.family, cond.friction, cond.rod)
+    if key not in cache:
+        fr = base.friction if cond.friction else np.zeros((N, 2))
+        cache[key] = rollouts(np.hstack([truth, fr]), base.states0, base.forces, cart_mass)
+    return Tasks(truth, cache[key] + cond.sigma * base.noise, base.forces)
+
+
+def switch_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]):
+    """Switch runs under family (a): pairs (n, 2, 2) of [m_p, l] with both
+    moving ≥ 30% (training ranges), the first transition with the new pole
+    (n,), and the tasks (truth: the new pole)."""
+    rng = np.random.default_rng([seed, 100])
+    pairs = np.empty((0, 2, 2))
+    while len(pairs) < n:
+        more = switch.random_pairs(rng, n)
+        pairs = np.concatenate([pairs, more[np.all(np.abs(more[:, 1] / more[:, 0] - 1) >= SWITCH_MOVE, axis=1)]])
+    pairs = pairs[:n]
+    t_change = rng.integers(round(0.2 * T), round(0.6 * T) + 1, n)
+    forces = forces_sines_steps(rng, n, T)
+    s0 = random_states(rng, n)
+    per_step = np.where(np.arange(T)[None, :, None] < t_change[:, None, None], pairs[:, :1], pairs[:, 1:])
+    clean = rollouts(per_step, s0, forces)
+    return pairs, t_change, Tasks(pairs[:, 1], clean + sigma * rng.standard_normal(clean.shape), forces)
+
+
+def drift_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]) -> Tasks:
+    """m_p ramps linearly by +50% over the last T/2 transitions (constant in
+    each 10-step chunk, at the ramp's value mid-chunk), l fixed; family (a).
+    Truth (n, T, 2) per transition."""
+    rng = np.random.default_rng([seed, 200])
+    lo, hi = CFG.mass_range
+    pole = uniform(rng, ((lo, hi / 1.5), CFG.length_range), n)
+    forces = forces_sines_steps(rng, n, T)
+    s0 = random_states(rng, n)
+    mid = (np.arange(T) // DRIFT_CHUNK) * DRIFT_CHUNK + DRIFT_CHUNK / 2
+    ramp = 1.0 + 0.5 * np.clip((mid - (T - T // 2)) / (T // 2), 0.0, 1.0)
+    truth = np.repeat(pole[:, None], T, axis=1)
+    truth[..., 0] *= ramp[None, :]
+    clean = rollouts(truth, s0, forces)
+    return Tasks(truth, clean + sigma * rng.standard_normal(clean.shape), forces)
+
+
+# --------------------------------------------------------------------------- methods
+
+
+def methods(q: float) -> dict:
+    """Label → (model, ``Estimator`` options) of the rows of each no-change condition."""
+    det, sc = {"max_hypotheses": K}, {"noise": "scaled"}
+    return {
+        "adaptive known": ("adaptive", det),
+        "adaptive scaled": ("adaptive", {**det, **sc}),
+        f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
+        "adaptive-friction known": ("adaptive-friction", det),
+        "adaptive-friction scaled": ("adaptive-friction", {**det, **sc}),
+        "nominal-ls known": ("nominal-ls", det),
+        "nominal-ls scaled": ("nominal-ls", {**det, **sc}),
+        "adaptive K=1 known": ("adaptive", {}),
+        "adaptive K=1 scaled": ("adaptive", sc),
+        f"adaptive K=1 known + q={q:g}": ("adaptive", {"process_noise": q}),
+        f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
+    }
+
+
+def tracking_methods(q: float, hypotheses: int) -> dict:
+    """plain / forgetting / process noise, each with the noise known and scaled."""
+    out = {}
+    for noise in ("known", "scaled"):
+        for what, extra in (("plain", {}), (f"λ = {FORGETTING:g}", {"forgetting": FORGETTING}),
+                            (f"q = {q:g}", {"process_noise": q})):
+            out[f"adaptive K={hypotheses} {noise}, {what}"] = ("adaptive", {"max_hypotheses": hypotheses,
+                                                                           "noise": noise, **extra})
+    return out
+
+
+def run(model: str, options: dict, states: np.ndarray, forces: np.ndarray, weights: Path = DEFAULT_WEIGHTS) -> dict:
+    """Every output of ``Estimator.run`` over every rollout, stacked (N, T, …)."""
+    est = estimator(model, weights, **options)
+    outs = []
+    for s, f in zip(states, forces):
+        est.reset()
+        outs.append(est.run(s, f))
+    return {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+
+
+def inverse_ls_friction_available() -> bool:
+    """Whether this wheel's ``InverseLeastSquares`` takes ``friction=True``."""
+    try:
+        physalpaca.InverseLeastSquares(friction=True)
+    except TypeError:
+        return False
+    return True
+
+
+def inverse_ls(states: np.ndarray, forces: np.ndarray, at, **options) -> np.ndarray:
+    """``inverse-ls`` estimates (N, T, 2), NaN except after the n ∈ ``at``
+    transitions (NaN where still undetermined)."""
+    N, T = forces.shape
+    out = np.full((N, T, 2), np.nan)
+    for i in range(N):
+        ls = physalpaca.InverseLeastSquares(**options)
+        k = 0
+        for n in sorted(at):
+            for k in range(k, n):
+                ls.update(states[i, k], float(forces[i, k]), states[i, k + 1])
+            k = n
+            try:
+                out[i, n - 1] = ls.estimate()
+            except physalpaca.PhysalpacaError:
+                pass
+    return out
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def one_step(out: dict, states: np.ndarray, start: int = START) -> dict:
+    """Coverage and NLL of the one-step predictive over transitions start..T−1."""
+    e = (np.diff(states, axis=1) - out["pred_mean"])[:, start:]
+    C = out["pred_cov"][:, start:]
+    d2 = np.einsum("nti,nti->nt", e, np.linalg.solve(C, e[..., None])[..., 0])
+    z = np.abs(e) / np.sqrt(np.diagonal(C, axis1=2, axis2=3))
+    m = {"cov90": float(np.mean(d2 < CHI2_4_90)), "cov90_z": float(np.mean(z < Z90)),
+         "nll": float(np.mean(-out["log_likelihood"][:, start:]))}
+    if np.any(out["noise_scale"] != 1.0):
+        m["noise_scale"] = float(np.median(out["noise_scale"][:, start:]))
+    return m
+
+
+def param_metrics(params: np.ndarray, std, truth: np.ndarray, at) -> dict:
+    """Errors (``mp@n``, ``l@n``; signed: ``mp_bias@n``), 90% coverage
+    (``mp_cover@n``), half-widths (``mp_hw@n``) and the share of
+    non-physical read-outs (``invalid@n``: m_p or l ≤ 0 or not finite) after
+    n ∈ ``at`` transitions."""
+    m = {}
+    if std is not None:
+        m.update(param_coverage({"params": params, "params_std": std}, truth, at))
+    for n in at:
+        est = params[:, n - 1]
+        m[f"mp@{n}"], m[f"l@{n}"] = (float(x) for x in np.nanmedian(np.abs(est / truth - 1), axis=0))
+        m[f"mp_bias@{n}"], m[f"l_bias@{n}"] = (float(x) for x in np.nanmedian(est / truth - 1, axis=0))
+        m[f"invalid@{n}"] = float(np.mean(~np.all(np.isfinite(est) & (est > 0), axis=1)))
+        if std is not None:
+            m[f"mp_hw@{n}"], m[f"l_hw@{n}"] = (float(x) for x in np.median(Z90 * std[:, n - 1] / truth, axis=0))
+    return m
+
+
+def alarms_per_1000(detected: np.ndarray) -> float:
+    """Alarm onsets per 1000 transitions (``change_detected`` marks onsets);
+    the same as ``switch.false_alarms_per_1000``, which counts rising edges,
+    unless two onsets were adjacent."""
+    return float(1000.0 * np.sum(detected) / detected.size)
+
+
+def delays(detected: np.ndarray, t_change: np.ndarray) -> np.ndarray:
+    """Transitions from each change to the first onset at or after it; inf
+    where none comes within ``MISS_WITHIN``."""
+    d = np.concatenate([switch.detection_delays(row[None], int(t)) for row, t in zip(detected, t_change)])
+    return np.where(d < MISS_WITHIN, d, np.inf)
+
+
+def detection_metrics(detected: np.ndarray, t_change: np.ndarray) -> dict:
+    d = delays(detected, t_change)
+    before = np.arange(detected.shape[1])[None, :] < t_change[:, None]
+    hit = d[np.isfinite(d)]
+    return {"median_delay": float(np.median(d)), "mean_delay": float(np.mean(hit)) if hit.size else float("inf"),
+            "missed": float(np.mean(~np.isfinite(d))),
+            "alarms_before_per_1000": float(1000.0 * np.sum(detected & before) / np.sum(before))}
+
+
+def condition_rows(tasks: Tasks, at, q: float, weights: Path, keep=()) -> tuple[dict, dict]:
+    """Rows (label → metrics) of one no-change condition, and the raw runs of the labels in ``keep``."""
+    rows, kept = {}, {}
+    n = len(tasks.states)
+    for label, (model, options) in methods(q).items():
+        out = run(model, options, tasks.states, tasks.forces, weights)
+        m = {"tasks": n, **one_step(out, tasks.states)}
+        m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at))
+        if options.get("max_hypotheses", 1) > 1:
+            m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
+            m["adjacent_onsets"] = int(np.sum(out["change_detected"][:, 1:] & out["change_detected"][:, :-1]))
+        rows[label] = m
+        if label in keep:
+            kept[label] = out
+    for label, options in inverse_ls_variants().items():
+        if options is None:
+            rows[label] = {"tasks": 0, "not_available": True}
+        else:
+            rows[label] = {"tasks": n, **param_metrics(inverse_ls(tasks.states, tasks.forces, at, **options), None,
+                                                        tasks.truth, at)}
+    return rows, kept
+
+
+def inverse_ls_variants() -> dict:
+    """Label → ``InverseLeastSquares`` options (None: not in this wheel)."""
+    return {"inverse-ls": {}, "inverse-ls (friction)": {"friction": True} if inverse_ls_friction_available() else None}
+
+
+# --------------------------------------------------------------------------- stages
+
+
+def choose_q(seed: int, n: int, T: int, at, weights: Path) -> tuple[float, dict]:
+    """q of the ``+ q`` rows, chosen on the plain posterior (K = 1, noise
+    scaled), whose intervals collapse without it — with K = 16 the mixture's
+    intervals are wide already and q barely moves them. On tuning tasks of
+    both families (their own seed, no friction, σ = 1e-3 and 1e-2): among
+    the q > 0 of ``Q_GRID`` whose median m_p and l errors after T transitions
+    stay within 1.25× those without process noise, the smallest whose
+    parameter coverage after 100 and T transitions is within 0.01 of the
+    best distance to the middle of the target band [0.80, 0.95] (mean
+    |cover − 0.875| over m_p, l, both n, families and σ): calibrated first,
+    then as sharp as possible."""
+    table: dict = {}
+    for family in FAMILIES:
+        base = base_draws(seed + 1, family, n, T)
+        cache: dict = {}
+        for sigma in (SIGMAS[0], SIGMAS[-1]):
+            tasks = condition_tasks(Condition(family, sigma), base, cache)
+            for q in Q_GRID:
+                out = run("adaptive", {"noise": "scaled", "process_noise": q}, tasks.states, tasks.forces, weights)
+                m = {**one_step(out, tasks.states),
+                     **param_metrics(out["params_mean"], out["params_std"], tasks.truth, at)}
+                table.setdefault(f"{q:g}", {})[f"{family}, σ = {sigma:g}"] = m
+    ends = (at[1], at[-1])
+
+    def score(q):
+        return float(np.mean([abs(m[f"{p}_cover@{k}"] - 0.875) for m in table[f"{q:g}"].values()
+                              for p in ("mp", "l") for k in ends]))
+
+    def error(q):
+        return float(np.mean([m[f"{p}@{at[-1]}"] for m in table[f"{q:g}"].values() for p in ("mp", "l")]))
+
+    allowed = [q for q in Q_GRID if q > 0 and error(q) <= 1.25 * error(0.0)] or [q for q in Q_GRID if q > 0]
+    best = min(q for q in allowed if score(q) <= min(map(score, allowed)) + 0.01)
+    summary = {f"{q:g}": {"score": score(q), "error": error(q)} for q in Q_GRID}
+    return best, {"tasks": n, "rows": table, "summary": summary}
+
+
+def switch_stage(seed: int, n: int, T: int, q: float, weights: Path) -> tuple[dict, dict]:
+    """The switch runs: detection and errors after the change per tracking
+    method (K = 16), with inverse-ls over all data."""
+    pairs, t_change, tasks = switch_tasks(seed, n, T)
+    rows = {}
+    for label, (model, options) in tracking_methods(q, K).items():
+        out = run(model, options, tasks.states, tasks.forces, weights)
+        rows[label] = {"tasks": n, **detection_metrics(out["change_detected"], t_change),
+                       **after_change(out["params_mean"], t_change, pairs[:, 1])}
+    for label, options in inverse_ls_variants().items():
+        if options is None:
+            rows[label] = {"tasks": 0, "not_available": True}
+            continue
+        at = sorted(set(int(t) + AFTER for t in t_change))
+        rows[label] = {"tasks": n, **after_change(inverse_ls(tasks.states, tasks.forces, at, **options), t_change,
+                                                  pairs[:, 1])}
+    info = {"tasks": n, "transitions": T, "sigma": SIGMAS[0], "family": "sines+steps",
+            "unchanged_mp": float(np.median(np.abs(pairs[:, 0, 0] / pairs[:, 1, 0] - 1))),
+            "unchanged_l": float(np.median(np.abs(pairs[:, 0, 1] / pairs[:, 1, 1] - 1))),
+            "t_change": [int(t_change.min()), int(t_change.max())]}
+    return rows, {"info": info, "tasks": (pairs, t_change, tasks)}
+
+
+def after_change(params: np.ndarray, t_change: np.ndarray, after: np.ndarray) -> dict:
+    """Median errors of the new pole ``AFTER`` transitions after each change."""
+    est = params[np.arange(len(params)), t_change + AFTER - 1]
+    rel = np.abs(est / after - 1)
+    return {f"mp@+{AFTER}": float(np.nanmedian(rel[:, 0])), f"l@+{AFTER}": float(np.nanmedian(rel[:, 1]))}
+
+
+def drift_stage(seed: int, n: int, T: int, q: float, weights: Path) -> dict:
+    """The drift runs: errors at the end and alarms, K = 16 and K = 1."""
+    tasks = drift_tasks(seed, n, T)
+    end = tasks.truth[:, -1]
+    ramp_from = T - T // 2
+    rows = {}
+    for hyp in (K, 1):
+        for label, (model, options) in tracking_methods(q, hyp).items():
+            out = run(model, options, tasks.states, tasks.forces, weights)
+            m = {"tasks": n, **{k.replace(f"@{T}", "@end"): v for k, v in
+                                param_metrics(out["params_mean"], out["params_std"], end, (T,)).items()}}
+            mid = (ramp_from + T) // 2 - 1
+            m["mp@mid-ramp"] = float(np.median(np.abs(out["params_mean"][:, mid, 0] / tasks.truth[:, mid, 0] - 1)))
+            if hyp > 1:
+                m["alarms_per_1000"] = alarms_per_1000(out["change_detected"])
+                m["alarms_per_1000_before_ramp"] = alarms_per_1000(out["change_detected"][:, :ramp_from])
+                m["alarms_per_1000_ramp"] = alarms_per_1000(out["change_detected"][:, ramp_from:])
+            rows[label] = m
+    return rows
+
+
+def sweep_stage(still: Tasks, switched, weights: Path) -> list:
+    """``adaptive scaled`` (K = 16) over the hazard/threshold/window grid:
+    false alarms on the no-change runs ``still``, delay and misses on the
+    switch runs ``switched`` = (pairs, t_change, tasks)."""
+    _, t_change, sw = switched
+    out = []
+    for h in SWEEP["hazard"]:
+        for w in SWEEP["window"]:
+            for thr in SWEEP["threshold"]:
+                options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
+                quiet = run("adaptive", options, still.states, still.forces, weights)
+                T = still.forces.shape[1]
+                widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,))
+                det = run("adaptive", options, sw.states, sw.forces, weights)["change_detected"]
+                out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
+                            "switch_tasks": len(sw.states),
+                            "false_alarms_per_1000": alarms_per_1000(quiet["change_detected"]),
+                            **detection_metrics(det, t_change),
+                            **{k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}})
+    return out
+
+
+def best_setting(grid: list) -> dict:
+    """The sweep's best: among settings with ≤ 5% missed and ≤ 1 false alarm
+    per 1000, the shortest median delay, then the fewest missed, then the
+    fewest false alarms; if none qualifies, the fewest false alarms among
+    those with ≤ 5% missed (then shortest delay); else the fewest missed."""
+    ok = [g for g in grid if g["missed"] <= TARGETS["missed"] and g["false_alarms_per_1000"] <= TARGETS["fa"]]
+    if ok:
+        return min(ok, key=lambda g: (g["median_delay"], g["missed"], g["false_alarms_per_1000"]))
+    few = [g for g in grid if g["missed"] <= TARGETS["missed"]]
+    if few:
+        return min(few, key=lambda g: (g["false_alarms_per_1000"], g["median_delay"]))
+    return min(grid, key=lambda g: (g["missed"], g["false_alarms_per_1000"]))
+
+
+# --------------------------------------------------------------------------- targets
+
+TARGETS = {"fa": 1.0, "cov": (0.85, 0.95), "pcov": (0.80, 0.95), "hw": 0.05, "err": 0.03, "err_friction": 0.05,
+           "delay": 5.0, "missed": 0.05, "after": 0.05}
+
+
+def verdicts(m: dict, cond: Condition | None, at) -> dict:
+    """metric key → met (bool) for every metric of row ``m`` that has a target."""
+    v = {}
+    if "false_alarms_per_1000" in m:
+        v["false_alarms_per_1000"] = m["false_alarms_per_1000"] <= TARGETS["fa"]
+    if "cov90" in m:
+        lo, hi = TARGETS["cov"]
+        v["cov90"] = lo <= m["cov90"] <= hi
+        v["cov90_z"] = lo <= m["cov90_z"] <= hi
+    lo, hi = TARGETS["pcov"]
+    for n in at:
+        for p in ("mp", "l"):
+            if f"{p}_cover@{n}" in m:
+                v[f"{p}_cover@{n}"] = lo <= m[f"{p}_cover@{n}"] <= hi
+    n = at[1] if len(at) > 1 else None
+    if cond is not None and cond.sigma <= 3e-3:
+        for p in ("mp", "l"):
+            if f"{p}_hw@{n}" in m:
+                v[f"{p}_hw@{n}"] = m[f"{p}_hw@{n}"] <= TARGETS["hw"]
+    limit = TARGETS["err_friction" if cond is not None and cond.friction else "err"]
+    for p in ("mp", "l"):
+        if f"{p}@{n}" in m:
+            v[f"{p}@{n}"] = m[f"{p}@{n}"] <= limit
+        if f"{p}@+{AFTER}" in m:
+            v[f"{p}@+{AFTER}"] = m[f"{p}@+{AFTER}"] <= TARGETS["after"]
+    if "median_delay" in m:
+        v["median_delay"] = m["median_delay"] <= TARGETS["delay"]
+        v["missed"] = m["missed"] <= TARGETS["missed"]
+    return v
+
+
+# --------------------------------------------------------------------------- report
+
+
+def mark(text: str, key: str, v: dict) -> str:
+    return text if key not in v else f"{text} {'✓' if v[key] else '✗'}"
+
+
+def frac(x) -> str:
+    return num(x, "{:.2f}")
+
+
+def condition_table(rows: dict, cond: Condition, at) -> str:
+    n1 = at[1]
+    head = ["method", "tasks", "FA/1000", "cov90 (χ²)", "cov90 (\\|z\\|)", "NLL", "m_p cov90 @" + "/".join(map(str, at)),
+            "l cov90 @" + "/".join(map(str, at)), f"m_p ±@{n1}", f"l ±@{n1}", "m_p err @" + "/".join(map(str, at)),
+            "l err @" + "/".join(map(str, at)), "noise scale"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    for label, m in rows.items():
+        if m.get("not_available"):
+            lines.append(f"| {label} | 0 | not available in this wheel (`InverseLeastSquares(friction=True)`) |"
+                         + " |" * (len(head) - 3))
+            continue
+        v = verdicts(m, cond, at)
+
+        def seq(key, fmt, m=m, v=v):
+            return "/".join(mark(fmt(m.get(f"{key}@{n}")), f"{key}@{n}", v) for n in at)
+
+        cells = [label, str(m["tasks"]),
+                 mark(num(m.get("false_alarms_per_1000"), "{:.2f}"), "false_alarms_per_1000", v),
+                 mark(frac(m.get("cov90")), "cov90", v), mark(frac(m.get("cov90_z")), "cov90_z", v),
+                 num(m.get("nll"), "{:.2f}"), seq("mp_cover", frac), seq("l_cover", frac),
+                 mark(pct(m.get(f"mp_hw@{n1}")), f"mp_hw@{n1}", v), mark(pct(m.get(f"l_hw@{n1}")), f"l_hw@{n1}", v),
+                 seq("mp", pct), seq("l", pct), num(m.get("noise_scale"), "{:.1f}")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def headline_table(res: dict, at) -> str:
+    """One row per condition × method: FA/1000, cov90, parameter coverage, errors @100."""
+    n1 = at[1]
+    ns = "/".join(map(str, at))
+    lines = [f"| condition | method | tasks | FA/1000 | cov90 | m_p cov90 @{ns} | l cov90 @{ns} | m_p err @{n1} | "
+             f"l err @{n1} |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for cond, label, m, v in measured_rows(res, at):
+        cov = "/".join(frac(m.get(f"mp_cover@{n}")) for n in at)
+        lcov = "/".join(frac(m.get(f"l_cover@{n}")) for n in at)
+        pv = [v.get(f"{p}_cover@{n}") for p in ("mp", "l") for n in at if f"{p}_cover@{n}" in v]
+        ok = "" if not pv else (" ✓" if all(pv) else f" ✗{sum(not x for x in pv)}")
+        lines.append(f"| {cond.name} | {label} | {m['tasks']} | "
+                     f"{mark(num(m.get('false_alarms_per_1000'), '{:.2f}'), 'false_alarms_per_1000', v)} | "
+                     f"{mark(frac(m.get('cov90')), 'cov90', v)} | {cov} | {lcov}{ok} | "
+                     f"{mark(pct(m.get(f'mp@{n1}')), f'mp@{n1}', v)} | {mark(pct(m.get(f'l@{n1}')), f'l@{n1}', v)} |")
+    return "\n".join(lines) + "\n"
+
+
+def measured_rows(res: dict, at):
+    """(condition, label, metrics, verdicts) of every measured row of the no-change conditions."""
+    for c in res["conditions"]:
+        cond = Condition(**c["condition"])
+        for label, m in c["rows"].items():
+            if not m.get("not_available"):
+                yield cond, label, m, verdicts(m, cond, at)
+
+
+TARGET_TEXT = {
+    "false_alarms_per_1000": "false alarms ≤ 1 / 1000", "cov90": "one-step cov90 (χ²) in [0.85, 0.95]",
+    "cov90_z": "one-step cov90 (\\|z\\|) in [0.85, 0.95]", "pcov": "parameter cov90 in [0.80, 0.95] (all n, m_p and l)",
+    "hw": "half-widths ≤ 5% @100 (σ ≤ 3e-3)", "err": "errors @100 ≤ 3% (5% with friction)",
+}
+
+
+def target_summary(res: dict, at) -> tuple[str, dict]:
+    """Method → target → (conditions met, conditions measured) over all no-change conditions."""
+    counts: dict = {}
+    for _, label, _, v in measured_rows(res, at):
+        groups = {"false_alarms_per_1000": [v.get("false_alarms_per_1000")], "cov90": [v.get("cov90")],
+                  "cov90_z": [v.get("cov90_z")], "pcov": [x for k, x in v.items() if "_cover@" in k],
+                  "hw": [x for k, x in v.items() if "_hw@" in k],
+                  "err": [x for k, x in v.items() if k in (f"mp@{at[1]}", f"l@{at[1]}")]}
+        for key, xs in groups.items():
+            xs = [x for x in xs if x is not None]
+            if xs:
+                met, tot = counts.setdefault(label, {}).get(key, (0, 0))
+                counts[label][key] = (met + all(xs), tot + 1)
+    lines = ["| method | " + " | ".join(TARGET_TEXT.values()) + " |", "|---|" + "---:|" * len(TARGET_TEXT)]
+    for label, by in counts.items():
+        cells = (f"{by[k][0]}/{by[k][1]}" if k in by else "–" for k in TARGET_TEXT)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n", counts
+
+
+def tracking_table(rows: dict, switch_like: bool, T: int) -> str:
+    if switch_like:
+        head = ["method", "tasks", "median delay [steps]", "missed", "alarms before the change / 1000",
+                f"m_p err +{AFTER}", f"l err +{AFTER}"]
+        lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+        for label, m in rows.items():
+            if m.get("not_available"):
+                lines.append(f"| {label} | 0 | not available in this wheel |" + " |" * (len(head) - 3))
+                continue
+            v = verdicts(m, None, (20, 100, T))
+            cells = [label, str(m["tasks"]), mark(num(m.get("median_delay"), "{:.0f}"), "median_delay", v),
+                     mark(pct(m.get("missed")), "missed", v), num(m.get("alarms_before_per_1000"), "{:.2f}"),
+                     *(mark(pct(m[f"{p}@+{AFTER}"]), f"{p}@+{AFTER}", v) for p in ("mp", "l"))]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+    head = ["method", "tasks", "m_p err at the end", "l err at the end", "m_p err mid-ramp", "m_p cov90 at the end",
+            "alarms / 1000 (all)", "before the ramp", "during the ramp"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    for label, m in rows.items():
+        lines.append(f"| {label} | {m['tasks']} | {pct(m['mp@end'])} | {pct(m['l@end'])} | {pct(m['mp@mid-ramp'])} | "
+                     f"{frac(m.get('mp_cover@end'))} | {num(m.get('alarms_per_1000'), '{:.2f}')} | "
+                     f"{num(m.get('alarms_per_1000_before_ramp'), '{:.2f}')} | "
+                     f"{num(m.get('alarms_per_1000_ramp'), '{:.2f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def sweep_table(grid: list, best: dict) -> str:
+    lines = ["| hazard | window | threshold | tasks (no-change / switch) | FA/1000 | median delay | missed "
+             "| alarms before the change / 1000 | m_p ± at the end | m_p cov90 at the end |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for g in grid:
+        v = verdicts(g, None, ())
+        tag = " **(best)**" if g is best else (" (default)" if all(g[k] == DEFAULTS[k] for k in DEFAULTS) else "")
+        lines.append(f"| {g['hazard']:g} | {g['window']} | {g['threshold']:g}{tag} | {g['tasks']} / {g['switch_tasks']} | "
+                     f"{mark(num(g['false_alarms_per_1000'], '{:.2f}'), 'false_alarms_per_1000', v)} | "
+                     f"{mark(num(g['median_delay'], '{:.0f}'), 'median_delay', v)} | "
+                     f"{mark(pct(g['missed']), 'missed', v)} | {num(g['alarms_before_per_1000'], '{:.2f}')} | "
+                     f"{pct(g['mp_hw@end'])} | {frac(g['mp_cover@end'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def speed_section(runs: dict, states: np.ndarray) -> tuple[str, dict]:
+    """Alarms and the mean squared standardized one-step error by |ω| band
+    (``switch.false_alarms_by_speed``) for the kept runs of one condition."""
+    by = {label: switch.false_alarms_by_speed(
+        {"detected": o["change_detected"], "pred_mean": o["pred_mean"],
+         "pred_var": np.diagonal(o["pred_cov"], axis1=2, axis2=3)}, states) for label, o in runs.items()}
+    bands = list(next(iter(by.values())))
+    share = next(iter(by.values()))
+    lines = ["| \\|ω\\| [rad/s] | " + " | ".join(bands) + " |", "|---|" + "---:|" * len(bands),
+             "| share of transitions | " + " | ".join(f"{100 * share[b][0]:.1f}%" for b in bands) + " |"]
+    for label, b in by.items():
+        lines.append(f"| {label}: alarms / 1000 | " + " | ".join(num(b[x][1], "{:.2f}") for x in bands) + " |")
+        lines.append(f"| {label}: mean e²/C_ii (1 = calibrated) | "
+                     + " | ".join(num(b[x][2], "{:.2f}") for x in bands) + " |")
+    return "\n".join(lines) + "\n", by
+
+
+def state_ranges(bases: dict) -> tuple[str, dict]:
+    """|v| and |ω| percentiles (50, 99, 100) of each family's noise-free rollouts
+    against 64 training tasks (``data.sample_tasks``, σ = 1e-3): the table and
+    the numbers."""
+    train = sample_tasks(TrainConfig(), np.random.default_rng(0), 64)
+    stats = {}
+    for name, s in {TRAINING: train.states, **bases}.items():
+        v, w = np.abs(s[..., 1]), np.abs(s[..., 3])
+        stats[name] = {"v": np.percentile(v, [50, 99, 100]).tolist(), "w": np.percentile(w, [50, 99, 100]).tolist(),
+                       "fast_share": float(np.mean(w > 4))}
+    lines = ["| excitation | \\|v\\| median / 99% / max [m/s] | \\|ω\\| median / 99% / max [rad/s] "
+             "| share of \\|ω\\| > 4 rad/s |", "|---|---:|---:|---:|"]
+    for name, st in stats.items():
+        lines.append(f"| {name} | " + " / ".join(f"{x:.1f}" for x in st["v"]) + " | "
+                     + " / ".join(f"{x:.1f}" for x in st["w"]) + f" | {100 * st['fast_share']:.0f}% |")
+    return "\n".join(lines) + "\n", stats
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def figure_sweep(path: Path, grid: list, best: dict) -> Path:
+    """False alarms against the delay of the detected changes (left) and against the share missed (right)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.4), sharex=True)
+    colours = dict(zip(SWEEP["hazard"], ("tab:blue", "tab:orange", "tab:red")))
+    markers = dict(zip(SWEEP["window"], ("o", "s", "^")))
+    sizes = dict(zip(SWEEP["threshold"], (18, 45, 90)))
+    for ax, key, label, limit in ((axes[0], "mean_delay", "mean delay of the detected changes [steps]",
+                                   TARGETS["delay"]),
+                                  (axes[1], "missed", f"missed (no onset within {MISS_WITHIN} steps)",
+                                   TARGETS["missed"])):
+        for g in grid:
+            ax.scatter(g["false_alarms_per_1000"], g[key], s=sizes[g["threshold"]], marker=markers[g["window"]],
+                       color=colours[g["hazard"]], alpha=0.8, lw=0)
+        ax.scatter([best["false_alarms_per_1000"]], [best[key]], s=200, facecolors="none", edgecolors="black", lw=1.0)
+        ax.axvspan(0, TARGETS["fa"], color="tab:green", alpha=0.08, lw=0)
+        ax.axhline(limit, color="tab:green", lw=0.8, ls=":")
+        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlabel("false alarms / 1000 transitions (no-change runs)")
+        ax.set_ylabel(label)
+    handles = [axes[0].scatter([], [], color=c, label=f"hazard {h:g}") for h, c in colours.items()]
+    handles += [axes[0].scatter([], [], color="0.4", marker=mk, label=f"window {w}") for w, mk in markers.items()]
+    handles += [axes[0].scatter([], [], color="0.4", s=sz, label=f"threshold {t:g}") for t, sz in sizes.items()]
+    handles.append(axes[0].scatter([], [], s=200, facecolors="none", edgecolors="black", label="best"))
+    axes[1].legend(handles=handles, fontsize=7, ncol=2, loc="upper right")
+    fig.suptitle("adaptive scaled, K = 16, sines+steps at σ = 1e-3: the detector grid (green: targets; the median "
+                 f"delay is {num(float(np.median([g['median_delay'] for g in grid])), '{:.0f}')} for most settings)",
+                 fontsize=9)
+    return plots._save(fig, path)
+
+
+def figure_coverage(path: Path, res: dict, at) -> Path:
+    import matplotlib.pyplot as plt
+
+    conds = res["conditions"]
+    labels = [m for m in conds[0]["rows"] if "cov90" in conds[0]["rows"][m] and "K=1" not in m]
+    x = np.arange(len(conds))
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.5), sharex=True)
+    keys = (("cov90", "one-step cov90 (χ²)", TARGETS["cov"]),
+            (f"mp_cover@{at[-1]}", f"m_p cov90 @{at[-1]}", TARGETS["pcov"]),
+            (f"l_cover@{at[-1]}", f"l cov90 @{at[-1]}", TARGETS["pcov"]))
+    cmap = plt.get_cmap("tab10")
+    for ax, (key, title, (lo, hi)) in zip(axes, keys):
+        ax.axhspan(lo, hi, color="tab:green", alpha=0.12, lw=0)
+        for j, label in enumerate(labels):
+            ys = [c["rows"][label].get(key, np.nan) for c in conds]
+            ax.plot(x + 0.06 * (j - len(labels) / 2), ys, ls="--" if "known" in label else "-", marker="o", ms=3,
+                    color=cmap(j), lw=0.9, label=label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel(title)
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1].set_xticks(x)
+    axes[-1].set_xticklabels([Condition(**c["condition"]).name for c in conds], rotation=60, ha="right", fontsize=7)
+    fig.suptitle(f"Coverage per condition (K = 16; {conds[0]['rows'][labels[0]]['tasks']} tasks each); green: target",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=plots.DPI, bbox_inches="tight")  # the legend sits outside the axes
+    plt.close(fig)
+    return path
+
+
+def figure_collapse(path: Path, curves: dict) -> Path:
+    """Parameter-interval coverage against transitions seen, K = 1 (known vs scaled, ± q)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(curves), 2, figsize=(9.0, 3.0 * len(curves)), sharex=True, squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for r, (cond, by) in enumerate(curves.items()):
+        for p, name in enumerate(("m_p", "l")):
+            ax = axes[r, p]
+            ax.axhspan(*TARGETS["pcov"], color="tab:green", alpha=0.12, lw=0)
+            for j, (label, curve) in enumerate(by.items()):
+                ax.plot(np.arange(1, len(curve) + 1), curve[:, p], color=cmap(j), lw=1.0, label=label)
+            ax.set_xscale("log")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{cond}: {name}", fontsize=9)
+            ax.set_ylabel("share of tasks inside 90% interval")
+        axes[-1, 0].set_xlabel("transitions seen")
+        axes[-1, 1].set_xlabel("transitions seen")
+    axes[0, 0].legend(fontsize=7)
+    return plots._save(fig, path)
+
+
+def coverage_curve(out: dict, truth: np.ndarray) -> np.ndarray:
+    """(T, 2): share of tasks whose 90% interval holds the truth after each transition."""
+    return np.mean(np.abs(out["params_mean"] - truth[:, None]) <= Z90 * out["params_std"], axis=0)
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, required=True, help="directory for calibration.md, .json and figures/")
+    ap.add_argument("--tasks", type=int, default=None, help="tasks per condition (default 40; --quick: 6)")
+    ap.add_argument("--steps", type=int, default=None, help="transitions per run (default 1000; --quick: 300)")
+    ap.add_argument("--seed", type=int, default=16_016)
+    ap.add_argument("--quick", action="store_true", help="few tasks, short runs (a smoke test)")
+    ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS, help="directory of <model>.safetensors")
+    args = ap.parse_args(argv)
+    n = args.tasks if args.tasks is not None else (QUICK["tasks"] if args.quick else 40)
+    T = args.steps if args.steps is not None else (QUICK["steps"] if args.quick else 1000)
+    if n < 2 or T < 200:
+        ap.error("need --tasks >= 2 and --steps >= 200")
+    at = (20, 100, T)
+    command = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
+    t0 = time.perf_counter()
+    out_dir: Path = args.out
+    figdir = out_dir / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    conds = conditions()
+    stages: dict = {}
+    bar = tqdm(total=len(conds) + 6, desc="calibration", unit="stage", file=sys.stderr, dynamic_ncols=True)
+
+    def stage(name):
+        return timed_stage(bar, stages, name, PROG)
+
+    res: dict = {"command": command, "machine": machine(), "physalpaca": physalpaca.__version__, "commit": git_commit(),
+                 "seed": args.seed, "tasks": n, "steps": T, "at": list(at), "start": START, "targets": TARGETS,
+                 "inverse_ls_friction_available": inverse_ls_friction_available()}
+    with stage("q sweep"):
+        q, res["q_sweep"] = choose_q(args.seed, max(4, n // 2), T, at, args.weights)
+        res["q"] = q
+    bases = {f: base_draws(args.seed, f, n, T) for f in FAMILIES}
+    caches: dict = {f: {} for f in FAMILIES}
+    res["conditions"] = []
+    curves: dict = {}
+    speed_runs = None
+    k1 = [m for m in methods(q) if "K=1" in m]
+    for cond in conds:
+        with stage(cond.name):
+            tasks = condition_tasks(cond, bases[cond.family], caches[cond.family])
+            keep = set(k1)
+            if cond == Condition("sines+steps", SIGMAS[0]):
+                keep |= {"adaptive known", "adaptive scaled"}
+                still = tasks
+            rows, kept = condition_rows(tasks, at, q, args.weights, keep)
+            res["conditions"].append({"condition": cond._asdict(), "name": cond.name, "rows": rows})
+            if cond in (Condition("sines+steps", SIGMAS[0]), Condition("sines+steps", SIGMAS[-1])):
+                curves[cond.name] = {k: coverage_curve(kept[k], tasks.truth) for k in k1}
+            if cond == Condition("sines+steps", SIGMAS[0]):
+                speed_runs = ({k: kept[k] for k in ("adaptive known", "adaptive scaled")}, tasks.states)
+    with stage("switch"):
+        res["switch"], sw = switch_stage(args.seed, n, T, q, args.weights)
+        res["switch_info"] = sw["info"]
+    with stage("drift"):
+        res["drift"] = drift_stage(args.seed, n, T, q, args.weights)
+    with stage("detector sweep"):
+        res["sweep"] = sweep_stage(still, sw["tasks"], args.weights)
+        best = best_setting(res["sweep"])
+        res["sweep_best"] = best
+    with stage("figures"):
+        figs = {
+            "sweep": figure_sweep(figdir / "calibration_sweep.png", res["sweep"], best),
+            "coverage": figure_coverage(figdir / "calibration_coverage.png", res, at),
+            "collapse": figure_collapse(figdir / "calibration_collapse.png", curves),
+        }
+        res["figures"] = {k: p.relative_to(out_dir).as_posix() for k, p in figs.items()}
+    with stage("write"):
+        speed_md, res["by_speed"] = speed_section(*speed_runs)
+        ranges_md, res["state_ranges"] = state_ranges({f: caches[f][(f, False, False)] for f in FAMILIES})
+        res["stages"] = dict(stages)
+        res["wall_s"] = time.perf_counter() - t0
+        text = write_markdown(res, at, speed_md, ranges_md)
+        (out_dir / "calibration.md").write_text(text)
+        (out_dir / "calibration.json").write_text(json.dumps(res, indent=2, default=float, allow_nan=True))
+    bar.close()
+    print(f"{PROG}: wrote {out_dir / 'calibration.md'}, {out_dir / 'calibration.json'} and {len(figs)} figures in "
+          f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
+    T, n, q = res["steps"], res["tasks"], res["q"]
+    summary_md, counts = target_summary(res, at)
+    best = res["sweep_best"]
+    md = [
+        "# Calibration on conditions training never used (issue #16)",
+        "",
+        f"Generated by one run of `{res['command']}` on {res['machine']} (physalpaca {res['physalpaca']}, commit "
+        f"{res['commit']}, seed {res['seed']}): {res['wall_s']:.0f} s wall. Every number and figure on this page is "
+        "that run's output; nothing was trained. Definitions: the docstring of "
+        "`train/physalpaca_train/calibration.py`.",
+        "",
+        "## Reading",
+        "",
+        reading(res, at, counts),
+        "",
+        "## Targets met, per method (no-change conditions met / measured)",
+        "",
+        f"A condition counts as met when every cell of the target holds in it (parameter coverage: m_p and l at "
+        f"{', '.join(map(str, at))} transitions). ✓/✗ in the tables below mark each cell.",
+        "",
+        summary_md,
+        "## Headline: every no-change condition × method",
+        "",
+        f"{n} tasks of {T} transitions per row (the `tasks` column); K = 16 run-length hypotheses unless the name "
+        f"says K = 1; hazard 0.01, window 3, threshold 0.9. cov90: one-step χ² coverage over transitions "
+        f"{START}..{T - 1}; parameter coverage and errors after n transitions. The ✗ count after the l coverage is "
+        "how many of the six parameter-coverage cells miss [0.80, 0.95].",
+        "",
+        headline_table(res, at),
+        "## The process-noise level",
+        "",
+        "`process_noise = q` adds q·diag(P₀) to P per step. Picked by `choose_q` on tuning tasks of their own seed "
+        f"({res['q_sweep']['tasks']} per family, both families, σ = 1e-3 and 1e-2, no friction) with the plain "
+        "posterior (K = 1, noise scaled), whose intervals collapse without it: among the q whose errors after the "
+        f"run stay within 1.25× those without, the smallest whose parameter coverage after 100 and {T} transitions "
+        "is within 0.01 of the best mean distance to 0.875 (the middle of [0.80, 0.95]). "
+        f"**q = {q:g}**, used in every `+ q` row (K = 1 and K = 16).",
+        "",
+        "| q | tasks per family and σ | mean \\|cover − 0.875\\| | mean m_p, l error at the end |",
+        "|---:|---:|---:|---:|",
+    ]
+    md += [f"| {k} | {res['q_sweep']['tasks']} | {v['score']:.3f} | {pct(v['error'])} |"
+           for k, v in res["q_sweep"]["summary"].items()]
+    md += ["", "## Per condition, every metric", "",
+           f"±@{at[1]}: median interval half-width 1.645·std / truth after {at[1]} transitions (target ≤ 5% at "
+           "σ ≤ 3e-3). noise scale: median estimated scale E[s] (Σ = s·Σ_ε) over the run, `noise=\"scaled\"` only. "
+           "`inverse-ls` reports errors only.", ""]
+    for c in res["conditions"]:
+        cond = Condition(**c["condition"])
+        md += [f"### {cond.name}", "", condition_table(c["rows"], cond, at)]
+    si = res["switch_info"]
+    md += ["## Switch runs", "",
+           f"{si['tasks']} runs of {T} transitions (sines+steps, σ = 1e-3), m_p and l each move by ≥ 30% at a "
+           f"transition in {si['t_change'][0]}..{si['t_change'][1]}; an estimate left at the old pole would be "
+           f"{pct(si['unchanged_mp'])} (m_p) / {pct(si['unchanged_l'])} (l) off. Missed: no alarm onset within "
+           f"{MISS_WITHIN} transitions of the change (these count as never in the median delay).", "",
+           tracking_table(res["switch"], True, T),
+           "## Drift", "",
+           f"m_p ramps by +50% over the last {T // 2} transitions (10-step chunks), l fixed; {n} runs. Errors against "
+           "the last true value; alarms during a drift are not changes the detector was built for, but each one "
+           "restarts the belief.", "", tracking_table(res["drift"], False, T),
+           "## Detector sweep (adaptive scaled, K = 16)", "",
+           f"False alarms on the {n} no-change runs of sines+steps, σ = 1e-3; delay and misses on the {si['tasks']} "
+           f"switch runs. Best by `best_setting`: **hazard {best['hazard']:g}, window {best['window']}, threshold "
+           f"{best['threshold']:g}** ({best['false_alarms_per_1000']:.2f} false alarms / 1000, median delay "
+           f"{num(best['median_delay'], '{:.0f}')}, missed {pct(best['missed'])}).", "",
+           f"![sweep]({res['figures']['sweep']})", "", sweep_table(res["sweep"], best),
+           "## Where it goes wrong: by angular speed (sines+steps, σ = 1e-3)", "",
+           f"The {n} no-change runs of that condition: alarm onsets and the mean squared standardized one-step error "
+           "e²/C_ii (averaged over the 4 components; 1 where calibrated) by |ω| at the start of the transition.", "",
+           speed_md,
+           "## How far the held-out excitations take the state", "",
+           f"The {n} noise-free, frictionless point-mass rollouts of each family, against 64 training tasks.", "",
+           ranges_md,
+           "## Figures", "",
+           f"![coverage]({res['figures']['coverage']})", "",
+           f"Parameter coverage against transitions seen, K = 1 (the collapse of the intervals): "
+           f"![collapse]({res['figures']['collapse']})", "",
+           "## Stage timings", "", "| stage | seconds |", "|---|---:|"]
+    md += [f"| {k} | {v:.1f} |" for k, v in res["stages"].items()]
+    return "\n".join(md) + "\n"
+
+
+def reading(res: dict, at, counts: dict) -> str:
+    """The page's reading: which targets each method meets and why the others
+    are missed, every number taken from ``res``."""
+    T, n1, q = res["steps"], at[1], res["q"]
+    conds = [(Condition(**c["condition"]), c["rows"]) for c in res["conditions"]]
+    N = len(conds)
+
+    def vals(label, key, where=lambda c: True):
+        return [r[label][key] for c, r in conds if where(c) and key in r.get(label, {})]
+
+    def span(xs, fmt=frac):
+        lo, hi = (fmt(min(xs)), fmt(max(xs))) if xs else ("–", "–")
+        return lo if lo == hi else f"{lo}–{hi}"
+
+    def f0(x):
+        return f"{x:.0f}"
+
+    def f1(x):
+        return f"{x:.1f}"
+
+    def f2(x):
+        return f"{x:.2f}"
+
+    def signed(x):
+        return f"{100 * x:+.1f}%"
+
+    def signed0(x):
+        return f"{100 * x:+.0f}%"
+
+    def met(label, key):
+        m, t = counts.get(label, {}).get(key, (0, 0))
+        return f"{m}/{t}"
+
+    plain = lambda c: not c.friction and not c.rod  # noqa: E731
+    low = lambda c: plain(c) and c.sigma == SIGMAS[0]  # noqa: E731
+    noisy = lambda c: plain(c) and c.sigma == SIGMAS[-1]  # noqa: E731
+    fr = lambda c: c.friction  # noqa: E731
+    fr_low = lambda c: c.friction and c.sigma == SIGMAS[0]  # noqa: E731
+    fr_sharp = lambda c: c.friction and c.sigma <= 3e-3  # noqa: E731
+    rod = lambda c: c.rod  # noqa: E731
+    sc, kn, q16 = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}"
+    k1k, k1s, k1q = "adaptive K=1 known", "adaptive K=1 scaled", f"adaptive K=1 scaled + q={q:g}"
+    fa_met = [c.name for c, r in conds if r[sc]["false_alarms_per_1000"] <= TARGETS["fa"]]
+    by, ranges = res["by_speed"], res["state_ranges"]
+    spins = ", ".join(f"{st['w'][1]:.1f} ({f})" for f, st in ranges.items() if f != TRAINING)
+    faster = all(st["w"][1] > ranges[TRAINING]["w"][1] for f, st in ranges.items() if f != TRAINING)
+    bands = list(by[sc])
+    fast = [b for (lo, _), b in zip(switch.SPEED_BANDS, bands) if lo >= 6.0]
+    alarms = {k: sum(by[sc][b][0] * by[sc][b][1] for b in bs) for k, bs in (("fast", fast), ("all", bands))}
+    fast_share = sum(by[sc][b][0] for b in fast)
+    grid = res["sweep"]
+    default = next(g for g in grid if all(g[k] == DEFAULTS[k] for k in DEFAULTS))
+    best = res["sweep_best"]
+    hw_by_h = {h: float(np.median([g["mp_hw@end"] for g in grid if g["hazard"] == h])) for h in SWEEP["hazard"]}
+    cover_by_h = {h: float(np.median([g["mp_cover@end"] for g in grid if g["hazard"] == h])) for h in SWEEP["hazard"]}
+    sw, dr = res["switch"], res["drift"]
+    tracking = {k: m for k, m in sw.items() if not k.startswith("inverse-ls")}
+    pcov_best = max(int(counts.get(k, {}).get("pcov", (0, 0))[0]) for k in counts)
+    se = float(np.sqrt(0.9 * 0.1 / res["tasks"]))
+    k16_cover = vals(sc, f"mp_cover@{T}", plain)
+    q_moves = max(abs(a - b) for a, b in zip(vals(q16, f"mp_cover@{T}"), vals(sc, f"mp_cover@{T}")))
+    factor_means = {k: [float(np.mean([g["false_alarms_per_1000"] for g in grid if g[k] == v])) for v in SWEEP[k]]
+                    for k in SWEEP}
+    ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
+    out = [
+        f"What {res['tasks']} tasks per condition show ({N} no-change conditions of {T} transitions, one seed). "
+        "Counts are conditions where the target is met / measured; the tables below have each cell.",
+        "",
+        f"- **One-step 90% coverage in [0.85, 0.95]: met with the unknown noise scale, missed without it.** "
+        f"`{sc}` meets it in {met(sc, 'cov90')} conditions (χ² coverage {span(vals(sc, 'cov90'))}), `{k1s}` in "
+        f"{met(k1s, 'cov90')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90')}. The trained Gaussian does not: "
+        f"`{kn}` {met(kn, 'cov90')} ({span(vals(kn, 'cov90'))}; {span(vals(kn, 'cov90', noisy))} at σ = 1e-2, "
+        f"where the scaled model estimates the noise scale at {span(vals(sc, 'noise_scale', noisy), lambda x: f'{x:.0f}×')} "
+        "the trained Σ_ε). The shipped models were trained at σ = 1e-3 only, and a fixed Σ_ε cannot follow a "
+        f"larger noise. Without a noise scale the σ = 1e-2 runs fall apart altogether: `{kn}` raises "
+        f"{span(vals(kn, 'false_alarms_per_1000', noisy), f0)} alarms / 1000 and its errors after "
+        f"{n1} transitions are {span(vals(kn, f'mp@{n1}', noisy), pct)} (m_p), the belief restarting again and again "
+        f"(`{k1k}`, which cannot restart, is {span(vals(k1k, f'mp@{n1}', noisy), pct)} off); "
+        f"`{sc}` has {span(vals(sc, 'false_alarms_per_1000', noisy), f2)} and "
+        f"{span(vals(sc, f'mp@{n1}', noisy), pct)}.",
+        f"- **False alarms ≤ 1 / 1000: missed in most conditions.** `{sc}` meets it in "
+        f"{met(sc, 'false_alarms_per_1000')} ({'; '.join(fa_met) or 'none'}), `{kn}` in "
+        f"{met(kn, 'false_alarms_per_1000')} ({span(vals(kn, 'false_alarms_per_1000'), f1)}). At "
+        f"σ = 1e-3 `{sc}` raises {span(vals(sc, 'false_alarms_per_1000', low), f1)}, with unmodelled "
+        f"friction {span(vals(sc, 'false_alarms_per_1000', fr_low), f1)}, with the rod "
+        f"{span(vals(sc, 'false_alarms_per_1000', rod), f1)}. There the sensor noise is small "
+        "against the model's own one-step error, which depends on the state: on sines+steps at σ = 1e-3, "
+        f"`{kn}`'s mean squared standardized error is {by[kn][bands[0]][2]:.2f} below 2 rad/s and "
+        f"{by[kn][bands[-1]][2]:.2f} above 8 rad/s, and {100 * alarms['fast'] / max(alarms['all'], 1e-12):.0f}% of "
+        f"`{sc}`'s alarms fall at |ω| ≥ 6 rad/s, {100 * fast_share:.0f}% of the transitions. The scaled model's mean "
+        f"e²/C_ii stays within {span([by[sc][b][2] for b in bands], f2)} in every band (the known "
+        f"model's: {span([by[kn][b][2] for b in bands], f2)}): on average its scale keeps up, but "
+        "the scale (discount 0.95, a memory of about 20 steps) follows the error with a lag, and a fast spin's first "
+        "steps look like a change. Under the held-out excitations the pole spins "
+        f"{'faster than in training' if faster else 'not faster than in training in every family'} (99th percentile "
+        f"of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). Friction and the unknown cart mass of the rod "
+        "are model errors of the same kind.",
+        f"- **Detector settings** (sweep, `{sc}`, sines+steps at σ = 1e-3; in-sample: chosen and measured on the "
+        f"same runs). The default (hazard 0.01, window 3, threshold 0.9) gives {default['false_alarms_per_1000']:.2f} "
+        f"false alarms / 1000; the best by the stated rule, hazard {best['hazard']:g}, window {best['window']}, "
+        f"threshold {best['threshold']:g}, gives {best['false_alarms_per_1000']:.2f} with median delay "
+        f"{num(best['median_delay'], '{:.0f}')} and {pct(best['missed'])} missed. Mean false alarms / 1000 over the "
+        "other two factors: "
+        + "; ".join(f"{k} {' / '.join(f'{v:g}' for v in SWEEP[k])}: {' / '.join(f'{x:.2f}' for x in xs)}"
+                    for k, xs in factor_means.items())
+        + " (a wider window sums more young hypotheses into change_prob = P(r ≤ w)).",
+        f"- **Switch runs: met.** Every tracking method (plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, "
+        f"K = 16) detects with median delay {span([m['median_delay'] for m in tracking.values()], f0)} "
+        f"(the first transition with the new pole is delay 0), misses {span([m['missed'] for m in tracking.values()], pct)} "
+        f"and is {span([m[f'mp@+{AFTER}'] for m in tracking.values()], pct)} (m_p) / "
+        f"{span([m[f'l@+{AFTER}'] for m in tracking.values()], pct)} (l) off {AFTER} transitions after the change; "
+        f"only measured under sines+steps at σ = 1e-3 without friction. **Drift:** with K = 16 every method ends "
+        f"{span([m['mp@end'] for k, m in dr.items() if f'K={K} ' in k], pct)} off in m_p; K = 1 without help "
+        f"{pct(dr['adaptive K=1 scaled, plain']['mp@end'])} (it cannot follow), with λ = {FORGETTING:g} "
+        f"{pct(dr[f'adaptive K=1 scaled, λ = {FORGETTING:g}']['mp@end'])}, with q = {q:g} "
+        f"{pct(dr[f'adaptive K=1 scaled, q = {q:g}']['mp@end'])}. During the ramp the K = 16 detectors alarm "
+        f"{span([m['alarms_per_1000_ramp'] for k, m in dr.items() if f'K={K} known' in k], f1)} "
+        f"(known) and {span([m['alarms_per_1000_ramp'] for k, m in dr.items() if f'K={K} scaled' in k], f1)} "
+        "(scaled) times per 1000 steps.",
+        f"- **Parameter 90% coverage in [0.80, 0.95] at {', '.join(map(str, at))}: missed.** No method meets all six "
+        f"cells in more than {pcov_best} of {N} conditions, for two opposite reasons. With K = 16 the intervals are "
+        f"{'too wide' if np.median(k16_cover) > TARGETS['pcov'][1] else 'wide'} (`{sc}` m_p coverage "
+        f"{span(k16_cover)} at {T} and {span(vals(sc, 'mp_cover@20', plain))} at 20 on the point-mass conditions "
+        "without friction): the read-out is mean ± 1.645·std of the moment-matched mixture over run "
+        "lengths, and the young hypotheses, each of weight about the hazard and nearly as wide as the prior, "
+        f"inflate the std — the sweep's median m_p half-width at the end is "
+        f"{', '.join(f'{pct(hw_by_h[h])} at hazard {h:g}' for h in SWEEP['hazard'])}, with m_p coverage "
+        f"{', '.join(f'{frac(cover_by_h[h])}' for h in SWEEP['hazard'])} — while the 90% interval of such "
+        "a mixture is set by its dominant component. With K = 1 the intervals collapse: "
+        f"`{k1k}` covers {span(vals(k1k, f'mp_cover@{T}', plain))} of m_p at {T} while its error stays "
+        f"{span(vals(k1k, f'mp@{T}', plain), pct)}: a floor set by the model's bias, which no amount of data averages "
+        f"away. Process noise q = {q:g} lifts `{k1q}` to {span(vals(k1q, f'mp_cover@{T}', plain))} at {T} "
+        f"({span(vals(k1q, f'mp_cover@{T}', low))} at σ = 1e-3), but early it over-covers "
+        f"({span(vals(k1q, 'mp_cover@20', plain))} at 20), and with friction or the rod it stays low "
+        f"({span(vals(k1q, f'mp_cover@{T}', lambda c: c.friction or c.rod))} at {T}): there the bias is larger "
+        f"than any interval that a random walk of that size allows. With K = 16, q moves `{sc}`'s m_p coverage at "
+        f"{T} by at most {q_moves:.2f}.",
+        f"- **Half-widths ≤ 5% after {n1} at σ ≤ 3e-3:** met only by the narrow K = 1 intervals "
+        f"(`{k1k}` {met(k1k, 'hw')}, `{k1s}` {met(k1s, 'hw')}), which do not cover; K = 16 {met(sc, 'hw')} "
+        f"(`{sc}` m_p {span(vals(sc, f'mp_hw@{n1}', lambda c: c.sigma <= 3e-3), pct)}), for the reason above.",
+        f"- **Errors after {n1} ≤ 3% (5% with friction): met by `{sc}` on the point-mass conditions without "
+        f"friction** ({span(vals(sc, f'mp@{n1}', plain), pct)} m_p, {span(vals(sc, f'l@{n1}', plain), pct)} l), "
+        f"**missed with unmodelled friction** ({span(vals(sc, f'mp@{n1}', fr), pct)} m_p, signed median "
+        f"{span(vals(sc, f'mp_bias@{n1}', fr), signed)}: a model trained without friction puts it into θ, in either "
+        f"direction, and up to {pct(max(vals(sc, 'invalid@20', fr), default=0.0))} of the read-outs after 20 "
+        "transitions are non-physical) — `adaptive-friction "
+        f"scaled`, trained with friction, gets {span(vals('adaptive-friction scaled', f'mp@{n1}', fr), pct)} there "
+        f"and meets the target in {met('adaptive-friction scaled', 'err')} conditions — **and for the rod** "
+        f"(m_p: `{sc}` {span(vals(sc, f'mp@{n1}', rod), pct)}, `adaptive-friction scaled` "
+        f"{span(vals('adaptive-friction scaled', f'mp@{n1}', rod), pct)}): the estimators assume m_c = 1 kg, and no "
+        "point mass (m_p, l) on that cart reproduces a cart heavier by m/4. `inverse-ls` then reads the whole "
+        f"translating mass m as m_p ({span(ils_rod, signed0)} against 3m/4); `{sc}`'s m_p "
+        f"errors scatter both ways (signed median {span(vals(sc, f'mp_bias@{n1}', rod), signed)}). "
+        f"`nominal-ls` is {span(vals('nominal-ls scaled', f'mp@{n1}'), pct)} off everywhere "
+        f"(the Euler nominal block). `inverse-ls` (errors only) is the most accurate on frictionless point-mass "
+        f"data at σ ≤ 3e-3 ({span(vals('inverse-ls', f'mp@{n1}', lambda c: plain(c) and c.sigma <= 3e-3), pct)} m_p) "
+        f"but not at σ = 1e-2 ({span(vals('inverse-ls', f'mp@{n1}', noisy), pct)}) or with friction "
+        f"({span(vals('inverse-ls', f'mp@{n1}', fr), pct)}); "
+        + (f"its friction-aware variant gets {span(vals('inverse-ls (friction)', f'mp@{n1}', fr_sharp), pct)} (m_p) "
+           f"and {span(vals('inverse-ls (friction)', f'l@{n1}', fr_sharp), pct)} (l) with friction at σ ≤ 3e-3, "
+           f"{span(vals('inverse-ls (friction)', f'mp@{n1}', lambda c: c.friction and c.sigma > 3e-3), pct)} (m_p) "
+           "at σ = 1e-2."
+           if res["inverse_ls_friction_available"] else
+           "its friction-aware variant is not in this wheel (`InverseLeastSquares(friction=True)` raises TypeError)."),
+        f"- **Resolution.** With {res['tasks']} tasks a coverage of 0.90 has a binomial standard error of ±{se:.2f}, so "
+        "cells near a band's edge (0.80, 0.95) are not decided by this run; the false-alarm rates rest on "
+        f"{res['tasks'] * T} transitions per row. q and the sweep's best were chosen by the rules stated below, "
+        "q on tuning tasks of their own seed, the sweep on the very runs it reports.",
+    ]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
