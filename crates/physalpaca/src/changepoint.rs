@@ -88,9 +88,11 @@ pub struct Step<T: Real> {
     pub change_prob: T,
     /// The most probable run length after the update.
     pub run_length: u64,
-    /// An alarm onset: `change_prob` rose above the threshold at this step
-    /// (one event per crossing, and at least `window + 1` steps after the
-    /// previous onset), not every step it stays above.
+    /// An alarm onset: the first step of an excursion of `change_prob` above
+    /// the threshold that is at least `window + 1` steps after the previous
+    /// onset (an excursion that starts sooner fires when that gap is
+    /// reached, if it is still above); one event per excursion, not every
+    /// step it stays above.
     pub change_detected: bool,
     /// The estimated noise scale `E[s]` after the update (`Σ = s·Σ_ε`; the
     /// mixture over run lengths; 1 when the noise is known).
@@ -428,9 +430,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         self.since_onset = self.since_onset.saturating_add(1);
         let fire = above && self.armed && self.since_onset > self.config.window;
         if fire {
+            // One onset per excursion above the threshold.
             self.since_onset = 0;
+            self.armed = false;
+        } else if !above {
+            self.armed = true;
         }
-        self.armed = !above;
+        // Above but within `window` steps of the previous onset: stay armed,
+        // so the excursion fires once the refractory steps have passed.
         fire
     }
 
@@ -841,6 +848,16 @@ mod tests {
         assert!(known > 50.0, "the misstated Gaussian should alarm often: {known}");
         assert!(scaled < 5.0, "the scaled model should stay quiet: {scaled}");
         assert!(delay <= 5, "and still find the jumps: median delay {delay}");
+    }
+
+    #[test]
+    fn an_excursion_within_the_refractory_gap_fires_when_the_gap_is_reached() {
+        let mut rl = RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig::default()).unwrap();
+        // window 3, threshold 0.9: onsets at least 4 steps apart, one per
+        // excursion above the threshold.
+        let probs = [0.95, 0.1, 0.95, 0.95, 0.95, 0.95, 0.1, 0.1, 0.1, 0.1, 0.95, 0.1, 0.95];
+        let fired: Vec<usize> = probs.iter().enumerate().filter(|&(_, &p)| rl.onset(p)).map(|(t, _)| t).collect();
+        assert_eq!(fired, [0, 4, 10]);
     }
 
     #[test]
