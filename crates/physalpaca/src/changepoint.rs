@@ -273,13 +273,12 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
 
     /// The most probable run length.
     pub fn map_run_length(&self) -> u64 {
-        let mut best = 0;
-        for j in 1..self.active {
-            if self.hyps[j].log_weight > self.hyps[best].log_weight {
-                best = j;
-            }
-        }
-        self.hyps[best].run_length
+        self.hyps[self.map_index()].run_length
+    }
+
+    /// The slot of the most probable hypothesis (the first of equals).
+    fn map_index(&self) -> usize {
+        (1..self.active).fold(0, |best, j| if self.hyps[j].log_weight > self.hyps[best].log_weight { j } else { best })
     }
 
     /// Moment-matched mixture mean and covariance of θ.
@@ -320,13 +319,8 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// plain posterior's; under an unknown noise scale the covariance of θ
     /// is `E[s]·P`).
     pub fn map_hypothesis(&self) -> (&SVector<T, N>, &SMatrix<T, N, N>) {
-        let mut best = 0;
-        for j in 1..self.active {
-            if self.hyps[j].log_weight > self.hyps[best].log_weight {
-                best = j;
-            }
-        }
-        (&self.hyps[best].mean, &self.hyps[best].cov)
+        let h = &self.hyps[self.map_index()];
+        (&h.mean, &h.cov)
     }
 
     /// Writes the belief over θ into `mean` (N) and `cov` (N × N,
@@ -511,7 +505,6 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             z: [Vector4::zeros(); K],
             scales: [self.hyps[0].scale; K],
             qs: [None; K],
-            map: 0,
         };
         for j in 0..self.active {
             let h = &self.hyps[j];
@@ -530,9 +523,6 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             g.ll[j] = upd.log_likelihood;
             g.z[j] = prepared.z;
             g.scales[j] = new_scale;
-            if h.log_weight > self.hyps[g.map].log_weight {
-                g.map = j;
-            }
         }
         Ok(g)
     }
@@ -581,8 +571,8 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         }
         let w_before = self.weights();
         // Phase 1, nothing written: every hypothesis' prediction and update.
-        let Grown { preds, ll, z, scales, qs, map } = self.prepare_grown(&f, y, inflate, &noise)?;
-        let dof = self.dof(self.prior.time_update(self.hyps[map].scale).0);
+        let Grown { preds, ll, z, scales, qs } = self.prepare_grown(&f, y, inflate, &noise)?;
+        let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
         let joint = |j: usize| ll[j] + log_w[j];
@@ -668,8 +658,6 @@ struct Grown<T: Real, const N: usize, const K: usize> {
     z: [Vector4<T>; K],
     scales: [Scale<T>; K],
     qs: [Option<SVector<T, N>>; K],
-    /// The most probable hypothesis before the update.
-    map: usize,
 }
 
 /// The fresh hypothesis of a step, decided before anything is written.
