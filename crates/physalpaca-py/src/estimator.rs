@@ -23,8 +23,6 @@ use crate::errors::{IntoPyResult, InvalidInputError, py_err, weights_err};
 /// copy) and send between threads.
 trait Held: OnlineEstimator<f64, State = State<f64>, Input = f64> + Send + Sync {
     fn clone_box(&self) -> Box<dyn Held>;
-    fn as_dyn(&self) -> &DynCartPoleEstimator<f64>;
-    fn as_dyn_mut(&mut self) -> &mut DynCartPoleEstimator<f64>;
 }
 
 impl<E> Held for E
@@ -33,12 +31,6 @@ where
 {
     fn clone_box(&self) -> Box<dyn Held> {
         Box::new(self.clone())
-    }
-    fn as_dyn(&self) -> &DynCartPoleEstimator<f64> {
-        self
-    }
-    fn as_dyn_mut(&mut self) -> &mut DynCartPoleEstimator<f64> {
-        self
     }
 }
 
@@ -284,13 +276,13 @@ pub struct Estimator {
 
 impl Estimator {
     fn est(&self) -> &DynCartPoleEstimator<f64> {
-        self.inner.as_dyn()
+        &*self.inner
     }
 
     /// The Python object of a built estimator.
     fn wrap(inner: PyResult<Box<dyn Held>>) -> PyResult<Self> {
         let inner = inner?;
-        let e = inner.as_dyn();
+        let e: &DynCartPoleEstimator<f64> = &*inner;
         Ok(Self { variant: e.name().to_string(), dt: e.dt(), dim: e.dim(), max_hypotheses: e.max_hypotheses(), inner })
     }
 }
@@ -383,7 +375,7 @@ impl Estimator {
     /// nothing changes.
     fn update(&mut self, py: Python<'_>, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<Update> {
         let (s, f, n) = transition(&state, force, &next_state)?;
-        let out = step(self.inner.as_dyn_mut(), &s, f, &n).py()?;
+        let out = step(&mut *self.inner, &s, f, &n).py()?;
         Ok(Update {
             pred_mean: to_py1(py, out.step.prediction.mean.as_slice()).unbind(),
             pred_cov: out.step.prediction.cov.to_pyarray(py).unbind(),
@@ -432,7 +424,7 @@ impl Estimator {
         for k in 0..t {
             let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
             let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
-            let out = step(work.as_dyn_mut(), &a, f[k], &b)
+            let out = step(&mut *work, &a, f[k], &b)
                 .map_err(py_err)
                 .map_err(|e| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
             pm.extend_from_slice(out.step.prediction.mean.as_slice());
@@ -488,7 +480,7 @@ impl Estimator {
 
     /// Returns to the prior.
     fn reset(&mut self) {
-        self.inner.as_dyn_mut().reset();
+        self.inner.reset();
     }
 
     /// Σ_ε (4, 4).
