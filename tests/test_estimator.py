@@ -75,6 +75,32 @@ def test_update_and_run_agree_and_shapes():
             assert np.isfinite(run["params_mean"]).all() and (run["params_std"] > 0).all()
 
 
+def test_parameter_intervals_are_the_beliefs_quantiles():
+    states, forces = rollout(T=60)
+    z90 = 1.6448536269514722
+    # One Gaussian belief (K = 1, known noise): mean ± 1.645 std, as the update reports it.
+    est = physalpaca.Estimator.pretrained("adaptive")
+    run = est.run(states, forces)
+    mean, std = run["params_mean"], run["params_std"]
+    np.testing.assert_allclose(run["params_lo"], mean - z90 * std, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(run["params_hi"], mean + z90 * std, rtol=1e-12, atol=1e-15)
+    est.reset()
+    upd = [est.update(states[k], forces[k], states[k + 1]) for k in range(60)][-1]
+    np.testing.assert_array_equal(upd.params_lo, run["params_lo"][-1])
+    np.testing.assert_array_equal(upd.params_hi, run["params_hi"][-1])
+    # A Student-t belief and a mixture: still an interval around the estimate, never the Gaussian one.
+    for options in ({"noise": "scaled"}, {"noise": "scaled", "max_hypotheses": 16}, {"max_hypotheses": 16}):
+        r = physalpaca.Estimator.pretrained("adaptive", **options).run(states, forces)
+        lo, hi = r["params_lo"], r["params_hi"]
+        assert np.isfinite(lo).all() and np.isfinite(hi).all(), options
+        assert (lo < hi).all() and (lo[5:] < r["params_mean"][5:]).all() and (r["params_mean"][5:] < hi[5:]).all(), options
+        gauss = 2 * z90 * r["params_std"]
+        assert np.abs((hi - lo) / gauss - 1).max() > 1e-6, options
+    # Variants without a physical block report NaN.
+    r = physalpaca.Estimator.pretrained("alpaca").run(states, forces)
+    assert np.isnan(r["params_lo"]).all() and np.isnan(r["params_hi"]).all()
+
+
 def test_first_prediction_is_the_prior_predictive():
     states, forces = rollout(T=3)
     est = physalpaca.Estimator.pretrained("adaptive")

@@ -14,7 +14,7 @@ mod contract;
 #[allow(dead_code)]
 mod format;
 
-use contract::{Activation, Layer, Model, Variant};
+use contract::{Activation, Layer, Model, TrainedNoise, Variant};
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -41,6 +41,16 @@ fn activation_path(a: Activation) -> &'static str {
     match a {
         Activation::Tanh => "Activation::Tanh",
         Activation::Relu => "Activation::Relu",
+    }
+}
+
+/// The Rust expression of a recorded likelihood.
+fn noise_path(n: TrainedNoise) -> String {
+    match n {
+        TrainedNoise::Known => "TrainedNoise::Known".into(),
+        TrainedNoise::Scaled { shape, rate, discount } => {
+            format!("TrainedNoise::Scaled {{ shape: {shape:?}, rate: {rate:?}, discount: {discount:?} }}")
+        }
     }
 }
 
@@ -82,7 +92,7 @@ fn main() {
             "        {name:?} => Some(Model {{ variant: {}, activation: {}, \
              dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, layers: [{layers}], \
              input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-             noise_cov: {:?}, theta_guess: {:?}, metadata: {:?} }}),",
+             noise_cov: {:?}, theta_guess: {:?}, noise: {}, metadata: {:?} }}),",
             variant_path(m.variant),
             activation_path(m.activation),
             m.dt,
@@ -93,6 +103,7 @@ fn main() {
             m.input_std,
             m.noise_cov,
             m.theta_guess,
+            noise_path(m.noise),
             m.metadata
         )
         .unwrap();

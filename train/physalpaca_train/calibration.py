@@ -364,22 +364,29 @@ def one_step(out: dict, states: np.ndarray, start: int = START) -> dict:
     return m
 
 
-def param_metrics(params: np.ndarray, std, truth: np.ndarray, at) -> dict:
+def param_metrics(params: np.ndarray, std, truth: np.ndarray, at, lo=None, hi=None) -> dict:
     """Errors (``mp@n``, ``l@n``; signed: ``mp_bias@n``), 90% coverage
-    (``mp_cover@n``), half-widths (``mp_hw@n``) and the share of
-    non-physical read-outs (``invalid@n``: m_p or l ≤ 0 or not finite) after
-    n ∈ ``at`` transitions."""
+    (``mp_cover@n``), half-widths (``mp_hw@n``, relative to the truth) and
+    the share of non-physical read-outs (``invalid@n``: m_p or l ≤ 0 or not
+    finite) after n ∈ ``at`` transitions. The intervals are the estimator's
+    own (``lo``, ``hi``) where given, else ``params ± 1.645·std``."""
     m = {}
     if std is not None:
-        m.update(param_coverage({"params": params, "params_std": std}, truth, at))
+        m.update(param_coverage({"params": params, "params_std": std, "params_lo": lo, "params_hi": hi}, truth, at))
     for n in at:
         est = params[:, n - 1]
         m[f"mp@{n}"], m[f"l@{n}"] = (float(x) for x in np.nanmedian(np.abs(est / truth - 1), axis=0))
         m[f"mp_bias@{n}"], m[f"l_bias@{n}"] = (float(x) for x in np.nanmedian(est / truth - 1, axis=0))
         m[f"invalid@{n}"] = float(np.mean(~np.all(np.isfinite(est) & (est > 0), axis=1)))
         if std is not None:
-            m[f"mp_hw@{n}"], m[f"l_hw@{n}"] = (float(x) for x in np.median(Z90 * std[:, n - 1] / truth, axis=0))
+            half = Z90 * std[:, n - 1] if lo is None else 0.5 * (hi[:, n - 1] - lo[:, n - 1])
+            m[f"mp_hw@{n}"], m[f"l_hw@{n}"] = (float(x) for x in np.median(half / truth, axis=0))
     return m
+
+
+def intervals(out: dict) -> tuple:
+    """``(params_lo, params_hi)`` of a run (None, None for one without them)."""
+    return out.get("params_lo"), out.get("params_hi")
 
 
 def alarms_per_1000(detected: np.ndarray) -> float:
@@ -412,7 +419,7 @@ def condition_rows(tasks: Tasks, at, q: float, weights: Path, keep=()) -> tuple[
     for label, (model, options) in methods(q).items():
         out = run(model, options, tasks.states, tasks.forces, weights)
         m = {"tasks": n, **one_step(out, tasks.states)}
-        m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at))
+        m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out)))
         if options.get("max_hypotheses", 1) > 1:
             m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
             m["adjacent_onsets"] = int(np.sum(out["change_detected"][:, 1:] & out["change_detected"][:, :-1]))
@@ -456,7 +463,7 @@ def choose_q(seed: int, n: int, T: int, at, weights: Path) -> tuple[float, dict]
             for q in Q_GRID:
                 out = run("adaptive", {"noise": "scaled", "process_noise": q}, tasks.states, tasks.forces, weights)
                 m = {**one_step(out, tasks.states),
-                     **param_metrics(out["params_mean"], out["params_std"], tasks.truth, at)}
+                     **param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out))}
                 table.setdefault(f"{q:g}", {})[f"{family}, σ = {sigma:g}"] = m
     ends = (at[1], at[-1])
 
@@ -513,7 +520,7 @@ def drift_stage(seed: int, n: int, T: int, q: float, weights: Path) -> dict:
         for label, (model, options) in tracking_methods(q, hyp).items():
             out = run(model, options, tasks.states, tasks.forces, weights)
             m = {"tasks": n, **{k.replace(f"@{T}", "@end"): v for k, v in
-                                param_metrics(out["params_mean"], out["params_std"], end, (T,)).items()}}
+                                param_metrics(out["params_mean"], out["params_std"], end, (T,), *intervals(out)).items()}}
             mid = (ramp_from + T) // 2 - 1
             m["mp@mid-ramp"] = float(np.median(np.abs(out["params_mean"][:, mid, 0] / tasks.truth[:, mid, 0] - 1)))
             if hyp > 1:
@@ -536,7 +543,7 @@ def sweep_stage(still: Tasks, switched, weights: Path) -> list:
                 options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
                 quiet = run("adaptive", options, still.states, still.forces, weights)
                 T = still.forces.shape[1]
-                widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,))
+                widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,), *intervals(quiet))
                 det = run("adaptive", options, sw.states, sw.forces, weights)["change_detected"]
                 out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
                             "switch_tasks": len(sw.states),
@@ -853,7 +860,8 @@ def figure_collapse(path: Path, curves: dict) -> Path:
 
 def coverage_curve(out: dict, truth: np.ndarray) -> np.ndarray:
     """(T, 2): share of tasks whose 90% interval holds the truth after each transition."""
-    return np.mean(np.abs(out["params_mean"] - truth[:, None]) <= Z90 * out["params_std"], axis=0)
+    t = truth[:, None]
+    return np.mean((out["params_lo"] <= t) & (t <= out["params_hi"]), axis=0)
 
 
 # --------------------------------------------------------------------------- the command

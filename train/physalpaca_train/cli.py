@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -98,6 +99,31 @@ def command_line(argv: List[str]) -> str:
     return " ".join([PROG, *argv])
 
 
+def fit_config(args: argparse.Namespace, world_size: int = 1, device: str = "cpu", command: str = "") -> TrainConfig:
+    """The TrainConfig of parsed ``fit`` arguments."""
+    return TrainConfig(variant=args.variant, scenario=args.scenario, iters=args.iters, seed=args.seed,
+                       device=device, batch_tasks=args.batch_tasks, lr=args.lr,
+                       world_size=world_size, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
+                       horizon=args.horizon, max_context=args.max_context,
+                       noise_std_range=None if args.noise_std_range is None else tuple(args.noise_std_range),
+                       cart_friction_range=None if args.cart_friction is None else tuple(args.cart_friction),
+                       pivot_damping_range=None if args.pivot_damping is None else tuple(args.pivot_damping),
+                       friction_zero_prob=args.friction_zero_prob, initial_speed=tuple(args.initial_speed),
+                       force_amplitude_range=(None if args.force_amplitude_range is None
+                                              else tuple(args.force_amplitude_range)),
+                       noise_model=args.noise_model, scale_shape=args.scale_shape, scale_rate=args.scale_rate,
+                       scale_discount=args.scale_discount, command=command)
+
+
+def config_from_command(command: str, world_size: int = 1) -> TrainConfig:
+    """The TrainConfig that a recorded ``physalpaca-train fit ...`` command
+    (the weights file's ``command``) trains, for ``world_size`` processes."""
+    words = shlex.split(command)
+    if words[:2] != [PROG, "fit"]:
+        raise ValueError(f"not a `{PROG} fit` command: {command!r}")
+    return fit_config(parser().parse_args(words[1:]), world_size, command=command)
+
+
 def run_fit(args: argparse.Namespace, command: str) -> int:
     from . import export
     from .distributed import World, device_for, session
@@ -115,15 +141,7 @@ def run_fit(args: argparse.Namespace, command: str) -> int:
                   f"CUDA build {torch.version.cuda or 'none'}); use --device cpu", file=sys.stderr)
             return 2
     world = World.from_env()
-    cfg = TrainConfig(variant=args.variant, scenario=args.scenario, iters=args.iters, seed=args.seed,
-                      device=device_for(args.device, world), batch_tasks=args.batch_tasks, lr=args.lr,
-                      world_size=world.size, lambda_param=args.lambda_param, lambda_orth=args.lambda_orth,
-                      horizon=args.horizon, max_context=args.max_context, noise_std_range=args.noise_std_range,
-                      cart_friction_range=args.cart_friction, pivot_damping_range=args.pivot_damping,
-                      friction_zero_prob=args.friction_zero_prob, initial_speed=tuple(args.initial_speed),
-                      force_amplitude_range=args.force_amplitude_range, noise_model=args.noise_model,
-                      scale_shape=args.scale_shape, scale_rate=args.scale_rate, scale_discount=args.scale_discount,
-                      command=command)
+    cfg = fit_config(args, world.size, device_for(args.device, world), command)
     if world.is_main:
         out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

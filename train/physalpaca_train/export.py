@@ -34,7 +34,16 @@ METADATA_KEYS = (
     "lambda_orth", "iters", "seed", "command",
 )
 #: Written only by data-parallel training (world_size > 1), integers >= 1.
-OPTIONAL_METADATA_KEYS = ("world_size", "effective_batch_tasks")
+OPTIONAL_COUNT_KEYS = ("world_size", "effective_batch_tasks")
+#: Written only by a recipe that leaves the defaults: ``noise_model`` and
+#: ``scale_prior`` (the meta-loss's likelihood, the estimator's default noise
+#: model) and ``task_options`` (the task-distribution fields of TASK_OPTIONS
+#: that differ from TrainConfig's defaults).
+OPTIONAL_RECIPE_KEYS = ("noise_model", "scale_prior", "task_options")
+OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS
+#: TrainConfig fields recorded under ``task_options`` when not the default.
+TASK_OPTIONS = ("horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed",
+                "force_amplitude_range")
 
 
 class WeightsError(ValueError):
@@ -90,6 +99,14 @@ def metadata(model: PhysModel) -> dict:
     if c.world_size > 1:
         meta["world_size"] = int(c.world_size)
         meta["effective_batch_tasks"] = int(c.effective_batch_tasks)
+    if c.noise_model != "known":
+        meta["noise_model"] = c.noise_model
+        meta["scale_prior"] = {"shape": float(c.scale_shape), "rate": float(c.scale_rate),
+                               "discount": float(c.scale_discount)}
+    defaults = TrainConfig(variant=c.variant, scenario=c.scenario)
+    options = {k: getattr(c, k) for k in TASK_OPTIONS if getattr(c, k) != getattr(defaults, k)}
+    if options:
+        meta["task_options"] = {k: (list(map(float, v)) if isinstance(v, tuple) else v) for k, v in options.items()}
     return meta
 
 
@@ -171,10 +188,19 @@ def read_metadata(path) -> dict:
     missing, extra = set(METADATA_KEYS) - set(obj), set(obj) - set(METADATA_KEYS) - set(OPTIONAL_METADATA_KEYS)
     if missing or extra:
         raise WeightsError(f"metadata keys: missing {sorted(missing)}, unknown {sorted(extra)}")
-    for key in OPTIONAL_METADATA_KEYS:
+    for key in OPTIONAL_COUNT_KEYS:
         value = obj.get(key, 1)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise WeightsError(f"metadata {key} must be an integer >= 1, got {value!r}")
+    model = obj.get("noise_model", "known")
+    if model not in ("known", "scaled") or (model == "scaled") != ("scale_prior" in obj):
+        raise WeightsError(f"metadata noise_model {model!r} must be known or scaled, with scale_prior exactly "
+                           "when scaled")
+    if "scale_prior" in obj and sorted(obj["scale_prior"]) != ["discount", "rate", "shape"]:
+        raise WeightsError(f"metadata scale_prior must be {{shape, rate, discount}}, got {obj['scale_prior']!r}")
+    unknown = set(obj.get("task_options", {})) - set(TASK_OPTIONS)
+    if unknown:
+        raise WeightsError(f"metadata task_options: unknown {sorted(unknown)}")
     if obj["format_version"] != FORMAT_VERSION:
         raise WeightsError(f"format_version {obj['format_version']} is not {FORMAT_VERSION}")
     return obj
@@ -193,8 +219,20 @@ def config_from_metadata(meta: dict) -> TrainConfig:
         mass_range=tuple(r["pole_mass"]), length_range=tuple(r["pole_length"]),
         cart_friction_range=tuple(r["cart_friction"]), pivot_damping_range=tuple(r["pivot_damping"]),
         noise_std=meta["noise_std"], dt=meta["dt"], m_c=meta["m_c"], g=meta["g"], l_est=meta["l_est"],
-        command=meta["command"], world_size=world_size, **batch,
+        command=meta["command"], world_size=world_size, **batch, **recipe_from_metadata(meta),
     )
+
+
+def recipe_from_metadata(meta: dict) -> dict:
+    """The TrainConfig fields of the optional recipe keys (none: the defaults)."""
+    out = {}
+    if "noise_model" in meta:
+        out["noise_model"] = meta["noise_model"]
+        prior = meta.get("scale_prior", {})
+        out.update({f"scale_{k}": prior[k] for k in ("shape", "rate", "discount") if k in prior})
+    for k, v in meta.get("task_options", {}).items():
+        out[k] = tuple(v) if isinstance(v, list) else v
+    return out
 
 
 def load(path, device: str = "cpu") -> PhysModel:

@@ -110,12 +110,13 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
     """Runs the Rust estimator over every rollout (states (N, T+1, 4), forces
     (N, T)) from its prior; the stacked outputs of ``Estimator.run`` with the
     predictive variances (diagonal of ``pred_cov``) as ``pred_var``, the
-    negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (NaN
-    for variants without a physical block) and ``change_detected`` as
+    negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (None
+    for variants without a physical block; likewise ``params_std`` and the
+    90% intervals ``params_lo``, ``params_hi``) and ``change_detected`` as
     ``detected``."""
     N, T = forces.shape
-    keys = ("pred_mean", "pred_cov", "log_likelihood", "params_mean", "params_std", "change_prob",
-            "run_length", "change_detected")
+    keys = ("pred_mean", "pred_cov", "log_likelihood", "params_mean", "params_std", "params_lo", "params_hi",
+            "change_prob", "run_length", "change_detected")
     acc = {k: [] for k in keys}
     for i in range(N):
         est.reset()
@@ -130,6 +131,8 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
         "nll": -out["log_likelihood"],
         "params": out["params_mean"] if physical else None,
         "params_std": out["params_std"] if physical else None,
+        "params_lo": out["params_lo"] if physical else None,
+        "params_hi": out["params_hi"] if physical else None,
         "change_prob": out["change_prob"],
         "run_length": out["run_length"],
         "detected": out["change_detected"],

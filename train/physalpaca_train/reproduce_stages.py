@@ -127,15 +127,21 @@ def error_shape(y_true, run, scale, start: int = 0) -> dict:
 
 
 def param_coverage(run, truth, at) -> dict:
-    """Share of tasks whose 90% interval of m_p (and of l) holds the truth after n."""
+    """Share of tasks whose 90% interval of m_p (and of l) holds the truth
+    after n: the estimator's own interval (``params_lo``, ``params_hi``, the
+    belief's quantiles) where the run has one, else ``params ± 1.645·std``."""
     out = {}
     if run.get("params_std") is None:
         return out
     T = run["params"].shape[1]
+    own = run.get("params_lo") is not None and run.get("params_hi") is not None
     for n in at:
         if n - 1 < T:
-            est, sd = run["params"][:, n - 1], run["params_std"][:, n - 1]
-            inside = np.abs(est - truth) <= plots.Z90 * sd
+            if own:
+                inside = (run["params_lo"][:, n - 1] <= truth) & (truth <= run["params_hi"][:, n - 1])
+            else:
+                est, sd = run["params"][:, n - 1], run["params_std"][:, n - 1]
+                inside = np.abs(est - truth) <= plots.Z90 * sd
             out[f"mp_cover@{n}"] = float(np.mean(inside[:, 0]))
             out[f"l_cover@{n}"] = float(np.mean(inside[:, 1]))
     return out
@@ -197,7 +203,7 @@ def evaluate_scenario(scenario: str, n: int, horizon: int, long_horizon: int, we
         if run.get("pred_mean") is not None:
             m.update(error_shape(y_true, run, scale, start))
         m.update(param_coverage({k: (None if v is None else v[:, start:]) for k, v in run.items()
-                                 if k in ("params", "params_std")}, truth, PARAM_AT))
+                                 if k in ("params", "params_std", "params_lo", "params_hi")}, truth, PARAM_AT))
         if is_detector(spec):
             if scenario == "switch":
                 delays = switch.detection_delays(run["detected"], start)

@@ -125,3 +125,44 @@ def test_loader_refuses_extra_tensor_and_unknown_key(tmp_path):
     save_file(arrays, str(tmp_path / "b.safetensors"), metadata={"physalpaca": json.dumps({**meta, "x": 1})})
     with pytest.raises(export.WeightsError, match="unknown"):
         export.load(tmp_path / "b.safetensors")
+
+
+def test_recipe_keys_round_trip_and_set_the_estimators_noise_model(tmp_path):
+    import dataclasses
+
+    import physalpaca
+    from safetensors.numpy import save_file
+
+    base = make_model("adaptive")
+    cfg = dataclasses.replace(base.cfg, noise_model="scaled", scale_shape=3.0, scale_rate=2.5, scale_discount=0.9,
+                              noise_std_range=(1e-3, 1e-2), friction_zero_prob=0.25, initial_speed=(3.0, 10.0))
+    base.cfg = cfg
+    meta = export.metadata(base)
+    assert meta["noise_model"] == "scaled"
+    assert meta["scale_prior"] == {"shape": 3.0, "rate": 2.5, "discount": 0.9}
+    assert meta["task_options"] == {"noise_std_range": [1e-3, 1e-2], "friction_zero_prob": 0.25,
+                                    "initial_speed": [3.0, 10.0]}
+    rebuilt = export.config_from_metadata(meta)
+    for key in ("noise_model", "scale_shape", "scale_rate", "scale_discount", "noise_std_range",
+                "friction_zero_prob", "initial_speed", "horizon"):
+        assert getattr(rebuilt, key) == getattr(cfg, key), key
+    path = tmp_path / "scaled.safetensors"
+    export.save(base, path)
+    assert export.read_metadata(path)["scale_prior"]["shape"] == 3.0
+    est = physalpaca.Estimator.from_file(path)
+    assert est.noise == "scaled"
+    assert physalpaca.Estimator.from_file(path, noise="known").noise == "known"
+    # A file without the keys (the default recipe) keeps the known-noise model and its metadata.
+    plain = make_model("adaptive")
+    assert not set(export.OPTIONAL_RECIPE_KEYS) & set(export.metadata(plain))
+    export.save(plain, tmp_path / "plain.safetensors")
+    assert physalpaca.Estimator.from_file(tmp_path / "plain.safetensors").noise == "known"
+    # The Rust loader refuses recipe keys that do not make sense.
+    arrays = export.tensors(base)
+    for bad, match in [({"noise_model": "weird"}, "noise_model"),
+                       ({"scale_prior": {"shape": 0.5, "rate": 2.0, "discount": 0.9}}, "shape > 1"),
+                       ({"noise_model": "known"}, "scale_prior"),
+                       ({"task_options": {"nonsense": 1}}, "task option")]:
+        save_file(arrays, str(tmp_path / "bad.safetensors"), metadata={"physalpaca": json.dumps({**meta, **bad})})
+        with pytest.raises(physalpaca.WeightsError, match=match):
+            physalpaca.Estimator.from_file(tmp_path / "bad.safetensors")

@@ -6,7 +6,7 @@ import pytest
 from safetensors import safe_open
 
 from physalpaca_train import export
-from physalpaca_train.config import TrainConfig
+from physalpaca_train.cli import config_from_command
 from physalpaca_train.variants import (ADAPTIVE, DEFAULT_WEIGHTS, ORTHOGONAL, SCENARIO_TABLE, SCENARIOS, SHIPPED,
                                        VARIANTS, n_params, weights_path)
 
@@ -28,12 +28,16 @@ def test_each_shipped_file_is_its_variant_trained_on_its_scenario_with_the_defau
     meta = export.read_metadata(path)
     shipped = SHIPPED[name]
     assert (meta["variant"], meta["scenario"]) == shipped
-    # The whole recipe is the default one of that variant and scenario: the
-    # noise table, the friction ranges and the loss weights included.
-    want = TrainConfig(variant=shipped.variant, scenario=shipped.scenario, iters=meta["iters"], seed=meta["seed"])
-    assert export.config_from_metadata(meta) == want
-    assert meta["noise_std"] == SCENARIO_TABLE[shipped.scenario].noise_std
+    # The metadata keys alone rebuild the whole recipe that the recorded
+    # command trains: the task options, the likelihood and the loss weights.
+    recorded = config_from_command(meta["command"], world_size=meta.get("world_size", 1))
+    assert export.config_from_metadata(meta) == recorded
+    assert (recorded.variant, recorded.scenario) == shipped
+    top = SCENARIO_TABLE[shipped.scenario].noise_std if recorded.noise_std_range is None else recorded.noise_std_range[1]
+    assert meta["noise_std"] == top
     with safe_open(str(path), framework="np") as f:
         assert f.get_tensor("prior_mean").shape == (n_params(shipped.variant),)
     est = physalpaca.Estimator.pretrained(name)
     assert est.variant == shipped.variant and est.dim == n_params(shipped.variant)
+    # The estimator runs with the likelihood the model was trained with.
+    assert est.noise == recorded.noise_model

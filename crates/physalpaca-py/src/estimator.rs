@@ -95,7 +95,8 @@ struct Options {
     max_hypotheses: usize,
     config: ChangeConfig<f64>,
     forgetting: f64,
-    noise: NoiseModel<f64>,
+    /// `None`: the model's own noise model.
+    noise: Option<NoiseModel<f64>>,
     process_noise: f64,
 }
 
@@ -150,23 +151,33 @@ impl Options {
             window,
             threshold: option(options, "threshold", 0.9)?,
         };
-        let noise_name: String = option(options, "noise", "known".to_string())?;
+        let given = |key: &str| options.is_some_and(|o| o.contains(key).unwrap_or(false));
+        if !given("noise") {
+            for key in ["scale_shape", "scale_rate", "scale_discount"] {
+                if given(key) {
+                    return Err(InvalidInputError::new_err(format!("`{key}` applies only with noise=\"scaled\"")));
+                }
+            }
+        }
+        let noise_name: String = option(options, "noise", String::new())?;
         let default = NoiseModel::<f64>::scaled();
         let NoiseModel::Scaled { shape, rate, discount } = default else { unreachable!("scaled() is Scaled") };
         let noise = match noise_name.as_str() {
+            // Not given: the model's own (the likelihood it was trained with).
+            "" if !given("noise") => None,
             "known" => {
                 for key in ["scale_shape", "scale_rate", "scale_discount"] {
                     if options.is_some_and(|o| o.contains(key).unwrap_or(false)) {
                         return Err(InvalidInputError::new_err(format!("`{key}` applies only with noise=\"scaled\"")));
                     }
                 }
-                NoiseModel::Known
+                Some(NoiseModel::Known)
             }
-            "scaled" => NoiseModel::Scaled {
+            "scaled" => Some(NoiseModel::Scaled {
                 shape: option(options, "scale_shape", shape)?,
                 rate: option(options, "scale_rate", rate)?,
                 discount: option(options, "scale_discount", discount)?,
-            },
+            }),
             other => {
                 return Err(InvalidInputError::new_err(format!(
                     "`noise` must be \"known\" or \"scaled\", got {other:?}"
@@ -185,17 +196,23 @@ impl Options {
     /// Applies the settings that every estimator has after it is built.
     fn apply(&self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
         e.set_forgetting(self.forgetting).py()?;
-        e.set_noise_model(self.noise).py()?;
+        if let Some(noise) = self.noise {
+            e.set_noise_model(noise).py()?;
+        }
         e.set_process_noise(self.process_noise).py()
     }
 }
 
-/// `([m_p, l], [std m_p, std l])`; NaN where there is no physical block or
-/// the read-out is undefined (m_p = 0 exactly).
-fn physical_pair(e: &DynCartPoleEstimator<f64>) -> ([f64; 2], [f64; 2]) {
+/// `[m_p, l]`, their standard deviations and the lower and upper ends of
+/// their 90% intervals; NaN where there is no physical block or the read-out
+/// is undefined (m_p = 0 exactly).
+fn physical_rows(e: &DynCartPoleEstimator<f64>) -> [[f64; 2]; 4] {
     match e.physical() {
-        Some(Ok(p)) => ([p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std]),
-        _ => ([f64::NAN; 2], [f64::NAN; 2]),
+        Some(Ok(p)) => {
+            let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
+            [[p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std], [m.0, l.0], [m.1, l.1]]
+        }
+        _ => [[f64::NAN; 2]; 4],
     }
 }
 
@@ -213,6 +230,10 @@ pub struct Update {
     params_mean: Py<PyArray1<f64>>,
     /// Delta-method standard deviations of `[m_p, l]` (NaN likewise).
     params_std: Py<PyArray1<f64>>,
+    /// Lower ends of the 90% intervals of `[m_p, l]` (the belief's 5% quantiles).
+    params_lo: Py<PyArray1<f64>>,
+    /// Upper ends of the 90% intervals of `[m_p, l]` (the belief's 95% quantiles).
+    params_hi: Py<PyArray1<f64>>,
     /// `P(run length <= window)`: a change within the last `window` steps.
     change_prob: f64,
     /// The most probable run length (steps since the last change).
@@ -245,12 +266,14 @@ struct StepOut {
     step: Step<f64>,
     mean: [f64; 2],
     std: [f64; 2],
+    lo: [f64; 2],
+    hi: [f64; 2],
 }
 
 fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64>) -> physalpaca::Result<StepOut> {
     let step = e.update(s, f, n)?;
-    let (mean, std) = physical_pair(e);
-    Ok(StepOut { step, mean, std })
+    let [mean, std, lo, hi] = physical_rows(e);
+    Ok(StepOut { step, mean, std, lo, hi })
 }
 
 /// The online estimator of a trained model: network features, nominal
@@ -293,8 +316,10 @@ impl Estimator {
     /// (keywords): `max_hypotheses` (1, 4, 16 or 32), `hazard`, `window`,
     /// `threshold` (change detection), `forgetting`, `noise` (`"known"` or
     /// `"scaled"`: an unknown noise scale, with `scale_shape`, `scale_rate`,
-    /// `scale_discount`) and `process_noise` (per-step growth of each
-    /// parameter's variance, as a fraction of its prior variance).
+    /// `scale_discount`; by default the noise model the file records, the
+    /// likelihood it was meta-trained with) and `process_noise` (per-step
+    /// growth of each parameter's variance, as a fraction of its prior
+    /// variance).
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
     fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -382,6 +407,8 @@ impl Estimator {
             log_likelihood: out.step.log_likelihood,
             params_mean: to_py1(py, &out.mean).unbind(),
             params_std: to_py1(py, &out.std).unbind(),
+            params_lo: to_py1(py, &out.lo).unbind(),
+            params_hi: to_py1(py, &out.hi).unbind(),
             change_prob: out.step.change_prob,
             run_length: out.step.run_length,
             change_detected: out.step.change_detected,
@@ -401,8 +428,9 @@ impl Estimator {
     /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
     /// current belief; returns a dict of `pred_mean (T, 4)`, `pred_cov
     /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
-    /// `params_std (T, 2)`, `change_prob (T,)`, `run_length (T,)`,
-    /// `change_detected (T,)`. On error nothing changes.
+    /// `params_std (T, 2)`, `params_lo (T, 2)`, `params_hi (T, 2)` (the 90%
+    /// intervals), `change_prob (T,)`, `run_length (T,)`, `change_detected
+    /// (T,)`, `noise_scale (T,)`, `dof (T,)`. On error nothing changes.
     fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
         let sshape = states.shape().to_vec();
         let (_, f) = read(&forces, "forces", &[None])?;
@@ -416,6 +444,8 @@ impl Estimator {
         let mut ll = Vec::with_capacity(t);
         let mut mm = Vec::with_capacity(2 * t);
         let mut ms = Vec::with_capacity(2 * t);
+        let mut lo = Vec::with_capacity(2 * t);
+        let mut hi = Vec::with_capacity(2 * t);
         let mut cp = Vec::with_capacity(t);
         let mut rl = Vec::with_capacity(t);
         let mut cd = Vec::with_capacity(t);
@@ -433,6 +463,8 @@ impl Estimator {
             ll.push(out.step.log_likelihood);
             mm.extend_from_slice(&out.mean);
             ms.extend_from_slice(&out.std);
+            lo.extend_from_slice(&out.lo);
+            hi.extend_from_slice(&out.hi);
             cp.push(out.step.change_prob);
             rl.push(out.step.run_length);
             cd.push(out.step.change_detected);
@@ -446,6 +478,8 @@ impl Estimator {
         d.set_item("log_likelihood", PyArray1::from_vec(py, ll))?;
         d.set_item("params_mean", PyArray1::from_vec(py, mm).reshape([t, 2])?)?;
         d.set_item("params_std", PyArray1::from_vec(py, ms).reshape([t, 2])?)?;
+        d.set_item("params_lo", PyArray1::from_vec(py, lo).reshape([t, 2])?)?;
+        d.set_item("params_hi", PyArray1::from_vec(py, hi).reshape([t, 2])?)?;
         d.set_item("change_prob", PyArray1::from_vec(py, cp))?;
         d.set_item("run_length", PyArray1::from_vec(py, rl))?;
         d.set_item("change_detected", PyArray1::from_vec(py, cd))?;

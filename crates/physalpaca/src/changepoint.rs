@@ -26,6 +26,7 @@
 
 use nalgebra::{Matrix4, RealField, SMatrix, SVector, Vector4};
 
+use crate::physical::{Component, PhysicalEstimate};
 use crate::posterior::kernel::{self, Features, Moments};
 use crate::posterior::{NoiseModel, Posterior, Prediction, Scale, q_slice};
 use crate::scalar::check_all_finite;
@@ -313,6 +314,30 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             cov += (c * self.cov_factor(j) + d * d.transpose()) * w[j];
         }
         (mean, cov)
+    }
+
+    /// The physical read-out of the first two entries of θ (the physical
+    /// block of the adaptive variants): the moment-matched mixture's means
+    /// and standard deviations, and the 90% intervals of the mixture itself,
+    /// each hypothesis a Student-t with `2a` degrees of freedom under an
+    /// unknown noise scale ([`PhysicalEstimate::from_mixture`]).
+    pub fn physical_head(&self) -> Result<PhysicalEstimate<T>> {
+        let w = self.weights();
+        let mut comps = [Component {
+            weight: T::zero(),
+            mean: nalgebra::Vector2::zeros(),
+            cov: nalgebra::Matrix2::zeros(),
+            dof: T::lit(f64::INFINITY),
+        }; K];
+        for (j, c) in comps.iter_mut().enumerate().take(self.active) {
+            let h = &self.hyps[j];
+            let f = self.cov_factor(j);
+            c.weight = w[j];
+            c.mean = nalgebra::Vector2::new(h.mean[0], h.mean[1]);
+            c.cov = nalgebra::Matrix2::new(h.cov[(0, 0)], h.cov[(0, 1)], h.cov[(1, 0)], h.cov[(1, 1)]) * f;
+            c.dof = self.dof(h.scale);
+        }
+        PhysicalEstimate::from_mixture(&comps[..self.active])
     }
 
     /// The mean and `P` of the most probable hypothesis (for K = 1, the

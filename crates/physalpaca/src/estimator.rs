@@ -33,7 +33,7 @@ use crate::online::OnlineEstimator;
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
-use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
+use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, TrainedNoise, Variant};
 use crate::{Error, Real, Result, State};
 
 /// N of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
@@ -141,11 +141,16 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         let noise = Matrix4::from_row_slice(&model.noise_cov.map(to_t::<T>));
         let mean = model.prior_mean.as_ref();
         let cov = model.prior_cov.as_ref();
-        let belief = if model.variant.is_adaptive() {
+        let mut belief = if model.variant.is_adaptive() {
             Belief::Stacked(run_length_belief(mean, cov, noise, config)?)
         } else {
             Belief::Net(run_length_belief(mean, cov, noise, config)?)
         };
+        // The noise model the file was meta-trained with is the default.
+        if let TrainedNoise::Scaled { shape, rate, discount } = model.noise {
+            let recorded = NoiseModel::Scaled { shape: T::lit(shape), rate: T::lit(rate), discount: T::lit(discount) };
+            on_belief!(&mut belief, p => p.set_noise_model(recorded))?;
+        }
         let net = T::Store::new(&Self::borrow_mlp(&model));
         Ok(Self {
             net,
@@ -274,10 +279,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         match &self.belief {
             Belief::Net(_) => None,
-            Belief::Stacked(p) => {
-                let (mean, cov) = p.mixture_head();
-                Some(PhysicalEstimate::from_nominal(&mean, &cov))
-            }
+            Belief::Stacked(p) => Some(p.physical_head()),
         }
     }
     fn prior_mean(&self) -> &[T] {

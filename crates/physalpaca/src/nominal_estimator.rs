@@ -165,8 +165,7 @@ impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
     /// The pole's mass and length with delta-method uncertainty (from the
     /// moment-matched mixture over run lengths when K > 1); always `Some`.
     fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
-        let (mean, cov) = self.belief.mixture_head();
-        Some(PhysicalEstimate::from_nominal(&mean, &cov))
+        Some(self.belief.physical_head())
     }
     fn prior_mean(&self) -> &[T] {
         self.belief.prior().prior_mean().as_slice()

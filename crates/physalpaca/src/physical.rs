@@ -38,7 +38,15 @@ pub struct FrictionParams<T> {
     pub pivot_damping: T,
 }
 
-/// The pole's mass and length with delta-method standard deviations.
+/// The pole's mass and length with delta-method standard deviations and
+/// 90% intervals (`docs/design.md#physical-read-out`).
+///
+/// The standard deviations are those of the moment-matched belief. The
+/// intervals are the belief's own 5% and 95% quantiles: for one Gaussian
+/// they are `mean ± 1.645·std`; for a Student-t belief (an unknown noise
+/// scale) they use its quantile; for a mixture over run lengths they are the
+/// quantiles of the mixture itself, which a moment-matched `± 1.645·std`
+/// would widen by the spread of improbable hypotheses.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhysicalEstimate<T> {
     /// Mean of `m_p` (kg).
@@ -49,6 +57,108 @@ pub struct PhysicalEstimate<T> {
     pub pole_mass_std: T,
     /// Delta-method standard deviation of `l` (m).
     pub pole_length_std: T,
+    /// The 90% interval of `m_p` (kg), `(low, high)`.
+    pub pole_mass_interval: (T, T),
+    /// The 90% interval of `l` (m), `(low, high)` (delta method per hypothesis).
+    pub pole_length_interval: (T, T),
+}
+
+/// One hypothesis' belief over `θ_nom = [m_p, m_p·l]`, an input of
+/// [`PhysicalEstimate::from_mixture`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Component<T> {
+    /// Weight (need not be normalized; ≥ 0).
+    pub weight: T,
+    /// Mean of `[m_p, m_p·l]`.
+    pub mean: Vector2<T>,
+    /// Covariance of `[m_p, m_p·l]`.
+    pub cov: Matrix2<T>,
+    /// Degrees of freedom of a Student-t belief; `∞` for a Gaussian.
+    pub dof: T,
+}
+
+/// The one-sided 95% quantile of Student's t with `dof` degrees of freedom
+/// (`Z90` at `dof = ∞`), by the Cornish–Fisher expansion in `1/dof` to fourth
+/// order: within 3e-4 of the exact quantile for `dof ≥ 4`, 3e-6 for `dof ≥ 10`.
+pub fn t_quantile95<T: Real>(dof: T) -> T {
+    let z = Z90;
+    let (z2, z3) = (z * z, z * z * z);
+    let (z5, z7, z9) = (z3 * z2, z3 * z2 * z2, z3 * z3 * z3);
+    let g1 = (z3 + z) / 4.0;
+    let g2 = (5.0 * z5 + 16.0 * z3 + 3.0 * z) / 96.0;
+    let g3 = (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / 384.0;
+    let g4 = (79.0 * z9 + 776.0 * z7 + 1482.0 * z5 - 1920.0 * z3 - 945.0 * z) / 92160.0;
+    let inv = if dof.finite() { T::one() / dof } else { T::zero() };
+    T::lit(z) + inv * (T::lit(g1) + inv * (T::lit(g2) + inv * (T::lit(g3) + inv * T::lit(g4))))
+}
+
+/// The standard normal distribution function, from the complementary error
+/// function's Chebyshev fit (fractional error below 1.2e-7 everywhere).
+fn normal_cdf<T: Real>(x: T) -> T {
+    let z = (x / T::lit(core::f64::consts::SQRT_2)).abs();
+    let t = T::one() / (T::one() + T::lit(0.5) * z);
+    let c = [
+        -1.265_512_23,
+        1.000_023_68,
+        0.374_091_96,
+        0.096_784_18,
+        -0.186_288_06,
+        0.278_868_07,
+        -1.135_203_98,
+        1.488_515_87,
+        -0.822_152_23,
+        0.170_872_77,
+    ];
+    let poly = c.iter().rev().fold(T::zero(), |acc, &ci| T::lit(ci) + t * acc);
+    let erfc = t * (-z * z + poly).exp();
+    let half = T::lit(0.5);
+    if x >= T::zero() { T::one() - half * erfc } else { half * erfc }
+}
+
+/// The `p` quantile of the mixture `Σ w_j N(μ_j, σ_j²)` of `n` components
+/// (`comp(j) = (w_j, μ_j, σ_j)`, weights normalized, `σ_j > 0`): Newton's
+/// method on the distribution function, kept inside the bracket that the
+/// components' own quantiles give (`z_p` is the standard normal quantile of
+/// `p`). No allocation.
+fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_p: T) -> T {
+    if n == 1 {
+        let (_, mu, sd) = comp(0);
+        return mu + z_p * sd;
+    }
+    let (mut lo, mut hi) = (T::lit(f64::INFINITY), T::lit(f64::NEG_INFINITY));
+    let (mut q, mut sd_min) = (T::zero(), T::lit(f64::INFINITY));
+    for j in 0..n {
+        let (w, mu, sd) = comp(j);
+        let qj = mu + z_p * sd;
+        lo = lo.min(qj);
+        hi = hi.max(qj);
+        q += w * qj;
+        sd_min = sd_min.min(sd);
+    }
+    let inv_sqrt_2pi = T::lit(0.398_942_280_401_432_7);
+    let tol = T::default_epsilon() * T::lit(8.0) * (q.abs() + sd_min);
+    for _ in 0..60 {
+        let (mut f, mut dens) = (-p, T::zero());
+        for j in 0..n {
+            let (w, mu, sd) = comp(j);
+            let u = (q - mu) / sd;
+            f += w * normal_cdf(u);
+            dens += w * inv_sqrt_2pi * (-T::lit(0.5) * u * u).exp() / sd;
+        }
+        if f < T::zero() {
+            lo = q
+        } else {
+            hi = q
+        }
+        let newton = q - f / dens;
+        let next = if newton > lo && newton < hi { newton } else { T::lit(0.5) * (lo + hi) };
+        let done = (next - q).abs() <= tol || hi - lo <= tol;
+        q = next;
+        if done {
+            break;
+        }
+    }
+    q
 }
 
 impl<T: Real> PhysicalEstimate<T> {
@@ -71,17 +181,107 @@ impl<T: Real> PhysicalEstimate<T> {
         let (t0, t1) = (mean[0], mean[1]);
         let grad = Vector2::new(-t1 / (t0 * t0), T::one() / t0);
         let var_l = (grad.transpose() * cov * grad)[0];
-        let est = Self {
-            pole_mass: t0,
-            pole_length: t1 / t0,
-            pole_mass_std: cov[(0, 0)].max(T::zero()).sqrt(),
-            pole_length_std: var_l.max(T::zero()).sqrt(),
-        };
-        if [est.pole_mass, est.pole_length, est.pole_mass_std, est.pole_length_std].iter().all(|x| x.finite()) {
-            Ok(est)
+        let (pole_mass, pole_length) = (t0, t1 / t0);
+        let pole_mass_std = cov[(0, 0)].max(T::zero()).sqrt();
+        let pole_length_std = var_l.max(T::zero()).sqrt();
+        let (hm, hl) = (T::lit(Z90) * pole_mass_std, T::lit(Z90) * pole_length_std);
+        Self {
+            pole_mass,
+            pole_length,
+            pole_mass_std,
+            pole_length_std,
+            pole_mass_interval: (pole_mass - hm, pole_mass + hm),
+            pole_length_interval: (pole_length - hl, pole_length + hl),
+        }
+        .checked()
+    }
+
+    /// Refuses a read-out with a non-finite number in it.
+    fn checked(self) -> Result<Self> {
+        let (m, l) = (self.pole_mass_interval, self.pole_length_interval);
+        if [self.pole_mass, self.pole_length, self.pole_mass_std, self.pole_length_std, m.0, m.1, l.0, l.1]
+            .iter()
+            .all(|x| x.finite())
+        {
+            Ok(self)
         } else {
             Err(Error::NumericalFailure { during: "physical read-out" })
         }
+    }
+
+    /// The read-out of a mixture of beliefs (the run-length hypotheses of
+    /// change detection; one component for a plain posterior): the point
+    /// estimates and standard deviations of [`from_nominal`](Self::from_nominal)
+    /// on the moment-matched mixture, and the intervals from the mixture's
+    /// own 5% and 95% quantiles, each component a Gaussian or, with finite
+    /// `dof`, a Student-t matched at its 90% quantiles. The length uses each
+    /// component's delta method. One Gaussian component gives exactly
+    /// `from_nominal`.
+    ///
+    /// ```
+    /// use nalgebra::{Matrix2, Vector2};
+    /// use physalpaca::physical::{Component, PhysicalEstimate};
+    /// let tight = Component { weight: 0.97, mean: Vector2::new(0.2f64, 0.16), cov: Matrix2::new(1e-6, 0.0, 0.0, 1e-6), dof: f64::INFINITY };
+    /// let stray = Component { weight: 0.03, mean: Vector2::new(0.4, 0.2), cov: Matrix2::new(1e-2, 0.0, 0.0, 1e-2), dof: 8.0 };
+    /// let est = PhysicalEstimate::from_mixture(&[tight, stray])?;
+    /// let (lo, hi) = est.pole_mass_interval90();
+    /// // The improbable hypothesis widens the moment-matched std far more than the interval.
+    /// assert!(hi - lo < 2.0 * 1.645 * est.pole_mass_std);
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
+    pub fn from_mixture(components: &[Component<T>]) -> Result<Self> {
+        let total = components.iter().fold(T::zero(), |acc, c| acc + c.weight);
+        if components.is_empty() || !(total.finite() && total > T::zero()) {
+            return Err(Error::InvalidArgument {
+                argument: "components",
+                expected: "at least one, weights >= 0 with a positive finite sum",
+            });
+        }
+        let mut mean = Vector2::zeros();
+        for c in components {
+            if !(c.weight.finite() && c.weight >= T::zero() && c.dof > T::lit(2.0)) {
+                return Err(Error::InvalidArgument { argument: "components", expected: "weights >= 0 and dof > 2" });
+            }
+            check_all_finite(&c.mean, "mean")?;
+            check_all_finite(&c.cov, "cov")?;
+            mean += c.mean * (c.weight / total);
+        }
+        let mut cov = Matrix2::zeros();
+        for c in components {
+            let d = c.mean - mean;
+            cov += (c.cov + d * d.transpose()) * (c.weight / total);
+        }
+        let mut est = Self::from_nominal(&mean, &cov)?;
+        if let [only] = components
+            && !only.dof.finite()
+        {
+            return Ok(est);
+        }
+        // Each component as (weight, mean, σ) of a Gaussian with the component's
+        // 90% quantiles: σ = t₉₅(ν)·sqrt(scale)/z₉₅, scale = cov·(ν−2)/ν.
+        let z = T::lit(Z90);
+        let tiny = T::default_epsilon();
+        let factor = |c: &Component<T>| {
+            if c.dof.finite() { t_quantile95(c.dof) / z * ((c.dof - T::lit(2.0)) / c.dof).sqrt() } else { T::one() }
+        };
+        let mass = |j: usize| {
+            let c = &components[j];
+            let sd = (c.cov[(0, 0)].max(T::zero()).sqrt() * factor(c)).max(tiny * c.mean[0].abs() + tiny);
+            (c.weight / total, c.mean[0], sd)
+        };
+        let length = |j: usize| {
+            let c = &components[j];
+            let (t0, t1) = (c.mean[0], c.mean[1]);
+            let grad = Vector2::new(-t1 / (t0 * t0), T::one() / t0);
+            let sd = ((grad.transpose() * c.cov * grad)[0].max(T::zero()).sqrt() * factor(c))
+                .max(tiny * (t1 / t0).abs() + tiny);
+            (c.weight / total, t1 / t0, sd)
+        };
+        let n = components.len();
+        let (lo, hi) = (T::lit(0.05), T::lit(0.95));
+        est.pole_mass_interval = (mixture_quantile(n, mass, lo, -z), mixture_quantile(n, mass, hi, z));
+        est.pole_length_interval = (mixture_quantile(n, length, lo, -z), mixture_quantile(n, length, hi, z));
+        est.checked()
     }
 
     /// `std(m_p) / |m_p|`: above 0.1 the delta method for `l` is unreliable.
@@ -89,16 +289,14 @@ impl<T: Real> PhysicalEstimate<T> {
         self.pole_mass_std / self.pole_mass.abs()
     }
 
-    /// The 90% interval of `m_p` (kg).
+    /// The 90% interval of `m_p` (kg): [`pole_mass_interval`](Self::pole_mass_interval).
     pub fn pole_mass_interval90(&self) -> (T, T) {
-        let h = T::lit(Z90) * self.pole_mass_std;
-        (self.pole_mass - h, self.pole_mass + h)
+        self.pole_mass_interval
     }
 
-    /// The delta-method 90% interval of `l` (m).
+    /// The 90% interval of `l` (m): [`pole_length_interval`](Self::pole_length_interval).
     pub fn pole_length_interval90(&self) -> (T, T) {
-        let h = T::lit(Z90) * self.pole_length_std;
-        (self.pole_length - h, self.pole_length + h)
+        self.pole_length_interval
     }
 }
 
@@ -178,6 +376,123 @@ mod tests {
         let est = PhysicalEstimate::from_nominal(&mean, &cov).unwrap();
         let mc = monte_carlo_length_std(&mean, &cov, 400_000, &mut rng);
         assert!(est.pole_length_std < 0.9 * mc, "delta {} vs Monte Carlo {mc}", est.pole_length_std);
+    }
+
+    #[test]
+    fn t_quantile_matches_tables() {
+        // One-sided 95% quantiles of Student's t (standard tables).
+        for (dof, exact, tol) in [
+            (4.0, 2.131_846_786, 3e-4),
+            (5.0, 2.015_048_373, 1e-4),
+            (10.0, 1.812_461_123, 3e-6),
+            (30.0, 1.697_260_887, 1e-6),
+            (100.0, 1.660_234_326, 1e-7),
+        ] {
+            let t: f64 = t_quantile95(dof);
+            assert!((t - exact).abs() < tol, "dof {dof}: {t} vs {exact}");
+        }
+        assert!((t_quantile95(f64::INFINITY) - Z90).abs() < 1e-15);
+    }
+
+    #[test]
+    fn normal_cdf_matches_known_values() {
+        for (x, p) in [(0.0f64, 0.5), (-1.0, 0.158_655_253_931_457), (Z90, 0.95), (-3.0, 0.001_349_898_031_630)] {
+            let c = normal_cdf(x);
+            assert!((c - p).abs() < 1.2e-7 * p.max(1.0 - p), "{x}: {c} vs {p}");
+        }
+    }
+
+    #[test]
+    fn one_gaussian_component_is_the_plain_read_out() {
+        let mean = Vector2::new(0.3f64, 0.27);
+        let cov = Matrix2::new(4e-4, 1e-4, 1e-4, 9e-4);
+        let plain = PhysicalEstimate::from_nominal(&mean, &cov).unwrap();
+        let one = PhysicalEstimate::from_mixture(&[Component { weight: 2.0, mean, cov, dof: f64::INFINITY }]).unwrap();
+        assert_eq!(plain, one);
+        let (lo, hi) = plain.pole_mass_interval90();
+        assert!((hi - lo - 2.0 * Z90 * 0.02).abs() < 1e-15);
+    }
+
+    #[test]
+    fn one_student_t_component_uses_its_quantile() {
+        let (mean, cov, dof) = (Vector2::new(0.3f64, 0.27), Matrix2::new(4e-4, 0.0, 0.0, 9e-4), 6.0);
+        let est = PhysicalEstimate::from_mixture(&[Component { weight: 1.0, mean, cov, dof }]).unwrap();
+        let half = t_quantile95(dof) * (4e-4f64 * (dof - 2.0) / dof).sqrt();
+        let (lo, hi) = est.pole_mass_interval90();
+        assert!((lo - (0.3 - half)).abs() < 1e-14 && (hi - (0.3 + half)).abs() < 1e-14, "{lo} {hi} vs ±{half}");
+        // A t with 6 dof matched in variance has a narrower 90% interval than the Gaussian.
+        assert!(hi - lo < 2.0 * Z90 * est.pole_mass_std);
+    }
+
+    #[test]
+    fn mixture_intervals_cover_90_percent_of_the_mixture() {
+        // Three Gaussian hypotheses; sampled coverage of the quantile interval
+        // is 0.90 (binomial std 0.0005 at this n), each tail 0.05.
+        let comps = [
+            Component {
+                weight: 0.7,
+                mean: Vector2::new(0.30f64, 0.27),
+                cov: Matrix2::new(1e-4, 2e-5, 2e-5, 4e-4),
+                dof: f64::INFINITY,
+            },
+            Component {
+                weight: 0.25,
+                mean: Vector2::new(0.36, 0.40),
+                cov: Matrix2::new(4e-4, 0.0, 0.0, 9e-4),
+                dof: f64::INFINITY,
+            },
+            Component {
+                weight: 0.05,
+                mean: Vector2::new(0.15, 0.30),
+                cov: Matrix2::new(1e-3, 0.0, 0.0, 1e-3),
+                dof: f64::INFINITY,
+            },
+        ];
+        let est = PhysicalEstimate::from_mixture(&comps).unwrap();
+        let mut rng = Rng::new(14);
+        let n = 400_000;
+        let (mut below_m, mut above_m, mut below_l, mut above_l) = (0u32, 0u32, 0u32, 0u32);
+        let (cm, cl) = (est.pole_mass_interval90(), est.pole_length_interval90());
+        for _ in 0..n {
+            let u = rng.uniform_in(0.0, 1.0);
+            let c = if u < 0.7 {
+                &comps[0]
+            } else if u < 0.95 {
+                &comps[1]
+            } else {
+                &comps[2]
+            };
+            let m = c.mean[0] + c.cov[(0, 0)].sqrt() * rng.normal();
+            // The length of a component is read by its delta method: sample that Gaussian.
+            let (t0, t1) = (c.mean[0], c.mean[1]);
+            let g = Vector2::new(-t1 / (t0 * t0), 1.0 / t0);
+            let l = t1 / t0 + (g.transpose() * c.cov * g)[0].sqrt() * rng.normal();
+            below_m += u32::from(m < cm.0);
+            above_m += u32::from(m > cm.1);
+            below_l += u32::from(l < cl.0);
+            above_l += u32::from(l > cl.1);
+        }
+        for (name, count) in [("m below", below_m), ("m above", above_m), ("l below", below_l), ("l above", above_l)] {
+            let share = f64::from(count) / f64::from(n);
+            assert!((share - 0.05).abs() < 0.002, "{name}: {share}");
+        }
+        // The moment-matched ±1.645 std would be wider than the quantile interval here.
+        assert!(cm.1 - cm.0 < 2.0 * Z90 * est.pole_mass_std);
+    }
+
+    #[test]
+    fn mixture_refuses_bad_components() {
+        let ok = Component {
+            weight: 1.0,
+            mean: Vector2::new(0.3f64, 0.27),
+            cov: Matrix2::identity() * 1e-4,
+            dof: f64::INFINITY,
+        };
+        assert!(PhysicalEstimate::<f64>::from_mixture(&[]).is_err());
+        assert!(PhysicalEstimate::from_mixture(&[Component { weight: -1.0, ..ok }]).is_err());
+        assert!(PhysicalEstimate::from_mixture(&[Component { weight: 0.0, ..ok }]).is_err());
+        assert!(PhysicalEstimate::from_mixture(&[ok, Component { dof: 2.0, ..ok }]).is_err());
+        assert!(PhysicalEstimate::from_mixture(&[ok, Component { mean: Vector2::new(f64::NAN, 0.0), ..ok }]).is_err());
     }
 
     #[test]

@@ -182,6 +182,45 @@ fn refuses_wrong_metadata() {
 }
 
 #[test]
+fn the_recorded_likelihood_is_the_estimators_noise_model() {
+    use physalpaca::posterior::NoiseModel;
+    use physalpaca::weights::TrainedNoise;
+    let v = "adaptive";
+    let t = tensors(v, 4);
+    let known = weights::from_bytes(&valid(v)).unwrap();
+    assert_eq!(known.noise, TrainedNoise::Known);
+    assert_eq!(Estimator::<f64, _, _>::new(known).unwrap().noise_model(), NoiseModel::Known);
+    let mut m = metadata(v);
+    m["noise_model"] = json!("scaled");
+    m["scale_prior"] = json!({"shape": 3.0, "rate": 2.5, "discount": 0.9});
+    m["task_options"] = json!({"noise_std_range": [0.001, 0.01], "friction_zero_prob": 0.25, "horizon": 80});
+    let scaled = weights::from_bytes(&encode(&t, &m, "F32")).unwrap();
+    assert_eq!(scaled.noise, TrainedNoise::Scaled { shape: 3.0, rate: 2.5, discount: 0.9 });
+    let est = Estimator::<f32, _, _>::new(scaled).unwrap();
+    assert_eq!(est.noise_model(), NoiseModel::Scaled { shape: 3.0f32, rate: 2.5, discount: 0.9 });
+    for (key, value, needle) in [
+        ("noise_model", json!("laplace"), "unknown noise_model"),
+        ("noise_model", json!(1), "`noise_model` must be a string"),
+        ("scale_prior", json!({"shape": 1.0, "rate": 2.0, "discount": 0.9}), "shape > 1"),
+        ("scale_prior", json!({"shape": 2.0, "rate": 2.0, "discount": 1.5}), "discount <= 1"),
+        ("scale_prior", json!({"shape": 2.0, "rate": 2.0}), "{shape, rate, discount}"),
+        ("task_options", json!({"wind": 3}), "unknown task option `wind`"),
+        ("task_options", json!({"initial_speed": [3, "fast"]}), "task option `initial_speed`"),
+        ("task_options", json!([1, 2]), "`task_options` must be an object"),
+    ] {
+        let mut bad = m.clone();
+        bad[key] = value;
+        refused(&encode(&t, &bad, "F32"), needle);
+    }
+    let mut orphan = metadata(v);
+    orphan["scale_prior"] = json!({"shape": 3.0, "rate": 2.5, "discount": 0.9});
+    refused(&encode(&t, &orphan, "F32"), "applies only with noise_model `scaled`");
+    let mut bare = metadata(v);
+    bare["noise_model"] = json!("scaled");
+    refused(&encode(&t, &bare, "F32"), "needs `scale_prior`");
+}
+
+#[test]
 fn refuses_truncated_and_hostile_files() {
     let good = valid("alpaca");
     // Every prefix of the file is refused, none panics.

@@ -116,6 +116,24 @@ impl core::str::FromStr for Activation {
     }
 }
 
+/// The likelihood a model was meta-trained with: the metadata's optional
+/// `noise_model` and `scale_prior` keys. An estimator built from the model
+/// runs with the same noise model unless told otherwise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrainedNoise {
+    /// Σ_ε known (no `noise_model` key, or `"known"`).
+    Known,
+    /// An unknown scale `s ~ InvGamma(shape, rate)`, discounted per step.
+    Scaled {
+        /// `a₀`.
+        shape: f64,
+        /// `b₀`.
+        rate: f64,
+        /// `δ`.
+        discount: f64,
+    },
+}
+
 /// One dense layer, `y = W x + b`, `W` row-major (outputs × inputs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layer<S> {
@@ -155,6 +173,8 @@ pub struct Model<S, M> {
     pub noise_cov: [f32; 16],
     /// `residual` only: the nominal guess `[m_p, m_p·l]` (zeros otherwise).
     pub theta_guess: [f32; 2],
+    /// The likelihood of the meta-loss, and so the estimator's default noise model.
+    pub noise: TrainedNoise,
     /// The metadata JSON object as stored in the file.
     pub metadata: M,
 }

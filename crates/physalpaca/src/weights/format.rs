@@ -18,7 +18,7 @@ use alloc::vec::Vec;
 use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
-use super::{Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, Variant};
+use super::{Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, TrainedNoise, Variant};
 
 /// Largest header accepted (bytes).
 pub const MAX_HEADER_BYTES: usize = 1 << 20;
@@ -46,8 +46,18 @@ const META_KEYS: [&str; 19] = [
     "command",
 ];
 
-/// Metadata keys a file may have (recorded by distributed training).
-const OPTIONAL_META_KEYS: [&str; 2] = ["world_size", "effective_batch_tasks"];
+/// Metadata keys a file may have: the first two recorded by distributed
+/// training, the others by a recipe that leaves the defaults
+/// (`docs/weights.md`).
+const OPTIONAL_META_KEYS: [&str; 5] =
+    ["world_size", "effective_batch_tasks", "noise_model", "scale_prior", "task_options"];
+
+/// The integer-valued optional keys.
+const OPTIONAL_COUNTS: [&str; 2] = ["world_size", "effective_batch_tasks"];
+
+/// The keys `task_options` may hold, each a number or a pair of numbers.
+const TASK_OPTIONS: [&str; 6] =
+    ["horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed", "force_amplitude_range"];
 
 /// The scenarios a model may have been trained on.
 const SCENARIOS: [&str; 3] = ["clean", "noisy", "friction"];
@@ -61,6 +71,7 @@ struct Meta {
     m_c: f64,
     g: f64,
     l_est: f64,
+    noise: TrainedNoise,
 }
 
 /// The exact tensor set of a variant with shapes.
@@ -134,7 +145,7 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
             return Err(format!("metadata key `{key}` is missing"));
         }
     }
-    for key in OPTIONAL_META_KEYS {
+    for key in OPTIONAL_COUNTS {
         if m.get(key).is_some_and(|v| v.as_u64().is_none_or(|n| n == 0)) {
             return Err(format!("metadata `{key}` must be an integer >= 1"));
         }
@@ -187,7 +198,21 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
         return Err("metadata `iters` and `seed` must be non-negative integers".into());
     }
     text(m, "command")?;
+    let noise = check_noise(m)?;
+    if let Some(t) = m.get("task_options") {
+        let t = t.as_object().ok_or("metadata `task_options` must be an object")?;
+        for (key, v) in t {
+            if !TASK_OPTIONS.contains(&key.as_str()) {
+                return Err(format!("unknown task option `{key}` (expected one of {})", TASK_OPTIONS.join(", ")));
+            }
+            let ok = v.as_f64().is_some_and(f64::is_finite) || finite_list(v, 2, key).is_ok();
+            if !ok {
+                return Err(format!("task option `{key}` must be a finite number or a pair of them"));
+            }
+        }
+    }
     Ok(Meta {
+        noise,
         variant,
         activation,
         dt: positive(m, "dt")?,
@@ -195,6 +220,34 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
         g: non_negative(m, "g")?,
         l_est: positive(m, "l_est")?,
     })
+}
+
+/// The recorded likelihood: `noise_model` (`known`, `scaled`) and, for
+/// `scaled` only, `scale_prior` {`shape` > 1, `rate` > 0, `discount` in (0, 1]}.
+fn check_noise(m: &Map<String, Value>) -> Result<TrainedNoise, String> {
+    let model = match m.get("noise_model") {
+        None => "known",
+        Some(v) => v.as_str().ok_or("metadata `noise_model` must be a string")?,
+    };
+    match (model, m.get("scale_prior")) {
+        ("known", None) => Ok(TrainedNoise::Known),
+        ("known", Some(_)) => Err("metadata `scale_prior` applies only with noise_model `scaled`".into()),
+        ("scaled", Some(p)) => {
+            let p = p
+                .as_object()
+                .filter(|p| p.len() == 3)
+                .ok_or("metadata `scale_prior` must be {shape, rate, discount}")?;
+            let (shape, rate, discount) = (num(p, "shape")?, num(p, "rate")?, num(p, "discount")?);
+            if !(shape > 1.0 && rate > 0.0 && discount > 0.0 && discount <= 1.0) {
+                return Err(format!(
+                    "metadata `scale_prior` needs shape > 1, rate > 0 and 0 < discount <= 1, got {shape}, {rate}, {discount}"
+                ));
+            }
+            Ok(TrainedNoise::Scaled { shape, rate, discount })
+        }
+        ("scaled", None) => Err("metadata `noise_model` `scaled` needs `scale_prior`".into()),
+        (other, _) => Err(format!("unknown noise_model `{other}` (expected one of known, scaled)")),
+    }
 }
 
 /// The header cap and the first look at a file, before the framing is
@@ -301,6 +354,7 @@ pub fn parse(bytes: &[u8]) -> Result<Model<Vec<f32>, String>, String> {
         prior_cov,
         noise_cov,
         theta_guess,
+        noise: meta.noise,
         metadata: meta_json.to_string(),
     })
 }
