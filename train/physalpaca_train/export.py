@@ -178,6 +178,19 @@ def save(model: PhysModel, path) -> None:
         raise
 
 
+def restamp(path) -> None:
+    """Rewrites a file's metadata from its recorded ``command`` with this
+    version's keys, the tensors unchanged: for a file written by an export
+    that did not yet record the optional recipe keys. The result is the file
+    this version writes for that command."""
+    from .cli import config_from_command
+
+    meta = read_metadata(path)
+    model = load(path)
+    model.cfg = config_from_command(meta["command"], world_size=meta.get("world_size", 1))
+    save(model, path)
+
+
 def read_metadata(path) -> dict:
     """The ``physalpaca`` JSON object of a weights file."""
     with safe_open(os.fspath(path), framework="np") as f:

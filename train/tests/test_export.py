@@ -166,3 +166,21 @@ def test_recipe_keys_round_trip_and_set_the_estimators_noise_model(tmp_path):
         save_file(arrays, str(tmp_path / "bad.safetensors"), metadata={"physalpaca": json.dumps({**meta, **bad})})
         with pytest.raises(physalpaca.WeightsError, match=match):
             physalpaca.Estimator.from_file(tmp_path / "bad.safetensors")
+
+
+def test_restamp_records_the_recipe_of_the_command(tmp_path):
+    import dataclasses
+
+    model = make_model("adaptive")
+    command = ("physalpaca-train fit --variant adaptive --scenario friction --noise-std-range 1e-3 1e-2 "
+               "--noise-model scaled --iters 0 --seed 0 --out x.safetensors")
+    model.cfg = dataclasses.replace(model.cfg, scenario="friction", command=command)
+    path = tmp_path / "old.safetensors"
+    export.save(model, path)  # the cfg says "known": as an older export wrote it
+    before = export.tensors(export.load(path))
+    assert "noise_model" not in export.read_metadata(path)
+    export.restamp(path)
+    meta = export.read_metadata(path)
+    assert meta["noise_model"] == "scaled" and meta["task_options"] == {"noise_std_range": [1e-3, 1e-2]}
+    after = export.tensors(export.load(path))
+    assert all(np.array_equal(before[k], after[k]) for k in before)
