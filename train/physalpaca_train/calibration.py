@@ -52,8 +52,10 @@ increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
 
 The process-noise level q of the ``+ q`` rows is picked first, on tuning
 tasks of their own seed (:func:`choose_q`); the hazard/window/threshold
-sweep runs ``adaptive scaled`` on the switch runs and the no-change runs of
-sines+steps at σ = 1e-3 (:func:`sweep_stage`, :func:`best_setting`).
+sweep runs ``adaptive scaled`` on switch runs and no-change runs of
+sines+steps at σ = 1e-3, also of their own seed (:func:`sweep_stage`,
+:func:`best_setting`), and the choice and the defaults are then measured on
+the evaluation runs (``sweep_check``).
 Not wired into ``physalpaca-train`` yet; run it as a module.
 """
 
@@ -531,25 +533,29 @@ def drift_stage(seed: int, n: int, T: int, q: float, weights: Path) -> dict:
     return rows
 
 
-def sweep_stage(still: Tasks, switched, weights: Path) -> list:
-    """``adaptive scaled`` (K = 16) over the hazard/threshold/window grid:
-    false alarms on the no-change runs ``still``, delay and misses on the
-    switch runs ``switched`` = (pairs, t_change, tasks)."""
+def sweep_grid() -> list:
+    """Every (hazard, window, threshold) of ``SWEEP``."""
+    return [(h, w, thr) for h in SWEEP["hazard"] for w in SWEEP["window"] for thr in SWEEP["threshold"]]
+
+
+def sweep_stage(still: Tasks, switched, weights: Path, settings=None) -> list:
+    """``adaptive scaled`` (K = 16) over ``settings`` (default: the whole
+    hazard/threshold/window grid): false alarms on the no-change runs
+    ``still``, delay and misses on the switch runs ``switched`` = (pairs,
+    t_change, tasks)."""
     _, t_change, sw = switched
     out = []
-    for h in SWEEP["hazard"]:
-        for w in SWEEP["window"]:
-            for thr in SWEEP["threshold"]:
-                options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
-                quiet = run("adaptive", options, still.states, still.forces, weights)
-                T = still.forces.shape[1]
-                widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,), *intervals(quiet))
-                det = run("adaptive", options, sw.states, sw.forces, weights)["change_detected"]
-                out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
-                            "switch_tasks": len(sw.states),
-                            "false_alarms_per_1000": alarms_per_1000(quiet["change_detected"]),
-                            **detection_metrics(det, t_change),
-                            **{k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}})
+    for h, w, thr in (sweep_grid() if settings is None else settings):
+        options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
+        quiet = run("adaptive", options, still.states, still.forces, weights)
+        T = still.forces.shape[1]
+        widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,), *intervals(quiet))
+        det = run("adaptive", options, sw.states, sw.forces, weights)["change_detected"]
+        out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
+                    "switch_tasks": len(sw.states),
+                    "false_alarms_per_1000": alarms_per_1000(quiet["change_detected"]),
+                    **detection_metrics(det, t_change),
+                    **{k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}})
     return out
 
 
@@ -719,6 +725,16 @@ def tracking_table(rows: dict, switch_like: bool, T: int) -> str:
                      f"{num(m.get('alarms_per_1000_before_ramp'), '{:.2f}')} | "
                      f"{num(m.get('alarms_per_1000_ramp'), '{:.2f}')} |")
     return "\n".join(lines) + "\n"
+
+
+def check_table(check: dict, n: int, n_switch: int) -> str:
+    """The tuned setting and the defaults on the evaluation runs."""
+    rows = ["| setting | hazard | window | threshold | false alarms / 1000 (" f"{n} runs) | median delay | missed ("
+            f"{n_switch} switches) |", "|---|---|---|---|---|---|---|"]
+    for label, g in (("tuned (chosen on the tuning runs)", check["best"]), ("shipped defaults", check["defaults"])):
+        rows.append(f"| {label} | {g['hazard']:g} | {g['window']} | {g['threshold']:g} | "
+                    f"{g['false_alarms_per_1000']:.2f} | {num(g['median_delay'], '{:.0f}')} | {pct(g['missed'])} |")
+    return "\n".join(rows)
 
 
 def sweep_table(grid: list, best: dict) -> str:
@@ -924,9 +940,20 @@ def main(argv=None) -> int:
     with stage("drift"):
         res["drift"] = drift_stage(args.seed, n, T, q, args.weights)
     with stage("detector sweep"):
-        res["sweep"] = sweep_stage(still, sw["tasks"], args.weights)
+        # Tuned on runs of their own seed; the choice and the defaults are
+        # then measured on the evaluation runs above.
+        tune_n = max(4, n // 2)
+        tune_still = condition_tasks(Condition("sines+steps", SIGMAS[0]),
+                                     base_draws(args.seed + 3, "sines+steps", tune_n, T), {})
+        tune_switch = switch_tasks(args.seed + 3, tune_n, T)
+        res["sweep"] = sweep_stage(tune_still, tune_switch, args.weights)
+        res["sweep_tasks"] = tune_n
         best = best_setting(res["sweep"])
         res["sweep_best"] = best
+        chosen = [(best["hazard"], best["window"], best["threshold"])]
+        defaults = [(DEFAULTS["hazard"], DEFAULTS["window"], DEFAULTS["threshold"])]
+        res["sweep_check"] = {"best": sweep_stage(still, sw["tasks"], args.weights, chosen)[0],
+                              "defaults": sweep_stage(still, sw["tasks"], args.weights, defaults)[0]}
     with stage("figures"):
         figs = {
             "sweep": figure_sweep(figdir / "calibration_sweep.png", res["sweep"], best),
@@ -1011,10 +1038,13 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
            "the last true value; alarms during a drift are not changes the detector was built for, but each one "
            "restarts the belief.", "", tracking_table(res["drift"], False, T),
            "## Detector sweep (adaptive scaled, K = 16)", "",
-           f"False alarms on the {n} no-change runs of sines+steps, σ = 1e-3; delay and misses on the {si['tasks']} "
-           f"switch runs. Best by `best_setting`: **hazard {best['hazard']:g}, window {best['window']}, threshold "
-           f"{best['threshold']:g}** ({best['false_alarms_per_1000']:.2f} false alarms / 1000, median delay "
-           f"{num(best['median_delay'], '{:.0f}')}, missed {pct(best['missed'])}).", "",
+           f"Tuning runs of their own seed: false alarms on {res['sweep_tasks']} no-change runs of sines+steps, "
+           f"σ = 1e-3; delay and misses on {res['sweep_tasks']} switch runs. Best by `best_setting`: **hazard "
+           f"{best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}** "
+           f"({best['false_alarms_per_1000']:.2f} false alarms / 1000, median delay "
+           f"{num(best['median_delay'], '{:.0f}')}, missed {pct(best['missed'])} on the tuning runs).", "",
+           "Then, on the evaluation runs (the no-change runs of the table above and the switch runs), the choice "
+           "against the shipped defaults:", "", check_table(res["sweep_check"], n, si["tasks"]), "",
            f"![sweep]({res['figures']['sweep']})", "", sweep_table(res["sweep"], best),
            "## Where it goes wrong: by angular speed (sines+steps, σ = 1e-3)", "",
            f"The {n} no-change runs of that condition: alarm onsets and the mean squared standardized one-step error "
@@ -1129,11 +1159,16 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{'faster than in training' if faster else 'not faster than in training in every family'} (99th percentile "
         f"of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). Friction and the unknown cart mass of the rod "
         "are model errors of the same kind.",
-        f"- **Detector settings** (sweep, `{sc}`, sines+steps at σ = 1e-3; in-sample: chosen and measured on the "
-        f"same runs). The default (hazard 0.01, window 3, threshold 0.9) gives {default['false_alarms_per_1000']:.2f} "
-        f"false alarms / 1000; the best by the stated rule, hazard {best['hazard']:g}, window {best['window']}, "
-        f"threshold {best['threshold']:g}, gives {best['false_alarms_per_1000']:.2f} with median delay "
-        f"{num(best['median_delay'], '{:.0f}')} and {pct(best['missed'])} missed. Mean false alarms / 1000 over the "
+        f"- **Detector settings** (sweep, `{sc}`, sines+steps at σ = 1e-3, on {res['sweep_tasks']} tuning runs of "
+        f"their own seed). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
+        f"{DEFAULTS['threshold']:g}) gives {default['false_alarms_per_1000']:.2f} false alarms / 1000; the best by the "
+        f"stated rule, hazard {best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}, gives "
+        f"{best['false_alarms_per_1000']:.2f} with median delay {num(best['median_delay'], '{:.0f}')} and "
+        f"{pct(best['missed'])} missed; on the evaluation runs it gives "
+        f"{res['sweep_check']['best']['false_alarms_per_1000']:.2f} (defaults "
+        f"{res['sweep_check']['defaults']['false_alarms_per_1000']:.2f}), median delay "
+        f"{num(res['sweep_check']['best']['median_delay'], '{:.0f}')} and "
+        f"{pct(res['sweep_check']['best']['missed'])} missed. Mean false alarms / 1000 on the tuning runs over the "
         "other two factors: "
         + "; ".join(f"{k} {' / '.join(f'{v:g}' for v in SWEEP[k])}: {' / '.join(f'{x:.2f}' for x in xs)}"
                     for k, xs in factor_means.items())
@@ -1199,7 +1234,7 @@ def reading(res: dict, at, counts: dict) -> str:
         f"- **Resolution.** With {res['tasks']} tasks a coverage of 0.90 has a binomial standard error of ±{se:.2f}, so "
         "cells near a band's edge (0.80, 0.95) are not decided by this run; the false-alarm rates rest on "
         f"{res['tasks'] * T} transitions per row. q and the sweep's best were chosen by the rules stated below, "
-        "q on tuning tasks of their own seed, the sweep on the very runs it reports.",
+        "each on tuning tasks of its own seed.",
     ]
     return "\n".join(out)
 

@@ -70,10 +70,16 @@ def test_switch_drift_and_sweep_report_what_the_page_shows(quick):
         (h, w, t) for h in calibration.SWEEP["hazard"] for w in calibration.SWEEP["window"]
         for t in calibration.SWEEP["threshold"]}
     for g in grid:
-        assert g["tasks"] == g["switch_tasks"] == res["tasks"]
+        assert g["tasks"] == g["switch_tasks"] == res["sweep_tasks"]
         assert 0.0 <= g["missed"] <= 1.0 and g["false_alarms_per_1000"] >= 0.0
         assert np.isinf(g["median_delay"]) or 0 <= g["median_delay"] < calibration.MISS_WITHIN
     assert res["sweep_best"] in grid
+    # The choice is checked on the evaluation runs, which the sweep never saw.
+    check = res["sweep_check"]
+    for key in ("hazard", "window", "threshold"):
+        assert check["best"][key] == res["sweep_best"][key]
+        assert check["defaults"][key] == calibration.DEFAULTS[key]
+    assert check["best"]["tasks"] == res["tasks"]
     assert len(res["switch"]) == 6 + len(calibration.inverse_ls_variants())
     assert len(res["drift"]) == 12
     for m in res["drift"].values():
