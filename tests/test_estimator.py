@@ -188,3 +188,34 @@ def test_refuses_corrupt_and_hostile_files(tmp_path):
             physalpaca.Estimator.from_file(_corrupt(tmp_path, data))
     with pytest.raises(physalpaca.WeightsError, match="cannot open"):
         physalpaca.Estimator.from_file(tmp_path / "missing.safetensors")
+
+
+def test_run_batch_equals_run_per_task_and_leaves_the_estimator_alone():
+    tasks = [rollout(0.15 + 0.05 * i, 0.6 + 0.1 * i, T=30, seed=i) for i in range(5)]
+    states = np.stack([s for s, _ in tasks])
+    forces = np.stack([f for _, f in tasks])
+    for options in ({}, {"max_hypotheses": 16, "noise": "scaled"}):
+        est = physalpaca.Estimator.pretrained("adaptive", **options)
+        est.update(states[0, 0], forces[0, 0], states[0, 1])  # a belief that is not the prior
+        before = est.posterior()
+        batch = est.run_batch(states, forces)
+        np.testing.assert_array_equal(est.posterior()[0], before[0])
+        assert est.count == 1
+        for i in range(5):
+            alone = physalpaca.Estimator.pretrained("adaptive", **options)
+            alone.update(states[0, 0], forces[0, 0], states[0, 1])
+            run = alone.run(states[i], forces[i])
+            assert set(batch) == set(run)
+            for key in run:
+                assert batch[key].shape == (5, *run[key].shape), key
+                np.testing.assert_array_equal(batch[key][i], run[key], err_msg=key)
+    est = physalpaca.Estimator.pretrained("adaptive")
+    with pytest.raises(physalpaca.InvalidInputError, match="states"):
+        est.run_batch(states[:, :-1], forces)
+    with pytest.raises(physalpaca.InvalidInputError, match="forces"):
+        est.run_batch(states, forces[0])
+    bad = states.copy()
+    bad[3, 12, 1] = np.nan
+    with pytest.raises(physalpaca.InvalidInputError, match="task 3, step 11"):
+        est.run_batch(bad, forces)
+    assert est.count == 0

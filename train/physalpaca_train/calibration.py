@@ -285,18 +285,19 @@ def drift_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]) -> Tasks:
 
 def methods(q: float) -> dict:
     """Label → (model, ``Estimator`` options) of the rows of each no-change condition."""
-    det, sc = {"max_hypotheses": K}, {"noise": "scaled"}
+    # The noise model is always named: a model's default is the one it records.
+    det, sc, kn = {"max_hypotheses": K}, {"noise": "scaled"}, {"noise": "known"}
     return {
-        "adaptive known": ("adaptive", det),
+        "adaptive known": ("adaptive", {**det, **kn}),
         "adaptive scaled": ("adaptive", {**det, **sc}),
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
-        "adaptive-friction known": ("adaptive-friction", det),
+        "adaptive-friction known": ("adaptive-friction", {**det, **kn}),
         "adaptive-friction scaled": ("adaptive-friction", {**det, **sc}),
-        "nominal-ls known": ("nominal-ls", det),
+        "nominal-ls known": ("nominal-ls", {**det, **kn}),
         "nominal-ls scaled": ("nominal-ls", {**det, **sc}),
-        "adaptive K=1 known": ("adaptive", {}),
+        "adaptive K=1 known": ("adaptive", kn),
         "adaptive K=1 scaled": ("adaptive", sc),
-        f"adaptive K=1 known + q={q:g}": ("adaptive", {"process_noise": q}),
+        f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
     }
 
@@ -313,13 +314,9 @@ def tracking_methods(q: float, hypotheses: int) -> dict:
 
 
 def run(model: str, options: dict, states: np.ndarray, forces: np.ndarray, weights: Path = DEFAULT_WEIGHTS) -> dict:
-    """Every output of ``Estimator.run`` over every rollout, stacked (N, T, …)."""
-    est = estimator(model, weights, **options)
-    outs = []
-    for s, f in zip(states, forces):
-        est.reset()
-        outs.append(est.run(s, f))
-    return {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+    """Every output of ``Estimator.run`` over every rollout from the prior,
+    stacked (N, T, …): ``Estimator.run_batch``, on all cores."""
+    return estimator(model, weights, **options).run_batch(states, forces)
 
 
 def inverse_ls_friction_available() -> bool:

@@ -114,16 +114,8 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
     for variants without a physical block; likewise ``params_std`` and the
     90% intervals ``params_lo``, ``params_hi``) and ``change_detected`` as
     ``detected``."""
-    N, T = forces.shape
-    keys = ("pred_mean", "pred_cov", "log_likelihood", "params_mean", "params_std", "params_lo", "params_hi",
-            "change_prob", "run_length", "change_detected")
-    acc = {k: [] for k in keys}
-    for i in range(N):
-        est.reset()
-        r = est.run(states[i], forces[i])
-        for k in keys:
-            acc[k].append(r[k])
-    out = {k: np.stack(v) if N else np.empty((0, T)) for k, v in acc.items()}
+    est.reset()
+    out = est.run_batch(states, forces)  # every rollout from the prior, on all cores
     physical = est.variant not in NON_PHYSICAL
     return {
         "pred_mean": out["pred_mean"],

@@ -276,6 +276,113 @@ fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64
     Ok(StepOut { step, mean, std, lo, hi })
 }
 
+impl Clone for Box<dyn Held> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
+/// The per-step outputs of a run, flat (row-major per step).
+struct RunOut {
+    pred_mean: Vec<f64>,
+    pred_cov: Vec<f64>,
+    log_likelihood: Vec<f64>,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    change_prob: Vec<f64>,
+    run_length: Vec<u64>,
+    change_detected: Vec<bool>,
+    noise_scale: Vec<f64>,
+    dof: Vec<f64>,
+}
+
+impl RunOut {
+    fn with_capacity(t: usize) -> Self {
+        Self {
+            pred_mean: Vec::with_capacity(4 * t),
+            pred_cov: Vec::with_capacity(16 * t),
+            log_likelihood: Vec::with_capacity(t),
+            mean: Vec::with_capacity(2 * t),
+            std: Vec::with_capacity(2 * t),
+            lo: Vec::with_capacity(2 * t),
+            hi: Vec::with_capacity(2 * t),
+            change_prob: Vec::with_capacity(t),
+            run_length: Vec::with_capacity(t),
+            change_detected: Vec::with_capacity(t),
+            noise_scale: Vec::with_capacity(t),
+            dof: Vec::with_capacity(t),
+        }
+    }
+
+    fn push(&mut self, out: &StepOut) {
+        self.pred_mean.extend_from_slice(out.step.prediction.mean.as_slice());
+        // Row-major (4, 4) per step.
+        self.pred_cov.extend(out.step.prediction.cov.transpose().iter().copied());
+        self.log_likelihood.push(out.step.log_likelihood);
+        self.mean.extend_from_slice(&out.mean);
+        self.std.extend_from_slice(&out.std);
+        self.lo.extend_from_slice(&out.lo);
+        self.hi.extend_from_slice(&out.hi);
+        self.change_prob.push(out.step.change_prob);
+        self.run_length.push(out.step.run_length);
+        self.change_detected.push(out.step.change_detected);
+        self.noise_scale.push(out.step.noise_scale);
+        self.dof.push(out.step.dof);
+    }
+
+    fn extend(&mut self, other: Self) {
+        self.pred_mean.extend(other.pred_mean);
+        self.pred_cov.extend(other.pred_cov);
+        self.log_likelihood.extend(other.log_likelihood);
+        self.mean.extend(other.mean);
+        self.std.extend(other.std);
+        self.lo.extend(other.lo);
+        self.hi.extend(other.hi);
+        self.change_prob.extend(other.change_prob);
+        self.run_length.extend(other.run_length);
+        self.change_detected.extend(other.change_detected);
+        self.noise_scale.extend(other.noise_scale);
+        self.dof.extend(other.dof);
+    }
+
+    /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).
+    fn into_dict<'py>(self, py: Python<'py>, lead: &[usize]) -> PyResult<Bound<'py, PyDict>> {
+        let shape = |tail: &[usize]| -> Vec<usize> { lead.iter().chain(tail).copied().collect() };
+        let d = PyDict::new(py);
+        d.set_item("pred_mean", PyArray1::from_vec(py, self.pred_mean).reshape(shape(&[4]))?)?;
+        d.set_item("pred_cov", PyArray1::from_vec(py, self.pred_cov).reshape(shape(&[4, 4]))?)?;
+        d.set_item("log_likelihood", PyArray1::from_vec(py, self.log_likelihood).reshape(shape(&[]))?)?;
+        d.set_item("params_mean", PyArray1::from_vec(py, self.mean).reshape(shape(&[2]))?)?;
+        d.set_item("params_std", PyArray1::from_vec(py, self.std).reshape(shape(&[2]))?)?;
+        d.set_item("params_lo", PyArray1::from_vec(py, self.lo).reshape(shape(&[2]))?)?;
+        d.set_item("params_hi", PyArray1::from_vec(py, self.hi).reshape(shape(&[2]))?)?;
+        d.set_item("change_prob", PyArray1::from_vec(py, self.change_prob).reshape(shape(&[]))?)?;
+        d.set_item("run_length", PyArray1::from_vec(py, self.run_length).reshape(shape(&[]))?)?;
+        d.set_item("change_detected", PyArray1::from_vec(py, self.change_detected).reshape(shape(&[]))?)?;
+        d.set_item("noise_scale", PyArray1::from_vec(py, self.noise_scale).reshape(shape(&[]))?)?;
+        d.set_item("dof", PyArray1::from_vec(py, self.dof).reshape(shape(&[]))?)?;
+        Ok(d)
+    }
+}
+
+/// One trajectory (`states` flat `(T+1) × 4`, `forces` `T`) through `e`;
+/// the index and error of the first refused step.
+fn run_task(
+    e: &mut DynCartPoleEstimator<f64>,
+    states: &[f64],
+    forces: &[f64],
+) -> Result<RunOut, (usize, physalpaca::Error)> {
+    let mut out = RunOut::with_capacity(forces.len());
+    for (k, &f) in forces.iter().enumerate() {
+        let a = State::from_column_slice(&states[4 * k..4 * k + 4]);
+        let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
+        out.push(&step(e, &a, f, &b).map_err(|err| (k, err))?);
+    }
+    Ok(out)
+}
+
 /// The online estimator of a trained model: network features, nominal
 /// model and posterior for one variant, one Bayesian update per transition,
 /// optionally with change detection over at most `max_hypotheses` run
@@ -430,7 +537,8 @@ impl Estimator {
     /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
     /// `params_std (T, 2)`, `params_lo (T, 2)`, `params_hi (T, 2)` (the 90%
     /// intervals), `change_prob (T,)`, `run_length (T,)`, `change_detected
-    /// (T,)`, `noise_scale (T,)`, `dof (T,)`. On error nothing changes.
+    /// (T,)`, `noise_scale (T,)`, `dof (T,)`. The estimator continues from
+    /// the run's end. On error nothing changes.
     fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
         let sshape = states.shape().to_vec();
         let (_, f) = read(&forces, "forces", &[None])?;
@@ -439,53 +547,44 @@ impl Estimator {
             shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
         })?;
         let mut work = self.inner.clone_box();
-        let mut pm = Vec::with_capacity(4 * t);
-        let mut pc = Vec::with_capacity(16 * t);
-        let mut ll = Vec::with_capacity(t);
-        let mut mm = Vec::with_capacity(2 * t);
-        let mut ms = Vec::with_capacity(2 * t);
-        let mut lo = Vec::with_capacity(2 * t);
-        let mut hi = Vec::with_capacity(2 * t);
-        let mut cp = Vec::with_capacity(t);
-        let mut rl = Vec::with_capacity(t);
-        let mut cd = Vec::with_capacity(t);
-        let mut ns = Vec::with_capacity(t);
-        let mut dof = Vec::with_capacity(t);
-        for k in 0..t {
-            let a = State::from_column_slice(&s[4 * k..4 * k + 4]);
-            let b = State::from_column_slice(&s[4 * k + 4..4 * k + 8]);
-            let out = step(&mut *work, &a, f[k], &b)
-                .map_err(py_err)
-                .map_err(|e| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
-            pm.extend_from_slice(out.step.prediction.mean.as_slice());
-            // Row-major (4, 4) per step.
-            pc.extend(out.step.prediction.cov.transpose().iter().copied());
-            ll.push(out.step.log_likelihood);
-            mm.extend_from_slice(&out.mean);
-            ms.extend_from_slice(&out.std);
-            lo.extend_from_slice(&out.lo);
-            hi.extend_from_slice(&out.hi);
-            cp.push(out.step.change_prob);
-            rl.push(out.step.run_length);
-            cd.push(out.step.change_detected);
-            ns.push(out.step.noise_scale);
-            dof.push(out.step.dof);
-        }
+        let out = run_task(&mut *work, &s, &f)
+            .map_err(|(k, e)| (k, py_err(e)))
+            .map_err(|(k, e)| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
         self.inner = work;
-        let d = PyDict::new(py);
-        d.set_item("pred_mean", PyArray1::from_vec(py, pm).reshape([t, 4])?)?;
-        d.set_item("pred_cov", PyArray1::from_vec(py, pc).reshape([t, 4, 4])?)?;
-        d.set_item("log_likelihood", PyArray1::from_vec(py, ll))?;
-        d.set_item("params_mean", PyArray1::from_vec(py, mm).reshape([t, 2])?)?;
-        d.set_item("params_std", PyArray1::from_vec(py, ms).reshape([t, 2])?)?;
-        d.set_item("params_lo", PyArray1::from_vec(py, lo).reshape([t, 2])?)?;
-        d.set_item("params_hi", PyArray1::from_vec(py, hi).reshape([t, 2])?)?;
-        d.set_item("change_prob", PyArray1::from_vec(py, cp))?;
-        d.set_item("run_length", PyArray1::from_vec(py, rl))?;
-        d.set_item("change_detected", PyArray1::from_vec(py, cd))?;
-        d.set_item("noise_scale", PyArray1::from_vec(py, ns))?;
-        d.set_item("dof", PyArray1::from_vec(py, dof))?;
-        Ok(d)
+        out.into_dict(py, &[t])
+    }
+
+    /// Runs N independent tasks at once, in parallel on all cores with the
+    /// GIL released: task `i` is `states[i] (T+1, 4)`, `forces[i] (T,)`, each
+    /// from the current belief on its own copy of the estimator, which
+    /// itself does not change. Returns the keys of `run`, stacked over the
+    /// tasks: `pred_mean (N, T, 4)`, `params_mean (N, T, 2)`, and so on;
+    /// each task's numbers are exactly those of `run` on it alone. An error
+    /// names the first refused task and step, and nothing is returned.
+    fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sshape = states.shape().to_vec();
+        let (fshape, f) = read(&forces, "forces", &[None, None])?;
+        let (n, t) = (fshape[0], fshape[1]);
+        let (_, s) = read(&states, "states", &[Some(n), Some(t + 1), Some(4)]).map_err(|_| {
+            shape_error("states", &format!("(N, T+1, 4) = ({n}, {}, 4) for forces of shape ({n}, {t})", t + 1), &sshape)
+        })?;
+        let template = &self.inner;
+        let runs = py.detach(|| {
+            physalpaca::fleet::map_tasks(template, n, |i, e| {
+                run_task(&mut **e, &s[i * (t + 1) * 4..(i + 1) * (t + 1) * 4], &f[i * t..(i + 1) * t])
+            })
+        });
+        let mut all = RunOut::with_capacity(n * t);
+        for (i, run) in runs.into_iter().enumerate() {
+            match run {
+                Ok(out) => all.extend(out),
+                Err((k, e)) => {
+                    let e = py_err(e);
+                    return Err(PyErr::from_type(e.get_type(py), format!("task {i}, step {k}: {}", e.value(py))));
+                }
+            }
+        }
+        all.into_dict(py, &[n, t])
     }
 
     /// `(Phi (4, N), b (4,))`: the model's features at `state`, `force`.

@@ -74,6 +74,8 @@ pub mod dynamics;
 mod error;
 pub mod estimator;
 pub mod excitation;
+#[cfg(feature = "rayon")]
+pub mod fleet;
 pub mod lsq;
 pub mod mlp;
 pub mod nominal;

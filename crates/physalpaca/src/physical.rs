@@ -146,9 +146,9 @@ fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, 
             dens += w * inv_sqrt_2pi * (-T::lit(0.5) * u * u).exp() / sd;
         }
         if f < T::zero() {
-            lo = q
+            lo = q;
         } else {
-            hi = q
+            hi = q;
         }
         let newton = q - f / dens;
         let next = if newton > lo && newton < hi { newton } else { T::lit(0.5) * (lo + hi) };
