@@ -92,27 +92,23 @@ pub fn t_quantile95<T: Real>(dof: T) -> T {
     T::lit(z) + inv * (T::lit(g1) + inv * (T::lit(g2) + inv * (T::lit(g3) + inv * T::lit(g4))))
 }
 
-/// The standard normal distribution function, from the complementary error
-/// function's Chebyshev fit (fractional error below 1.2e-7 everywhere).
+/// The standard normal distribution function and density at `x`, from one
+/// exponential: `Φ(x) = 1 − φ(x)·(b₁t + … + b₅t⁵)`, `t = 1/(1 + 0.2316419·|x|)`
+/// (a classical polynomial fit, absolute error below 7.5e-8 everywhere).
+fn normal_cdf_pdf<T: Real>(x: T) -> (T, T) {
+    let b = [0.319_381_530, -0.356_563_782, 1.781_477_937, -1.821_255_978, 1.330_274_429];
+    let a = x.abs();
+    let t = T::one() / (T::one() + T::lit(0.231_641_9) * a);
+    let pdf = T::lit(0.398_942_280_401_432_7) * (-T::lit(0.5) * x * x).exp();
+    let poly = t * b.iter().rev().fold(T::zero(), |acc, &bi| T::lit(bi) + t * acc);
+    let tail = pdf * poly;
+    (if x >= T::zero() { T::one() - tail } else { tail }, pdf)
+}
+
+/// The standard normal distribution function ([`normal_cdf_pdf`]).
+#[cfg(test)]
 fn normal_cdf<T: Real>(x: T) -> T {
-    let z = (x / T::lit(core::f64::consts::SQRT_2)).abs();
-    let t = T::one() / (T::one() + T::lit(0.5) * z);
-    let c = [
-        -1.265_512_23,
-        1.000_023_68,
-        0.374_091_96,
-        0.096_784_18,
-        -0.186_288_06,
-        0.278_868_07,
-        -1.135_203_98,
-        1.488_515_87,
-        -0.822_152_23,
-        0.170_872_77,
-    ];
-    let poly = c.iter().rev().fold(T::zero(), |acc, &ci| T::lit(ci) + t * acc);
-    let erfc = t * (-z * z + poly).exp();
-    let half = T::lit(0.5);
-    if x >= T::zero() { T::one() - half * erfc } else { half * erfc }
+    normal_cdf_pdf(x).0
 }
 
 /// The `p` quantile of the mixture `Σ w_j N(μ_j, σ_j²)` of `n` components
@@ -121,29 +117,45 @@ fn normal_cdf<T: Real>(x: T) -> T {
 /// components' own quantiles give (`z_p` is the standard normal quantile of
 /// `p`). No allocation.
 fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_p: T) -> T {
+    solve_quantile(n, comp, p, z_p).0
+}
+
+/// [`mixture_quantile`] and the number of distribution-function evaluations it took.
+fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_p: T) -> (T, usize) {
     if n == 1 {
         let (_, mu, sd) = comp(0);
-        return mu + z_p * sd;
+        return (mu + z_p * sd, 0);
     }
     let (mut lo, mut hi) = (T::lit(f64::INFINITY), T::lit(f64::NEG_INFINITY));
     let (mut q, mut sd_min) = (T::zero(), T::lit(f64::INFINITY));
+    // Components below this weight move F by less than its own error: skipped.
+    let negligible = T::lit(1e-9);
     for j in 0..n {
         let (w, mu, sd) = comp(j);
+        if w <= negligible {
+            continue;
+        }
         let qj = mu + z_p * sd;
         lo = lo.min(qj);
         hi = hi.max(qj);
         q += w * qj;
         sd_min = sd_min.min(sd);
     }
-    let inv_sqrt_2pi = T::lit(0.398_942_280_401_432_7);
-    let tol = T::default_epsilon() * T::lit(8.0) * (q.abs() + sd_min);
+    // The distribution function is good to ~1e-7 (`normal_cdf_pdf`), so the
+    // quantile is good to ~1e-7 of the narrowest component's σ: stop there.
+    let tol = (T::default_epsilon() * T::lit(8.0) * q.abs()).max(T::lit(1e-7) * sd_min);
+    let mut evaluations = 0;
     for _ in 0..60 {
+        evaluations += 1;
         let (mut f, mut dens) = (-p, T::zero());
         for j in 0..n {
             let (w, mu, sd) = comp(j);
-            let u = (q - mu) / sd;
-            f += w * normal_cdf(u);
-            dens += w * inv_sqrt_2pi * (-T::lit(0.5) * u * u).exp() / sd;
+            if w <= negligible {
+                continue;
+            }
+            let (cdf, pdf) = normal_cdf_pdf((q - mu) / sd);
+            f += w * cdf;
+            dens += w * pdf / sd;
         }
         if f < T::zero() {
             lo = q;
@@ -158,7 +170,7 @@ fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, 
             break;
         }
     }
-    q
+    (q, evaluations)
 }
 
 impl<T: Real> PhysicalEstimate<T> {
@@ -478,6 +490,23 @@ mod tests {
         }
         // The moment-matched ±1.645 std would be wider than the quantile interval here.
         assert!(cm.1 - cm.0 < 2.0 * Z90 * est.pole_mass_std);
+    }
+
+    #[test]
+    fn mixture_quantile_converges_in_a_few_newton_steps() {
+        // Well separated, overlapping and lopsided mixtures alike.
+        for comps in [
+            [(0.7, 0.30f64, 0.01), (0.25, 0.36, 0.02), (0.05, 0.15, 0.03)],
+            [(0.5, 0.30, 0.01), (0.5, 0.30001, 0.01), (0.0, 0.5, 0.1)],
+            [(0.999, 0.30, 0.001), (0.0005, 0.9, 0.2), (0.0005, -0.4, 0.2)],
+        ] {
+            for (p, z) in [(0.05, -Z90), (0.95, Z90)] {
+                let (q, evals) = solve_quantile(3, |j| comps[j], p, z);
+                let f: f64 = comps.iter().map(|&(w, mu, sd)| w * normal_cdf((q - mu) / sd)).sum();
+                assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
+                assert!(evals <= 16, "{evals} evaluations for {comps:?}, p = {p}");
+            }
+        }
     }
 
     #[test]
