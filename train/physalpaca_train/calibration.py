@@ -52,7 +52,7 @@ increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
 
 The process-noise level q of the ``+ q`` rows is picked first, on tuning
 tasks of their own seed (:func:`choose_q`); the hazard/window/threshold
-sweep runs ``adaptive scaled`` on switch runs and no-change runs of
+sweep runs ``SWEEP_MODEL`` (noise scaled) on switch runs and no-change runs of
 sines+steps at σ = 1e-3, also of their own seed (:func:`sweep_stage`,
 :func:`best_setting`), and the choice and the defaults are then measured on
 the evaluation runs (``sweep_check``).
@@ -97,6 +97,8 @@ FORGETTING = 0.98
 #: Process-noise levels tried by :func:`choose_q` (0: none).
 Q_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2)
 K = 16
+#: The model whose detector the sweep tunes: the generalist trained on wide tasks.
+SWEEP_MODEL = "adaptive-wide"
 #: The hazard/threshold/window grid of the detector sweep.
 SWEEP = {"hazard": (1e-3, 1e-2, 3e-2), "threshold": (0.5, 0.9, 0.99), "window": (1, 3, 10)}
 #: The detector's defaults (``Estimator`` options).
@@ -291,6 +293,8 @@ def methods(q: float) -> dict:
         "adaptive known": ("adaptive", {**det, **kn}),
         "adaptive scaled": ("adaptive", {**det, **sc}),
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
+        "adaptive-wide scaled": ("adaptive-wide", {**det, **sc}),
+        "adaptive-wide K=1 scaled": ("adaptive-wide", sc),
         "adaptive-friction known": ("adaptive-friction", {**det, **kn}),
         "adaptive-friction scaled": ("adaptive-friction", {**det, **sc}),
         "nominal-ls known": ("nominal-ls", {**det, **kn}),
@@ -310,6 +314,8 @@ def tracking_methods(q: float, hypotheses: int) -> dict:
                             (f"q = {q:g}", {"process_noise": q})):
             out[f"adaptive K={hypotheses} {noise}, {what}"] = ("adaptive", {"max_hypotheses": hypotheses,
                                                                            "noise": noise, **extra})
+    out[f"adaptive-wide K={hypotheses} scaled, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
+                                                                            "noise": "scaled"})
     return out
 
 
@@ -536,7 +542,7 @@ def sweep_grid() -> list:
 
 
 def sweep_stage(still: Tasks, switched, weights: Path, settings=None) -> list:
-    """``adaptive scaled`` (K = 16) over ``settings`` (default: the whole
+    """``SWEEP_MODEL`` with noise scaled (K = 16) over ``settings`` (default: the whole
     hazard/threshold/window grid): false alarms on the no-change runs
     ``still``, delay and misses on the switch runs ``switched`` = (pairs,
     t_change, tasks)."""
@@ -544,10 +550,10 @@ def sweep_stage(still: Tasks, switched, weights: Path, settings=None) -> list:
     out = []
     for h, w, thr in (sweep_grid() if settings is None else settings):
         options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
-        quiet = run("adaptive", options, still.states, still.forces, weights)
+        quiet = run(SWEEP_MODEL, options, still.states, still.forces, weights)
         T = still.forces.shape[1]
         widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,), *intervals(quiet))
-        det = run("adaptive", options, sw.states, sw.forces, weights)["change_detected"]
+        det = run(SWEEP_MODEL, options, sw.states, sw.forces, weights)["change_detected"]
         out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
                     "switch_tasks": len(sw.states),
                     "false_alarms_per_1000": alarms_per_1000(quiet["change_detected"]),
@@ -1034,7 +1040,7 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
            f"m_p ramps by +50% over the last {T // 2} transitions (10-step chunks), l fixed; {n} runs. Errors against "
            "the last true value; alarms during a drift are not changes the detector was built for, but each one "
            "restarts the belief.", "", tracking_table(res["drift"], False, T),
-           "## Detector sweep (adaptive scaled, K = 16)", "",
+           f"## Detector sweep ({SWEEP_MODEL} scaled, K = 16)", "",
            f"Tuning runs of their own seed: false alarms on {res['sweep_tasks']} no-change runs of sines+steps, "
            f"σ = 1e-3; delay and misses on {res['sweep_tasks']} switch runs. Best by `best_setting`: **hazard "
            f"{best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}** "
@@ -1099,7 +1105,7 @@ def reading(res: dict, at, counts: dict) -> str:
     fr_low = lambda c: c.friction and c.sigma == SIGMAS[0]  # noqa: E731
     fr_sharp = lambda c: c.friction and c.sigma <= 3e-3  # noqa: E731
     rod = lambda c: c.rod  # noqa: E731
-    sc, kn, q16 = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}"
+    sc, kn, q16, ws = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}", "adaptive-wide scaled"
     k1k, k1s, k1q = "adaptive K=1 known", "adaptive K=1 scaled", f"adaptive K=1 scaled + q={q:g}"
     fa_met = [c.name for c, r in conds if r[sc]["false_alarms_per_1000"] <= TARGETS["fa"]]
     by, ranges = res["by_speed"], res["state_ranges"]
@@ -1132,7 +1138,7 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{met(k1s, 'cov90')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90')}. The trained Gaussian does not: "
         f"`{kn}` {met(kn, 'cov90')} ({span(vals(kn, 'cov90'))}; {span(vals(kn, 'cov90', noisy))} at σ = 1e-2, "
         f"where the scaled model estimates the noise scale at {span(vals(sc, 'noise_scale', noisy), lambda x: f'{x:.0f}×')} "
-        "the trained Σ_ε). The shipped models were trained at σ = 1e-3 only, and a fixed Σ_ε cannot follow a "
+        "the trained Σ_ε). `adaptive` and `adaptive-friction` were trained at σ = 1e-3 only, and a fixed Σ_ε cannot follow a "
         f"larger noise. Without a noise scale the σ = 1e-2 runs fall apart altogether: `{kn}` raises "
         f"{span(vals(kn, 'false_alarms_per_1000', noisy), f0)} alarms / 1000 and its errors after "
         f"{n1} transitions are {span(vals(kn, f'mp@{n1}', noisy), pct)} (m_p), the belief restarting again and again "
@@ -1156,7 +1162,7 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{'faster than in training' if faster else 'not faster than in training in every family'} (99th percentile "
         f"of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). Friction and the unknown cart mass of the rod "
         "are model errors of the same kind.",
-        f"- **Detector settings** (sweep, `{sc}`, sines+steps at σ = 1e-3, on {res['sweep_tasks']} tuning runs of "
+        f"- **Detector settings** (sweep, `{SWEEP_MODEL} scaled`, sines+steps at σ = 1e-3, on {res['sweep_tasks']} tuning runs of "
         f"their own seed). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
         f"{DEFAULTS['threshold']:g}) gives {default['false_alarms_per_1000']:.2f} false alarms / 1000; the best by the "
         f"stated rule, hazard {best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}, gives "
@@ -1184,15 +1190,15 @@ def reading(res: dict, at, counts: dict) -> str:
         f"(known) and {span([m['alarms_per_1000_ramp'] for k, m in dr.items() if f'K={K} scaled' in k], f1)} "
         "(scaled) times per 1000 steps.",
         f"- **Parameter 90% coverage in [0.80, 0.95] at {', '.join(map(str, at))}: missed.** No method meets all six "
-        f"cells in more than {pcov_best} of {N} conditions, for two opposite reasons. With K = 16 the intervals are "
-        f"{'too wide' if np.median(k16_cover) > TARGETS['pcov'][1] else 'wide'} (`{sc}` m_p coverage "
+        f"cells in more than {pcov_best} of {N} conditions. With K = 16 the intervals are the mixture's own 5% and "
+        "95% quantiles (design §4, `PhysicalEstimate::from_mixture`), so they are set by the dominant hypothesis "
+        "and no longer widened by improbable young ones; they are "
+        f"{'too wide' if np.median(k16_cover) > TARGETS['pcov'][1] else 'too narrow late'} (`{sc}` m_p coverage "
         f"{span(k16_cover)} at {T} and {span(vals(sc, 'mp_cover@20', plain))} at 20 on the point-mass conditions "
-        "without friction): the read-out is mean ± 1.645·std of the moment-matched mixture over run "
-        "lengths, and the young hypotheses, each of weight about the hazard and nearly as wide as the prior, "
-        f"inflate the std — the sweep's median m_p half-width at the end is "
+        "without friction; the sweep's median m_p half-width at the end is "
         f"{', '.join(f'{pct(hw_by_h[h])} at hazard {h:g}' for h in SWEEP['hazard'])}, with m_p coverage "
-        f"{', '.join(f'{frac(cover_by_h[h])}' for h in SWEEP['hazard'])} — while the 90% interval of such "
-        "a mixture is set by its dominant component. With K = 1 the intervals collapse: "
+        f"{', '.join(f'{frac(cover_by_h[h])}' for h in SWEEP['hazard'])}): the dominant hypothesis shrinks like "
+        "one posterior while the model's error does not. With K = 1 the intervals collapse the same way: "
         f"`{k1k}` covers {span(vals(k1k, f'mp_cover@{T}', plain))} of m_p at {T} while its error stays "
         f"{span(vals(k1k, f'mp@{T}', plain), pct)}: a floor set by the model's bias, which no amount of data averages "
         f"away. Process noise q = {q:g} lifts `{k1q}` to {span(vals(k1q, f'mp_cover@{T}', plain))} at {T} "
@@ -1201,9 +1207,16 @@ def reading(res: dict, at, counts: dict) -> str:
         f"({span(vals(k1q, f'mp_cover@{T}', lambda c: c.friction or c.rod))} at {T}): there the bias is larger "
         f"than any interval that a random walk of that size allows. With K = 16, q moves `{sc}`'s m_p coverage at "
         f"{T} by at most {q_moves:.2f}.",
-        f"- **Half-widths ≤ 5% after {n1} at σ ≤ 3e-3:** met only by the narrow K = 1 intervals "
-        f"(`{k1k}` {met(k1k, 'hw')}, `{k1s}` {met(k1s, 'hw')}), which do not cover; K = 16 {met(sc, 'hw')} "
-        f"(`{sc}` m_p {span(vals(sc, f'mp_hw@{n1}', lambda c: c.sigma <= 3e-3), pct)}), for the reason above.",
+        f"- **Half-widths ≤ 5% after {n1} at σ ≤ 3e-3:** K = 1 `{k1k}` {met(k1k, 'hw')}, `{k1s}` {met(k1s, 'hw')}; "
+        f"K = 16 {met(sc, 'hw')} (`{sc}` m_p {span(vals(sc, f'mp_hw@{n1}', lambda c: c.sigma <= 3e-3), pct)}); "
+        "narrow intervals that do not cover, for the reason above.",
+        f"- **`{ws}` (trained on wide tasks, scaled likelihood) against `{sc}`:** false alarms met in "
+        f"{met(ws, 'false_alarms_per_1000')} against {met(sc, 'false_alarms_per_1000')}, errors after {n1} in "
+        f"{met(ws, 'err')} against {met(sc, 'err')}; with unmodelled friction at σ = 1e-3 it raises "
+        f"{span(vals(ws, 'false_alarms_per_1000', fr_low), f1)} alarms / 1000 (`{sc}`: "
+        f"{span(vals(sc, 'false_alarms_per_1000', fr_low), f1)}) and is {span(vals(ws, f'mp@{n1}', fr), pct)} off in "
+        f"m_p (`{sc}`: {span(vals(sc, f'mp@{n1}', fr), pct)}); on the frictionless point mass it is "
+        f"{span(vals(ws, f'mp@{n1}', plain), pct)} off (`{sc}`: {span(vals(sc, f'mp@{n1}', plain), pct)}).",
         f"- **Errors after {n1} ≤ 3% (5% with friction): met by `{sc}` on the point-mass conditions without "
         f"friction** ({span(vals(sc, f'mp@{n1}', plain), pct)} m_p, {span(vals(sc, f'l@{n1}', plain), pct)} l), "
         f"**missed with unmodelled friction** ({span(vals(sc, f'mp@{n1}', fr), pct)} m_p, signed median "

@@ -178,16 +178,25 @@ def save(model: PhysModel, path) -> None:
         raise
 
 
-def restamp(path) -> None:
+def restamp(path, out: str | None = None) -> None:
     """Rewrites a file's metadata from its recorded ``command`` with this
     version's keys, the tensors unchanged: for a file written by an export
     that did not yet record the optional recipe keys. The result is the file
-    this version writes for that command."""
+    this version writes for that command. ``out`` replaces the command's
+    ``--out`` (for a file shipped under another name; the path is not part of
+    the training)."""
+    import shlex
+
     from .cli import config_from_command
 
     meta = read_metadata(path)
+    command = meta["command"]
+    if out is not None:
+        words = shlex.split(command)
+        words[words.index("--out") + 1] = out
+        command = shlex.join(words)
     model = load(path)
-    model.cfg = config_from_command(meta["command"], world_size=meta.get("world_size", 1))
+    model.cfg = config_from_command(command, world_size=meta.get("world_size", 1))
     save(model, path)
 
 
@@ -231,7 +240,8 @@ def config_from_metadata(meta: dict) -> TrainConfig:
         lambda_param=meta["lambda_param"], lambda_orth=meta["lambda_orth"],
         mass_range=tuple(r["pole_mass"]), length_range=tuple(r["pole_length"]),
         cart_friction_range=tuple(r["cart_friction"]), pivot_damping_range=tuple(r["pivot_damping"]),
-        noise_std=meta["noise_std"], dt=meta["dt"], m_c=meta["m_c"], g=meta["g"], l_est=meta["l_est"],
+        # With a σ range the recorded noise_std is its top, not a setting.
+        noise_std=None if "noise_std_range" in meta.get("task_options", {}) else meta["noise_std"], dt=meta["dt"], m_c=meta["m_c"], g=meta["g"], l_est=meta["l_est"],
         command=meta["command"], world_size=world_size, **batch, **recipe_from_metadata(meta),
     )
 

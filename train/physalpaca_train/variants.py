@@ -73,10 +73,15 @@ class Shipped(NamedTuple):
 
 #: The shipped models, ``crates/physalpaca/weights/<name>.safetensors``
 #: (embedded in the wheel, ``Estimator.pretrained(name)``): every variant
-#: trained on ``clean``, and ``adaptive`` trained on ``friction``.
+#: trained on ``clean``, ``adaptive`` trained on ``friction``, and
+#: ``adaptive-wide``: ``adaptive`` trained on the wide tasks of issue #16
+#: (friction drawn with zeros, σ log-uniform in [1e-3, 1e-2], fast initial
+#: speeds) with the scaled-noise likelihood, which it records, so that it
+#: runs with ``noise="scaled"`` by default.
 SHIPPED: Dict[str, Shipped] = {
     **{v: Shipped(v, "clean") for v in VARIANTS},
     "adaptive-friction": Shipped("adaptive", "friction"),
+    "adaptive-wide": Shipped("adaptive", "friction"),
 }
 
 #: The repository root of the checkout this package is installed from (editable).

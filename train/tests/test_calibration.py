@@ -80,8 +80,8 @@ def test_switch_drift_and_sweep_report_what_the_page_shows(quick):
         assert check["best"][key] == res["sweep_best"][key]
         assert check["defaults"][key] == calibration.DEFAULTS[key]
     assert check["best"]["tasks"] == res["tasks"]
-    assert len(res["switch"]) == 6 + len(calibration.inverse_ls_variants())
-    assert len(res["drift"]) == 12
+    assert len(res["switch"]) == 7 + len(calibration.inverse_ls_variants())
+    assert len(res["drift"]) == 14
     for m in res["drift"].values():
         assert m["tasks"] == res["tasks"] and np.isfinite(m["mp@end"])
     for rel in res["figures"].values():
