@@ -1195,7 +1195,7 @@ def reading(res: dict, at, counts: dict) -> str:
         "and no longer widened by improbable young ones; they are "
         f"{'too wide' if np.median(k16_cover) > TARGETS['pcov'][1] else 'too narrow late'} (`{sc}` m_p coverage "
         f"{span(k16_cover)} at {T} and {span(vals(sc, 'mp_cover@20', plain))} at 20 on the point-mass conditions "
-        "without friction; the sweep's median m_p half-width at the end is "
+        f"without friction; the sweep's (`{SWEEP_MODEL} scaled`) median m_p half-width at the end is "
         f"{', '.join(f'{pct(hw_by_h[h])} at hazard {h:g}' for h in SWEEP['hazard'])}, with m_p coverage "
         f"{', '.join(f'{frac(cover_by_h[h])}' for h in SWEEP['hazard'])}): the dominant hypothesis shrinks like "
         "one posterior while the model's error does not. With K = 1 the intervals collapse the same way: "

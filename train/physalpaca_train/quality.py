@@ -37,7 +37,7 @@ import physalpaca
 
 from .config import TrainConfig
 from .data import TaskBatch, random_forces, random_states, sample_tasks, simulate
-from .variants import DEFAULT_WEIGHTS, VARIANTS, is_adaptive, weights_path
+from .variants import DEFAULT_WEIGHTS, SHIPPED, VARIANTS, is_adaptive, weights_path
 
 #: Variants whose θ holds no physical block (their params_mean is not m_p, l).
 NON_PHYSICAL = tuple(v for v in VARIANTS if not is_adaptive(v))
@@ -249,7 +249,7 @@ def main(argv=None) -> int:
         y = batch.targets
         scale = y.reshape(-1, 4).std(axis=0)
         rows = {}
-        for v in VARIANTS:
+        for v in SHIPPED:
             path = weights_path(v, args.weights)
             if not path.exists():
                 print(f"skipping {v}: {path} not found", file=sys.stderr)
