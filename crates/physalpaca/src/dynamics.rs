@@ -195,6 +195,33 @@ impl<T: Real> CartPole<T> {
         Ok(next)
     }
 
+    /// Advances `state` by `dt` as [`Self::step`] does, and returns the new
+    /// state together with a sensor's reading of it: i.i.d. Gaussian noise
+    /// of standard deviation `noise_std` (≥ 0) on every component
+    /// ([`crate::excitation::add_noise`]). Returns `(true, observed)`.
+    ///
+    /// ```
+    /// use physalpaca::{State, dynamics::{CartPole, CartPoleParams}, excitation::Rng};
+    /// let sim = CartPole::new(CartPoleParams::new(0.2, 1.0)?, 0.05, 4)?;
+    /// let mut rng = Rng::new(7);
+    /// let (next, seen) = sim.step_noisy(&State::new(0.0, 0.0, 0.1, 0.0), 1.0, 1e-2, &mut rng)?;
+    /// assert_eq!(next, sim.step(&State::new(0.0, 0.0, 0.1, 0.0), 1.0)?);
+    /// assert!((seen - next).amax() < 0.1 && seen != next);
+    /// assert!(sim.step_noisy(&next, 0.0, -1.0, &mut rng).is_err());
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
+    pub fn step_noisy(
+        &self,
+        state: &State<T>,
+        force: T,
+        noise_std: T,
+        rng: &mut crate::excitation::Rng,
+    ) -> Result<(State<T>, State<T>)> {
+        let noise_std = non_negative(noise_std, "noise_std")?;
+        let next = self.step(state, force)?;
+        Ok((next, crate::excitation::add_noise(&next, noise_std, rng)))
+    }
+
     /// RK4 over `dt` without checks (inputs assumed finite).
     #[inline]
     fn step_unchecked(&self, state: &State<T>, force: T) -> State<T> {

@@ -106,12 +106,37 @@ impl MultiSine {
         T::lit(self.amplitude * f)
     }
 
+    /// The force (N) at time `t` (s), with the time in the caller's scalar
+    /// type (`f32` code need not widen it; the phase is computed in `f64`).
+    ///
+    /// ```
+    /// use physalpaca::excitation::{MultiSine, Rng};
+    /// let f = MultiSine::standard(&mut Rng::new(3));
+    /// let (t, dt) = (0.0f32, 0.05f32);
+    /// let force: f32 = f.at_time(t + 4.0 * dt);
+    /// assert_eq!(force, f.at::<f32>(f64::from(t + 4.0 * dt)));
+    /// ```
+    pub fn at_time<T: Real>(&self, t: T) -> T {
+        self.at(t.widen())
+    }
+
     /// Fills `out` with the force sampled at `t = k·dt`, held over each step.
     pub fn fill<T: Real>(&self, dt: f64, out: &mut [T]) {
         for (k, f) in out.iter_mut().enumerate() {
             *f = self.at(k as f64 * dt);
         }
     }
+}
+
+/// `state` as a sensor reads it: i.i.d. Gaussian noise of standard
+/// deviation `noise_std` on every component (the protocol's observation
+/// noise, `docs/design.md#defaults-and-ranges`). `noise_std = 0` returns
+/// `state` unchanged and draws nothing.
+pub fn add_noise<T: Real>(state: &State<T>, noise_std: T, rng: &mut Rng) -> State<T> {
+    if noise_std == T::zero() {
+        return *state;
+    }
+    state.map(|x| x + noise_std * T::lit(rng.normal()))
 }
 
 /// A random initial state (`docs/design.md#defaults-and-ranges`): `x, v ∈ [−1, 1]`, θ over the whole

@@ -1,0 +1,256 @@
+//! The closed-loop benchmark of `docs/control.md`: swing up and balance
+//! random poles that change mid-run, with the same control law and five
+//! sources of the pole estimate.
+//!
+//! ```text
+//! cargo run --release -p physalpaca-control --example balance [-- --poles N] [--seed S] [--trace PATH]
+//! ```
+//!
+//! * Two pole sets of `N` (default 200) poles each: `wide` (m_p 0.05–0.8 kg,
+//!   l 0.3–2.0 m) and `training` (before and after the change inside the
+//!   training ranges m_p 0.1–0.5 kg, l 0.5–1.5 m).
+//! * Each run: 20 s at dt = 0.05 s, starting near hanging down
+//!   (θ, ω uniform in ±0.1), the pole changing at 10 s (m_p and l each
+//!   multiplied or divided by a factor uniform in 1.3–1.6, the direction that
+//!   stays in the set's ranges).
+//! * Conditions: σ = 1e-3; σ = 1e-2; σ = 1e-3 with unmodelled friction
+//!   (b_c uniform in 0–1 N·s/m, b_p in 0–0.05 N·m·s/rad, as the `friction`
+//!   scenario).
+//! * Success: |wrap(θ − π)| < 0.2 rad at every step of the last 5 s.
+//!
+//! `--trace PATH` also writes a CSV of one run (the first `training` pole,
+//! σ = 1e-3) for the meta-learned controller with change detection and for
+//! the fixed one; `benches/plot_control.py` draws `docs/figures/control.png`
+//! from it.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+
+use physalpaca::dynamics::CartPoleParams;
+use physalpaca::estimator::Estimator;
+use physalpaca::excitation::Rng;
+use physalpaca::lsq::InverseLeastSquares;
+use physalpaca::State;
+type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
+use physalpaca_control::episode::{self, Outcome, Sample, Scenario};
+use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier};
+
+/// A pole set: its ranges.
+struct PoleSet {
+    name: &'static str,
+    mass: (f64, f64),
+    length: (f64, f64),
+}
+
+const SETS: [PoleSet; 2] = [
+    PoleSet { name: "wide (m_p 0.05–0.8 kg, l 0.3–2.0 m)", mass: (0.05, 0.8), length: (0.3, 2.0) },
+    PoleSet { name: "within the training ranges (m_p 0.1–0.5 kg, l 0.5–1.5 m)", mass: (0.1, 0.5), length: (0.5, 1.5) },
+];
+
+/// A condition: noise and friction.
+#[derive(Clone, Copy)]
+struct Condition {
+    name: &'static str,
+    noise_std: f64,
+    friction: bool,
+}
+
+const CONDITIONS: [Condition; 3] = [
+    Condition { name: "σ = 1e-3", noise_std: 1e-3, friction: false },
+    Condition { name: "σ = 1e-2", noise_std: 1e-2, friction: false },
+    Condition { name: "σ = 1e-3, unmodelled friction", noise_std: 1e-3, friction: true },
+];
+
+/// Multiplies or divides `x` by a factor in 1.3–1.6, the way that stays in `range`.
+fn changed(x: f64, range: (f64, f64), rng: &mut Rng) -> f64 {
+    let f = rng.uniform_in(1.3, 1.6);
+    let up = rng.uniform() < 0.5;
+    let (a, b) = if up { (x * f, x / f) } else { (x / f, x * f) };
+    if (range.0..=range.1).contains(&a) { a } else { b }
+}
+
+/// The scenarios of one set under one condition (seeded by set, condition and pole).
+fn scenarios(set: &PoleSet, cond: &Condition, poles: usize, seed: u64) -> Result<Vec<(Scenario<f64>, u64)>> {
+    let mut rng = Rng::new(seed);
+    let mut out = Vec::with_capacity(poles);
+    for i in 0..poles {
+        let (m, l) = (rng.uniform_in(set.mass.0, set.mass.1), rng.uniform_in(set.length.0, set.length.1));
+        let (m2, l2) = (changed(m, set.mass, &mut rng), changed(l, set.length, &mut rng));
+        let (b_c, b_p) = (rng.uniform_in(0.0, 1.0), rng.uniform_in(0.0, 0.05));
+        let (b_c, b_p) = if cond.friction { (b_c, b_p) } else { (0.0, 0.0) };
+        let before = CartPoleParams::new(m, l)?.with_damping(b_c, b_p)?;
+        let after = CartPoleParams::new(m2, l2)?.with_damping(b_c, b_p)?;
+        let initial = State::new(0.0, 0.0, rng.uniform_in(-0.1, 0.1), rng.uniform_in(-0.1, 0.1));
+        out.push((Scenario::protocol(before, after, cond.noise_std, initial), seed ^ (i as u64 + 1) << 20));
+    }
+    Ok(out)
+}
+
+/// Everything one controller did on one set of scenarios.
+struct Stats {
+    name: String,
+    outcomes: Vec<Outcome>,
+}
+
+fn median(mut xs: Vec<f64>) -> Option<f64> {
+    if xs.is_empty() {
+        return None;
+    }
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    Some(if n % 2 == 1 { xs[n / 2] } else { 0.5 * (xs[n / 2 - 1] + xs[n / 2]) })
+}
+
+fn fmt_opt(x: Option<f64>, unit: &str) -> String {
+    x.map_or_else(|| "–".to_string(), |v| format!("{v:.2}{unit}"))
+}
+
+impl Stats {
+    fn successes(&self) -> usize {
+        self.outcomes.iter().filter(|o| o.success).count()
+    }
+    fn row(&self) -> String {
+        let n = self.outcomes.len();
+        let up: Vec<f64> = self.outcomes.iter().filter_map(|o| o.time_to_upright).collect();
+        let fell: Vec<f64> =
+            self.outcomes.iter().filter(|o| o.success).filter_map(|o| o.recovery).filter(|&r| r > 0.0).collect();
+        let effort = median(self.outcomes.iter().map(|o| o.force_rms).collect());
+        format!(
+            "| {} | {}/{} ({:.1}%) | {}/{} | {} | {} | {} | {} |",
+            self.name,
+            self.successes(),
+            n,
+            100.0 * self.successes() as f64 / n as f64,
+            up.len(),
+            n,
+            fmt_opt(median(up.clone()), " s"),
+            fmt_opt(effort, " N"),
+            fell.len(),
+            fmt_opt(median(fell), " s"),
+        )
+    }
+}
+
+fn bench<I: Identifier<f64>>(
+    controller: &mut Controller<f64, I>,
+    name: &str,
+    scenarios: &[(Scenario<f64>, u64)],
+) -> Result<Stats> {
+    let mut outcomes = Vec::with_capacity(scenarios.len());
+    for (sc, noise_seed) in scenarios {
+        controller.reset();
+        outcomes.push(episode::run(controller, sc, &mut Rng::new(*noise_seed), |_| {})?);
+    }
+    Ok(Stats { name: name.to_string(), outcomes })
+}
+
+fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
+    let cfg = Config::default();
+    Ok(vec![
+        bench(&mut Controller::new(Fixed, cfg)?, "fixed (nominal m_p 0.3 kg, l 1.0 m)", scenarios)?,
+        bench(&mut Controller::new(InverseLeastSquares::new(1.0, 9.81, 0.05)?, cfg)?, "inverse-ls", scenarios)?,
+        bench(
+            &mut Controller::new(InverseLeastSquares::with_friction(1.0, 9.81, 0.05)?, cfg)?,
+            "inverse-ls with friction regressors",
+            scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Bayesian(Estimator::<f64, _, _, 1>::pretrained("adaptive")?), cfg)?,
+            "meta-learned `adaptive`, K = 1",
+            scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive")?), cfg)?,
+            "meta-learned `adaptive`, change detection K = 16",
+            scenarios,
+        )?,
+    ])
+}
+
+fn write_trace(path: &str, seed: u64) -> Result<(), Box<dyn std::error::Error>> {
+    let cond = CONDITIONS[0];
+    let (sc, noise_seed) = scenarios(&SETS[1], &cond, 1, seed ^ 0x7700)?[0];
+    let mut out = String::from(
+        "controller,t,x,theta,force,mode,pole_mass,pole_mass_std,pole_length,pole_length_std,change_detected,redesigned,true_pole_mass,true_pole_length\n",
+    );
+    let mut write = |name: &str, s: &Sample<f64>| {
+        let e = &s.estimate;
+        let _ = writeln!(
+            out,
+            "{name},{:.2},{:.5},{:.5},{:.5},{},{:.5},{:.5},{:.5},{:.5},{},{},{:.5},{:.5}",
+            f64::from(s.step) * sc.dt,
+            s.state[0],
+            s.state[2],
+            s.force,
+            s.mode,
+            e.pole_mass,
+            e.pole_mass_std,
+            e.pole_length,
+            e.pole_length_std,
+            u8::from(s.change_detected),
+            u8::from(s.redesigned),
+            s.params.pole_mass(),
+            s.params.pole_length(),
+        );
+    };
+    let cfg = Config::default();
+    let mut adaptive = Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive")?), cfg)?;
+    let a = episode::run(&mut adaptive, &sc, &mut Rng::new(noise_seed), |s| write("adaptive K=16", s))?;
+    let mut fixed = Controller::new(Fixed, cfg)?;
+    let f = episode::run(&mut fixed, &sc, &mut Rng::new(noise_seed), |s| write("fixed", s))?;
+    std::fs::File::create(path)?.write_all(out.as_bytes())?;
+    println!(
+        "trace: pole {:.3} kg, {:.3} m → {:.3} kg, {:.3} m; adaptive K = 16 success {}, fixed success {}; written to {path}",
+        sc.before.pole_mass(),
+        sc.before.pole_length(),
+        sc.after.pole_mass(),
+        sc.after.pole_length(),
+        a.success,
+        f.success
+    );
+    Ok(())
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1));
+    let poles: usize = flag("--poles").map_or(Ok(200), |v| v.parse())?;
+    let seed: u64 = flag("--seed").map_or(Ok(14), |v| v.parse())?;
+    if let Some(path) = flag("--trace") {
+        write_trace(path, seed)?;
+    }
+    let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) |\n|---|---|---|---|---|---|---|";
+    // Successes per (set, condition): fixed, inverse-ls, K = 16.
+    let mut summary = Vec::new();
+    for (si, set) in SETS.iter().enumerate() {
+        for (ci, cond) in CONDITIONS.iter().enumerate() {
+            let scs = scenarios(set, cond, poles, seed.wrapping_mul(1000) + (si * 10 + ci) as u64)?;
+            let stats = all_controllers(&scs)?;
+            println!("\n### {}, {}\n\n{header}", set.name, cond.name);
+            for s in &stats {
+                println!("{}", s.row());
+            }
+            summary.push((si, ci, stats.iter().map(Stats::successes).collect::<Vec<_>>(), poles));
+        }
+    }
+    println!("\n### Targets\n");
+    for (si, ci, succ, n) in &summary {
+        let (fixed, inv, detect) = (succ[0], succ[1], succ[4]);
+        if *si == 1 && *ci == 0 {
+            let rate = 100.0 * detect as f64 / *n as f64;
+            println!(
+                "- K = 16 within the training ranges with the pole change, σ = 1e-3: {rate:.1}% success (target ≥ 95%: {})",
+                if rate >= 95.0 { "met" } else { "missed" }
+            );
+        }
+        if *ci > 0 {
+            println!(
+                "- {}, {}: K = 16 {detect} vs fixed {fixed}, inverse-ls {inv} (target strictly more than both: {})",
+                SETS[*si].name,
+                CONDITIONS[*ci].name,
+                if detect > fixed && detect > inv { "met" } else { "missed" }
+            );
+        }
+    }
+    Ok(())
+}
