@@ -66,10 +66,10 @@ pub struct Config<T> {
     /// Balance → swing-up when `|φ| > exit_angle` (rad); larger than
     /// `enter_angle`, which is the hysteresis.
     pub exit_angle: T,
-    /// Swing-up gain `k_e`: cart acceleration `k_e·g·(1 − Ẽ)` toward the
-    /// upright energy (`Ẽ` normalized so that upright at rest is 1).
+    /// Swing-up gain `k_e`: force `k_e·F_max·(1 − Ẽ)` toward the upright
+    /// energy (`Ẽ` normalized so that upright at rest is 1), saturated.
     pub swing_gain: T,
-    /// Cart centering during swing-up: acceleration `−k_x x − k_v v` added.
+    /// Cart centering during swing-up: force `−m_c (k_x x + k_v v)` added.
     pub swing_centering: (T, T),
     /// Cautious gains: design over the 90% box of the estimate (see
     /// [`Controller`]); `false` designs for the point estimate alone.
@@ -98,7 +98,7 @@ impl<T: Real> Default for Config<T> {
             enter_angle: T::lit(0.4),
             enter_rate: T::lit(3.0),
             exit_angle: T::lit(0.9),
-            swing_gain: T::lit(1.0),
+            swing_gain: T::lit(4.0),
             swing_centering: (T::lit(0.3), T::lit(0.5)),
             cautious: true,
             redesign_tolerance: T::lit(0.02),
@@ -173,11 +173,15 @@ struct Basis<T> {
 ///
 /// * **Swing-up** (energy shaping): with the normalized pole energy
 ///   `Ẽ = l ω² / (2g) − cos θ` (−1 hanging at rest, 1 upright at rest), the
-///   cart acceleration `a = −k_e g (1 − Ẽ) sgn(ω cos θ)` makes
-///   `dẼ/dt = (k_e/l)·(1 − Ẽ)·|ω cos θ| ≥ 0` toward the upright energy
-///   (exact for the pole, since `θ̈ = −(a cos θ + g sin θ)/l`), plus a weak
-///   cart centering. The acceleration becomes a force through the inverse
-///   of the cart equation at the current estimate `(m_p, l)`.
+///   pole's energy changes as `dE/dt = −m_p l ω cos θ · ẍ` (exact, since
+///   `θ̈ = −(ẍ cos θ + g sin θ)/l`), and `ẍ` grows with `F`. So the force
+///   `F = −k_e F_max (1 − Ẽ) sgn(ω cos θ)`, saturated, pumps energy in below
+///   the upright energy and out above it; full force far from it is the
+///   fastest pumping the limit allows. A weak cart centering is added. The
+///   law needs the estimate of `l` (through `Ẽ`), not of `m_p`. (Commanding
+///   a cart acceleration and inverting the cart equation instead was tried
+///   first: the inversion's `m_p l ω² sin θ` term saturates the force for
+///   heavy poles and then pumps the wrong way.)
 /// * **Balance**: `F = −K [clip(x), v, φ, ω]` with `φ = wrap(θ − π)` and
 ///   the discrete LQR gain `K` of [`crate::lqr`].
 /// * **Hysteresis**: balance is entered when `|φ| < enter_angle` and
@@ -303,11 +307,10 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
     /// The energy-shaping force (before saturation).
     fn swing_up(&self, s: &State<T>) -> T {
         let c = &self.config;
-        let (m, l, g) = (self.current.pole_mass, self.current.pole_length, c.gravity);
+        let (l, g) = (self.current.pole_length, c.gravity);
         let (x, v, theta, omega) = (s[0], s[1], s[2], s[3]);
-        let (sin, cos) = theta.sin_cos();
-        let energy = l * omega * omega / (T::lit(2.0) * g) - cos;
-        let pump = omega * cos;
+        let energy = l * omega * omega / (T::lit(2.0) * g) - theta.cos();
+        let pump = omega * theta.cos();
         let direction = if pump.abs() < T::lit(1e-3) {
             // At rest at the bottom nothing breaks the symmetry: kick.
             if energy < T::lit(-0.95) { T::one() } else { T::zero() }
@@ -316,11 +319,8 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
         } else {
             -T::one()
         };
-        let accel = -c.swing_gain * g * (T::one() - energy) * direction
-            - c.swing_centering.0 * x
-            - c.swing_centering.1 * v;
-        // Invert ẍ = (F + m g sinθ cosθ + m l ω² sinθ) / (m_c + m sin²θ).
-        (c.cart_mass + m * sin * sin) * accel - m * g * sin * cos - m * l * omega * omega * sin
+        -c.swing_gain * c.force_limit * (T::one() - energy) * direction
+            - c.cart_mass * (c.swing_centering.0 * x + c.swing_centering.1 * v)
     }
 
     /// Feeds the observed transition to the identifier and refreshes the
