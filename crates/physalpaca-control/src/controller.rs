@@ -67,7 +67,8 @@ pub struct Config<T> {
     /// `enter_angle`, which is the hysteresis.
     pub exit_angle: T,
     /// Swing-up gain `k_e`: force `k_e·F_max·(1 − Ẽ)` toward the upright
-    /// energy (`Ẽ` normalized so that upright at rest is 1), saturated.
+    /// energy (`Ẽ` the centre-of-mass-frame energy normalized so that
+    /// upright at rest is 1; see [`Controller`]), saturated.
     pub swing_gain: T,
     /// Cart centering during swing-up: force `−m_c (k_x x + k_v v)` added.
     pub swing_centering: (T, T),
@@ -171,17 +172,21 @@ struct Basis<T> {
 
 /// Swing-up and balance of a cart-pole whose pole is identified online.
 ///
-/// * **Swing-up** (energy shaping): with the normalized pole energy
-///   `Ẽ = l ω² / (2g) − cos θ` (−1 hanging at rest, 1 upright at rest), the
-///   pole's energy changes as `dE/dt = −m_p l ω cos θ · ẍ` (exact, since
-///   `θ̈ = −(ẍ cos θ + g sin θ)/l`), and `ẍ` grows with `F`. So the force
+/// * **Swing-up** (energy shaping): the energy of the cart-pole in the
+///   frame of its centre of mass, `E = E_total − p²/(2(m_c + m_p))` with `p`
+///   the horizontal momentum, is conserved while no force acts and reads
+///   `E = ½ m_p l² ω² (1 − μ cos²θ) − m_p g l cos θ`, `μ = m_p/(m_c + m_p)`.
+///   Normalized, `Ẽ = E/(m_p g l)` is −1 hanging at rest and 1 upright at
+///   rest, and a force changes it as `dE/dt = −μ l ω cos θ · F`. So
 ///   `F = −k_e F_max (1 − Ẽ) sgn(ω cos θ)`, saturated, pumps energy in below
 ///   the upright energy and out above it; full force far from it is the
 ///   fastest pumping the limit allows. A weak cart centering is added. The
-///   law needs the estimate of `l` (through `Ẽ`), not of `m_p`. (Commanding
-///   a cart acceleration and inverting the cart equation instead was tried
-///   first: the inversion's `m_p l ω² sin θ` term saturates the force for
-///   heavy poles and then pumps the wrong way.)
+///   law uses the estimate of both `m_p` (through μ) and `l`. (Two simpler
+///   forms were tried first: the pole's own energy `½ m_p l² ω² − m_p g l cos θ`
+///   swings by ±40% within a swing for heavy poles, as the cart takes and
+///   returns energy, so pumping on it stalls; and commanding a cart
+///   acceleration through the inverse cart equation saturates the force on
+///   its `m_p l ω² sin θ` term and then pumps the wrong way.)
 /// * **Balance**: `F = −K [clip(x), v, φ, ω]` with `φ = wrap(θ − π)` and
 ///   the discrete LQR gain `K` of [`crate::lqr`].
 /// * **Hysteresis**: balance is entered when `|φ| < enter_angle` and
@@ -307,10 +312,12 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
     /// The energy-shaping force (before saturation).
     fn swing_up(&self, s: &State<T>) -> T {
         let c = &self.config;
-        let (l, g) = (self.current.pole_length, c.gravity);
+        let (m, l, g) = (self.current.pole_mass, self.current.pole_length, c.gravity);
         let (x, v, theta, omega) = (s[0], s[1], s[2], s[3]);
-        let energy = l * omega * omega / (T::lit(2.0) * g) - theta.cos();
-        let pump = omega * theta.cos();
+        let cos = theta.cos();
+        let mu = m / (c.cart_mass + m);
+        let energy = l * omega * omega * (T::one() - mu * cos * cos) / (T::lit(2.0) * g) - cos;
+        let pump = omega * cos;
         let direction = if pump.abs() < T::lit(1e-3) {
             // At rest at the bottom nothing breaks the symmetry: kick.
             if energy < T::lit(-0.95) { T::one() } else { T::zero() }
