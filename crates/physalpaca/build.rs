@@ -103,6 +103,13 @@ fn main() {
         "/// Names of the shipped models, usable with [`crate::weights::builtin`].\npub const BUILTIN: &[&str] = &{names:?};\n"
     )
     .unwrap();
+    let listed: Vec<String> = names.iter().map(|n| format!("\\\"{n}\\\"")).collect();
+    write!(
+        out,
+        "/// What a model name must be: the shipped names, listed (the text of the error `pretrained` returns).\npub const BUILTIN_EXPECTED: &str = \"one of {} (and \\\"nominal-ls\\\" through `physalpaca::Pretrained`)\";\n",
+        listed.join(", ")
+    )
+    .unwrap();
     write!(
         out,
         "pub(super) fn builtin_model(name: &str) -> Option<Model<&'static [f32], &'static str>> {{\n    match name {{\n{arms}        _ => None,\n    }}\n}}\n"

@@ -142,17 +142,35 @@ pub fn dlqr<T: Real>(sys: &Discrete<T>, q: &Matrix4<T>, r: T) -> Result<(RowVect
     Err(Error::NumericalFailure { during: "discrete Riccati iteration" })
 }
 
-/// A robustness score of the closed loop `A − B K`: `‖(A − BK)⁶⁴‖_F^{1/64}`,
-/// which tends to the spectral radius (below 1: stable) and, unlike it, is
-/// computed with six squarings and no eigenvalue routine. Infinite when the
-/// powers overflow.
+/// Squarings [`contraction`] takes: it measures `‖M^4096‖^{1/4096}`.
+pub const CONTRACTION_SQUARINGS: u32 = 12;
+
+/// A robustness score of the closed loop `M = A − B K`: `‖M^n‖_F^{1/n}` for
+/// `n = 2^12`, which tends to the spectral radius of `M` (below 1: stable)
+/// as n grows, within a factor `cond^{1/n}` of it, and is computed with 12
+/// squarings (renormalized each time, so nothing overflows) and no
+/// eigenvalue routine.
 pub fn contraction<T: Real>(sys: &Discrete<T>, k: &RowVector4<T>) -> T {
     let mut m = sys.a - sys.b * k;
-    for _ in 0..6 {
-        m = m * m;
+    let n0 = m.norm();
+    if !(n0.finite() && n0 > T::zero()) {
+        return if n0 == T::zero() { T::zero() } else { T::lit(f64::INFINITY) };
     }
-    let n = m.norm();
-    if n.finite() { n.powf(T::lit(1.0 / 64.0)) } else { T::lit(f64::INFINITY) }
+    m /= n0;
+    // log of the score after i squarings: log ‖M^(2^i)‖ / 2^i.
+    let mut log_score = n0.ln();
+    let mut weight = T::one();
+    for _ in 0..CONTRACTION_SQUARINGS {
+        m = m * m;
+        let n = m.norm();
+        if n == T::zero() {
+            return T::zero();
+        }
+        weight *= T::lit(0.5);
+        log_score += weight * n.ln();
+        m /= n;
+    }
+    if log_score.finite() { log_score.exp() } else { T::lit(f64::INFINITY) }
 }
 
 #[cfg(test)]

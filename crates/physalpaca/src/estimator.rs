@@ -100,15 +100,46 @@ fn run_length_belief<T: Real, const N: usize, const K: usize>(
 }
 
 impl<T: NetScalar, const K: usize> Estimator<T, &'static [f32], &'static str, K> {
-    /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate.
+    /// The shipped model `name` (one of [`BUILTIN`]), embedded in the crate,
+    /// with the default change-detection settings. An unknown name is
+    /// refused with an error that lists the valid ones; `"nominal-ls"` is
+    /// not a trained model (use [`crate::Pretrained::by_name`], which takes
+    /// every name Python's `Estimator.pretrained` takes).
     pub fn pretrained(name: &str) -> Result<Self> {
-        let model = crate::weights::builtin(name).ok_or(Error::InvalidArgument {
-            argument: "name",
-            expected: "the name of a shipped model (weights::BUILTIN)",
-        })?;
-        Self::new(model)
+        Self::pretrained_with(name, ChangeConfig::default())
+    }
+
+    /// As [`Self::pretrained`] with the given change-detection settings.
+    ///
+    /// ```
+    /// use physalpaca::{ChangeDetectingEstimator, changepoint::ChangeConfig};
+    /// let config = ChangeConfig { hazard: 0.005, ..ChangeConfig::default() };
+    /// let est = ChangeDetectingEstimator::<f64>::pretrained_with("adaptive", config)?;
+    /// # use physalpaca::OnlineEstimator;
+    /// assert_eq!((est.max_hypotheses(), est.change_config().hazard), (16, 0.005));
+    /// let err = ChangeDetectingEstimator::<f64>::pretrained_with("adaptiv", config).unwrap_err();
+    /// assert!(err.to_string().contains("\"adaptive\"") && err.to_string().contains("nominal-ls"));
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
+    pub fn pretrained_with(name: &str, config: ChangeConfig<T>) -> Result<Self> {
+        let model = crate::weights::builtin(name)
+            .ok_or(Error::InvalidArgument { argument: "name", expected: crate::weights::BUILTIN_EXPECTED })?;
+        Self::with_change_detection(model, config)
     }
 }
+
+/// A shipped model's estimator, without change detection (`K = 1`) unless
+/// `K` is given: `PretrainedEstimator::<f64>::pretrained("adaptive")`.
+pub type PretrainedEstimator<T, const K: usize = 1> = Estimator<T, &'static [f32], &'static str, K>;
+
+/// A shipped model's estimator with change detection over `K` run-length
+/// hypotheses (16 unless given), the default of the examples.
+pub type ChangeDetectingEstimator<T, const K: usize = 16> = Estimator<T, &'static [f32], &'static str, K>;
+
+/// The estimator of a model loaded at run time (`weights::from_file`,
+/// `weights::from_bytes`; feature `alloc`).
+#[cfg(feature = "alloc")]
+pub type LoadedEstimator<T, const K: usize = 1> = Estimator<T, alloc::vec::Vec<f32>, alloc::string::String, K>;
 
 impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
     /// An estimator at the model's prior, with the default change-detection

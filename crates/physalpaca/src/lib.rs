@@ -81,10 +81,15 @@ pub mod nominal_estimator;
 pub mod online;
 pub mod physical;
 pub mod posterior;
+pub mod pretrained;
 mod scalar;
 pub mod weights;
 
 pub use error::{Error, ErrorKind};
+#[cfg(feature = "alloc")]
+pub use estimator::LoadedEstimator;
+pub use estimator::{ChangeDetectingEstimator, PretrainedEstimator};
+pub use pretrained::Pretrained;
 pub use mlp::NetScalar;
 pub use online::{DynCartPoleEstimator, OnlineEstimator};
 pub use scalar::Real;
@@ -94,3 +99,8 @@ pub type State<T> = nalgebra::SVector<T, 4>;
 
 /// Result type of every fallible function of the crate.
 pub type Result<T> = core::result::Result<T, Error>;
+
+/// The README's Rust snippets, compiled and run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeDoctests;

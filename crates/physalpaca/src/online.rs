@@ -78,6 +78,23 @@ pub trait OnlineEstimator<T: Real> {
     /// The physical parameters with uncertainty, for an estimator with a
     /// physical block (`None` otherwise, whose θ has no physical meaning).
     fn physical(&self) -> Option<Result<PhysicalEstimate<T>>>;
+    /// The physical parameters with uncertainty, or an error that says why
+    /// there are none: the plainer form of [`Self::physical`].
+    ///
+    /// ```
+    /// use physalpaca::{OnlineEstimator, PretrainedEstimator};
+    /// let adaptive = PretrainedEstimator::<f64>::pretrained("adaptive")?;
+    /// println!("{}", adaptive.physical_estimate()?); // m_p = 0.300 ± 0.115 kg, l = ...
+    /// let alpaca = PretrainedEstimator::<f64>::pretrained("alpaca")?;
+    /// assert!(alpaca.physical_estimate().unwrap_err().to_string().contains("physical block"));
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
+    fn physical_estimate(&self) -> Result<PhysicalEstimate<T>> {
+        self.physical().unwrap_or(Err(crate::Error::InvalidArgument {
+            argument: "estimator",
+            expected: "a variant with a physical block (adaptive, adaptive-orth, adaptive-friction, nominal-ls)",
+        }))
+    }
     /// Prior mean of θ (length N).
     fn prior_mean(&self) -> &[T];
     /// Prior covariance of θ (N × N, column-major).

@@ -96,7 +96,7 @@ mod shipped {
     use super::{Activation, Layer, Model, Variant};
     include!(concat!(env!("OUT_DIR"), "/builtin.rs"));
 }
-pub use shipped::BUILTIN;
+pub use shipped::{BUILTIN, BUILTIN_EXPECTED};
 use shipped::builtin_model;
 
 /// A shipped model by name (see [`BUILTIN`]), embedded at compile time.

@@ -1,0 +1,144 @@
+//! Every estimator Python's `Estimator.pretrained(name)` offers, by name,
+//! in one type: the shipped trained models and `"nominal-ls"`, the Bayesian
+//! nominal block ([`NominalEstimator::standard`]).
+//!
+//! ```
+//! use physalpaca::{OnlineEstimator, Pretrained, State};
+//! for name in Pretrained::<f64>::names() {
+//!     let mut est = Pretrained::<f64>::by_name(name)?;
+//!     est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+//!     assert_eq!((est.name(), est.count()), (name, 1));
+//! }
+//! let err = Pretrained::<f64>::by_name("nominal").unwrap_err().to_string();
+//! assert!(err.contains("\"adaptive\"") && err.contains("nominal-ls"), "{err}");
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+
+use core::fmt;
+
+use nalgebra::{Matrix4, Vector4};
+
+use crate::changepoint::{ChangeConfig, Step};
+use crate::estimator::PretrainedEstimator;
+use crate::nominal::NominalModel;
+use crate::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
+use crate::online::OnlineEstimator;
+use crate::physical::PhysicalEstimate;
+use crate::posterior::{NoiseModel, Prediction};
+use crate::weights::BUILTIN;
+use crate::{NetScalar, Result, State};
+
+/// A shipped trained model or the nominal block, with at most `K`
+/// run-length hypotheses (1, the default: no change detection).
+#[derive(Debug, Clone)]
+pub enum Pretrained<T: NetScalar, const K: usize = 1> {
+    /// A shipped trained model ([`BUILTIN`]).
+    Trained(PretrainedEstimator<T, K>),
+    /// The Bayesian nominal block, `"nominal-ls"`.
+    Nominal(NominalEstimator<T, K>),
+}
+
+impl<T: NetScalar, const K: usize> Pretrained<T, K> {
+    /// Every name [`Self::by_name`] takes: [`BUILTIN`], then `"nominal-ls"`.
+    pub fn names() -> impl Iterator<Item = &'static str> {
+        BUILTIN.iter().copied().chain(core::iter::once(NOMINAL_NAME))
+    }
+
+    /// The estimator `name` with the default change-detection settings.
+    pub fn by_name(name: &str) -> Result<Self> {
+        Self::by_name_with(name, ChangeConfig::default())
+    }
+
+    /// The estimator `name` with the given change-detection settings; an
+    /// unknown name is refused with an error that lists the valid ones.
+    pub fn by_name_with(name: &str, config: ChangeConfig<T>) -> Result<Self> {
+        if name == NOMINAL_NAME {
+            let (mean, cov) = NominalEstimator::<T, K>::standard_prior()?;
+            let noise = NominalEstimator::<T, K>::default_noise_cov();
+            return Ok(Self::Nominal(NominalEstimator::new(NominalModel::standard(), mean, cov, noise, config)?));
+        }
+        PretrainedEstimator::<T, K>::pretrained_with(name, config).map(Self::Trained)
+    }
+}
+
+/// Forwards a trait method to whichever estimator is held.
+macro_rules! forward {
+    ($self:expr, $e:ident => $body:expr) => {
+        match $self {
+            Pretrained::Trained($e) => $body,
+            Pretrained::Nominal($e) => $body,
+        }
+    };
+}
+
+impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
+    type State = State<T>;
+    type Input = T;
+
+    fn name(&self) -> &str {
+        forward!(self, e => e.name())
+    }
+    fn write_metadata(&self, out: &mut dyn fmt::Write) -> fmt::Result {
+        forward!(self, e => e.write_metadata(out))
+    }
+    fn dim(&self) -> usize {
+        forward!(self, e => e.dim())
+    }
+    fn dt(&self) -> T {
+        forward!(self, e => e.dt())
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn count(&self) -> u64 {
+        forward!(self, e => e.count())
+    }
+    fn features_into(&self, state: &State<T>, input: T, phi: &mut [T]) -> Result<Vector4<T>> {
+        forward!(self, e => e.features_into(state, input, phi))
+    }
+    fn predict(&self, state: &State<T>, input: T) -> Result<Prediction<T>> {
+        forward!(self, e => e.predict(state, input))
+    }
+    fn update(&mut self, state: &State<T>, input: T, next_state: &State<T>) -> Result<Step<T>> {
+        forward!(self, e => e.update(state, input, next_state))
+    }
+    fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
+        forward!(self, e => e.physical())
+    }
+    fn prior_mean(&self) -> &[T] {
+        forward!(self, e => e.prior_mean())
+    }
+    fn prior_cov(&self) -> &[T] {
+        forward!(self, e => e.prior_cov())
+    }
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        forward!(self, e => e.posterior_into(mean, cov))
+    }
+    fn noise_cov(&self) -> &Matrix4<T> {
+        forward!(self, e => e.noise_cov())
+    }
+    fn change_config(&self) -> ChangeConfig<T> {
+        forward!(self, e => e.change_config())
+    }
+    fn change_prob(&self) -> T {
+        forward!(self, e => e.change_prob())
+    }
+    fn forgetting(&self) -> T {
+        forward!(self, e => e.forgetting())
+    }
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        forward!(self, e => e.set_forgetting(forgetting))
+    }
+    fn noise_model(&self) -> NoiseModel<T> {
+        forward!(self, e => e.noise_model())
+    }
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        forward!(self, e => e.set_noise_model(noise_model))
+    }
+    fn set_process_noise(&mut self, q: T) -> Result<()> {
+        forward!(self, e => e.set_process_noise(q))
+    }
+    fn reset(&mut self) {
+        forward!(self, e => e.reset());
+    }
+}
