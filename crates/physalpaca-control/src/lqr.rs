@@ -102,12 +102,12 @@ pub const MAX_RICCATI_ITERATIONS: u32 = 5000;
 ///
 /// ```
 /// use nalgebra::Matrix4;
-/// use physalpaca_control::lqr::{dlqr, upright_discrete};
+/// use physalpaca_control::lqr::{contraction, dlqr, upright_discrete};
 /// let sys = upright_discrete(1.0, 0.3, 1.0, 9.81, 0.05)?;
 /// let (k, _) = dlqr(&sys, &Matrix4::from_diagonal(&[1.0, 1.0, 10.0, 1.0].into()), 0.1)?;
-/// // The closed loop is stable: its 64th power is small.
-/// let closed = sys.a - sys.b * k;
-/// assert!(closed.pow(64).norm() < 1e-2);
+/// // The closed loop is stable (the open loop is not), and its 400th power is small.
+/// assert!(contraction(&sys, &k) < 1.0 && contraction(&sys, &nalgebra::RowVector4::zeros()) > 1.0);
+/// assert!((sys.a - sys.b * k).pow(400).norm() < 1e-3);
 /// # Ok::<(), physalpaca::Error>(())
 /// ```
 pub fn dlqr<T: Real>(sys: &Discrete<T>, q: &Matrix4<T>, r: T) -> Result<(RowVector4<T>, Matrix4<T>)> {
