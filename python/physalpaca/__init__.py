@@ -15,6 +15,7 @@ returned are float64 numpy arrays; inputs accept anything convertible to float64
 
 from ._core import (
     CartPole,
+    Controller,
     Estimator,
     InsufficientDataError,
     InvalidInputError,
@@ -33,6 +34,7 @@ from ._core import (
 
 __all__ = [
     "CartPole",
+    "Controller",
     "Estimator",
     "InsufficientDataError",
     "InvalidInputError",

@@ -3,7 +3,7 @@
 //! sources of the pole estimate.
 //!
 //! ```text
-//! cargo run --release -p physalpaca-control --example balance [-- --poles N] [--seed S] [--trace PATH]
+//! cargo run --release -p physalpaca-control --example balance [-- --poles N] [--seed S] [--trace PATH [--trace-pole I]]
 //! ```
 //!
 //! * Two pole sets of `N` (default 200) poles each: `wide` (m_p 0.05–0.8 kg,
@@ -18,8 +18,8 @@
 //!   scenario).
 //! * Success: |wrap(θ − π)| < 0.2 rad at every step of the last 5 s.
 //!
-//! `--trace PATH` also writes a CSV of one run (the first `training` pole,
-//! σ = 1e-3) for the meta-learned controller with change detection and for
+//! `--trace PATH` also writes a CSV of one run (pole `--trace-pole i`, 0 by
+//! default, of the `training` set at σ = 1e-3, the same run as in its table) for the meta-learned controller with change detection and for
 //! the fixed one; `benches/plot_control.py` draws `docs/figures/control.png`
 //! from it.
 
@@ -115,8 +115,10 @@ impl Stats {
         let fell: Vec<f64> =
             self.outcomes.iter().filter(|o| o.success).filter_map(|o| o.recovery).filter(|&r| r > 0.0).collect();
         let effort = median(self.outcomes.iter().map(|o| o.force_rms).collect());
+        let alarms = |f: fn(&Outcome) -> u32| self.outcomes.iter().map(|o| f64::from(f(o))).sum::<f64>() / n as f64;
+        let (before, after) = (alarms(|o| o.alarms_before), alarms(|o| o.alarms_after));
         format!(
-            "| {} | {}/{} ({:.1}%) | {}/{} | {} | {} | {} | {} |",
+            "| {} | {}/{} ({:.1}%) | {}/{} | {} | {} | {} | {} | {before:.2} / {after:.2} |",
             self.name,
             self.successes(),
             n,
@@ -167,9 +169,14 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
     ])
 }
 
-fn write_trace(path: &str, seed: u64) -> Result<(), Box<dyn std::error::Error>> {
+/// The seed of the scenarios of set `si` under condition `ci`.
+fn table_seed(seed: u64, si: usize, ci: usize) -> u64 {
+    seed.wrapping_mul(1000) + (si * 10 + ci) as u64
+}
+
+fn write_trace(path: &str, seed: u64, pole: usize) -> Result<(), Box<dyn std::error::Error>> {
     let cond = CONDITIONS[0];
-    let (sc, noise_seed) = scenarios(&SETS[1], &cond, 1, seed ^ 0x7700)?[0];
+    let (sc, noise_seed) = scenarios(&SETS[1], &cond, pole + 1, table_seed(seed, 1, 0))?[pole];
     let mut out = String::from(
         "controller,t,x,theta,force,mode,pole_mass,pole_mass_std,pole_length,pole_length_std,change_detected,redesigned,true_pole_mass,true_pole_length\n",
     );
@@ -217,14 +224,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let poles: usize = flag("--poles").map_or(Ok(200), |v| v.parse())?;
     let seed: u64 = flag("--seed").map_or(Ok(14), |v| v.parse())?;
     if let Some(path) = flag("--trace") {
-        write_trace(path, seed)?;
+        let pole: usize = flag("--trace-pole").map_or(Ok(0), |v| v.parse())?;
+        write_trace(path, seed, pole)?;
     }
-    let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) |\n|---|---|---|---|---|---|---|";
+    if poles == 0 {
+        return Ok(());
+    }
+    let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) | alarm onsets per run, before / after the change |\n|---|---|---|---|---|---|---|---|";
     // Successes per (set, condition): fixed, inverse-ls, K = 16.
     let mut summary = Vec::new();
     for (si, set) in SETS.iter().enumerate() {
         for (ci, cond) in CONDITIONS.iter().enumerate() {
-            let scs = scenarios(set, cond, poles, seed.wrapping_mul(1000) + (si * 10 + ci) as u64)?;
+            let scs = scenarios(set, cond, poles, table_seed(seed, si, ci))?;
             let stats = all_controllers(&scs)?;
             println!("\n### {}, {}\n\n{header}", set.name, cond.name);
             for s in &stats {

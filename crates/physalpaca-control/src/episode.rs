@@ -98,6 +98,10 @@ pub struct Outcome {
     pub refused: u32,
     /// Gain recomputations during the run.
     pub redesigns: u64,
+    /// Change-detection onsets before the change (false alarms).
+    pub alarms_before: u32,
+    /// Change-detection onsets from the change on.
+    pub alarms_after: u32,
 }
 
 /// Runs `scenario` with `controller` from its current state (call
@@ -124,6 +128,7 @@ pub fn run<T: Real, I: Identifier<T>>(
     let mut last_down: Option<u32> = None;
     let mut force_sq = 0.0;
     let mut refused = 0;
+    let (mut alarms_before, mut alarms_after) = (0, 0);
     let redesigns0 = controller.redesigns();
     let is_down = |s: &State<T>| !(upright_error(s[2]).abs() < sc.success_angle);
     for k in 0..sc.steps {
@@ -138,13 +143,20 @@ pub fn run<T: Real, I: Identifier<T>>(
         let mode = controller.mode();
         let next = plant.step(&state, force)?;
         let next_measured = add_noise(&next, sc.noise_std, rng);
-        let redesigned = match controller.observe(&measured, force, &next_measured) {
-            Ok(r) => r,
+        let (redesigned, refused_now) = match controller.observe(&measured, force, &next_measured) {
+            Ok(r) => (r, false),
             Err(_) => {
                 refused += 1;
-                false
+                (false, true)
             }
         };
+        if controller.change_detected() && !refused_now {
+            if k < sc.change_step {
+                alarms_before += 1;
+            } else {
+                alarms_after += 1;
+            }
+        }
         trace(&Sample {
             step: k,
             state,
@@ -152,7 +164,7 @@ pub fn run<T: Real, I: Identifier<T>>(
             mode,
             estimate: controller.estimate(),
             redesigned,
-            change_detected: controller.change_detected(),
+            change_detected: controller.change_detected() && !refused_now,
             params: *plant.params(),
         });
         force_sq += force.widen() * force.widen();
@@ -177,5 +189,7 @@ pub fn run<T: Real, I: Identifier<T>>(
         force_rms: (force_sq / f64::from(sc.steps.max(1))).sqrt(),
         refused,
         redesigns: controller.redesigns() - redesigns0,
+        alarms_before,
+        alarms_after,
     })
 }

@@ -65,3 +65,9 @@ pub(crate) fn check_transition<T: Real>(s: &State<T>, force: T, next: &State<T>)
     }
     check_state(next, "next_state")
 }
+
+/// The README's Rust snippets, compiled and run as doc tests (this crate
+/// depends on everything they use).
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeDoctests;

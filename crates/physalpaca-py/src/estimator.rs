@@ -21,7 +21,7 @@ use crate::errors::{IntoPyResult, InvalidInputError, py_err, weights_err};
 
 /// An estimator the bindings can hold, clone (for `run`, which works on a
 /// copy) and send between threads.
-trait Held: OnlineEstimator<f64, State = State<f64>, Input = f64> + Send + Sync {
+pub(crate) trait Held: OnlineEstimator<f64, State = State<f64>, Input = f64> + Send + Sync {
     fn clone_box(&self) -> Box<dyn Held>;
 }
 
@@ -253,6 +253,22 @@ fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64
     Ok(StepOut { step, mean, std })
 }
 
+/// `Estimator.pretrained(name, **options)` as the boxed core estimator
+/// (also what `Controller.pretrained` adapts with).
+pub(crate) fn pretrained_held(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Box<dyn Held>> {
+    let options = Options::from_kwargs(options)?;
+    if name == NOMINAL_NAME {
+        let prior = NominalEstimator::<f64>::standard_prior().py()?;
+        let model = nominal::NominalModel::standard();
+        let noise = NominalEstimator::<f64>::default_noise_cov();
+        return with_bound(options.max_hypotheses, Nominal { model, prior, noise, options: &options });
+    }
+    let model = weights::builtin(name).ok_or_else(|| {
+        InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Estimator::pretrained_names()))
+    })?;
+    with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options: &options })
+}
+
 /// The online estimator of a trained model: network features, nominal
 /// model and posterior for one variant, one Bayesian update per transition,
 /// optionally with change detection over at most `max_hypotheses` run
@@ -298,17 +314,7 @@ impl Estimator {
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
     fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let options = Options::from_kwargs(options)?;
-        if name == NOMINAL_NAME {
-            let prior = NominalEstimator::<f64>::standard_prior().py()?;
-            let model = nominal::NominalModel::standard();
-            let noise = NominalEstimator::<f64>::default_noise_cov();
-            return Self::wrap(with_bound(options.max_hypotheses, Nominal { model, prior, noise, options: &options }));
-        }
-        let model = weights::builtin(name).ok_or_else(|| {
-            InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Self::pretrained_names()))
-        })?;
-        Self::wrap(with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options: &options }))
+        Self::wrap(pretrained_held(name, options))
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not

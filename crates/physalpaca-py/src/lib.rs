@@ -6,11 +6,13 @@
 //! `physalpaca::ErrorKind`), `convert` (arrays in and out), `simulator`
 //! (the plant and the nominal model), `lsq` (the least-squares
 //! baselines), `posterior` (Bayesian regression at a run-time dimension)
-//! and `estimator` (every online estimator behind one trait object).
+//! `estimator` (every online estimator behind one trait object) and
+//! `controller` (the swing-up and balance controller of `physalpaca-control`).
 #![allow(non_snake_case)]
 // pyo3's macros expand to code these pedantic lints do not like.
 #![allow(clippy::needless_pass_by_value, clippy::unused_self, clippy::too_many_arguments)]
 
+mod controller;
 mod convert;
 mod errors;
 mod estimator;
@@ -23,6 +25,8 @@ use pyo3::prelude::*;
 /// The compiled extension; `physalpaca/__init__.py` re-exports it.
 #[pymodule]
 mod _core {
+    #[pymodule_export]
+    use super::controller::Controller;
     #[pymodule_export]
     use super::estimator::{Estimator, Update};
     #[pymodule_export]

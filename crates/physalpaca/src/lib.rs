@@ -99,8 +99,3 @@ pub type State<T> = nalgebra::SVector<T, 4>;
 
 /// Result type of every fallible function of the crate.
 pub type Result<T> = core::result::Result<T, Error>;
-
-/// The README's Rust snippets, compiled and run as doc tests.
-#[cfg(doctest)]
-#[doc = include_str!("../../../README.md")]
-pub struct ReadmeDoctests;

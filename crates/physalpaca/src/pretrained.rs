@@ -7,8 +7,10 @@
 //! for name in Pretrained::<f64>::names() {
 //!     let mut est = Pretrained::<f64>::by_name(name)?;
 //!     est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
-//!     assert_eq!((est.name(), est.count()), (name, 1));
+//!     assert_eq!(est.count(), 1);
+//!     assert!(name.starts_with(est.name())); // the variant: "adaptive-friction" is an `adaptive` model
 //! }
+//! assert_eq!(Pretrained::<f64>::names().last(), Some("nominal-ls"));
 //! let err = Pretrained::<f64>::by_name("nominal").unwrap_err().to_string();
 //! assert!(err.contains("\"adaptive\"") && err.contains("nominal-ls"), "{err}");
 //! # Ok::<(), physalpaca::Error>(())

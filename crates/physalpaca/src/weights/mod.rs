@@ -18,10 +18,12 @@
 include!("dims.rs");
 
 mod contract;
+mod source;
 #[cfg(feature = "alloc")]
 mod format;
 
 pub use contract::{Activation, Layer, Model, UnknownName, Variant};
+pub use source::write_static_model;
 
 impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
     /// A copy that owns its tensors and metadata.

@@ -1,0 +1,206 @@
+//! `physalpaca.Controller`: the swing-up and balance controller of
+//! `physalpaca-control`, adapting from the transitions the caller observes,
+//! so that a Python loop closes around any plant.
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use physalpaca::lsq::InverseLeastSquares;
+use physalpaca::physical::PhysicalEstimate;
+use physalpaca::{OnlineEstimator, State};
+use physalpaca_control::{Config, Controller as CoreController, Fixed, Identifier};
+
+use crate::convert::{Arr, to_py1, transition, vec4};
+use crate::errors::{IntoPyResult, InvalidInputError};
+use crate::estimator::{Held, pretrained_held};
+
+/// Where the controller's estimate comes from.
+enum Source {
+    Fixed(Fixed),
+    InverseLs(InverseLeastSquares<f64>),
+    Estimator(Box<dyn Held>),
+}
+
+impl Identifier<f64> for Source {
+    fn name(&self) -> &str {
+        match self {
+            Self::Fixed(f) => Identifier::<f64>::name(f),
+            Self::InverseLs(ls) => Identifier::name(ls),
+            Self::Estimator(e) => e.name(),
+        }
+    }
+    fn observe(&mut self, state: &State<f64>, force: f64, next_state: &State<f64>) -> physalpaca::Result<bool> {
+        match self {
+            Self::Fixed(f) => f.observe(state, force, next_state),
+            Self::InverseLs(ls) => Identifier::observe(ls, state, force, next_state),
+            Self::Estimator(e) => Ok(e.update(state, force, next_state)?.change_detected),
+        }
+    }
+    fn estimate(&self) -> Option<PhysicalEstimate<f64>> {
+        match self {
+            Self::Fixed(f) => Identifier::<f64>::estimate(f),
+            Self::InverseLs(ls) => Identifier::estimate(ls),
+            Self::Estimator(e) => {
+                e.physical().and_then(Result::ok).filter(|p| p.pole_mass > 0.0 && p.pole_length > 0.0)
+            }
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            Self::Fixed(_) => {}
+            Self::InverseLs(ls) => ls.reset(),
+            Self::Estimator(e) => e.reset(),
+        }
+    }
+}
+
+/// Swing-up and balance of a cart-pole whose pole is identified online:
+/// energy-based swing-up, discrete LQR balance about upright (theta = pi),
+/// hysteresis between them, the force saturated at `force_limit`, and gains
+/// redesigned from the estimate when it moves or a change is detected
+/// (`docs/control.md`).
+///
+/// Each `observe(state, force, next_state)` updates the estimate; `act`
+/// uses it. Any plant works: a simulator, a physics engine, hardware.
+#[pyclass(module = "physalpaca")]
+pub struct Controller {
+    inner: CoreController<f64, Source>,
+}
+
+fn config(force_limit: f64) -> PyResult<Config<f64>> {
+    Config::default().with_force_limit(force_limit).py()
+}
+
+fn wrap(source: Source, force_limit: f64) -> PyResult<Controller> {
+    Ok(Controller { inner: CoreController::new(source, config(force_limit)?).py()? })
+}
+
+#[pymethods]
+impl Controller {
+    /// Adapted by the estimator `Estimator.pretrained(name, **estimator_options)`
+    /// (e.g. `max_hypotheses=16` for change detection). The model must have a
+    /// physical block: `adaptive`, `adaptive-orth`, `adaptive-friction` or
+    /// `nominal-ls`.
+    #[staticmethod]
+    #[pyo3(signature = (name, *, force_limit = 10.0, **estimator_options))]
+    fn pretrained(name: &str, force_limit: f64, estimator_options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let cfg = config(force_limit)?;
+        let held = pretrained_held(name, estimator_options)?;
+        if held.physical().is_none() {
+            return Err(InvalidInputError::new_err(format!(
+                "`name` must be a model with a physical block (adaptive, adaptive-orth, adaptive-friction, nominal-ls), got {name:?}"
+            )));
+        }
+        Ok(Self { inner: CoreController::new(Source::Estimator(held), cfg).py()? })
+    }
+
+    /// No adaptation: the gains of the guess `(pole_mass, pole_length)`.
+    #[staticmethod]
+    #[pyo3(signature = (pole_mass, pole_length, *, force_limit = 10.0))]
+    fn fixed(pole_mass: f64, pole_length: f64, force_limit: f64) -> PyResult<Self> {
+        let cfg = Config { nominal: (pole_mass, pole_length), ..config(force_limit)? };
+        Ok(Self { inner: CoreController::new(Source::Fixed(Fixed), cfg).py()? })
+    }
+
+    /// Adapted by `inverse-ls` (least squares on the exact force-form
+    /// dynamics; `friction=True` adds viscous friction regressors), no change
+    /// detection. Until it has enough data the nominal guess (0.3 kg, 1.0 m)
+    /// is used.
+    #[staticmethod]
+    #[pyo3(signature = (*, force_limit = 10.0, friction = false, cart_mass = 1.0, gravity = 9.81, dt = 0.05))]
+    fn inverse_ls(force_limit: f64, friction: bool, cart_mass: f64, gravity: f64, dt: f64) -> PyResult<Self> {
+        let ls = if friction {
+            InverseLeastSquares::with_friction(cart_mass, gravity, dt)
+        } else {
+            InverseLeastSquares::new(cart_mass, gravity, dt)
+        }
+        .py()?;
+        wrap(Source::InverseLs(ls), force_limit)
+    }
+
+    /// The force (N) for the measured `state` `[x, v, theta, omega]`;
+    /// updates the mode. A refused state changes nothing.
+    fn act(&mut self, state: Arr<'_>) -> PyResult<f64> {
+        let s = vec4(&state, "state")?;
+        self.inner.act(&s).py()
+    }
+
+    /// Absorbs the observed transition `state --force--> next_state` and
+    /// refreshes the gains when due. A refused transition changes nothing.
+    fn observe(&mut self, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<()> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        self.inner.observe(&s, f, &n).py().map(|_| ())
+    }
+
+    /// Back to the start: the estimator forgets, swing-up mode.
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// `"swing-up"` or `"balance"`: the law the last `act` used.
+    #[getter]
+    fn mode(&self) -> &'static str {
+        self.inner.mode().name()
+    }
+
+    /// The estimate in use, `[m_p, l]` (the nominal guess until the
+    /// estimator has one).
+    #[getter]
+    fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let e = self.inner.estimate();
+        to_py1(py, &[e.pole_mass, e.pole_length])
+    }
+
+    /// Standard deviations of the estimate, `[std m_p, std l]` (zero for a
+    /// point estimate).
+    #[getter]
+    fn estimate_std<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let e = self.inner.estimate();
+        to_py1(py, &[e.pole_mass_std, e.pole_length_std])
+    }
+
+    /// The balance gain K (`F = -K [x, v, theta - pi, omega]`, x clipped).
+    #[getter]
+    fn gain<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let k = self.inner.gain();
+        to_py1(py, &[k[0], k[1], k[2], k[3]])
+    }
+
+    /// Gain recomputations since construction or `reset`.
+    #[getter]
+    fn redesigns(&self) -> u64 {
+        self.inner.redesigns()
+    }
+
+    /// Whether the last observed transition was a change-detection onset.
+    #[getter]
+    fn change_detected(&self) -> bool {
+        self.inner.change_detected()
+    }
+
+    /// The force limit (N).
+    #[getter]
+    fn force_limit(&self) -> f64 {
+        self.inner.config().force_limit
+    }
+
+    /// Where the estimate comes from: `"fixed"`, `"inverse-ls"`, or the
+    /// estimator's variant.
+    #[getter]
+    fn source(&self) -> String {
+        self.inner.identifier().name().to_string()
+    }
+
+    fn __repr__(&self) -> String {
+        let e = self.inner.estimate();
+        format!(
+            "Controller(source={:?}, mode={:?}, estimate=[{:.4}, {:.4}], force_limit={})",
+            self.inner.identifier().name(),
+            self.inner.mode().name(),
+            e.pole_mass,
+            e.pole_length,
+            self.inner.config().force_limit
+        )
+    }
+}

@@ -1,0 +1,105 @@
+"""physalpaca.Controller: the closed loop from Python, around the package's
+own simulator (any plant would do), and the error contract."""
+
+import math
+
+import numpy as np
+import pytest
+
+import physalpaca
+
+
+def wrapped_upright_error(theta: float) -> float:
+    """theta - pi wrapped to [-pi, pi)."""
+    return (theta - math.pi + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def close_loop(ctl, m_p, l, steps=300, noise_std=1e-3, seed=0):
+    """Runs the loop: act on the measured state, step the plant, observe."""
+    plant = physalpaca.CartPole(pole_mass=m_p, pole_length=l, dt=0.05, substeps=4)
+    rng = np.random.default_rng(seed)
+    state = np.array([0.0, 0.0, 0.05, 0.0])
+    measured = state + noise_std * rng.standard_normal(4)
+    thetas, forces = [], []
+    for _ in range(steps):
+        force = ctl.act(measured)
+        nxt = plant.step(state, force)
+        next_measured = nxt + noise_std * rng.standard_normal(4)
+        ctl.observe(measured, force, next_measured)
+        thetas.append(nxt[2])
+        forces.append(force)
+        state, measured = nxt, next_measured
+    return np.array(thetas), np.array(forces)
+
+
+def test_adaptive_controller_swings_up_a_short_pole_the_fixed_one_cannot():
+    # A short pole: the fixed guess (l = 1 m) misjudges its energy.
+    m_p, l = 0.28, 0.57
+    up = {}
+    for name, ctl in [
+        ("fixed", physalpaca.Controller.fixed(0.3, 1.0)),
+        ("k16", physalpaca.Controller.pretrained("adaptive", max_hypotheses=16)),
+        ("inverse-ls", physalpaca.Controller.inverse_ls()),
+    ]:
+        thetas, forces = close_loop(ctl, m_p, l)
+        assert np.all(np.abs(forces) <= ctl.force_limit)
+        # Up over the last 5 s.
+        up[name] = all(abs(wrapped_upright_error(t)) < 0.2 for t in thetas[-100:])
+        if name != "fixed":
+            assert ctl.mode == "balance"
+            est = ctl.estimate
+            assert abs(est[0] - m_p) < 0.25 * m_p and abs(est[1] - l) < 0.25 * l, est
+            assert ctl.redesigns >= 1
+    assert up == {"fixed": False, "k16": True, "inverse-ls": True}
+
+
+def test_properties_and_reset():
+    ctl = physalpaca.Controller.pretrained("adaptive", force_limit=5.0)
+    assert ctl.mode == "swing-up" and ctl.force_limit == 5.0 and ctl.source == "adaptive"
+    prior, prior_std = ctl.estimate.copy(), ctl.estimate_std.copy()
+    assert prior.shape == (2,) and np.all(prior_std > 0)
+    assert ctl.gain.shape == (4,)
+    f = ctl.act([0.0, 0.0, math.pi + 0.1, 0.0])
+    assert ctl.mode == "balance" and abs(f) <= 5.0
+    ctl.observe([0.0, 0.0, 0.5, 0.0], 1.0, [0.0, 0.06, 0.49, -0.3])
+    ctl.reset()
+    assert ctl.mode == "swing-up" and ctl.redesigns == 0
+    np.testing.assert_allclose(ctl.estimate, prior)
+    fixed = physalpaca.Controller.fixed(0.2, 0.8)
+    np.testing.assert_allclose(fixed.estimate, [0.2, 0.8])
+    np.testing.assert_allclose(fixed.estimate_std, [0.0, 0.0])
+    assert "Controller(" in repr(fixed) and fixed.source == "fixed"
+    assert physalpaca.Controller.inverse_ls(friction=True).source == "inverse-ls (friction)"
+
+
+def test_bad_input_raises_and_leaves_the_controller_unchanged():
+    ctl = physalpaca.Controller.pretrained("nominal-ls", max_hypotheses=4)
+    ctl.act([0.0, 0.0, 0.1, 0.0])
+    before = (ctl.mode, ctl.estimate.copy(), ctl.gain.copy(), ctl.redesigns)
+    with pytest.raises(physalpaca.InvalidInputError, match="state"):
+        ctl.act([0.0, float("nan"), 0.1, 0.0])
+    with pytest.raises(physalpaca.InvalidInputError, match=r"shape \(4,\)"):
+        ctl.act([0.0, 0.1])
+    with pytest.raises(physalpaca.InvalidInputError, match="force"):
+        ctl.observe([0.0, 0.0, 0.1, 0.0], float("inf"), [0.0, 0.0, 0.1, 0.0])
+    with pytest.raises(physalpaca.InvalidInputError, match="next_state"):
+        ctl.observe([0.0, 0.0, 0.1, 0.0], 0.0, [0.0, 0.0, float("nan"), 0.0])
+    after = (ctl.mode, ctl.estimate, ctl.gain, ctl.redesigns)
+    assert before[0] == after[0] and before[3] == after[3]
+    np.testing.assert_array_equal(before[1], after[1])
+    np.testing.assert_array_equal(before[2], after[2])
+
+
+def test_constructor_errors_name_the_argument():
+    with pytest.raises(physalpaca.InvalidInputError, match="force_limit"):
+        physalpaca.Controller.fixed(0.3, 1.0, force_limit=0.0)
+    with pytest.raises(physalpaca.InvalidInputError, match="pole_length"):
+        physalpaca.Controller.fixed(0.3, -1.0)
+    with pytest.raises(physalpaca.InvalidInputError, match="physical block"):
+        physalpaca.Controller.pretrained("alpaca")
+    with pytest.raises(physalpaca.InvalidInputError, match="name"):
+        physalpaca.Controller.pretrained("no-such-model")
+    with pytest.raises(physalpaca.InvalidInputError, match="max_hypotheses"):
+        physalpaca.Controller.pretrained("adaptive", max_hypotheses=8)
+    with pytest.raises(physalpaca.InvalidInputError, match="dt"):
+        physalpaca.Controller.inverse_ls(dt=0.0)
