@@ -39,7 +39,13 @@ fn warmed<const K: usize>() -> (Ctl<K>, State<f64>, f64, State<f64>) {
     (c, s, f, next)
 }
 
-fn step<const K: usize, I: Identifier<f64>>(c: &mut Controller<f64, I>, s: &State<f64>, f: f64, next: &State<f64>, redesign: bool) {
+fn step<const K: usize, I: Identifier<f64>>(
+    c: &mut Controller<f64, I>,
+    s: &State<f64>,
+    f: f64,
+    next: &State<f64>,
+    redesign: bool,
+) {
     black_box(c.observe(black_box(s), black_box(f), black_box(next)).unwrap());
     if redesign {
         black_box(c.redesign());

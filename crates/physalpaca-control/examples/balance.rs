@@ -26,11 +26,11 @@
 use std::fmt::Write as _;
 use std::io::Write as _;
 
+use physalpaca::State;
 use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
-use physalpaca::State;
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
 use physalpaca_control::episode::{self, Outcome, Sample, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier};
@@ -44,7 +44,9 @@ struct PoleSet {
 
 const SETS: [PoleSet; 2] = [
     PoleSet { name: "wide (m_p 0.05–0.8 kg, l 0.3–2.0 m)", mass: (0.05, 0.8), length: (0.3, 2.0) },
-    PoleSet { name: "within the training ranges (m_p 0.1–0.5 kg, l 0.5–1.5 m)", mass: (0.1, 0.5), length: (0.5, 1.5) },
+    PoleSet {
+        name: "within the training ranges (m_p 0.1–0.5 kg, l 0.5–1.5 m)", mass: (0.1, 0.5), length: (0.5, 1.5)
+    },
 ];
 
 /// A condition: noise and friction.
@@ -230,6 +232,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if poles == 0 {
         return Ok(());
     }
+    let commit = std::process::Command::new("git")
+        .args(["describe", "--always", "--dirty", "--abbrev=7"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or_else(|| "unknown".to_string(), |o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    let shown: Vec<&str> = args.iter().map(String::as_str).collect();
+    let extra = if shown.is_empty() { String::new() } else { format!(" -- {}", shown.join(" ")) };
+    println!(
+        "Printed by `cargo run --release -p physalpaca-control --example balance{extra}` at commit {commit}: \
+         {poles} poles per set, seed {seed}."
+    );
     let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) | alarm onsets per run, before / after the change |\n|---|---|---|---|---|---|---|---|";
     // Successes per (set, condition): fixed, inverse-ls, K = 16.
     let mut summary = Vec::new();

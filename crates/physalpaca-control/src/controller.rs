@@ -153,9 +153,10 @@ impl<T: Real> Config<T> {
         non_negative(self.swing_centering.0, "swing_centering")?;
         non_negative(self.swing_centering.1, "swing_centering")?;
         non_negative(self.redesign_tolerance, "redesign_tolerance")?;
-        for (lo, hi, argument) in
-            [(self.mass_bounds.0, self.mass_bounds.1, "mass_bounds"), (self.length_bounds.0, self.length_bounds.1, "length_bounds")]
-        {
+        for (lo, hi, argument) in [
+            (self.mass_bounds.0, self.mass_bounds.1, "mass_bounds"),
+            (self.length_bounds.0, self.length_bounds.1, "length_bounds"),
+        ] {
             if !(lo.finite() && hi.finite() && lo > T::zero() && hi > lo) {
                 return Err(Error::InvalidArgument { argument, expected: "finite with 0 < low < high" });
             }
@@ -388,7 +389,12 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
 }
 
 fn nominal_estimate<T: Real>(c: &Config<T>) -> PhysicalEstimate<T> {
-    PhysicalEstimate { pole_mass: c.nominal.0, pole_length: c.nominal.1, pole_mass_std: T::zero(), pole_length_std: T::zero() }
+    PhysicalEstimate {
+        pole_mass: c.nominal.0,
+        pole_length: c.nominal.1,
+        pole_mass_std: T::zero(),
+        pole_length_std: T::zero(),
+    }
 }
 
 fn clamp<T: Real>(c: &Config<T>, e: PhysicalEstimate<T>) -> PhysicalEstimate<T> {

@@ -143,13 +143,9 @@ pub fn run<T: Real, I: Identifier<T>>(
         let mode = controller.mode();
         let next = plant.step(&state, force)?;
         let next_measured = add_noise(&next, sc.noise_std, rng);
-        let (redesigned, refused_now) = match controller.observe(&measured, force, &next_measured) {
-            Ok(r) => (r, false),
-            Err(_) => {
-                refused += 1;
-                (false, true)
-            }
-        };
+        let (redesigned, refused_now) =
+            if let Ok(r) = controller.observe(&measured, force, &next_measured) { (r, false) } else { (false, true) };
+        refused += u32::from(refused_now);
         if controller.change_detected() && !refused_now {
             if k < sc.change_step {
                 alarms_before += 1;

@@ -37,6 +37,7 @@ pub trait Identifier<T: Real> {
 pub struct Fixed;
 
 impl<T: Real> Identifier<T> for Fixed {
+    #[allow(clippy::unnecessary_literal_bound)] // the trait's signature
     fn name(&self) -> &str {
         "fixed"
     }

@@ -2,11 +2,11 @@
 //! nominal guess is l = 1 m) cannot swing up, and that the adaptive
 //! controllers swing up, balance, and keep up through a pole change.
 
-use physalpaca::{OnlineEstimator, State};
 use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
+use physalpaca::{OnlineEstimator, State};
 use physalpaca_control::episode::{self, Outcome, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier, Mode, upright_error};
 
@@ -36,13 +36,16 @@ fn run<I: Identifier<f64>>(c: &mut Controller<f64, I>, i: usize) -> Outcome {
 fn adaptive_controllers_succeed_where_the_fixed_one_fails() {
     let cfg = Config::default();
     let mut fixed = Controller::new(Fixed, cfg).unwrap();
-    let mut detecting = Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive").unwrap()), cfg).unwrap();
+    let mut detecting =
+        Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive").unwrap()), cfg).unwrap();
     let mut plain = Controller::new(Bayesian(Estimator::<f64, _, _>::pretrained("adaptive").unwrap()), cfg).unwrap();
     let mut ls = Controller::new(InverseLeastSquares::new(1.0, 9.81, 0.05).unwrap(), cfg).unwrap();
     for i in 0..POLES.len() {
         let f = run(&mut fixed, i);
         assert!(!f.success, "pole {i}: the fixed controller was expected to fail: {f:?}");
-        for (name, o) in [("K = 16", run(&mut detecting, i)), ("K = 1", run(&mut plain, i)), ("inverse-ls", run(&mut ls, i))] {
+        for (name, o) in
+            [("K = 16", run(&mut detecting, i)), ("K = 1", run(&mut plain, i)), ("inverse-ls", run(&mut ls, i))]
+        {
             assert!(o.success, "pole {i}, {name}: {o:?}");
             let up = o.time_to_upright.expect("up before the change");
             assert!(up < 8.0, "pole {i}, {name}: upright only at {up} s");
@@ -70,7 +73,7 @@ fn balance_holds_near_upright_and_saturates() {
     // Far from upright: swing-up, and the force saturates at the limit.
     let cfg = cfg.with_force_limit(2.0).unwrap();
     let mut c = Controller::new(Fixed, cfg).unwrap();
-    assert_eq!(c.act(&State::new(0.0, 0.0, 0.0, 0.0)).unwrap().abs(), 2.0);
+    assert!((c.act(&State::new(0.0, 0.0, 0.0, 0.0)).unwrap().abs() - 2.0).abs() < 1e-12, "not saturated");
     assert_eq!(c.mode(), Mode::SwingUp);
 }
 
@@ -94,7 +97,8 @@ fn hysteresis_between_swing_up_and_balance() {
 #[test]
 fn refused_input_changes_nothing() {
     let mut c =
-        Controller::new(Bayesian(Estimator::<f64, _, _, 4>::pretrained("adaptive").unwrap()), Config::default()).unwrap();
+        Controller::new(Bayesian(Estimator::<f64, _, _, 4>::pretrained("adaptive").unwrap()), Config::default())
+            .unwrap();
     let s = State::new(0.0, 0.0, 0.1, 0.0);
     c.act(&s).unwrap();
     let before = (c.mode(), c.estimate(), c.gain(), c.redesigns());

@@ -6,9 +6,9 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use physalpaca::State;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::physical::PhysicalEstimate;
-use physalpaca::{OnlineEstimator, State};
 use physalpaca_control::{Config, Controller as CoreController, Fixed, Identifier};
 
 use crate::convert::{Arr, to_py1, transition, vec4};

@@ -70,6 +70,7 @@
 extern crate alloc;
 
 pub mod changepoint;
+mod display;
 pub mod dynamics;
 mod error;
 pub mod estimator;
@@ -89,9 +90,9 @@ pub use error::{Error, ErrorKind};
 #[cfg(feature = "alloc")]
 pub use estimator::LoadedEstimator;
 pub use estimator::{ChangeDetectingEstimator, PretrainedEstimator};
-pub use pretrained::Pretrained;
 pub use mlp::NetScalar;
 pub use online::{DynCartPoleEstimator, OnlineEstimator};
+pub use pretrained::Pretrained;
 pub use scalar::Real;
 
 /// The cart-pole state `[x, v, θ, ω]` in SI units (θ = 0 hangs down).

@@ -32,7 +32,11 @@ use crate::{NetScalar, Result, State};
 
 /// A shipped trained model or the nominal block, with at most `K`
 /// run-length hypotheses (1, the default: no change detection).
+///
+/// Both variants are held inline, not boxed: the type must work without an
+/// allocator, so it is as large as the trained estimator.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum Pretrained<T: NetScalar, const K: usize = 1> {
     /// A shipped trained model ([`BUILTIN`]).
     Trained(PretrainedEstimator<T, K>),

@@ -18,9 +18,9 @@
 include!("dims.rs");
 
 mod contract;
-mod source;
 #[cfg(feature = "alloc")]
 mod format;
+mod source;
 
 pub use contract::{Activation, Layer, Model, UnknownName, Variant};
 pub use source::write_static_model;
@@ -98,8 +98,8 @@ mod shipped {
     use super::{Activation, Layer, Model, Variant};
     include!(concat!(env!("OUT_DIR"), "/builtin.rs"));
 }
-pub use shipped::{BUILTIN, BUILTIN_EXPECTED};
 use shipped::builtin_model;
+pub use shipped::{BUILTIN, BUILTIN_EXPECTED};
 
 /// A shipped model by name (see [`BUILTIN`]), embedded at compile time.
 pub fn builtin(name: &str) -> Option<Model<&'static [f32], &'static str>> {
