@@ -13,6 +13,9 @@
 //!   (θ, ω uniform in ±0.1), the pole changing at 10 s (m_p and l each
 //!   multiplied or divided by a factor uniform in 1.3–1.6, the direction that
 //!   stays in the set's ranges).
+//! * Controllers: fixed, `inverse-ls` (and with friction regressors), the
+//!   meta-learned `adaptive` with K = 1 and with change detection (K = 16),
+//!   and, as an extra row, K = 16 with an unknown noise scale.
 //! * Conditions: σ = 1e-3; σ = 1e-2; σ = 1e-3 with unmodelled friction
 //!   (b_c uniform in 0–1 N·s/m, b_p in 0–0.05 N·m·s/rad, as the `friction`
 //!   scenario).
@@ -26,11 +29,11 @@
 use std::fmt::Write as _;
 use std::io::Write as _;
 
-use physalpaca::State;
 use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
+use physalpaca::{OnlineEstimator, State};
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
 use physalpaca_control::episode::{self, Outcome, Sample, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier};
@@ -168,7 +171,21 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
             "meta-learned `adaptive`, change detection K = 16",
             scenarios,
         )?,
+        bench(
+            &mut Controller::new(Bayesian(scaled_noise_detector()?), cfg)?,
+            "meta-learned `adaptive`, K = 16, unknown noise scale (extra row)",
+            scenarios,
+        )?,
     ])
+}
+
+/// The K = 16 estimator with an unknown noise scale (`NoiseModel::scaled`):
+/// not one of the controllers, shown because it is the project's
+/// answer to a sensor noisier than in training.
+fn scaled_noise_detector() -> Result<Estimator<f64, &'static [f32], &'static str, 16>> {
+    let mut e = Estimator::<f64, _, _, 16>::pretrained("adaptive")?;
+    e.set_noise_model(physalpaca::posterior::NoiseModel::scaled())?;
+    Ok(e)
 }
 
 /// The seed of the scenarios of set `si` under condition `ci`.
