@@ -119,7 +119,7 @@ pub fn run<T: Real, I: Identifier<T>>(
     let sc = scenario;
     let plants = [CartPole::new(sc.before, sc.dt, sc.substeps)?, CartPole::new(sc.after, sc.dt, sc.substeps)?];
     let dt = sc.dt.widen();
-    let window_start = sc.steps.saturating_sub((sc.success_window.widen() / dt).round() as u32);
+    let window_start = sc.steps.saturating_sub(nalgebra::ComplexField::round(sc.success_window.widen() / dt) as u32);
     let mut state = sc.initial;
     let mut measured = add_noise(&state, sc.noise_std, rng);
     // The last step (state index) at which the pole was down, before the
@@ -182,7 +182,7 @@ pub fn run<T: Real, I: Identifier<T>>(
         success,
         time_to_upright,
         recovery,
-        force_rms: (force_sq / f64::from(sc.steps.max(1))).sqrt(),
+        force_rms: nalgebra::ComplexField::sqrt(force_sq / f64::from(sc.steps.max(1))),
         refused,
         redesigns: controller.redesigns() - redesigns0,
         alarms_before,
