@@ -70,6 +70,7 @@
 extern crate alloc;
 
 pub mod changepoint;
+mod display;
 pub mod dynamics;
 mod error;
 pub mod estimator;
@@ -83,12 +84,17 @@ pub mod nominal_estimator;
 pub mod online;
 pub mod physical;
 pub mod posterior;
+pub mod pretrained;
 mod scalar;
 pub mod weights;
 
 pub use error::{Error, ErrorKind};
+#[cfg(feature = "alloc")]
+pub use estimator::LoadedEstimator;
+pub use estimator::{ChangeDetectingEstimator, PretrainedEstimator};
 pub use mlp::NetScalar;
 pub use online::{DynCartPoleEstimator, OnlineEstimator};
+pub use pretrained::Pretrained;
 pub use scalar::Real;
 
 /// The cart-pole state `[x, v, θ, ω]` in SI units (θ = 0 hangs down).

@@ -20,8 +20,10 @@ include!("dims.rs");
 mod contract;
 #[cfg(feature = "alloc")]
 mod format;
+mod source;
 
 pub use contract::{Activation, Layer, Model, TrainedNoise, UnknownName, Variant};
+pub use source::write_static_model;
 
 impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
     /// A copy that owns its tensors and metadata.
@@ -98,8 +100,8 @@ mod shipped {
     use super::{Activation, Layer, Model, TrainedNoise, Variant};
     include!(concat!(env!("OUT_DIR"), "/builtin.rs"));
 }
-pub use shipped::BUILTIN;
 use shipped::builtin_model;
+pub use shipped::{BUILTIN, BUILTIN_EXPECTED};
 
 /// A shipped model by name (see [`BUILTIN`]), embedded at compile time.
 pub fn builtin(name: &str) -> Option<Model<&'static [f32], &'static str>> {
