@@ -58,7 +58,10 @@ def test_online_posterior_matches_torch_closed_form(name):
     forces = 8 * np.sin(2 * np.pi * 0.7 * t + 0.3) + 2 * np.sin(2 * np.pi * 1.9 * t)
     states = physalpaca.simulate_batch([[0.25, 0.8]], [[0.1, 0.0, rng.uniform(-3, 3), 0.5]], forces[None], substeps=4, noise_std=1e-3, seed=3)[0]
     for n in (0, 1, 5, 20):
-        est = physalpaca.Estimator.from_file(path)
+        # The Gaussian closed form: a model that records the scaled likelihood
+        # is compared with its noise known (its scaled loss has its own test,
+        # train/tests/test_noise_model.py).
+        est = physalpaca.Estimator.from_file(path, noise="known")
         if n:
             est.run(states[: n + 1], forces[:n])
         mean_r, cov_r = est.posterior()
