@@ -53,6 +53,46 @@ fn estimate() -> Result<[f32; 2], physalpaca::Error> {
     Ok([p.pole_mass, p.pole_length])
 }
 
+/// Saves the f32 `adaptive` estimator after 25 steps into a buffer on the
+/// stack (postcard, no allocator), restores it into a fresh estimator, runs
+/// both 25 more steps and writes the state's length to `len`; returns 0 if
+/// the two agree bit for bit, 1 if not, -1 on error.
+#[unsafe(no_mangle)]
+pub extern "C" fn physalpaca_nostd_state(len: &mut u32) -> i32 {
+    match save_restore() {
+        Ok((n, same)) => {
+            *len = n as u32;
+            i32::from(!same)
+        }
+        Err(_) => -1,
+    }
+}
+
+fn save_restore() -> Result<(usize, bool), physalpaca::Error> {
+    let sim = CartPole::new(CartPoleParams::new(0.3f32, 0.9)?, 0.05, 4)?;
+    let mut a = Estimator::<f32, _, _>::pretrained("adaptive")?;
+    let mut b = Estimator::<f32, _, _>::pretrained("adaptive")?;
+    let mut buf = [0u8; 16 * 1024];
+    let mut s = State::new(0.0f32, 0.0, 2.0, 0.0);
+    let mut n = 0;
+    let mut same = true;
+    for k in 0..50u16 {
+        if k == 25 {
+            n = a.save_state(&mut buf)?;
+            b.restore_state(&buf[..n])?;
+        }
+        let t = 0.05 * f32::from(k);
+        let force = 6.0 * libm::sinf(2.3 * t);
+        let next = sim.step(&s, force)?;
+        let la = a.update(&s, force, &next)?.log_likelihood;
+        if k >= 25 {
+            same &= la.to_bits() == b.update(&s, force, &next)?.log_likelihood.to_bits();
+        }
+        s = next;
+    }
+    Ok((n, same))
+}
+
 /// Simulates 200 steps of a (0.3 kg, 0.9 m) pole in f32, identifies it with
 /// the nominal posterior and with inverse least squares, and returns the
 /// inverse-least-squares pole length (≈ 0.9), or a negative code on error.

@@ -34,6 +34,7 @@ use crate::{Error, Real, Result};
 
 /// Settings of the detector.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct ChangeConfig<T> {
     /// Constant hazard `h ∈ (0, 1)`: prior probability of a change per step.
     pub hazard: T,
@@ -67,6 +68,7 @@ impl<T: Real> ChangeConfig<T> {
 
 /// One run-length hypothesis.
 #[derive(Debug, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 struct Hypothesis<T: Real, const N: usize> {
     mean: SVector<T, N>,
     cov: SMatrix<T, N, N>,
@@ -107,14 +109,23 @@ pub struct Step<T: Real> {
 ///
 /// `Copy`, and cloned by `memcpy` (a field-wise clone of K fixed-size
 /// covariances is thousands of unrolled element copies for the compiler).
+///
+/// With the feature `serde` it is `Serialize` and `Deserialize`; the latter
+/// refuses a belief that breaks the rules an update keeps (`crate::state`).
 #[derive(Debug, Copy)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
     prior: Posterior<T, N>,
     config: ChangeConfig<T>,
+    /// All K slots, so that the encoded size is fixed by K; slots at and
+    /// after `active` are not part of the belief.
+    #[cfg_attr(feature = "serde", serde(with = "crate::state::array"))]
     hyps: [Hypothesis<T, N>; K],
     active: usize,
     /// One `W` (N × 4) per hypothesis plus one for the fresh one.
+    #[cfg_attr(feature = "serde", serde(skip, default = "zero_scratch"))]
     scratch: [SMatrix<T, N, 4>; K],
+    #[cfg_attr(feature = "serde", serde(skip, default = "SMatrix::zeros"))]
     fresh_scratch: SMatrix<T, N, 4>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
@@ -153,6 +164,28 @@ impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T
     }
 }
 
+#[cfg(feature = "serde")]
+fn zero_scratch<T: Real, const N: usize, const K: usize>() -> [SMatrix<T, N, 4>; K] {
+    [SMatrix::zeros(); K]
+}
+
+#[cfg(feature = "serde")]
+impl<T: Real, const N: usize, const K: usize> serde::Serialize for RunLengthPosterior<T, N, K> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
+        Self::serialize(self, s)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<'de, T: Real, const N: usize, const K: usize> serde::Deserialize<'de> for RunLengthPosterior<T, N, K> {
+    /// Refuses a belief that no sequence of updates produces.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
+        let mut belief = Self::deserialize(d)?;
+        belief.check_state().map_err(serde::de::Error::custom)?;
+        Ok(belief)
+    }
+}
+
 fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     let max = values.clone().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
     if !max.finite() {
@@ -187,6 +220,32 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             prior,
             config,
         })
+    }
+
+    /// Checks a restored belief (the prior is checked by its own
+    /// `Deserialize`), and clears the slots that are not part of it.
+    #[cfg(feature = "serde")]
+    fn check_state(&mut self) -> Result<()> {
+        use crate::state::invalid;
+        self.config.check().map_err(|_| invalid("change-detection settings"))?;
+        if !(1..=K).contains(&self.active) {
+            return Err(invalid("the number of live hypotheses: in 1..=K"));
+        }
+        for h in &self.hyps[..self.active] {
+            crate::posterior::check_belief(h.mean.as_slice(), h.cov.as_slice(), "a hypothesis' mean and covariance")?;
+            h.scale.check_state()?;
+            if h.run_length > self.steps {
+                return Err(invalid("a run length longer than the run"));
+            }
+            if h.log_weight.widen().is_nan() || h.log_weight.widen() == f64::INFINITY {
+                return Err(invalid("a hypothesis' log weight"));
+            }
+        }
+        let first = self.hyps[0];
+        for h in &mut self.hyps[self.active..] {
+            *h = first;
+        }
+        Ok(())
     }
 
     /// The settings.
@@ -373,6 +432,36 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             mean.copy_from_slice(m.as_slice());
             cov.copy_from_slice(c.as_slice());
         }
+        Ok(())
+    }
+
+    /// Replaces the belief by one hypothesis `θ ~ N(mean, cov)` (N and
+    /// N × N column-major, `cov` symmetric positive definite), the
+    /// noise-scale statistics at their prior, the run length the whole run;
+    /// the count, settings and prior are kept. Under an unknown noise scale
+    /// `cov` is the covariance of θ, as [`Self::posterior_into`] reports it.
+    /// On error nothing changes.
+    pub fn set_belief(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
+        if mean.len() != N {
+            return Err(Error::LengthMismatch { argument: "mean", expected: N, got: mean.len() });
+        }
+        if cov.len() != N * N {
+            return Err(Error::LengthMismatch { argument: "cov", expected: N * N, got: cov.len() });
+        }
+        let mean = SVector::<T, N>::from_column_slice(mean);
+        check_all_finite(&mean, "mean")?;
+        let mut cov = SMatrix::<T, N, N>::from_column_slice(cov);
+        let mut scratch = cov;
+        crate::posterior::check_spd(cov.as_mut_slice(), N, scratch.as_mut_slice(), "cov")?;
+        let scale = self.prior.noise_model().prior_scale();
+        self.hyps[0] = Hypothesis {
+            mean,
+            cov: cov / self.prior.cov_factor(scale),
+            scale,
+            run_length: self.steps,
+            log_weight: T::zero(),
+        };
+        self.active = 1;
         Ok(())
     }
 

@@ -50,6 +50,111 @@ pub enum Error {
     /// The data seen so far do not determine the estimate (too few or not
     /// exciting enough observations).
     InsufficientExcitation,
+    /// A saved state was refused (`state`): corrupt, truncated, of another
+    /// model, format version, scalar type or size.
+    State(StateError),
+}
+
+/// Why a saved state was refused; the estimator it was offered to is
+/// unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum StateError {
+    /// Too few bytes to be a state (`got`), or the buffer to save into is
+    /// too small (`needed` bytes).
+    Truncated {
+        /// Bytes needed.
+        needed: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// The checksum does not match: the bytes were changed or cut.
+    Checksum,
+    /// The bytes do not start like a physalpaca state.
+    NotAState,
+    /// A state of another format version.
+    Version {
+        /// The state's version.
+        found: u16,
+        /// The version this build reads.
+        expected: u16,
+    },
+    /// A state of another model (the fingerprint of its weights and
+    /// metadata differs).
+    Model {
+        /// The state's fingerprint.
+        found: u64,
+        /// This estimator's.
+        expected: u64,
+    },
+    /// A state of another kind of estimator (e.g. a nominal estimator's
+    /// state offered to a trained one).
+    Kind,
+    /// A state of another scalar type (bytes per scalar: 4 for f32, 8 for f64).
+    Scalar {
+        /// The state's.
+        found: u8,
+        /// This estimator's.
+        expected: u8,
+    },
+    /// A state of another number of parameters N.
+    Dimension {
+        /// The state's.
+        found: u32,
+        /// This estimator's.
+        expected: u32,
+    },
+    /// A state of another bound K on the run-length hypotheses.
+    Hypotheses {
+        /// The state's.
+        found: u32,
+        /// This estimator's.
+        expected: u32,
+    },
+    /// The checksum matched but the content is not a valid belief (a value
+    /// out of its range, an undecodable field); `what` says which, where the
+    /// decoder could tell.
+    Invalid {
+        /// The field or rule that failed.
+        what: &'static str,
+    },
+    /// Bytes were left over after the state.
+    TrailingBytes {
+        /// How many.
+        count: usize,
+    },
+    /// This estimator cannot be saved.
+    Unsupported,
+}
+
+impl fmt::Display for StateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Self::Truncated { needed, got } => write!(f, "truncated: {needed} bytes needed, got {got}"),
+            Self::Checksum => f.write_str("checksum mismatch: the bytes were changed or cut"),
+            Self::NotAState => f.write_str("not a physalpaca state (wrong leading bytes)"),
+            Self::Version { found, expected } => {
+                write!(f, "state format version {found}, this build reads version {expected}")
+            }
+            Self::Model { found, expected } => write!(
+                f,
+                "the state belongs to another model (fingerprint {found:016x}, this estimator's is {expected:016x})"
+            ),
+            Self::Kind => f.write_str("the state belongs to another kind of estimator"),
+            Self::Scalar { found, expected } => {
+                write!(f, "the state has {found}-byte scalars, this estimator {expected}-byte ones")
+            }
+            Self::Dimension { found, expected } => {
+                write!(f, "the state has N = {found} parameters, this estimator N = {expected}")
+            }
+            Self::Hypotheses { found, expected } => {
+                write!(f, "the state has max_hypotheses = {found}, this estimator {expected}")
+            }
+            Self::Invalid { what } => write!(f, "invalid content: {what}"),
+            Self::TrailingBytes { count } => write!(f, "{count} bytes left over after the state"),
+            Self::Unsupported => f.write_str("this estimator cannot be saved"),
+        }
+    }
 }
 
 impl fmt::Display for Error {
@@ -68,6 +173,7 @@ impl fmt::Display for Error {
             Self::InsufficientExcitation => {
                 f.write_str("the observations so far do not determine the estimate (not enough excitation)")
             }
+            Self::State(reason) => write!(f, "`state` refused: {reason}"),
         }
     }
 }
@@ -87,6 +193,8 @@ pub enum ErrorKind {
     Numerical,
     /// The data so far do not determine the answer: observe more.
     InsufficientData,
+    /// A saved state was refused: corrupt, or of another estimator.
+    InvalidState,
 }
 
 impl Error {
@@ -99,13 +207,14 @@ impl Error {
             | Self::NotPositiveDefinite { .. } => ErrorKind::InvalidInput,
             Self::NumericalFailure { .. } | Self::Indefinite { .. } => ErrorKind::Numerical,
             Self::InsufficientExcitation => ErrorKind::InsufficientData,
+            Self::State(_) => ErrorKind::InvalidState,
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{Error, ErrorKind};
+    use super::{Error, ErrorKind, StateError};
 
     #[test]
     fn every_variant_has_its_kind() {
@@ -117,6 +226,7 @@ mod tests {
             (Error::Indefinite { matrix: "innovation covariance" }, ErrorKind::Numerical),
             (Error::NumericalFailure { during: "x" }, ErrorKind::Numerical),
             (Error::InsufficientExcitation, ErrorKind::InsufficientData),
+            (Error::State(StateError::Checksum), ErrorKind::InvalidState),
         ];
         for (e, kind) in cases {
             assert_eq!(e.kind(), kind, "{e}");

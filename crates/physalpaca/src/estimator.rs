@@ -42,9 +42,46 @@ pub const N_STACKED: usize = N_PHI + 2;
 /// The belief, sized by the variant at compile time, with at most `K`
 /// run-length hypotheses (K = 1: the plain posterior).
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 enum Belief<T: Real, const K: usize> {
     Net(RunLengthPosterior<T, N_PHI, K>),
     Stacked(RunLengthPosterior<T, N_STACKED, K>),
+}
+
+/// The saved state of an [`Estimator`] (module `state`, feature `serde`):
+/// its whole belief and the header that ties it to the model.
+/// `Serialize` and `Deserialize`, for any serde format;
+/// [`Estimator::set_state`] takes it back.
+///
+/// ```
+/// use physalpaca::{ChangeDetectingEstimator, OnlineEstimator, State};
+/// let mut est = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+/// est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+/// let json = serde_json::to_string(&est.state()).expect("a state serializes");
+/// let mut restored = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+/// restored.set_state(serde_json::from_str(&json).expect("and deserializes"))?;
+/// assert_eq!(restored.count(), 1);
+/// // A state of another model is refused, and the estimator is unchanged.
+/// let mut other = ChangeDetectingEstimator::<f64>::pretrained("adaptive-orth")?;
+/// let err = other.set_state(est.state()).unwrap_err();
+/// assert!(err.to_string().contains("another model"), "{err}");
+/// assert_eq!(other.count(), 0);
+/// # Ok::<(), physalpaca::Error>(())
+/// ```
+#[cfg(feature = "serde")]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct EstimatorState<T: Real, const K: usize> {
+    header: crate::state::Header,
+    belief: Belief<T, K>,
+}
+
+#[cfg(feature = "serde")]
+impl<T: Real, const K: usize> EstimatorState<T, K> {
+    /// What the state belongs to.
+    pub fn header(&self) -> &crate::state::Header {
+        &self.header
+    }
 }
 
 /// Calls the same method on whichever belief the variant has.
@@ -240,6 +277,35 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
     }
 }
 
+#[cfg(feature = "serde")]
+impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> Estimator<T, S, M, K> {
+    fn state_header(&self) -> crate::state::Header {
+        let dim = self.model.variant.dim();
+        crate::state::Header::new(crate::state::Kind::Trained, self.model.fingerprint(), size_of::<T>(), dim, K)
+    }
+
+    /// The whole belief, for any serde format ([`EstimatorState`]).
+    pub fn state(&self) -> EstimatorState<T, K> {
+        EstimatorState { header: self.state_header(), belief: self.belief.clone() }
+    }
+
+    /// Restores a belief [`Self::state`] returned. A state of another
+    /// model, format version, scalar type or bound K is refused, and then
+    /// nothing changes.
+    pub fn set_state(&mut self, state: EstimatorState<T, K>) -> Result<()> {
+        state.header.check(&self.state_header())?;
+        self.replace_belief(state.belief)
+    }
+
+    fn replace_belief(&mut self, belief: Belief<T, K>) -> Result<()> {
+        if core::mem::discriminant(&belief) != core::mem::discriminant(&self.belief) {
+            return Err(Error::State(crate::StateError::Kind));
+        }
+        self.belief = belief;
+        Ok(())
+    }
+}
+
 impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimator<T> for Estimator<T, S, M, K> {
     type State = State<T>;
     type Input = T;
@@ -349,6 +415,22 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     }
     fn reset(&mut self) {
         on_belief!(&mut self.belief, p => p.reset());
+    }
+    fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
+        on_belief!(&mut self.belief, p => p.set_belief(mean, cov))
+    }
+    #[cfg(feature = "serde")]
+    fn state_len(&self) -> usize {
+        crate::state::encoded_len(&self.state_header(), &self.belief)
+    }
+    #[cfg(feature = "serde")]
+    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        crate::state::encode(&self.state_header(), &self.belief, buf)
+    }
+    #[cfg(feature = "serde")]
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let belief = crate::state::decode(bytes, &self.state_header())?;
+        self.replace_belief(belief)
     }
 }
 

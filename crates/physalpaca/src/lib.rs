@@ -61,6 +61,10 @@
 //!   `static` data and need nothing. With `--no-default-features` the crate
 //!   is `#![no_std]` and needs no allocator at all.
 //! * `alloc`: `posterior::DynPosterior` (run-time dimension, for Python).
+//! * `serde`: save and restore an estimator's belief mid-run (module `state`):
+//!   serde for every estimator's state, and a checksummed byte form in a
+//!   caller's buffer (postcard) that needs no allocator.
+//! * `rayon`: module `fleet`, many independent estimators on all cores.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
@@ -86,9 +90,11 @@ pub mod physical;
 pub mod posterior;
 pub mod pretrained;
 mod scalar;
+#[cfg(feature = "serde")]
+pub mod state;
 pub mod weights;
 
-pub use error::{Error, ErrorKind};
+pub use error::{Error, ErrorKind, StateError};
 #[cfg(feature = "alloc")]
 pub use estimator::LoadedEstimator;
 pub use estimator::{ChangeDetectingEstimator, PretrainedEstimator};

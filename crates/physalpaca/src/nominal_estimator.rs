@@ -108,6 +108,40 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
     }
 }
 
+/// The saved state of a [`NominalEstimator`] (module `state`, feature
+/// `serde`): its whole belief and the header that ties it to the nominal
+/// model; `Serialize` and `Deserialize`.
+#[cfg(feature = "serde")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct NominalState<T: Real, const K: usize> {
+    header: crate::state::Header,
+    belief: RunLengthPosterior<T, 2, K>,
+}
+
+#[cfg(feature = "serde")]
+impl<T: Real, const K: usize> NominalEstimator<T, K> {
+    fn state_header(&self) -> crate::state::Header {
+        let n = &self.nominal;
+        let mut f = crate::state::Fingerprint::new();
+        f.bytes(NAME.as_bytes()).f64s(&[n.cart_mass().widen(), n.gravity().widen(), n.l_est().widen(), n.dt().widen()]);
+        crate::state::Header::new(crate::state::Kind::Nominal, f.finish(), size_of::<T>(), 2, K)
+    }
+
+    /// The whole belief, for any serde format ([`NominalState`]).
+    pub fn state(&self) -> NominalState<T, K> {
+        NominalState { header: self.state_header(), belief: self.belief }
+    }
+
+    /// Restores a belief [`Self::state`] returned; one of another nominal
+    /// model, version, scalar type or K is refused, and then nothing changes.
+    pub fn set_state(&mut self, state: NominalState<T, K>) -> Result<()> {
+        state.header.check(&self.state_header())?;
+        self.belief = state.belief;
+        Ok(())
+    }
+}
+
 /// The name under which the nominal block alone is offered.
 pub const NAME: &str = "nominal-ls";
 
@@ -203,6 +237,22 @@ impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
     }
     fn reset(&mut self) {
         self.belief.reset();
+    }
+    fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
+        self.belief.set_belief(mean, cov)
+    }
+    #[cfg(feature = "serde")]
+    fn state_len(&self) -> usize {
+        crate::state::encoded_len(&self.state_header(), &self.belief)
+    }
+    #[cfg(feature = "serde")]
+    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        crate::state::encode(&self.state_header(), &self.belief, buf)
+    }
+    #[cfg(feature = "serde")]
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
+        self.belief = crate::state::decode(bytes, &self.state_header())?;
+        Ok(())
     }
 }
 

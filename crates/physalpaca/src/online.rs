@@ -126,6 +126,36 @@ pub trait OnlineEstimator<T: Real> {
     fn set_process_noise(&mut self, q: T) -> Result<()>;
     /// Returns to the prior.
     fn reset(&mut self);
+
+    /// Replaces the belief by `θ ~ N(mean, cov)` (N and N × N
+    /// column-major; `cov` symmetric positive definite), e.g. the posterior
+    /// of a previous run: one hypothesis, the noise-scale statistics at
+    /// their prior, the count and settings kept. On error nothing changes.
+    fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()>;
+
+    /// The exact number of bytes [`save_state`](Self::save_state) writes now.
+    #[cfg(feature = "serde")]
+    fn state_len(&self) -> usize {
+        0
+    }
+    /// Writes the whole belief, with a header that ties it to this model
+    /// and a checksum, into `buf` (no allocation; `crate::state`); returns
+    /// the bytes written. A buffer shorter than
+    /// [`state_len`](Self::state_len) is refused.
+    #[cfg(feature = "serde")]
+    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        let _ = buf;
+        Err(crate::Error::State(crate::StateError::Unsupported))
+    }
+    /// Restores a belief that [`save_state`](Self::save_state) wrote, from
+    /// exactly its bytes. A state of another model, format version, scalar
+    /// type, dimension or K, a corrupt one, or leftover bytes are refused,
+    /// and then nothing changes.
+    #[cfg(feature = "serde")]
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let _ = bytes;
+        Err(crate::Error::State(crate::StateError::Unsupported))
+    }
 }
 
 /// Any estimator of the cart-pole, as a trait object.

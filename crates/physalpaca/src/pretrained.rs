@@ -147,4 +147,19 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     fn reset(&mut self) {
         forward!(self, e => e.reset());
     }
+    fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
+        forward!(self, e => e.set_posterior(mean, cov))
+    }
+    #[cfg(feature = "serde")]
+    fn state_len(&self) -> usize {
+        forward!(self, e => e.state_len())
+    }
+    #[cfg(feature = "serde")]
+    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        forward!(self, e => e.save_state(buf))
+    }
+    #[cfg(feature = "serde")]
+    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
+        forward!(self, e => e.restore_state(bytes))
+    }
 }

@@ -6,7 +6,7 @@ use nalgebra::RealField;
 ///
 /// All transcendental functions go through `libm` (nalgebra's `libm-force`),
 /// so a firmware build and the Python wheel compute the same bits.
-pub trait Real: RealField + Copy {
+pub trait Real: RealField + Copy + Persist {
     /// A literal from an `f64` constant (rounding for `f32`).
     fn lit(x: f64) -> Self;
     /// Widens to `f64`.
@@ -14,6 +14,19 @@ pub trait Real: RealField + Copy {
     /// `true` unless NaN or ±∞.
     fn finite(self) -> bool;
 }
+
+/// With the feature `serde`, `Serialize + DeserializeOwned` (so that every
+/// estimator's state can be saved, `crate::state`); nothing without it.
+#[cfg(feature = "serde")]
+pub trait Persist: serde::Serialize + serde::de::DeserializeOwned {}
+#[cfg(feature = "serde")]
+impl<T: serde::Serialize + serde::de::DeserializeOwned> Persist for T {}
+/// With the feature `serde`, `Serialize + DeserializeOwned` (so that every
+/// estimator's state can be saved, `crate::state`); nothing without it.
+#[cfg(not(feature = "serde"))]
+pub trait Persist {}
+#[cfg(not(feature = "serde"))]
+impl<T> Persist for T {}
 
 impl Real for f32 {
     #[inline]

@@ -137,6 +137,19 @@ fn run_nominal<T: Real, const K: usize>() -> usize {
     total
 }
 
+/// Saving into a caller's buffer and restoring from it allocate nothing
+/// (feature `serde`).
+#[cfg(feature = "serde")]
+fn run_state() -> usize {
+    let mut est = Estimator::<f64, _, _, 4>::new(Model::untrained(Variant::Adaptive, 9)).unwrap();
+    let mut buf = vec![0u8; 1 << 20];
+    count_rollout(|s, f, next| {
+        est.update(s, f, next).unwrap();
+        let n = est.save_state(&mut buf).unwrap();
+        est.restore_state(&buf[..n]).unwrap();
+    })
+}
+
 fn main() {
     // Sanity: the counter sees a real allocation.
     let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
@@ -150,5 +163,11 @@ fn main() {
     assert_eq!(e, 0, "the estimator step allocated");
     let nominal = run_nominal::<f64, 1>() + run_nominal::<f64, 16>() + run_nominal::<f32, 4>();
     assert_eq!(nominal, 0, "the nominal estimator step allocated");
+    #[cfg(feature = "serde")]
+    {
+        let n = run_state();
+        println!("save_state + restore_state, K = 4 (f64): {n} allocations in 200 steps");
+        assert_eq!(n, 0, "saving or restoring allocated");
+    }
     println!("alloc_free: ok");
 }

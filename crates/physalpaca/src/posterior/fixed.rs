@@ -13,7 +13,12 @@ use crate::{Error, Real, Result};
 ///
 /// `Copy`, and cloned by `memcpy`: a field-wise clone of the fixed-size
 /// matrices makes the compiler unroll thousands of element copies.
+///
+/// With the feature `serde` it is `Serialize` and `Deserialize`; the latter
+/// refuses a belief that breaks the rules the constructor and the updates
+/// keep.
 #[derive(Debug, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct Posterior<T: Real, const N: usize> {
     prior_mean: SVector<T, N>,
     prior_cov: SMatrix<T, N, N>,
@@ -37,7 +42,45 @@ impl<T: Real, const N: usize> Clone for Posterior<T, N> {
     }
 }
 
+#[cfg(feature = "serde")]
+impl<T: Real, const N: usize> serde::Serialize for Posterior<T, N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
+        Self::serialize(self, s)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<'de, T: Real, const N: usize> serde::Deserialize<'de> for Posterior<T, N> {
+    /// Refuses a belief that no constructor and updates produce.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
+        let p = Self::deserialize(d)?;
+        p.check_state().map_err(serde::de::Error::custom)?;
+        Ok(p)
+    }
+}
+
 impl<T: Real, const N: usize> Posterior<T, N> {
+    /// Checks a restored posterior.
+    #[cfg(feature = "serde")]
+    fn check_state(&self) -> Result<()> {
+        use crate::state::invalid;
+        check_all_finite(&self.prior_mean, "prior_mean").map_err(|_| invalid("prior_mean"))?;
+        let (mut c, mut scratch) = (self.prior_cov, self.prior_cov);
+        check_spd(c.as_mut_slice(), N, scratch.as_mut_slice(), "prior_cov")
+            .map_err(|_| invalid("prior_cov: symmetric positive definite"))?;
+        let (mut c, mut scratch) = (self.noise_cov, self.noise_cov);
+        check_spd(c.as_mut_slice(), 4, scratch.as_mut_slice(), "noise_cov")
+            .map_err(|_| invalid("noise_cov: symmetric positive definite"))?;
+        check_forgetting(self.forgetting).map_err(|_| invalid("forgetting: in (0, 1]"))?;
+        self.noise_model.check().map_err(|_| invalid("noise model"))?;
+        let q_ok = self.process_noise.iter().all(|x| x.finite() && *x >= T::zero());
+        if !q_ok || self.has_q != self.process_noise.iter().any(|x| *x > T::zero()) {
+            return Err(invalid("process noise: finite and >= 0"));
+        }
+        super::check_belief(self.mean.as_slice(), self.cov.as_slice(), "the posterior mean and covariance")?;
+        self.scale.check_state()
+    }
+
     /// A posterior equal to the prior `N(prior_mean, prior_cov)` with noise
     /// covariance `noise_cov`; both covariances must be finite, symmetric and
     /// positive definite (they are stored exactly symmetrized).

@@ -211,8 +211,10 @@ fn forward4<T: Real>(l: &Matrix4<T>, inv: &[T; 4], r: &Vector4<T>) -> Vector4<T>
 }
 
 /// One measurement update in place (after the time update `P/λ + Q`); on
-/// error nothing is written. `c` is scratch of length `4p`.
+/// error nothing is written. `c` is scratch of length `4p`. Only
+/// `DynPosterior` (feature `alloc`) calls it.
 #[allow(clippy::too_many_arguments)]
+#[cfg(feature = "alloc")]
 pub(super) fn update<T: Real>(
     mean: &mut [T],
     cov: &mut [T],

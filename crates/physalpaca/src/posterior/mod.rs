@@ -108,6 +108,7 @@ pub(crate) fn q_slice<T: Real, const N: usize>(q: Option<&nalgebra::SVector<T, N
 
 /// How the observation noise is modelled.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum NoiseModel<T> {
     /// `ε ~ N(0, Σ_ε)`: the trained (or stated) covariance, known.
     Known,
@@ -171,6 +172,7 @@ impl<T: Real> NoiseModel<T> {
 
 /// The noise-scale statistics `(a, b)` of `s ~ InvGamma(a, b)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Scale<T> {
     /// Shape `a`; the predictive has `2a` degrees of freedom.
     pub shape: T,
@@ -186,6 +188,15 @@ impl<T: Real> Scale<T> {
     /// `E[s] = b/(a − 1)`: what turns a scale matrix into a covariance.
     pub fn mean(&self) -> T {
         self.rate / (self.shape - T::one())
+    }
+    /// Refuses statistics that no update produces (for a restored state).
+    #[cfg(feature = "serde")]
+    pub(crate) fn check_state(&self) -> Result<()> {
+        if self.shape.finite() && self.shape > T::zero() && self.rate.finite() && self.rate > T::zero() {
+            Ok(())
+        } else {
+            Err(crate::state::invalid("noise-scale statistics (a, b): finite and > 0"))
+        }
     }
     /// The time update: `(a, b) ← δ·(a, b)`.
     pub(crate) fn discounted(self, discount: T) -> Self {
@@ -261,6 +272,30 @@ fn cholesky_in_place<T: Real>(a: &mut [T], n: usize) -> bool {
         }
     }
     true
+}
+
+/// Refuses a belief `N(mean, cov)` (column-major, side `mean.len()`) that
+/// no update produces: a non-finite value, an asymmetric covariance or a
+/// non-positive variance (for a restored state).
+#[cfg(feature = "serde")]
+pub(crate) fn check_belief<T: Real>(mean: &[T], cov: &[T], what: &'static str) -> Result<()> {
+    let n = mean.len();
+    if !mean.iter().chain(cov).all(|x| x.finite()) {
+        return Err(crate::state::invalid(what));
+    }
+    let scale = cov.iter().fold(T::zero(), |acc, x| acc.max(x.abs()));
+    let tol = T::default_epsilon() * T::lit(1e4) * scale;
+    for j in 0..n {
+        if !(cov[j + n * j] > T::zero()) {
+            return Err(crate::state::invalid(what));
+        }
+        for i in 0..j {
+            if (cov[i + n * j] - cov[j + n * i]).abs() > tol {
+                return Err(crate::state::invalid(what));
+            }
+        }
+    }
+    Ok(())
 }
 
 pub(crate) fn check_forgetting<T: Real>(forgetting: T) -> Result<T> {

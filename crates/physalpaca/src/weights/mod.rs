@@ -26,6 +26,23 @@ pub use contract::{Activation, Layer, Model, TrainedNoise, UnknownName, Variant}
 pub use source::write_static_model;
 
 impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
+    /// A 64-bit fingerprint of everything the model is: its variant,
+    /// activation, constants, every tensor (by its bits) and its metadata.
+    /// A saved estimator state carries it, so that it is restored only into
+    /// an estimator of the same model (module `state`).
+    #[cfg(feature = "serde")]
+    pub fn fingerprint(&self) -> u64 {
+        let mut f = crate::state::Fingerprint::new();
+        f.bytes(self.variant.name().as_bytes()).bytes(self.activation.name().as_bytes());
+        f.f64s(&[self.dt, self.m_c, self.g, self.l_est]);
+        for layer in &self.layers {
+            f.f32s(layer.weight.as_ref()).f32s(layer.bias.as_ref());
+        }
+        f.f32s(&self.input_mean).f32s(&self.input_std).f32s(self.prior_mean.as_ref()).f32s(self.prior_cov.as_ref());
+        f.f32s(&self.noise_cov).f32s(&self.theta_guess).bytes(self.metadata.as_ref().as_bytes());
+        f.finish()
+    }
+
     /// A copy that owns its tensors and metadata.
     #[cfg(feature = "alloc")]
     pub fn to_owned_model(&self) -> Model<alloc::vec::Vec<f32>, alloc::string::String> {
