@@ -170,21 +170,7 @@ fn zero_scratch<T: Real, const N: usize, const K: usize>() -> [SMatrix<T, N, 4>;
 }
 
 #[cfg(feature = "serde")]
-impl<T: Real, const N: usize, const K: usize> serde::Serialize for RunLengthPosterior<T, N, K> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
-        Self::serialize(self, s)
-    }
-}
-
-#[cfg(feature = "serde")]
-impl<'de, T: Real, const N: usize, const K: usize> serde::Deserialize<'de> for RunLengthPosterior<T, N, K> {
-    /// Refuses a belief that no sequence of updates produces.
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
-        let mut belief = Self::deserialize(d)?;
-        belief.check_state().map_err(serde::de::Error::custom)?;
-        Ok(belief)
-    }
-}
+validated_serde!([T: Real, const N: usize, const K: usize] RunLengthPosterior<T, N, K>);
 
 fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     let max = values.clone().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);

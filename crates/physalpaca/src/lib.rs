@@ -73,6 +73,28 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+/// `Serialize` and a `Deserialize` that refuses what `check_state(&mut
+/// self) -> Result<()>` refuses, for a type that derives both with
+/// `serde(remote = "Self")` (module `state`).
+#[cfg(feature = "serde")]
+macro_rules! validated_serde {
+    ([$($g:tt)*] $ty:ty) => {
+        impl<$($g)*> serde::Serialize for $ty {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
+                <$ty>::serialize(self, s)
+            }
+        }
+        impl<'de, $($g)*> serde::Deserialize<'de> for $ty {
+            /// Refuses a value that no constructor and updates produce.
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
+                let mut v = <$ty>::deserialize(d)?;
+                v.check_state().map_err(serde::de::Error::custom)?;
+                Ok(v)
+            }
+        }
+    };
+}
+
 pub mod changepoint;
 mod display;
 pub mod dynamics;

@@ -25,6 +25,7 @@ fn check_transition<T: Real>(state: &State<T>, force: T, next_state: &State<T>) 
 /// The sufficient statistics `AᵀA`, `Aᵀb` of a least-squares fit of `N`
 /// parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 struct Normal<T: Real, const N: usize> {
     ata: SMatrix<T, N, N>,
     atb: SVector<T, N>,
@@ -35,6 +36,14 @@ struct Normal<T: Real, const N: usize> {
 impl<T: Real, const N: usize> Normal<T, N> {
     fn zeros() -> Self {
         Self { ata: SMatrix::zeros(), atb: SVector::zeros(), count: 0 }
+    }
+
+    /// Refuses statistics no update produces (for a restored state).
+    #[cfg(feature = "serde")]
+    fn check_state(&self) -> Result<()> {
+        let finite = self.ata.iter().chain(self.atb.iter()).all(|x| x.finite());
+        let psd_diagonal = self.ata.diagonal().iter().all(|x| *x >= T::zero());
+        if finite && psd_diagonal { Ok(()) } else { Err(crate::state::invalid("least-squares statistics")) }
     }
 
     /// The statistics with the rows `A θ ≈ b` of one more transition added,
@@ -90,9 +99,36 @@ fn to_pole<T: Real>(pole_mass: T, pole_length: T) -> Result<PoleParams<T>> {
 /// `nominal-ls`: least squares of `y − φ_nom = Φ_nom θ_nom` over all
 /// transitions (report eq. 4), no prior.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct NominalLeastSquares<T: Real> {
     model: NominalModel<T>,
     normal: Normal<T, 2>,
+}
+
+#[cfg(feature = "serde")]
+validated_serde!([T: Real] NominalLeastSquares<T>);
+
+#[cfg(feature = "serde")]
+impl<T: Real> NominalLeastSquares<T> {
+    fn check_state(&mut self) -> Result<()> {
+        self.normal.check_state()
+    }
+    fn header() -> crate::state::Header {
+        crate::state::Header::new(crate::state::Kind::NominalLs, 0, size_of::<T>(), 2, 0)
+    }
+    /// The exact length of [`Self::save_state`]'s bytes.
+    pub fn state_len(&self) -> usize {
+        crate::state::encoded_len(&Self::header(), self)
+    }
+    /// Writes the whole fit (model and statistics) into `buf`, checksummed
+    /// (module `state`); returns the bytes written.
+    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        crate::state::encode(&Self::header(), self, buf)
+    }
+    /// The fit [`Self::save_state`] wrote; anything else is refused.
+    pub fn from_state(bytes: &[u8]) -> Result<Self> {
+        crate::state::decode(bytes, &Self::header())
+    }
 }
 
 impl<T: Real> NominalLeastSquares<T> {
@@ -183,6 +219,7 @@ impl<T: Real> Rows<T> {
 
 /// The sufficient statistics of the two regressions of `inverse-ls`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 enum Fits<T: Real> {
     /// No friction: the cart equation in `[m_p, m_p·l]`, the pole equation in `l`.
     Rigid { cart: Normal<T, 2>, pole: Normal<T, 1> },
@@ -216,11 +253,43 @@ enum Fits<T: Real> {
 /// `friction` flag. The statistics are an enum of the two fixed-size sets,
 /// so neither form allocates.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct InverseLeastSquares<T: Real> {
     cart_mass: T,
     gravity: T,
     dt: T,
     fits: Fits<T>,
+}
+
+#[cfg(feature = "serde")]
+validated_serde!([T: Real] InverseLeastSquares<T>);
+
+#[cfg(feature = "serde")]
+impl<T: Real> InverseLeastSquares<T> {
+    fn check_state(&mut self) -> Result<()> {
+        NominalModel::new(self.cart_mass, self.gravity, T::one(), self.dt)
+            .map_err(|_| crate::state::invalid("inverse-ls constants"))?;
+        match &self.fits {
+            Fits::Rigid { cart, pole } => cart.check_state().and(pole.check_state()),
+            Fits::Damped { cart, pole } => cart.check_state().and(pole.check_state()),
+        }
+    }
+    fn header() -> crate::state::Header {
+        crate::state::Header::new(crate::state::Kind::InverseLs, 0, size_of::<T>(), 0, 0)
+    }
+    /// The exact length of [`Self::save_state`]'s bytes.
+    pub fn state_len(&self) -> usize {
+        crate::state::encoded_len(&Self::header(), self)
+    }
+    /// Writes the whole fit (constants, form and statistics) into `buf`,
+    /// checksummed (module `state`); returns the bytes written.
+    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        crate::state::encode(&Self::header(), self, buf)
+    }
+    /// The fit [`Self::save_state`] wrote; anything else is refused.
+    pub fn from_state(bytes: &[u8]) -> Result<Self> {
+        crate::state::decode(bytes, &Self::header())
+    }
 }
 
 impl<T: Real> InverseLeastSquares<T> {

@@ -23,14 +23,26 @@ pub type NominalFeatures<T> = SMatrix<T, 4, 2>;
 /// The known part of the nominal model: `m_c`, `g`, the length guess `l_est`
 /// and the step `dt`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NominalModel<T> {
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
+pub struct NominalModel<T: Real> {
     cart_mass: T,
     gravity: T,
     l_est: T,
     dt: T,
 }
 
+#[cfg(feature = "serde")]
+validated_serde!([T: Real] NominalModel<T>);
+
 impl<T: Real> NominalModel<T> {
+    /// Refuses constants [`Self::new`] refuses (for a restored state).
+    #[cfg(feature = "serde")]
+    fn check_state(&mut self) -> Result<()> {
+        Self::new(self.cart_mass, self.gravity, self.l_est, self.dt)
+            .map(|_| ())
+            .map_err(|_| crate::state::invalid("nominal model constants"))
+    }
+
     /// A nominal model; `cart_mass`, `l_est` and `dt` must be finite and
     /// > 0, `gravity` finite and ≥ 0.
     pub fn new(cart_mass: T, gravity: T, l_est: T, dt: T) -> Result<Self> {

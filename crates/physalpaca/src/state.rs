@@ -66,6 +66,10 @@ pub enum Kind {
     Trained,
     /// [`crate::nominal_estimator::NominalEstimator`]: the nominal block alone.
     Nominal,
+    /// [`crate::lsq::InverseLeastSquares`].
+    InverseLs,
+    /// [`crate::lsq::NominalLeastSquares`].
+    NominalLs,
 }
 
 /// What identifies the estimator a state belongs to; written before the

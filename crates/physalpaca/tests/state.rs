@@ -340,3 +340,39 @@ fn set_posterior_injects_a_belief() {
         assert_eq!(second.state(), before);
     });
 }
+
+#[test]
+fn least_squares_fits_round_trip() {
+    use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
+    use physalpaca::nominal::NominalModel;
+    let data = trajectory(60, usize::MAX, 4);
+    let mut inv = InverseLeastSquares::with_friction(1.0, 9.81, 0.05).unwrap();
+    let mut nom = NominalLeastSquares::new(NominalModel::standard());
+    for (s, f, n) in &data[..30] {
+        inv.update(s, *f, n).unwrap();
+        nom.update(s, *f, n).unwrap();
+    }
+    let save = |len: usize, save: &dyn Fn(&mut [u8]) -> physalpaca::Result<usize>| {
+        let mut buf = vec![0u8; len];
+        let n = save(&mut buf).unwrap();
+        assert_eq!(n, len);
+        buf
+    };
+    let inv_bytes = save(inv.state_len(), &|b| inv.save_state(b));
+    let nom_bytes = save(nom.state_len(), &|b| nom.save_state(b));
+    let mut inv2 = InverseLeastSquares::<f64>::from_state(&inv_bytes).unwrap();
+    let mut nom2 = NominalLeastSquares::<f64>::from_state(&nom_bytes).unwrap();
+    assert!(inv2.has_friction());
+    for (s, f, n) in &data[30..] {
+        inv.update(s, *f, n).unwrap();
+        inv2.update(s, *f, n).unwrap();
+        nom.update(s, *f, n).unwrap();
+        nom2.update(s, *f, n).unwrap();
+    }
+    assert_eq!((inv, nom), (inv2, nom2));
+    let e = InverseLeastSquares::<f64>::from_state(&nom_bytes).unwrap_err();
+    assert_eq!(e, Error::State(StateError::Kind));
+    let mut bad = inv_bytes.clone();
+    bad[10] ^= 4;
+    assert_eq!(InverseLeastSquares::<f64>::from_state(&bad).unwrap_err(), Error::State(StateError::Checksum));
+}

@@ -43,26 +43,12 @@ impl<T: Real, const N: usize> Clone for Posterior<T, N> {
 }
 
 #[cfg(feature = "serde")]
-impl<T: Real, const N: usize> serde::Serialize for Posterior<T, N> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
-        Self::serialize(self, s)
-    }
-}
-
-#[cfg(feature = "serde")]
-impl<'de, T: Real, const N: usize> serde::Deserialize<'de> for Posterior<T, N> {
-    /// Refuses a belief that no constructor and updates produce.
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
-        let p = Self::deserialize(d)?;
-        p.check_state().map_err(serde::de::Error::custom)?;
-        Ok(p)
-    }
-}
+validated_serde!([T: Real, const N: usize] Posterior<T, N>);
 
 impl<T: Real, const N: usize> Posterior<T, N> {
     /// Checks a restored posterior.
     #[cfg(feature = "serde")]
-    fn check_state(&self) -> Result<()> {
+    fn check_state(&mut self) -> Result<()> {
         use crate::state::invalid;
         check_all_finite(&self.prior_mean, "prior_mean").map_err(|_| invalid("prior_mean"))?;
         let (mut c, mut scratch) = (self.prior_cov, self.prior_cov);
