@@ -14,6 +14,7 @@ use crate::{check_state, check_transition, upright_error};
 
 /// Which law is acting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Mode {
     /// Energy pumping toward the upright energy.
     SwingUp,
@@ -40,6 +41,7 @@ impl fmt::Display for Mode {
 /// The controller's settings. [`Config::default`] is what the benchmark
 /// and the Python `Controller` use.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Config<T> {
     /// Force saturation `F_max` (N): every command is clipped to `±F_max`.
     pub force_limit: T,
@@ -165,6 +167,22 @@ impl<T: Real> Config<T> {
     }
 }
 
+/// What a [`Controller`] holds besides its identifier
+/// ([`Controller::state`]; feature `serde`).
+#[cfg(feature = "serde")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct ControllerState<T: Real> {
+    config: Config<T>,
+    mode: Mode,
+    current: PhysicalEstimate<T>,
+    gain: [T; 4],
+    design: PhysicalEstimate<T>,
+    redesigns: u64,
+    failed_redesigns: u64,
+    onset: bool,
+}
+
 /// The estimate a design was made for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Basis<T> {
@@ -251,6 +269,59 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
     /// The identifier.
     pub fn identifier(&self) -> &I {
         &self.identifier
+    }
+    /// The identifier, to restore its own state (e.g.
+    /// `physalpaca::OnlineEstimator::restore_state`) beside
+    /// [`Self::set_state`].
+    pub fn identifier_mut(&mut self) -> &mut I {
+        &mut self.identifier
+    }
+
+    /// Everything but the identifier (feature `serde`): settings, mode,
+    /// estimate in use, gain and its design estimate, counters. Saved with
+    /// the identifier's own state, it lets a restarted controller continue
+    /// exactly where it stopped.
+    #[cfg(feature = "serde")]
+    pub fn state(&self) -> ControllerState<T> {
+        ControllerState {
+            config: self.config,
+            mode: self.mode,
+            current: self.current,
+            gain: [self.gain[0], self.gain[1], self.gain[2], self.gain[3]],
+            design: self.basis.estimate,
+            redesigns: self.redesigns,
+            failed_redesigns: self.failed_redesigns,
+            onset: self.onset,
+        }
+    }
+
+    /// Restores what [`Self::state`] returned; settings out of range or a
+    /// non-finite gain or estimate are refused, and then nothing changes.
+    #[cfg(feature = "serde")]
+    pub fn set_state(&mut self, state: ControllerState<T>) -> Result<()> {
+        let invalid = |what| Error::State(physalpaca::StateError::Invalid { what });
+        state.config.check().map_err(|_| invalid("controller settings"))?;
+        if !state.gain.iter().all(|k| k.finite()) {
+            return Err(invalid("controller gain"));
+        }
+        for e in [state.current, state.design] {
+            let v = [e.pole_mass, e.pole_length, e.pole_mass_std, e.pole_length_std];
+            if !(v.iter().all(|x| x.finite() && *x >= T::zero())
+                && e.pole_mass > T::zero()
+                && e.pole_length > T::zero())
+            {
+                return Err(invalid("controller estimate"));
+            }
+        }
+        self.config = state.config;
+        self.mode = state.mode;
+        self.current = state.current;
+        self.gain = RowVector4::from(state.gain);
+        self.basis = Basis { estimate: state.design };
+        self.redesigns = state.redesigns;
+        self.failed_redesigns = state.failed_redesigns;
+        self.onset = state.onset;
+        Ok(())
     }
     /// The law acting now (as decided by the last [`Self::act`]).
     pub fn mode(&self) -> Mode {

@@ -42,6 +42,8 @@ pub mod episode;
 pub mod identify;
 pub mod lqr;
 
+#[cfg(feature = "serde")]
+pub use controller::ControllerState;
 pub use controller::{Config, Controller, Mode};
 pub use identify::{Bayesian, Fixed, Identifier};
 

@@ -4,16 +4,16 @@
 
 use numpy::PyArray1;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::State;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::physical::PhysicalEstimate;
-use physalpaca_control::{Config, Controller as CoreController, Fixed, Identifier};
+use physalpaca_control::{Config, Controller as CoreController, ControllerState, Fixed, Identifier};
 
 use crate::convert::{Arr, to_py1, transition, vec4};
-use crate::errors::{IntoPyResult, InvalidInputError};
-use crate::estimator::{Held, pretrained_held};
+use crate::errors::{IntoPyResult, InvalidInputError, StateError};
+use crate::estimator::{Held, pretrained_bound, pretrained_held};
 
 /// Where the controller's estimate comes from.
 enum Source {
@@ -66,6 +66,36 @@ impl Identifier<f64> for Source {
 #[pyclass(module = "physalpaca")]
 pub struct Controller {
     inner: CoreController<f64, Source>,
+    /// The shipped model of `Controller.pretrained` (a pickle builds it again).
+    model: Option<String>,
+}
+
+impl Controller {
+    /// The identifier's kind and its state's bytes.
+    fn identifier_state(&self) -> PyResult<(&'static str, Vec<u8>)> {
+        Ok(match self.inner.identifier() {
+            Source::Fixed(_) => ("fixed", Vec::new()),
+            Source::InverseLs(ls) => {
+                let mut buf = vec![0u8; ls.state_len()];
+                let n = ls.save_state(&mut buf).py()?;
+                buf.truncate(n);
+                ("inverse-ls", buf)
+            }
+            Source::Estimator(e) => {
+                let mut buf = vec![0u8; e.state_len()];
+                let n = e.save_state(&mut buf).py()?;
+                buf.truncate(n);
+                ("estimator", buf)
+            }
+        })
+    }
+
+    fn max_hypotheses(&self) -> usize {
+        match self.inner.identifier() {
+            Source::Estimator(e) => e.max_hypotheses(),
+            _ => 1,
+        }
+    }
 }
 
 fn config(force_limit: f64) -> PyResult<Config<f64>> {
@@ -73,7 +103,7 @@ fn config(force_limit: f64) -> PyResult<Config<f64>> {
 }
 
 fn wrap(source: Source, force_limit: f64) -> PyResult<Controller> {
-    Ok(Controller { inner: CoreController::new(source, config(force_limit)?).py()? })
+    Ok(Controller { inner: CoreController::new(source, config(force_limit)?).py()?, model: None })
 }
 
 #[pymethods]
@@ -92,7 +122,7 @@ impl Controller {
                 "`name` must be a model with a physical block (adaptive, adaptive-orth, adaptive-friction, nominal-ls), got {name:?}"
             )));
         }
-        Ok(Self { inner: CoreController::new(Source::Estimator(held), cfg).py()? })
+        Ok(Self { inner: CoreController::new(Source::Estimator(held), cfg).py()?, model: Some(name.to_string()) })
     }
 
     /// No adaptation: the gains of the guess `(pole_mass, pole_length)`.
@@ -100,7 +130,7 @@ impl Controller {
     #[pyo3(signature = (pole_mass, pole_length, *, force_limit = 10.0))]
     fn fixed(pole_mass: f64, pole_length: f64, force_limit: f64) -> PyResult<Self> {
         let cfg = Config { nominal: (pole_mass, pole_length), ..config(force_limit)? };
-        Ok(Self { inner: CoreController::new(Source::Fixed(Fixed), cfg).py()? })
+        Ok(Self { inner: CoreController::new(Source::Fixed(Fixed), cfg).py()?, model: None })
     }
 
     /// Adapted by `inverse-ls` (least squares on the exact force-form
@@ -131,6 +161,51 @@ impl Controller {
     fn observe(&mut self, state: Arr<'_>, force: f64, next_state: Arr<'_>) -> PyResult<()> {
         let (s, f, n) = transition(&state, force, &next_state)?;
         self.inner.observe(&s, f, &n).py().map(|_| ())
+    }
+
+    /// The controller a pickle holds: its identifier built again (the
+    /// shipped model by name, or `inverse-ls` from its state) and restored,
+    /// then the controller's own state (settings, mode, gain, counters).
+    #[staticmethod]
+    fn _from_pickle(
+        kind: &str,
+        model: Option<&str>,
+        max_hypotheses: usize,
+        identifier: &[u8],
+        controller: &[u8],
+    ) -> PyResult<Self> {
+        let source = match (kind, model) {
+            ("fixed", _) => Source::Fixed(Fixed),
+            ("inverse-ls", _) => Source::InverseLs(InverseLeastSquares::from_state(identifier).py()?),
+            ("estimator", Some(name)) => {
+                let mut held = pretrained_bound(name, max_hypotheses)?;
+                held.restore_state(identifier).py()?;
+                Source::Estimator(held)
+            }
+            _ => return Err(StateError::new_err(format!("`kind` {kind:?} is not one a controller pickle writes"))),
+        };
+        let state: ControllerState<f64> = postcard::from_bytes(controller)
+            .map_err(|e| StateError::new_err(format!("`controller` state refused: {e}")))?;
+        let mut inner = CoreController::new(source, Config::default()).py()?;
+        inner.set_state(state).py()?;
+        Ok(Self { inner, model: model.map(str::to_string) })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let (kind, identifier) = this.identifier_state()?;
+        let controller = postcard::to_allocvec(&this.inner.state())
+            .map_err(|e| StateError::new_err(format!("controller state could not be written: {e}")))?;
+        let args = (
+            kind,
+            this.model.clone(),
+            this.max_hypotheses(),
+            PyBytes::new(py, &identifier),
+            PyBytes::new(py, &controller),
+        )
+            .into_pyobject(py)?;
+        Ok((slf.get_type().getattr("_from_pickle")?, args))
     }
 
     /// Back to the start: the estimator forgets, swing-up mode.

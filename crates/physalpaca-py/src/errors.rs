@@ -27,6 +27,12 @@ create_exception!(
 );
 create_exception!(
     physalpaca,
+    StateError,
+    PhysalpacaError,
+    "A saved state was refused: corrupt, truncated, or of another model, version or size."
+);
+create_exception!(
+    physalpaca,
     WeightsError,
     PhysalpacaError,
     "A weights file or model was refused (see docs/weights.md)."
@@ -39,6 +45,7 @@ pub fn py_err(e: physalpaca::Error) -> PyErr {
     match e.kind() {
         ErrorKind::Numerical => NumericalError::new_err(msg),
         ErrorKind::InsufficientData => InsufficientDataError::new_err(msg),
+        ErrorKind::InvalidState => StateError::new_err(msg),
         // `ErrorKind` is non-exhaustive: a kind added later is the caller's
         // input until it is mapped here.
         _ => InvalidInputError::new_err(msg),
@@ -69,6 +76,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InvalidInputError", py.get_type::<InvalidInputError>())?;
     m.add("NumericalError", py.get_type::<NumericalError>())?;
     m.add("InsufficientDataError", py.get_type::<InsufficientDataError>())?;
+    m.add("StateError", py.get_type::<StateError>())?;
     m.add("WeightsError", py.get_type::<WeightsError>())?;
     Ok(())
 }

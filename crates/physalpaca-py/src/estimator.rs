@@ -6,7 +6,7 @@ use nalgebra::{Matrix2, Matrix4, Vector2};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::changepoint::{ChangeConfig, Step};
 use physalpaca::estimator::Estimator as CoreEstimator;
@@ -17,7 +17,7 @@ use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights}
 use crate::convert::{
     Arr, MatrixVector, VectorMatrix, read, read_matrix, shape_error, to_py1, to_py2, transition, vec4,
 };
-use crate::errors::{IntoPyResult, InvalidInputError, py_err, weights_err};
+use crate::errors::{IntoPyResult, InvalidInputError, StateError, py_err, weights_err};
 
 /// An estimator the bindings can hold, clone (for `run`, which works on a
 /// copy) and send between threads.
@@ -386,17 +386,81 @@ fn run_task(
 /// `Estimator.pretrained(name, **options)` as the boxed core estimator
 /// (also what `Controller.pretrained` adapts with).
 pub(crate) fn pretrained_held(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Box<dyn Held>> {
-    let options = Options::from_kwargs(options)?;
+    pretrained_with(name, &Options::from_kwargs(options)?)
+}
+
+/// `Estimator.pretrained(name, max_hypotheses=K)` with every other default,
+/// as the boxed core estimator (what a controller's pickle rebuilds).
+pub(crate) fn pretrained_bound(name: &str, max_hypotheses: usize) -> PyResult<Box<dyn Held>> {
+    pretrained_with(name, &Options { max_hypotheses, ..Options::from_kwargs(None)? })
+}
+
+fn pretrained_with(name: &str, options: &Options) -> PyResult<Box<dyn Held>> {
     if name == NOMINAL_NAME {
         let prior = NominalEstimator::<f64>::standard_prior().py()?;
         let model = nominal::NominalModel::standard();
         let noise = NominalEstimator::<f64>::default_noise_cov();
-        return with_bound(options.max_hypotheses, Nominal { model, prior, noise, options: &options });
+        return with_bound(options.max_hypotheses, Nominal { model, prior, noise, options });
     }
     let model = weights::builtin(name).ok_or_else(|| {
         InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Estimator::pretrained_names()))
     })?;
-    with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options: &options })
+    with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options })
+}
+
+/// What an estimator was built from, so that a pickle can build it again
+/// (the state carries the belief and the settings, not the model).
+#[derive(Clone)]
+enum Source {
+    /// `Estimator.pretrained(name)`, `"nominal-ls"` included.
+    Builtin(String),
+    /// `Estimator.from_file`: the file's bytes.
+    File(std::sync::Arc<Vec<u8>>),
+    /// `Estimator.nominal`: `[cart_mass, gravity, l_est, dt]`.
+    Nominal([f64; 4]),
+}
+
+/// The source as pickle arguments: a tag and its payload.
+type SourceArgs = (&'static str, Py<PyAny>);
+
+impl Source {
+    fn args(&self, py: Python<'_>) -> PyResult<SourceArgs> {
+        Ok(match self {
+            Self::Builtin(name) => ("builtin", name.into_pyobject(py)?.into_any().unbind()),
+            Self::File(bytes) => ("file", PyBytes::new(py, bytes).into_any().unbind()),
+            Self::Nominal(c) => ("nominal", c.into_pyobject(py)?.into_any().unbind()),
+        })
+    }
+
+    fn from_args(tag: &str, payload: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let bad = || {
+            StateError::new_err(format!("`source` must be a (tag, payload) that `__reduce__` wrote, got tag {tag:?}"))
+        };
+        match tag {
+            "builtin" => Ok(Self::Builtin(payload.extract().map_err(|_| bad())?)),
+            "file" => Ok(Self::File(std::sync::Arc::new(payload.extract().map_err(|_| bad())?))),
+            "nominal" => Ok(Self::Nominal(payload.extract().map_err(|_| bad())?)),
+            _ => Err(bad()),
+        }
+    }
+
+    /// A fresh estimator of this source with every default but `K`.
+    fn build(&self, max_hypotheses: usize) -> PyResult<Box<dyn Held>> {
+        let options = Options { max_hypotheses, ..Options::from_kwargs(None)? };
+        match self {
+            Self::Builtin(name) => pretrained_bound(name, max_hypotheses),
+            Self::File(bytes) => {
+                let model = weights::from_bytes(bytes).map_err(weights_err)?;
+                with_bound(max_hypotheses, Trained { model, options: &options })
+            }
+            Self::Nominal([cart_mass, gravity, l_est, dt]) => {
+                let model = nominal::NominalModel::new(*cart_mass, *gravity, *l_est, *dt).py()?;
+                let prior = NominalEstimator::<f64>::standard_prior().py()?;
+                let noise = NominalEstimator::<f64>::default_noise_cov();
+                with_bound(max_hypotheses, Nominal { model, prior, noise, options: &options })
+            }
+        }
+    }
 }
 
 /// The online estimator of a trained model: network features, nominal
@@ -406,6 +470,7 @@ pub(crate) fn pretrained_held(name: &str, options: Option<&Bound<'_, PyDict>>) -
 #[pyclass(module = "physalpaca")]
 pub struct Estimator {
     inner: Box<dyn Held>,
+    source: Source,
     /// The variant's name.
     #[pyo3(get)]
     variant: String,
@@ -426,10 +491,28 @@ impl Estimator {
     }
 
     /// The Python object of a built estimator.
-    fn wrap(inner: PyResult<Box<dyn Held>>) -> PyResult<Self> {
+    fn wrap(inner: PyResult<Box<dyn Held>>, source: Source) -> PyResult<Self> {
         let inner = inner?;
         let e: &DynCartPoleEstimator<f64> = &*inner;
-        Ok(Self { variant: e.name().to_string(), dt: e.dt(), dim: e.dim(), max_hypotheses: e.max_hypotheses(), inner })
+        Ok(Self {
+            variant: e.name().to_string(),
+            dt: e.dt(),
+            dim: e.dim(),
+            max_hypotheses: e.max_hypotheses(),
+            inner,
+            source,
+        })
+    }
+
+    fn copy(&self) -> Self {
+        Self {
+            inner: self.inner.clone_box(),
+            source: self.source.clone(),
+            variant: self.variant.clone(),
+            dt: self.dt,
+            dim: self.dim,
+            max_hypotheses: self.max_hypotheses,
+        }
     }
 }
 
@@ -446,7 +529,7 @@ impl Estimator {
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
     fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        Self::wrap(pretrained_held(name, options))
+        Self::wrap(pretrained_held(name, options), Source::Builtin(name.to_string()))
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not
@@ -454,9 +537,15 @@ impl Estimator {
     #[staticmethod]
     #[pyo3(signature = (path, **options))]
     fn from_file(path: std::path::PathBuf, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let model = weights::from_file(&path).map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
+        let refused = |e: weights::LoadError| crate::errors::WeightsError::new_err(e.to_string());
+        let model = weights::from_file(&path).map_err(refused)?;
+        // The bytes the model came from, for a pickle (read again: the
+        // loader keeps its own size limit and messages).
+        let bytes = std::fs::read(&path)
+            .map_err(|e| crate::errors::WeightsError::new_err(format!("cannot read {}: {e}", path.display())))?;
         let options = Options::from_kwargs(options)?;
-        Self::wrap(with_bound(options.max_hypotheses, Trained { model, options: &options }))
+        let source = Source::File(std::sync::Arc::new(bytes));
+        Self::wrap(with_bound(options.max_hypotheses, Trained { model, options: &options }), source)
     }
 
     /// The Bayesian form of `nominal-ls`: the nominal physics block alone
@@ -496,7 +585,7 @@ impl Estimator {
             None => NominalEstimator::<f64>::default_noise_cov(),
         };
         let recipe = Nominal { model, prior: (mean, cov), noise, options: &options };
-        Self::wrap(with_bound(options.max_hypotheses, recipe))
+        Self::wrap(with_bound(options.max_hypotheses, recipe), Source::Nominal([cart_mass, gravity, l_est, dt]))
     }
 
     /// Names `Estimator.pretrained` accepts: the shipped models and
@@ -620,6 +709,61 @@ impl Estimator {
     /// Returns to the prior.
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// Replaces the belief by `theta ~ N(mean (N,), cov (N, N))`, e.g. the
+    /// `posterior()` of a previous run: one hypothesis, the noise-scale
+    /// statistics at their prior; the count and settings are kept. On error
+    /// nothing changes.
+    fn set_posterior(&mut self, mean: Arr<'_>, cov: Arr<'_>) -> PyResult<()> {
+        let p = self.dim;
+        let (_, m) = read(&mean, "mean", &[Some(p)])?;
+        let c = read_matrix(&cov, "cov", p, p)?;
+        self.inner.set_posterior(&m, c.as_slice()).py()
+    }
+
+    /// The whole belief as bytes: every hypothesis, the noise-scale
+    /// statistics, the settings and the counters, with a header that ties
+    /// it to this model and a checksum (not the weights; `docs/state.md`).
+    fn state_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let mut buf = vec![0u8; self.est().state_len()];
+        let n = self.est().save_state(&mut buf).py()?;
+        Ok(PyBytes::new(py, &buf[..n]))
+    }
+
+    /// Restores a belief `state_bytes()` wrote, on an estimator of the same
+    /// model and `max_hypotheses`. A corrupt or truncated state, or one of
+    /// another model, version or size, raises `StateError`, and then nothing
+    /// changes.
+    fn restore_state(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner.restore_state(state).py()
+    }
+
+    /// The estimator a pickle holds: built again from its source (a shipped
+    /// model's name, a weights file's bytes or the nominal model's
+    /// constants), then restored from `state`.
+    #[staticmethod]
+    fn _from_pickle(tag: &str, payload: &Bound<'_, PyAny>, max_hypotheses: usize, state: &[u8]) -> PyResult<Self> {
+        let source = Source::from_args(tag, payload)?;
+        let mut est = Self::wrap(source.build(max_hypotheses), source)?;
+        est.restore_state(state)?;
+        Ok(est)
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let (tag, payload) = this.source.args(py)?;
+        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?).into_pyobject(py)?;
+        Ok((slf.get_type().getattr("_from_pickle")?, args))
+    }
+
+    fn __copy__(&self) -> Self {
+        self.copy()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.copy()
     }
 
     /// Σ_ε (4, 4).

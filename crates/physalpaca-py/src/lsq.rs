@@ -6,6 +6,7 @@
 use numpy::PyArray1;
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyTuple};
 
 use physalpaca::{State, lsq, nominal};
 
@@ -49,6 +50,26 @@ impl Fit {
             Self::Nominal(ls) => ls.count(),
             Self::Inverse(ls) => ls.count(),
         }
+    }
+    /// The whole fit as checksummed bytes (`physalpaca::state`).
+    fn state(&self) -> physalpaca::Result<Vec<u8>> {
+        let mut buf = match self {
+            Self::Nominal(ls) => vec![0u8; ls.state_len()],
+            Self::Inverse(ls) => vec![0u8; ls.state_len()],
+        };
+        let n = match self {
+            Self::Nominal(ls) => ls.save_state(&mut buf)?,
+            Self::Inverse(ls) => ls.save_state(&mut buf)?,
+        };
+        buf.truncate(n);
+        Ok(buf)
+    }
+    /// The same kind of fit, restored from [`Self::state`]'s bytes.
+    fn restored(&self, bytes: &[u8]) -> physalpaca::Result<Self> {
+        Ok(match self {
+            Self::Nominal(_) => Self::Nominal(lsq::NominalLeastSquares::from_state(bytes)?),
+            Self::Inverse(_) => Self::Inverse(lsq::InverseLeastSquares::from_state(bytes)?),
+        })
     }
     /// The `inverse-ls` fit, which is what an `InverseLeastSquares` holds.
     fn inverse(&self) -> Option<&lsq::InverseLeastSquares<f64>> {
@@ -95,6 +116,21 @@ impl LeastSquares {
     #[getter]
     fn count(&self) -> u64 {
         self.inner.count()
+    }
+
+    /// Pickling and copying: a default fit of the same class, then the
+    /// whole fit (constants, form and statistics) as checksummed bytes.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let state = PyBytes::new(py, &slf.borrow().inner.state().py()?);
+        (slf.get_type(), PyTuple::empty(py), state).into_pyobject(py)
+    }
+
+    /// Restores what `__reduce__` saved; a corrupt state, or one of the
+    /// other baseline, raises `StateError` and nothing changes.
+    fn __setstate__(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner = self.inner.restored(state).py()?;
+        Ok(())
     }
 }
 

@@ -4,6 +4,7 @@
 use nalgebra::{Matrix4, Vector4};
 use numpy::{PyArray1, PyArray2, ToPyArray};
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 use physalpaca::posterior::DynPosterior;
 
@@ -70,6 +71,31 @@ impl Posterior {
     /// Returns to the prior.
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// Replaces the belief by `N(mean (N,), cov (N, N))` with `count`
+    /// observations absorbed (e.g. the posterior of a previous run); `cov`
+    /// must be symmetric positive definite. On error nothing changes.
+    #[pyo3(signature = (mean, cov, count=0))]
+    fn set_belief(&mut self, mean: Arr<'_>, cov: Arr<'_>, count: u64) -> PyResult<()> {
+        let (_, m) = read(&mean, "mean", &[Some(self.dim)])?;
+        let c = read_matrix(&cov, "cov", self.dim, self.dim)?;
+        self.inner.set_belief(&m, c.as_slice(), count).py()
+    }
+
+    /// Pickling and copying: the constructor's arguments, then the belief.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let v = this.inner.view();
+        let (p, dim) = (this.dim, v.dim);
+        let args = (to_py1(py, v.prior_mean), to_py2(py, v.prior_cov, p, p), v.noise_cov.to_pyarray(py), v.forgetting);
+        let state = (to_py1(py, v.mean), to_py2(py, v.cov, dim, dim), v.count);
+        (slf.get_type(), args, state).into_pyobject(py)
+    }
+
+    fn __setstate__(&mut self, state: (Arr<'_>, Arr<'_>, u64)) -> PyResult<()> {
+        self.set_belief(state.0, state.1, state.2)
     }
 
     #[getter]

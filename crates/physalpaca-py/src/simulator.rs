@@ -3,6 +3,7 @@
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 use physalpaca::State;
 use physalpaca::dynamics as dyn_;
@@ -102,6 +103,15 @@ impl CartPole {
         let pole = [pole_mass, pole_length, cart_friction, pivot_damping];
         let inner = cart_pole(pole, cart_mass, gravity, dt, self::substeps(substeps)?).py()?;
         Ok(Self::wrap(inner))
+    }
+
+    /// Pickling and copying: the constructor's arguments (the plant has no
+    /// other state).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let c = slf.get();
+        let args =
+            (c.pole_mass, c.pole_length, c.cart_mass, c.gravity, c.cart_friction, c.pivot_damping, c.dt, c.substeps);
+        (slf.get_type(), args).into_pyobject(slf.py())
     }
 
     /// The state after one step `dt` under the constant `force`.
@@ -241,6 +251,12 @@ impl NominalModel {
     fn new(cart_mass: f64, gravity: f64, l_est: f64, dt: f64) -> PyResult<Self> {
         let inner = nominal::NominalModel::new(cart_mass, gravity, l_est, dt).py()?;
         Ok(Self { cart_mass: inner.cart_mass(), gravity: inner.gravity(), l_est: inner.l_est(), dt: inner.dt(), inner })
+    }
+
+    /// Pickling and copying: the constructor's arguments.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let m = slf.get();
+        (slf.get_type(), (m.cart_mass, m.gravity, m.l_est, m.dt)).into_pyobject(slf.py())
     }
 
     /// `(Phi (4, 2), phi (4,))` at `state` and `force`.

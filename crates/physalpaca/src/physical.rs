@@ -48,6 +48,7 @@ pub struct FrictionParams<T> {
 /// quantiles of the mixture itself, which a moment-matched `± 1.645·std`
 /// would widen by the spread of improbable hypotheses.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct PhysicalEstimate<T> {
     /// Mean of `m_p` (kg).
     pub pole_mass: T,

@@ -98,6 +98,29 @@ impl<T: Real> DynPosterior<T> {
             count: self.count,
         }
     }
+    /// Replaces the belief by `N(mean, cov)` (length N and N × N
+    /// column-major; `cov` symmetric positive definite) with `count`
+    /// observations absorbed: a belief injected, or one restored from what
+    /// [`Self::view`] showed (bit for bit). On error nothing changes.
+    pub fn set_belief(&mut self, mean: &[T], cov: &[T], count: u64) -> Result<()> {
+        if mean.len() != self.dim {
+            return Err(Error::LengthMismatch { argument: "mean", expected: self.dim, got: mean.len() });
+        }
+        if cov.len() != self.dim * self.dim {
+            return Err(Error::LengthMismatch { argument: "cov", expected: self.dim * self.dim, got: cov.len() });
+        }
+        if !mean.iter().all(|x| x.finite()) {
+            return Err(Error::NonFinite { argument: "mean" });
+        }
+        let mut c = cov.to_vec();
+        let mut scratch = c.clone();
+        check_spd(&mut c, self.dim, &mut scratch, "cov")?;
+        self.mean.copy_from_slice(mean);
+        self.cov = c;
+        self.count = count;
+        Ok(())
+    }
+
     /// Returns to the prior (forgetting and noise are kept).
     pub fn reset(&mut self) {
         self.mean.copy_from_slice(&self.prior_mean);
