@@ -113,7 +113,7 @@ pub struct Step<T: Real> {
 /// With the feature `serde` it is `Serialize` and `Deserialize`; the latter
 /// refuses a belief that breaks the rules an update keeps (`crate::state`).
 #[derive(Debug, Copy)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize), serde(remote = "Self", bound = ""))]
 pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
     prior: Posterior<T, N>,
     config: ChangeConfig<T>,
@@ -123,9 +123,9 @@ pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
     hyps: [Hypothesis<T, N>; K],
     active: usize,
     /// One `W` (N × 4) per hypothesis plus one for the fresh one.
-    #[cfg_attr(feature = "serde", serde(skip, default = "zero_scratch"))]
+    #[cfg_attr(feature = "serde", serde(skip))]
     scratch: [SMatrix<T, N, 4>; K],
-    #[cfg_attr(feature = "serde", serde(skip, default = "SMatrix::zeros"))]
+    #[cfg_attr(feature = "serde", serde(skip))]
     fresh_scratch: SMatrix<T, N, 4>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
@@ -165,12 +165,11 @@ impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T
 }
 
 #[cfg(feature = "serde")]
-fn zero_scratch<T: Real, const N: usize, const K: usize>() -> [SMatrix<T, N, 4>; K] {
-    [SMatrix::zeros(); K]
+impl<T: Real, const N: usize, const K: usize> serde::Serialize for RunLengthPosterior<T, N, K> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
+        Self::serialize(self, s)
+    }
 }
-
-#[cfg(feature = "serde")]
-validated_serde!([T: Real, const N: usize, const K: usize] RunLengthPosterior<T, N, K>);
 
 fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     let max = values.clone().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
@@ -993,5 +992,144 @@ mod tests {
             RunLengthPosterior::<f64, N, 4>::new(prior(), ChangeConfig { threshold: 2.0, ..ChangeConfig::default() })
                 .is_err()
         );
+    }
+}
+
+/// `Deserialize` for [`RunLengthPosterior`], by hand: the K hypotheses are
+/// decoded one at a time straight into the belief being built. A derived
+/// impl holds all K as a value, several times over on the way up, which
+/// took 2 MB of stack for K = 16 in f64 (4 MB in a debug build).
+#[cfg(feature = "serde")]
+mod persist {
+    use core::fmt;
+    use core::marker::PhantomData;
+
+    use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
+
+    use super::{Hypothesis, RunLengthPosterior};
+    use crate::Real;
+
+    const FIELDS: &[&str] = &["prior", "config", "hyps", "active", "steps", "since_onset", "armed"];
+
+    /// The fields in the order of [`FIELDS`].
+    #[derive(serde::Deserialize, Clone, Copy)]
+    #[serde(field_identifier, rename_all = "snake_case")]
+    enum Field {
+        Prior,
+        Config,
+        Hyps,
+        Active,
+        Steps,
+        SinceOnset,
+        Armed,
+    }
+
+    /// Writes the K slots into the belief in place.
+    struct Slots<'a, T: Real, const N: usize, const K: usize>(&'a mut [Hypothesis<T, N>; K]);
+
+    impl<'de, T: Real, const N: usize, const K: usize> DeserializeSeed<'de> for Slots<'_, T, N, K> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_tuple(K, self)
+        }
+    }
+
+    impl<'de, T: Real, const N: usize, const K: usize> Visitor<'de> for Slots<'_, T, N, K> {
+        type Value = ();
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "{K} hypotheses")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            for (i, slot) in self.0.iter_mut().enumerate() {
+                *slot = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &"K hypotheses"))?;
+            }
+            if seq.next_element::<de::IgnoredAny>()?.is_some() {
+                return Err(de::Error::invalid_length(K + 1, &"K hypotheses"));
+            }
+            Ok(())
+        }
+    }
+
+    struct BeliefVisitor<T, const N: usize, const K: usize>(PhantomData<T>);
+
+    fn field<'de, A: SeqAccess<'de>, X: serde::Deserialize<'de>>(seq: &mut A, i: usize) -> Result<X, A::Error> {
+        seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &"a run-length belief"))
+    }
+
+    fn start<T: Real, const N: usize, const K: usize, E: de::Error>(
+        prior: crate::posterior::Posterior<T, N>,
+        config: super::ChangeConfig<T>,
+    ) -> Result<RunLengthPosterior<T, N, K>, E> {
+        RunLengthPosterior::new(prior, config).map_err(E::custom)
+    }
+
+    fn finish<T: Real, const N: usize, const K: usize, E: de::Error>(
+        mut out: RunLengthPosterior<T, N, K>,
+    ) -> Result<RunLengthPosterior<T, N, K>, E> {
+        out.check_state().map_err(E::custom)?;
+        Ok(out)
+    }
+
+    impl<'de, T: Real, const N: usize, const K: usize> Visitor<'de> for BeliefVisitor<T, N, K> {
+        type Value = RunLengthPosterior<T, N, K>;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a run-length belief")
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let prior = field(&mut seq, 0)?;
+            let config = field(&mut seq, 1)?;
+            let mut out = start(prior, config)?;
+            seq.next_element_seed(Slots(&mut out.hyps))?
+                .ok_or_else(|| de::Error::invalid_length(2, &"a run-length belief"))?;
+            out.active = field(&mut seq, 3)?;
+            out.steps = field(&mut seq, 4)?;
+            out.since_onset = field(&mut seq, 5)?;
+            out.armed = field(&mut seq, 6)?;
+            finish(out)
+        }
+
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            // Keys may come in any order (a JSON value sorts them), so the
+            // belief is built first from a placeholder prior that `prior`
+            // and `config` then replace.
+            let placeholder = || {
+                let prior = crate::posterior::Posterior::new(
+                    nalgebra::SVector::zeros(),
+                    nalgebra::SMatrix::identity(),
+                    nalgebra::Matrix4::identity(),
+                );
+                prior.and_then(|p| RunLengthPosterior::new(p, super::ChangeConfig::default()))
+            };
+            let mut out = placeholder().map_err(de::Error::custom)?;
+            let mut seen = [false; 7];
+            while let Some(key) = map.next_key::<Field>()? {
+                let i = key as usize;
+                if seen[i] {
+                    return Err(de::Error::custom(format_args!("duplicate field `{}`", FIELDS[i])));
+                }
+                seen[i] = true;
+                match key {
+                    Field::Prior => out.prior = map.next_value()?,
+                    Field::Config => out.config = map.next_value()?,
+                    Field::Hyps => map.next_value_seed(Slots(&mut out.hyps))?,
+                    Field::Active => out.active = map.next_value()?,
+                    Field::Steps => out.steps = map.next_value()?,
+                    Field::SinceOnset => out.since_onset = map.next_value()?,
+                    Field::Armed => out.armed = map.next_value()?,
+                }
+            }
+            if let Some(i) = seen.iter().position(|s| !s) {
+                return Err(de::Error::missing_field(FIELDS[i]));
+            }
+            finish(out)
+        }
+    }
+
+    impl<'de, T: Real, const N: usize, const K: usize> serde::Deserialize<'de> for RunLengthPosterior<T, N, K> {
+        /// Refuses a belief that no sequence of updates produces.
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            d.deserialize_struct("RunLengthPosterior", FIELDS, BeliefVisitor(PhantomData))
+        }
     }
 }

@@ -55,14 +55,15 @@ enum Belief<T: Real, const K: usize> {
 ///
 /// ```
 /// use physalpaca::{ChangeDetectingEstimator, OnlineEstimator, State};
-/// let mut est = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+/// // K = 4: a doctest runs on a thread with a small stack.
+/// let mut est = ChangeDetectingEstimator::<f64, 4>::pretrained("adaptive")?;
 /// est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
 /// let json = serde_json::to_string(&est.state()).expect("a state serializes");
-/// let mut restored = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+/// let mut restored = ChangeDetectingEstimator::<f64, 4>::pretrained("adaptive")?;
 /// restored.set_state(serde_json::from_str(&json).expect("and deserializes"))?;
 /// assert_eq!(restored.count(), 1);
 /// // A state of another model is refused, and the estimator is unchanged.
-/// let mut other = ChangeDetectingEstimator::<f64>::pretrained("adaptive-orth")?;
+/// let mut other = ChangeDetectingEstimator::<f64, 4>::pretrained("adaptive-orth")?;
 /// let err = other.set_state(est.state()).unwrap_err();
 /// assert!(err.to_string().contains("another model"), "{err}");
 /// assert_eq!(other.count(), 0);

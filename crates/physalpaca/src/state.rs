@@ -29,11 +29,12 @@
 //!
 //! ```
 //! use physalpaca::{ChangeDetectingEstimator, OnlineEstimator, State};
-//! let mut est = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+//! // K = 4: a doctest runs on a thread with a small stack.
+//! let mut est = ChangeDetectingEstimator::<f64, 4>::pretrained("adaptive")?;
 //! est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
 //! let mut buf = vec![0u8; est.state_len()];
 //! let n = est.save_state(&mut buf)?;
-//! let mut restored = ChangeDetectingEstimator::<f64>::pretrained("adaptive")?;
+//! let mut restored = ChangeDetectingEstimator::<f64, 4>::pretrained("adaptive")?;
 //! restored.restore_state(&buf[..n])?;
 //! assert_eq!(restored.count(), 1);
 //! buf[n / 2] ^= 1; // one flipped bit is caught by the checksum
@@ -41,9 +42,9 @@
 //! # Ok::<(), physalpaca::Error>(())
 //! ```
 
-use serde::de::{DeserializeOwned, SeqAccess, Visitor};
+use serde::de::DeserializeOwned;
 use serde::ser::SerializeTuple;
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use serde::{Deserialize, Serialize, Serializer};
 
 use crate::{Error, Result, StateError};
 
@@ -237,10 +238,11 @@ pub(crate) fn invalid(what: &'static str) -> Error {
     Error::State(StateError::Invalid { what })
 }
 
-/// serde for `[X; K]` at any `K` (serde itself stops at 32): a tuple of
-/// `K` elements, so its encoded size is fixed by `K`.
+/// `Serialize` for `[X; K]` at any `K` (serde itself stops at 32): a tuple
+/// of `K` elements, so its encoded size is fixed by `K`. (Reading it back is
+/// done in place, by the type that holds the array.)
 pub(crate) mod array {
-    use super::{Deserialize, Deserializer, SeqAccess, SerializeTuple, Serializer, Visitor};
+    use super::{SerializeTuple, Serializer};
 
     pub(crate) fn serialize<S: Serializer, X: serde::Serialize, const K: usize>(
         a: &[X; K],
@@ -251,30 +253,5 @@ pub(crate) mod array {
             t.serialize_element(x)?;
         }
         t.end()
-    }
-
-    struct ArrayVisitor<X, const K: usize>(core::marker::PhantomData<X>);
-
-    impl<'de, X: Deserialize<'de>, const K: usize> Visitor<'de> for ArrayVisitor<X, K> {
-        type Value = [X; K];
-        fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-            write!(f, "an array of {K} elements")
-        }
-        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> core::result::Result<[X; K], A::Error> {
-            let mut out: [Option<X>; K] = core::array::from_fn(|_| None);
-            for (i, slot) in out.iter_mut().enumerate() {
-                *slot = Some(seq.next_element()?.ok_or_else(|| serde::de::Error::invalid_length(i, &self))?);
-            }
-            if seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
-                return Err(serde::de::Error::invalid_length(K + 1, &self));
-            }
-            Ok(out.map(|x| x.expect("every slot was filled above")))
-        }
-    }
-
-    pub(crate) fn deserialize<'de, D: Deserializer<'de>, X: Deserialize<'de>, const K: usize>(
-        d: D,
-    ) -> core::result::Result<[X; K], D::Error> {
-        d.deserialize_tuple(K, ArrayVisitor::<X, K>(core::marker::PhantomData))
     }
 }

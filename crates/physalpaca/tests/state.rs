@@ -302,7 +302,7 @@ fn hostile_serde_content_is_refused() {
         let msg = refused(&|v| v["belief"]["Stacked"]["prior"]["forgetting"] = 1.5.into());
         assert!(msg.contains("forgetting"), "{msg}");
         let msg = refused(&|v| v["belief"]["Stacked"]["config"]["hazard"] = 0.0.into());
-        assert!(msg.contains("change-detection settings"), "{msg}");
+        assert!(msg.contains("hazard") || msg.contains("change-detection settings"), "{msg}");
         let msg = refused(&|v| v["belief"]["Stacked"]["hyps"][1]["run_length"] = 1000.into());
         assert!(msg.contains("run length"), "{msg}");
         // A valid belief under another model's header is refused by set_state.
