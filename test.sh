@@ -42,15 +42,69 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 step "no_std without alloc: staticlib with its own panic handler, linked into C"
 crates/nostd-check/check.sh
 
-step "Python: virtual environment, dependencies, pip install . (maturin)"
+step "Python: virtual environment, dependencies, the abi3 wheel (maturin build --release), installed"
 command -v python3 >/dev/null || { echo "python3 not found (>= 3.9 needed)" >&2; exit 1; }
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet "maturin>=1.9.4,<2" "numpy>=1.21" "pytest>=7" "mypy>=1.10" "scipy>=1.10"
-.venv/bin/python -m pip install --quiet --force-reinstall --no-deps .
+# The extension is compiled once, into the wheel that would be published;
+# every Python check below runs that wheel.
+scratch=$(mktemp -d)
+trap 'rm -rf "$scratch"' EXIT
+.venv/bin/maturin build --release --quiet --out "$scratch/wheel"
+wheels=("$scratch"/wheel/*.whl)
+[ "${#wheels[@]}" -eq 1 ] || { echo "expected one wheel, got: ${wheels[*]}" >&2; exit 1; }
+wheel=${wheels[0]}
+echo "$(basename "$wheel") ($(du -k "$wheel" | cut -f1) KiB)"
+# One wheel for every CPython >= 3.9 (pyo3 feature abi3-py39), and a stripped
+# extension ([tool.maturin] strip = true): unstripped it is about 12 MB.
+case "$(basename "$wheel")" in
+  physalpaca-*-cp39-abi3-*.whl) ;;
+  *) echo "not an abi3 (cp39-abi3) wheel: $(basename "$wheel")" >&2; exit 1 ;;
+esac
+.venv/bin/python - "$wheel" <<'EOF'
+import sys, zipfile
+names = zipfile.ZipFile(sys.argv[1]).infolist()
+(so,) = [i for i in names if i.filename.startswith("physalpaca/_core.") and i.filename.endswith(".so")]
+print(f"{so.filename}: {so.file_size} bytes")
+assert so.filename == "physalpaca/_core.abi3.so", so.filename
+assert so.file_size < 4_000_000, f"{so.filename} is {so.file_size} bytes: not stripped?"
+EOF
+.venv/bin/python -m pip install --quiet --force-reinstall --no-deps "$wheel"
 # A leftover extension from `maturin develop` would shadow nothing (tests
 # import the installed package), but would confuse a reader: drop it.
 rm -f python/physalpaca/_core.*.so
+
+step "the wheel alone: a fresh venv, no Rust on PATH, numpy from PyPI, a few updates"
+# Only what pip needs to reach the index goes through `env -i`.
+smoke_env=(PATH=/usr/bin:/bin HOME="$HOME")
+for var in http_proxy https_proxy no_proxy HTTP_PROXY HTTPS_PROXY NO_PROXY SSL_CERT_FILE SSL_CERT_DIR \
+           PIP_INDEX_URL PIP_EXTRA_INDEX_URL PIP_CERT PIP_FIND_LINKS PIP_DEFAULT_TIMEOUT; do
+  [ -z "${!var:-}" ] || smoke_env+=("$var=${!var}")
+done
+if env -i "${smoke_env[@]}" bash -c 'command -v cargo || command -v rustc'; then
+  echo "cargo or rustc on PATH=/usr/bin:/bin: the wheel would not be tested without Rust" >&2; exit 1
+fi
+smoke_python=$(python3 -c 'import sys; print(sys.executable)')
+env -i "${smoke_env[@]}" "$smoke_python" -m venv "$scratch/venv"
+env -i "${smoke_env[@]}" "$scratch/venv/bin/python" -m pip install --quiet --disable-pip-version-check "$wheel"
+(cd "$scratch" && env -i "${smoke_env[@]}" venv/bin/python - "$wheel" <<'EOF'
+import math, os, sys
+import numpy as np, physalpaca
+assert "-cp39-abi3-" in os.path.basename(sys.argv[1]), sys.argv[1]
+assert physalpaca.__file__.startswith(sys.prefix), physalpaca.__file__
+plant = physalpaca.CartPole(pole_mass=0.25, pole_length=0.7, dt=0.05, substeps=4)
+forces = 5.0 * np.sin(0.7 * np.arange(60))
+states = plant.rollout([0.0, 0.0, 0.3, 0.0], forces)
+est = physalpaca.Estimator.pretrained("adaptive")
+for k in range(60):
+    u = est.update(states[k], forces[k], states[k + 1])
+    assert math.isfinite(u.log_likelihood), (k, u.log_likelihood)
+m_p, l = u.params_mean
+assert abs(m_p - 0.25) < 0.1 and abs(l - 0.7) < 0.2, (m_p, l)
+print(f"Python {sys.version.split()[0]}, numpy {np.__version__}: m_p = {m_p:.3f}, l = {l:.3f} (true 0.25, 0.7)")
+EOF
+)
 
 step "training package: torch (from PyPI, about 5 GB with its CUDA libraries), physalpaca-train"
 .venv/bin/python -m pip install --quiet torch safetensors tqdm matplotlib
