@@ -38,6 +38,8 @@ tail -n 7 <<<"$identify_out"
 
 step "cargo doc (warnings are errors)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
+# The no_std build (what an embedded user reads): no links to std-only items.
+RUSTDOCFLAGS="-D warnings" cargo doc -p physalpaca --no-default-features --no-deps --quiet
 
 step "no_std without alloc: staticlib with its own panic handler, linked into C"
 crates/nostd-check/check.sh

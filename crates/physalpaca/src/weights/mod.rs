@@ -130,7 +130,7 @@ fn refuse(message: impl Into<alloc::string::String>) -> LoadError {
     LoadError { message: message.into() }
 }
 
-/// Largest file [`from_file`] reads: far above any model of the compiled
+/// Largest file `from_file` (feature `std`) reads: far above any model of the compiled
 /// size, far below anything that could hurt.
 pub const MAX_FILE_BYTES: u64 = 16 << 20;
 
