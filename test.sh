@@ -41,6 +41,14 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 # The no_std build (what an embedded user reads): no links to std-only items.
 RUSTDOCFLAGS="-D warnings" cargo doc -p physalpaca --no-default-features --no-deps --quiet
 
+step "cargo package -p physalpaca: the models ship, the training curves do not, the package builds"
+package_files=$(cargo package -p physalpaca --allow-dirty --list)
+for model in crates/physalpaca/weights/*.safetensors; do
+  grep -qx "weights/${model##*/}" <<<"$package_files" || { echo "$model is not in the package" >&2; exit 1; }
+done
+if grep -E '\.(csv|png)$' <<<"$package_files"; then echo "training curves or plots in the package" >&2; exit 1; fi
+cargo package -p physalpaca --allow-dirty --quiet
+
 step "no_std without alloc: staticlib with its own panic handler, linked into C"
 crates/nostd-check/check.sh
 

@@ -102,3 +102,9 @@ pub type State<T> = nalgebra::SVector<T, 4>;
 
 /// Result type of every fallible function of the crate.
 pub type Result<T> = core::result::Result<T, Error>;
+
+/// The crate README's Rust snippets (the page crates.io shows), compiled and
+/// run as doc tests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
