@@ -112,6 +112,9 @@ for k in range(60):
     assert math.isfinite(u.log_likelihood), (k, u.log_likelihood)
 m_p, l = u.params_mean
 assert abs(m_p - 0.25) < 0.1 and abs(l - 0.7) < 0.2, (m_p, l)
+import pickle
+again = pickle.loads(pickle.dumps(est))
+assert again.count == est.count == 60 and again.state_bytes() == est.state_bytes()
 print(f"Python {sys.version.split()[0]}, numpy {np.__version__}: m_p = {m_p:.3f}, l = {l:.3f} (true 0.25, 0.7)")
 EOF
 )

@@ -73,3 +73,9 @@ pub(crate) fn check_transition<T: Real>(s: &State<T>, force: T, next: &State<T>)
 #[cfg(doctest)]
 #[doc = include_str!("../../../README.md")]
 pub struct ReadmeDoctests;
+
+/// `docs/state.md`'s Rust snippet, run as a doc test (it needs the core's
+/// feature `serde`, which this crate's own `serde` feature turns on).
+#[cfg(all(doctest, feature = "serde"))]
+#[doc = include_str!("../../../docs/state.md")]
+pub struct StateDocDoctests;
