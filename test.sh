@@ -20,6 +20,7 @@ cargo --version
 step "cargo fmt --check"
 cargo fmt --all --check
 (cd crates/nostd-check && cargo fmt --check)
+(cd fuzz && cargo fmt --check)
 
 step "cargo clippy --all-targets -- -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
@@ -48,6 +49,9 @@ for model in crates/physalpaca/weights/*.safetensors; do
 done
 if grep -E '\.(csv|png)$' <<<"$package_files"; then echo "training curves or plots in the package" >&2; exit 1; fi
 cargo package -p physalpaca --allow-dirty --quiet
+
+step "the fuzz targets compile (cargo-fuzz runs them on nightly: fuzz/README.md)"
+(cd fuzz && cargo check --quiet)
 
 step "no_std without alloc: staticlib with its own panic handler, linked into C"
 crates/nostd-check/check.sh

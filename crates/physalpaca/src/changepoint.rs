@@ -384,6 +384,12 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         PhysicalEstimate::from_mixture(&comps[..self.active])
     }
 
+    /// The live hypotheses: each one's run length, mean and `P` (under an
+    /// unknown noise scale the covariance of θ is `E[s]·P`), in slot order.
+    pub fn hypotheses(&self) -> impl Iterator<Item = (u64, &SVector<T, N>, &SMatrix<T, N, N>)> {
+        self.hyps[..self.active].iter().map(|h| (h.run_length, &h.mean, &h.cov))
+    }
+
     /// The mean and `P` of the most probable hypothesis (for K = 1, the
     /// plain posterior's; under an unknown noise scale the covariance of θ
     /// is `E[s]·P`).

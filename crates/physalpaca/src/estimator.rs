@@ -109,6 +109,10 @@ pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     /// The network as the arithmetic reads it ([`NetScalar::Store`]).
     net: T::Store,
     belief: Belief<T, K>,
+    /// The model's fingerprint without its metadata, computed once
+    /// (feature `serde`; [`Model::fingerprint`] adds the metadata).
+    #[cfg(feature = "serde")]
+    tensor_fingerprint: u64,
 }
 
 fn check_len(s: &[f32], expected: usize, argument: &'static str, shape: &'static str) -> Result<()> {
@@ -222,6 +226,8 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         }
         let net = T::Store::new(&Self::borrow_mlp(&model));
         Ok(Self {
+            #[cfg(feature = "serde")]
+            tensor_fingerprint: model.tensor_fingerprint(),
             net,
             nominal,
             theta_guess: Vector2::new(to_t(model.theta_guess[0]), to_t(model.theta_guess[1])),
@@ -282,7 +288,9 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
 impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> Estimator<T, S, M, K> {
     fn state_header(&self) -> crate::state::Header {
         let dim = self.model.variant.dim();
-        crate::state::Header::new(crate::state::Kind::Trained, self.model.fingerprint(), size_of::<T>(), dim, K)
+        let fingerprint =
+            crate::weights::fingerprint_with_metadata(self.tensor_fingerprint, self.model.metadata.as_ref());
+        crate::state::Header::new(crate::state::Kind::Trained, fingerprint, size_of::<T>(), dim, K)
     }
 
     /// The whole belief, for any serde format ([`EstimatorState`]).

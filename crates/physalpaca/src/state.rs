@@ -57,8 +57,10 @@ const MAGIC: [u8; 4] = *b"PHAP";
 /// Bytes of the trailing checksum.
 const CHECKSUM_LEN: usize = 4;
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
-const CRC64: crc::Crc<u64> = crc::Crc::<u64>::new(&crc::CRC_64_XZ);
+// Slice-by-16 tables (16 kB and 32 kB of rodata): a restore checksums every
+// byte of the state, and byte-wise tables made that most of its cost.
+const CRC32: crc::Crc<u32, crc::Table<16>> = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISCSI);
+const CRC64: crc::Crc<u64, crc::Table<16>> = crc::Crc::<u64, crc::Table<16>>::new(&crc::CRC_64_XZ);
 
 /// Which kind of estimator a state belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -138,7 +140,7 @@ impl Header {
 
 /// A 64-bit fingerprint (CRC-64/XZ) of the bytes fed to it: what ties a
 /// state to its model.
-pub struct Fingerprint(crc::Digest<'static, u64>);
+pub struct Fingerprint(crc::Digest<'static, u64, crc::Table<16>>);
 
 impl Fingerprint {
     /// An empty fingerprint.
@@ -152,11 +154,15 @@ impl Fingerprint {
         self.0.update(b);
         self
     }
-    /// Feeds `f32` values by their bits.
+    /// Feeds `f32` values by their bits (little-endian, in chunks).
     pub(crate) fn f32s(&mut self, values: &[f32]) -> &mut Self {
         self.0.update(&(values.len() as u64).to_le_bytes());
-        for v in values {
-            self.0.update(&v.to_bits().to_le_bytes());
+        let mut chunk = [0u8; 256];
+        for block in values.chunks(64) {
+            for (out, v) in chunk.chunks_exact_mut(4).zip(block) {
+                out.copy_from_slice(&v.to_bits().to_le_bytes());
+            }
+            self.0.update(&chunk[..4 * block.len()]);
         }
         self
     }

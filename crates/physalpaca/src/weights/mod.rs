@@ -32,15 +32,7 @@ impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
     /// an estimator of the same model (module `state`).
     #[cfg(feature = "serde")]
     pub fn fingerprint(&self) -> u64 {
-        let mut f = crate::state::Fingerprint::new();
-        f.bytes(self.variant.name().as_bytes()).bytes(self.activation.name().as_bytes());
-        f.f64s(&[self.dt, self.m_c, self.g, self.l_est]);
-        for layer in &self.layers {
-            f.f32s(layer.weight.as_ref()).f32s(layer.bias.as_ref());
-        }
-        f.f32s(&self.input_mean).f32s(&self.input_std).f32s(self.prior_mean.as_ref()).f32s(self.prior_cov.as_ref());
-        f.f32s(&self.noise_cov).f32s(&self.theta_guess).bytes(self.metadata.as_ref().as_bytes());
-        f.finish()
+        fingerprint_with_metadata(self.tensor_fingerprint(), self.metadata.as_ref())
     }
 
     /// A copy that owns its tensors and metadata.
@@ -66,6 +58,31 @@ impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
             metadata: alloc::string::String::from(self.metadata.as_ref()),
         }
     }
+}
+
+#[cfg(feature = "serde")]
+impl<S: AsRef<[f32]>, M> Model<S, M> {
+    /// The fingerprint of everything but the metadata (what an estimator
+    /// computes once, when it is built).
+    pub(crate) fn tensor_fingerprint(&self) -> u64 {
+        let mut f = crate::state::Fingerprint::new();
+        f.bytes(self.variant.name().as_bytes()).bytes(self.activation.name().as_bytes());
+        f.f64s(&[self.dt, self.m_c, self.g, self.l_est]);
+        for layer in &self.layers {
+            f.f32s(layer.weight.as_ref()).f32s(layer.bias.as_ref());
+        }
+        f.f32s(&self.input_mean).f32s(&self.input_std).f32s(self.prior_mean.as_ref()).f32s(self.prior_cov.as_ref());
+        f.f32s(&self.noise_cov).f32s(&self.theta_guess);
+        f.finish()
+    }
+}
+
+/// [`Model::fingerprint`] from the tensors' fingerprint and the metadata.
+#[cfg(feature = "serde")]
+pub(crate) fn fingerprint_with_metadata(tensors: u64, metadata: &str) -> u64 {
+    let mut f = crate::state::Fingerprint::new();
+    f.bytes(&tensors.to_le_bytes()).bytes(metadata.as_bytes());
+    f.finish()
 }
 
 #[cfg(feature = "alloc")]
@@ -150,6 +167,11 @@ fn refuse(message: impl Into<alloc::string::String>) -> LoadError {
 /// Largest file `from_file` (feature `std`) reads: far above any model of the compiled
 /// size, far below anything that could hurt.
 pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
+/// Largest JSON header the loader reads (1 MiB): it never allocates more
+/// than this plus the tensors.
+#[cfg(feature = "alloc")]
+pub use format::MAX_HEADER_BYTES;
 
 /// Parses and checks a weights file held in memory (needs `alloc`).
 #[cfg(feature = "alloc")]
