@@ -428,19 +428,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
         on_belief!(&mut self.belief, p => p.set_belief(mean, cov))
     }
-    #[cfg(feature = "serde")]
-    fn state_len(&self) -> usize {
-        crate::state::encoded_len(&self.state_header(), &self.belief)
-    }
-    #[cfg(feature = "serde")]
-    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
-        crate::state::encode(&self.state_header(), &self.belief, buf)
-    }
-    #[cfg(feature = "serde")]
-    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
-        let belief = crate::state::decode(bytes, &self.state_header())?;
-        self.replace_belief(belief)
-    }
+    online_state_methods!();
 }
 
 /// All names [`Estimator::pretrained`] accepts.

@@ -73,6 +73,51 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+/// The three state methods of `OnlineEstimator` (feature `serde`), for an
+/// estimator with a `belief` field, `state_header()` and `replace_belief`.
+macro_rules! online_state_methods {
+    () => {
+        #[cfg(feature = "serde")]
+        fn state_len(&self) -> usize {
+            crate::state::encoded_len(&self.state_header(), &self.belief)
+        }
+        #[cfg(feature = "serde")]
+        fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+            crate::state::encode(&self.state_header(), &self.belief, buf)
+        }
+        #[cfg(feature = "serde")]
+        fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
+            let belief = crate::state::decode(bytes, &self.state_header())?;
+            self.replace_belief(belief)
+        }
+    };
+}
+
+/// `state_len`, `save_state` and `from_state` of a value saved whole (its
+/// constants with its statistics: the least-squares baselines), under a
+/// header of kind `$kind` and dimension `$dim`.
+#[cfg(feature = "serde")]
+macro_rules! whole_state_methods {
+    ($kind:ident, $dim:expr) => {
+        fn header() -> crate::state::Header {
+            crate::state::Header::new(crate::state::Kind::$kind, 0, size_of::<T>(), $dim, 0)
+        }
+        /// The exact length of [`Self::save_state`]'s bytes.
+        pub fn state_len(&self) -> usize {
+            crate::state::encoded_len(&Self::header(), self)
+        }
+        /// Writes the whole fit (constants, form and statistics) into
+        /// `buf`, checksummed (module `state`); returns the bytes written.
+        pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+            crate::state::encode(&Self::header(), self, buf)
+        }
+        /// The fit [`Self::save_state`] wrote; anything else is refused.
+        pub fn from_state(bytes: &[u8]) -> Result<Self> {
+            crate::state::decode(bytes, &Self::header())
+        }
+    };
+}
+
 /// `Serialize` and a `Deserialize` that refuses what `check_state(&mut
 /// self) -> Result<()>` refuses, for a type that derives both with
 /// `serde(remote = "Self")` (module `state`).

@@ -113,22 +113,7 @@ impl<T: Real> NominalLeastSquares<T> {
     fn check_state(&mut self) -> Result<()> {
         self.normal.check_state()
     }
-    fn header() -> crate::state::Header {
-        crate::state::Header::new(crate::state::Kind::NominalLs, 0, size_of::<T>(), 2, 0)
-    }
-    /// The exact length of [`Self::save_state`]'s bytes.
-    pub fn state_len(&self) -> usize {
-        crate::state::encoded_len(&Self::header(), self)
-    }
-    /// Writes the whole fit (model and statistics) into `buf`, checksummed
-    /// (module `state`); returns the bytes written.
-    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
-        crate::state::encode(&Self::header(), self, buf)
-    }
-    /// The fit [`Self::save_state`] wrote; anything else is refused.
-    pub fn from_state(bytes: &[u8]) -> Result<Self> {
-        crate::state::decode(bytes, &Self::header())
-    }
+    whole_state_methods!(NominalLs, 2);
 }
 
 impl<T: Real> NominalLeastSquares<T> {
@@ -274,22 +259,7 @@ impl<T: Real> InverseLeastSquares<T> {
             Fits::Damped { cart, pole } => cart.check_state().and(pole.check_state()),
         }
     }
-    fn header() -> crate::state::Header {
-        crate::state::Header::new(crate::state::Kind::InverseLs, 0, size_of::<T>(), 0, 0)
-    }
-    /// The exact length of [`Self::save_state`]'s bytes.
-    pub fn state_len(&self) -> usize {
-        crate::state::encoded_len(&Self::header(), self)
-    }
-    /// Writes the whole fit (constants, form and statistics) into `buf`,
-    /// checksummed (module `state`); returns the bytes written.
-    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
-        crate::state::encode(&Self::header(), self, buf)
-    }
-    /// The fit [`Self::save_state`] wrote; anything else is refused.
-    pub fn from_state(bytes: &[u8]) -> Result<Self> {
-        crate::state::decode(bytes, &Self::header())
-    }
+    whole_state_methods!(InverseLs, 0);
 }
 
 impl<T: Real> InverseLeastSquares<T> {

@@ -137,7 +137,12 @@ impl<T: Real, const K: usize> NominalEstimator<T, K> {
     /// model, version, scalar type or K is refused, and then nothing changes.
     pub fn set_state(&mut self, state: NominalState<T, K>) -> Result<()> {
         state.header.check(&self.state_header())?;
-        self.belief = state.belief;
+        self.replace_belief(state.belief)
+    }
+
+    #[allow(clippy::unnecessary_wraps)] // the signature `online_state_methods!` calls
+    fn replace_belief(&mut self, belief: RunLengthPosterior<T, 2, K>) -> Result<()> {
+        self.belief = belief;
         Ok(())
     }
 }
@@ -241,19 +246,7 @@ impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
     fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
         self.belief.set_belief(mean, cov)
     }
-    #[cfg(feature = "serde")]
-    fn state_len(&self) -> usize {
-        crate::state::encoded_len(&self.state_header(), &self.belief)
-    }
-    #[cfg(feature = "serde")]
-    fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
-        crate::state::encode(&self.state_header(), &self.belief, buf)
-    }
-    #[cfg(feature = "serde")]
-    fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
-        self.belief = crate::state::decode(bytes, &self.state_header())?;
-        Ok(())
-    }
+    online_state_methods!();
 }
 
 #[cfg(test)]
