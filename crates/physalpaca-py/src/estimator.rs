@@ -395,12 +395,16 @@ pub(crate) fn pretrained_bound(name: &str, max_hypotheses: usize) -> PyResult<Bo
     pretrained_with(name, &Options { max_hypotheses, ..Options::from_kwargs(None)? })
 }
 
+/// The nominal block on `model` with the standard prior and noise.
+fn standard_nominal(model: nominal::NominalModel<f64>, options: &Options) -> PyResult<Box<dyn Held>> {
+    let prior = NominalEstimator::<f64>::standard_prior().py()?;
+    let noise = NominalEstimator::<f64>::default_noise_cov();
+    with_bound(options.max_hypotheses, Nominal { model, prior, noise, options })
+}
+
 fn pretrained_with(name: &str, options: &Options) -> PyResult<Box<dyn Held>> {
     if name == NOMINAL_NAME {
-        let prior = NominalEstimator::<f64>::standard_prior().py()?;
-        let model = nominal::NominalModel::standard();
-        let noise = NominalEstimator::<f64>::default_noise_cov();
-        return with_bound(options.max_hypotheses, Nominal { model, prior, noise, options });
+        return standard_nominal(nominal::NominalModel::standard(), options);
     }
     let model = weights::builtin(name).ok_or_else(|| {
         InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Estimator::pretrained_names()))
@@ -454,10 +458,7 @@ impl Source {
                 with_bound(max_hypotheses, Trained { model, options: &options })
             }
             Self::Nominal([cart_mass, gravity, l_est, dt]) => {
-                let model = nominal::NominalModel::new(*cart_mass, *gravity, *l_est, *dt).py()?;
-                let prior = NominalEstimator::<f64>::standard_prior().py()?;
-                let noise = NominalEstimator::<f64>::default_noise_cov();
-                with_bound(max_hypotheses, Nominal { model, prior, noise, options: &options })
+                standard_nominal(nominal::NominalModel::new(*cart_mass, *gravity, *l_est, *dt).py()?, &options)
             }
         }
     }
@@ -468,6 +469,7 @@ impl Source {
 /// optionally with change detection over at most `max_hypotheses` run
 /// lengths, or with a forgetting factor.
 #[pyclass(module = "physalpaca")]
+#[derive(Clone)]
 pub struct Estimator {
     inner: Box<dyn Held>,
     source: Source,
@@ -503,17 +505,6 @@ impl Estimator {
             source,
         })
     }
-
-    fn copy(&self) -> Self {
-        Self {
-            inner: self.inner.clone_box(),
-            source: self.source.clone(),
-            variant: self.variant.clone(),
-            dt: self.dt,
-            dim: self.dim,
-            max_hypotheses: self.max_hypotheses,
-        }
-    }
 }
 
 #[pymethods]
@@ -538,11 +529,9 @@ impl Estimator {
     #[pyo3(signature = (path, **options))]
     fn from_file(path: std::path::PathBuf, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let refused = |e: weights::LoadError| crate::errors::WeightsError::new_err(e.to_string());
-        let model = weights::from_file(&path).map_err(refused)?;
-        // The bytes the model came from, for a pickle (read again: the
-        // loader keeps its own size limit and messages).
-        let bytes = std::fs::read(&path)
-            .map_err(|e| crate::errors::WeightsError::new_err(format!("cannot read {}: {e}", path.display())))?;
+        // Read once: the model, and the bytes its pickle carries.
+        let bytes = weights::read_file(&path).map_err(refused)?;
+        let model = weights::from_bytes(&bytes).map_err(refused)?;
         let options = Options::from_kwargs(options)?;
         let source = Source::File(std::sync::Arc::new(bytes));
         Self::wrap(with_bound(options.max_hypotheses, Trained { model, options: &options }), source)
@@ -759,11 +748,11 @@ impl Estimator {
     }
 
     fn __copy__(&self) -> Self {
-        self.copy()
+        self.clone()
     }
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
-        self.copy()
+        self.clone()
     }
 
     /// Σ_ε (4, 4).

@@ -185,6 +185,13 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Model<alloc::vec::Vec<f32>, alloc::str
 pub fn from_file(
     path: impl AsRef<std::path::Path>,
 ) -> Result<Model<std::vec::Vec<f32>, std::string::String>, LoadError> {
+    from_bytes(&read_file(path)?)
+}
+
+/// The bytes of a weights file, refused past [`MAX_FILE_BYTES`] (what
+/// [`from_file`] parses; for a caller that keeps the bytes too).
+#[cfg(feature = "std")]
+pub fn read_file(path: impl AsRef<std::path::Path>) -> Result<std::vec::Vec<u8>, LoadError> {
     use std::io::Read;
     let path = path.as_ref();
     let file = std::fs::File::open(path).map_err(|e| refuse(std::format!("cannot open {}: {e}", path.display())))?;
@@ -195,5 +202,5 @@ pub fn from_file(
     if bytes.len() as u64 > MAX_FILE_BYTES {
         return Err(refuse(std::format!("{} is larger than {MAX_FILE_BYTES} bytes", path.display())));
     }
-    from_bytes(&bytes)
+    Ok(bytes)
 }
