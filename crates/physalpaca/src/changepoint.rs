@@ -30,6 +30,7 @@ use crate::physical::{Component, PhysicalEstimate};
 use crate::posterior::kernel::{self, Features, Moments};
 use crate::posterior::{NoiseModel, Posterior, Prediction, Scale, q_slice};
 use crate::scalar::check_all_finite;
+use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
 
 /// Settings of the detector.
@@ -475,8 +476,21 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         self.prior.forgetting().recip()
     }
 
-    /// The mixture prediction of the next observation at `(Φ, b)`.
+    /// The mixture prediction of the next observation at `(Φ, b)`, on
+    /// the fastest kernel path ([`KernelPath::auto`]).
     pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+        self.predict_on(KernelPath::auto(), phi, b)
+    }
+
+    /// [`Self::predict`] on kernel path `path` (an unsupported path runs
+    /// the portable kernels).
+    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+        simd::dispatch(path, PredictOp { post: self, phi, b })
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn predict_isa<I: Isa>(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         let w = self.weights();
@@ -492,7 +506,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 q: q_slice(q.as_ref()),
                 noise: self.prior.noise_cov(),
             };
-            preds[j] = kernel::predict(m, &f, c.as_mut_slice())?.0;
+            preds[j] = kernel::predict::<I, T>(m, &f, c.as_mut_slice())?.0;
             preds[j].cov *= self.prior.cov_factor(scale);
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
@@ -543,7 +557,9 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// [`Self::update`] for K = 1: one hypothesis of weight 1, so the
     /// mixture is the hypothesis, its log weight stays 0 and the evidence is
     /// its log likelihood (the general path computes the same numbers).
-    fn update_single(
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn update_single<I: Isa>(
         &mut self,
         f: &Features<'_, T>,
         inflate: T,
@@ -555,12 +571,12 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
         let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
-        let prepared = kernel::prepare(m, f, y, scratch)?;
+        let prepared = kernel::prepare::<I, T>(m, f, y, scratch)?;
         let (upd, new_scale) = self.prior.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
             return Err(Error::NumericalFailure { during: "posterior update" });
         }
-        kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
+        kernel::commit::<I, T>(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
         h.scale = new_scale;
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
@@ -577,7 +593,9 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
 
     /// The fresh hypothesis: the prior with statistics `scale`, updated in
     /// its slot (in place, so no N × N copy beyond the prior's).
-    fn place_fresh(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N>) {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn place_fresh<I: Isa>(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N>) {
         let qs = q_slice(fresh.q.as_ref());
         let new = &mut self.hyps[slot];
         new.mean = *self.prior.prior_mean();
@@ -585,7 +603,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         new.scale = fresh.scale;
         new.run_length = 0;
         new.log_weight = log_weight;
-        kernel::commit(
+        kernel::commit::<I, T>(
             new.mean.as_mut_slice(),
             new.cov.as_mut_slice(),
             inflate,
@@ -597,7 +615,9 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
 
     /// Phase 1 of [`Self::update`] for the live hypotheses: predictions,
     /// log densities and updates, nothing written but the scratch.
-    fn prepare_grown(
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn prepare_grown<I: Isa>(
         &mut self,
         f: &Features<'_, T>,
         y: &Vector4<T>,
@@ -622,7 +642,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 q: q_slice(g.qs[j].as_ref()),
                 noise,
             };
-            let prepared = kernel::prepare(m, f, y, self.scratch[j].as_mut_slice())?;
+            let prepared = kernel::prepare::<I, T>(m, f, y, self.scratch[j].as_mut_slice())?;
             let (upd, new_scale) = self.prior.observe(&prepared, scale);
             g.preds[j] = upd.prediction;
             g.ll[j] = upd.log_likelihood;
@@ -636,7 +656,9 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// It starts from the prior over θ and from the current estimate of the
     /// noise scale (not from the prior's), so that a change of the plant is
     /// not mistaken for a change of the noise.
-    fn prepare_fresh(
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn prepare_fresh<I: Isa>(
         &mut self,
         f: &Features<'_, T>,
         y: &Vector4<T>,
@@ -659,24 +681,43 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             q: q_slice(fresh_q.as_ref()),
             noise,
         };
-        let prepared = kernel::prepare(prior, f, y, self.fresh_scratch.as_mut_slice())?;
+        let prepared = kernel::prepare::<I, T>(prior, f, y, self.fresh_scratch.as_mut_slice())?;
         Ok(Fresh { scale: self.prior.observe(&prepared, fresh_scale).1, q: fresh_q, z: prepared.z })
     }
 
-    /// Absorbs one observation `y` at features `(Φ, b)`. On any error the
-    /// belief is unchanged.
+    /// Absorbs one observation `y` at features `(Φ, b)`, on the fastest
+    /// kernel path ([`KernelPath::auto`]). On any error the belief is
+    /// unchanged.
     pub fn update(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
+        self.update_on(KernelPath::auto(), phi, b, y)
+    }
+
+    /// [`Self::update`] on kernel path `path` (an unsupported path runs
+    /// the portable kernels).
+    pub fn update_on(
+        &mut self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        y: &Vector4<T>,
+    ) -> Result<Step<T>> {
+        simd::dispatch(path, UpdateOp { post: self, phi, b, y })
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn update_isa<I: Isa>(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
         let inflate = self.inflate();
         let noise = *self.prior.noise_cov();
         if K == 1 {
-            return self.update_single(&f, inflate, &noise, y);
+            return self.update_single::<I>(&f, inflate, &noise, y);
         }
         let w_before = self.weights();
         // Phase 1, nothing written: every hypothesis' prediction and update.
-        let Grown { preds, ll, z, scales, qs } = self.prepare_grown(&f, y, inflate, &noise)?;
+        let Grown { preds, ll, z, scales, qs } = self.prepare_grown::<I>(&f, y, inflate, &noise)?;
         let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
@@ -693,7 +734,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             self.steps += 1;
             let q = q_slice(qs[0].as_ref());
             let h = &mut self.hyps[0];
-            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[0].as_slice(), &z[0]);
+            kernel::commit::<I, T>(
+                h.mean.as_mut_slice(),
+                h.cov.as_mut_slice(),
+                inflate,
+                q,
+                self.scratch[0].as_slice(),
+                &z[0],
+            );
             h.scale = scales[0];
             h.run_length = h.run_length.saturating_add(1);
             let change_prob = self.change_prob();
@@ -708,7 +756,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 dof,
             });
         }
-        let fresh = self.prepare_fresh(&f, y, inflate, &noise, &w_before)?;
+        let fresh = self.prepare_fresh::<I>(&f, y, inflate, &noise, &w_before)?;
         let log_h = self.config.hazard.ln();
         let log_1mh = (T::one() - self.config.hazard).ln();
         let mut grown = [T::zero(); K];
@@ -725,7 +773,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         for j in 0..self.active {
             let q = q_slice(qs[j].as_ref());
             let h = &mut self.hyps[j];
-            kernel::commit(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, q, self.scratch[j].as_slice(), &z[j]);
+            kernel::commit::<I, T>(
+                h.mean.as_mut_slice(),
+                h.cov.as_mut_slice(),
+                inflate,
+                q,
+                self.scratch[j].as_slice(),
+                &z[j],
+            );
             h.scale = scales[j];
             h.run_length = h.run_length.saturating_add(1);
             h.log_weight = grown[j];
@@ -736,7 +791,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         } else {
             (1..K).fold(0, |best, j| if grown[j] < grown[best] { j } else { best })
         };
-        self.place_fresh(slot, fresh_weight, inflate, &fresh);
+        self.place_fresh::<I>(slot, fresh_weight, inflate, &fresh);
         // Renormalize in log space so the weights cannot drift to ±∞.
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         for h in &mut self.hyps[..self.active] {
@@ -753,6 +808,39 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             noise_scale: self.noise_scale(),
             dof,
         })
+    }
+}
+
+/// [`RunLengthPosterior::update_on`] as a [`Kernel`].
+struct UpdateOp<'a, T: Real, const N: usize, const K: usize> {
+    post: &'a mut RunLengthPosterior<T, N, K>,
+    phi: &'a SMatrix<T, 4, N>,
+    b: &'a Vector4<T>,
+    y: &'a Vector4<T>,
+}
+
+impl<T: Real, const N: usize, const K: usize> Kernel for UpdateOp<'_, T, N, K> {
+    type Output = Result<Step<T>>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        self.post.update_isa::<I>(self.phi, self.b, self.y)
+    }
+}
+
+/// [`RunLengthPosterior::predict_on`] as a [`Kernel`].
+struct PredictOp<'a, T: Real, const N: usize, const K: usize> {
+    post: &'a RunLengthPosterior<T, N, K>,
+    phi: &'a SMatrix<T, 4, N>,
+    b: &'a Vector4<T>,
+}
+
+impl<T: Real, const N: usize, const K: usize> Kernel for PredictOp<'_, T, N, K> {
+    type Output = Result<Prediction<T>>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        self.post.predict_isa::<I>(self.phi, self.b)
     }
 }
 
@@ -817,20 +905,23 @@ mod tests {
             .collect()
     }
 
+    /// On every kernel path this CPU supports.
     #[test]
     fn one_hypothesis_is_the_plain_posterior_bit_for_bit() {
-        let mut plain = prior().with_forgetting(0.98).unwrap();
-        let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
-        for (phi, b, y) in stream(1, 200, &[100], 3.0) {
-            let a = plain.update(&phi, &b, &y).unwrap();
-            let c = rl.update(&phi, &b, &y).unwrap();
-            assert_eq!(a.prediction, c.prediction);
-            assert_eq!(a.log_likelihood.to_bits(), c.log_likelihood.to_bits());
-            assert!(!c.change_detected);
+        for path in KernelPath::supported() {
+            let mut plain = prior().with_forgetting(0.98).unwrap();
+            let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
+            for (phi, b, y) in stream(1, 200, &[100], 3.0) {
+                let a = plain.update_on(path, &phi, &b, &y).unwrap();
+                let c = rl.update_on(path, &phi, &b, &y).unwrap();
+                assert_eq!(a.prediction, c.prediction, "{path}");
+                assert_eq!(a.log_likelihood.to_bits(), c.log_likelihood.to_bits(), "{path}");
+                assert!(!c.change_detected);
+            }
+            let (m, c) = rl.map_hypothesis();
+            assert_eq!(m, plain.mean(), "{path}");
+            assert_eq!(c, plain.cov(), "{path}");
         }
-        let (m, c) = rl.map_hypothesis();
-        assert_eq!(m, plain.mean());
-        assert_eq!(c, plain.cov());
     }
 
     #[test]
@@ -882,6 +973,13 @@ mod tests {
     #[test]
     #[allow(clippy::float_cmp)] // bit for bit on purpose
     fn one_hypothesis_is_the_plain_posterior_under_an_unknown_noise_scale() {
+        for path in KernelPath::supported() {
+            one_hypothesis_under_an_unknown_noise_scale_on(path);
+        }
+    }
+
+    #[allow(clippy::float_cmp)] // bit for bit on purpose
+    fn one_hypothesis_under_an_unknown_noise_scale_on(path: KernelPath) {
         let q = SVector::from_element(1e-4);
         let mut plain = prior()
             .with_noise_model(NoiseModel::scaled())
@@ -892,8 +990,8 @@ mod tests {
             .unwrap();
         let mut rl = RunLengthPosterior::<f64, N, 1>::new(plain, ChangeConfig::default()).unwrap();
         for (phi, b, y) in stream_with_noise(3, 200, &[100], 2.0, 25.0) {
-            let a = plain.update(&phi, &b, &y).unwrap();
-            let c = rl.update(&phi, &b, &y).unwrap();
+            let a = plain.update_on(path, &phi, &b, &y).unwrap();
+            let c = rl.update_on(path, &phi, &b, &y).unwrap();
             assert_eq!(a.prediction, c.prediction);
             assert_eq!(a.log_likelihood.to_bits(), c.log_likelihood.to_bits());
             assert_eq!(c.noise_scale, plain.scale().mean());

@@ -33,6 +33,7 @@ use crate::online::OnlineEstimator;
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
+use crate::simd::KernelPath;
 use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, TrainedNoise, Variant};
 use crate::{Error, Real, Result, State};
 
@@ -109,6 +110,8 @@ pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     /// The network as the arithmetic reads it ([`NetScalar::Store`]).
     net: T::Store,
     belief: Belief<T, K>,
+    /// The kernels the step runs on ([`KernelPath::auto`] unless set).
+    path: KernelPath,
     /// The model's fingerprint without its metadata, computed once
     /// (feature `serde`; [`Model::fingerprint`] adds the metadata).
     #[cfg(feature = "serde")]
@@ -234,6 +237,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             input_mean: model.input_mean.map(to_t),
             input_inv_std: model.input_std.map(|s| T::one() / to_t::<T>(s)),
             belief,
+            path: KernelPath::auto(),
             model,
         })
     }
@@ -261,7 +265,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         for i in 0..INPUT {
             z[i] = (raw[i] - self.input_mean[i]) * self.input_inv_std[i];
         }
-        self.net.features(&Self::borrow_mlp(&self.model), &z)
+        self.net.features(&Self::borrow_mlp(&self.model), &z, self.path)
     }
 
     /// Φ_net at `state`, `force`: the network's features alone.
@@ -362,8 +366,8 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
         let net = self.network_features(state, force)?;
         let (a, b) = self.nominal.features_unchecked(state, force);
         match &self.belief {
-            Belief::Net(p) => p.predict(&net, &self.net_offset(&a, &b)),
-            Belief::Stacked(p) => p.predict(&Self::stacked(&a, &net), &b),
+            Belief::Net(p) => p.predict_on(self.path, &net, &self.net_offset(&a, &b)),
+            Belief::Stacked(p) => p.predict_on(self.path, &Self::stacked(&a, &net), &b),
         }
     }
 
@@ -374,8 +378,8 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
         let y = next_state - state;
         let offset = self.net_offset(&a, &b);
         match &mut self.belief {
-            Belief::Net(p) => p.update(&net, &offset, &y),
-            Belief::Stacked(p) => p.update(&Self::stacked(&a, &net), &b, &y),
+            Belief::Net(p) => p.update_on(self.path, &net, &offset, &y),
+            Belief::Stacked(p) => p.update_on(self.path, &Self::stacked(&a, &net), &b, &y),
         }
     }
 
@@ -427,6 +431,13 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     }
     fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
         on_belief!(&mut self.belief, p => p.set_belief(mean, cov))
+    }
+    fn kernel_path(&self) -> KernelPath {
+        self.path
+    }
+    fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
+        self.path = path.checked("path")?;
+        Ok(())
     }
     online_state_methods!();
 }

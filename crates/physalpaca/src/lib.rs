@@ -56,8 +56,9 @@
 //!
 //! ## Features
 //!
-//! * `std` (default): only the weights-file loader (`weights::from_bytes`,
-//!   `weights::from_file`) needs it; the shipped models are compiled in as
+//! * `std` (default): the weights-file loader (`weights::from_bytes`,
+//!   `weights::from_file`) and the run-time choice of kernel paths
+//!   ([`simd`]: AVX2 or AVX-512 with FMA where the CPU has them) need it; the shipped models are compiled in as
 //!   `static` data and need nothing. With `--no-default-features` the crate
 //!   is `#![no_std]` and needs no allocator at all.
 //! * `alloc`: `posterior::DynPosterior` (run-time dimension, for Python).
@@ -67,7 +68,7 @@
 //! * `rayon`: module `fleet`, many independent estimators on all cores.
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![allow(non_snake_case)]
 
 #[cfg(feature = "alloc")]
@@ -157,6 +158,7 @@ pub mod physical;
 pub mod posterior;
 pub mod pretrained;
 mod scalar;
+pub mod simd;
 #[cfg(feature = "serde")]
 pub mod state;
 pub mod weights;

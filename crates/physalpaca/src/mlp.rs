@@ -4,15 +4,18 @@
 //! `Φ_net ∈ R^{4 × N_PHI}`.
 //!
 //! The model's weights stay `f32` wherever they live (flash, a loaded
-//! file). In `f32` the network reads them there; in `f64` the estimator
-//! keeps one copy converted to `f64` when it is built ([`Converted`],
-//! 103 kB), because converting every weight on every step doubled the
-//! network's cost. The arithmetic is the same either way (every `f32`
+//! file). On the portable kernels, `f32` reads them there and `f64` keeps
+//! one copy converted to `f64` when it is built ([`Converted`], 103 kB),
+//! because converting every weight on every step doubled the network's
+//! cost with SSE2. With `std`, both also keep a transposed `f32` copy
+//! (51 kB) for the dispatched kernels (`crate::simd`), where converting
+//! eight weights is one instruction and halves the memory traffic. The arithmetic is the same either way (every `f32`
 //! weight is exactly representable in `f64`). No allocation: activations
 //! live on the stack.
 
 use nalgebra::SMatrix;
 
+use crate::simd::{Isa, Kernel, KernelPath};
 use crate::weights::{Activation, HIDDEN, INPUT, Layer, N_PHI};
 use crate::{Real, State};
 
@@ -40,22 +43,34 @@ trait Weight<T>: Copy {
 }
 
 impl<T: Real> Weight<T> for f32 {
-    #[inline]
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     fn get(self) -> T {
         T::lit(f64::from(self))
     }
 }
 
-/// Partial sums per row: one SIMD register of `f32` (two of `f64`).
-const LANES: usize = 4;
+impl Weight<f64> for f64 {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn get(self) -> f64 {
+        self
+    }
+}
+
+/// The most partial sums per row of [`dense`]: one AVX-512 register of
+/// `f32`.
+const MAX_LANES: usize = 16;
 
 /// `W x + b` for a row-major weight matrix `W` (OUT × IN), in `T`. Each
-/// row's dot product keeps `LANES` partial sums (a vectorizable reduction;
-/// the order of the additions is the only difference from the textbook
-/// loop), and `ROWS` rows are computed together so that their independent
-/// sums hide the latency of the additions.
-#[inline]
-fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: usize>(
+/// row's dot product keeps one register's worth of partial sums (a
+/// vectorizable reduction, summed pairwise at the end; the order of the
+/// additions is the only difference from the textbook loop), and `ROWS`
+/// rows are computed together so that their independent sums hide the
+/// latency of the additions.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn dense<I: Isa, T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: usize>(
     weight: &[W],
     bias: &[W],
     x: &[T; IN],
@@ -63,7 +78,9 @@ fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: u
     const { assert!(OUT.is_multiple_of(ROWS)) };
     let weight = &weight[..IN * OUT];
     let bias = &bias[..OUT];
-    let full = IN / LANES * LANES;
+    // A power of two, at most MAX_LANES.
+    let lanes = I::WIDTH / size_of::<T>();
+    let full = IN / lanes * lanes;
     let mut y = [T::zero(); OUT];
     // Rows i0, i0 + OUT/ROWS, …: their outputs are not adjacent, so the
     // compiler vectorizes along each row (contiguous weights) rather than
@@ -71,18 +88,26 @@ fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: u
     let stride = OUT / ROWS;
     for i0 in 0..stride {
         let rows: [&[W]; ROWS] = core::array::from_fn(|r| &weight[(i0 + r * stride) * IN..(i0 + r * stride + 1) * IN]);
-        let mut acc = [[T::zero(); LANES]; ROWS];
-        for j0 in (0..full).step_by(LANES) {
+        let mut acc = [[T::zero(); MAX_LANES]; ROWS];
+        for j0 in (0..full).step_by(lanes) {
             for (a, row) in acc.iter_mut().zip(&rows) {
-                for l in 0..LANES {
-                    a[l] += row[j0 + l].get() * x[j0 + l];
+                for l in 0..lanes {
+                    a[l] = I::madd(row[j0 + l].get(), x[j0 + l], a[l]);
                 }
             }
         }
-        for (r, (a, row)) in acc.iter().zip(&rows).enumerate() {
-            let mut sum = (a[0] + a[1]) + (a[2] + a[3]);
+        for (r, (a, row)) in acc.iter_mut().zip(&rows).enumerate() {
+            // Pairwise: (a0 + a1) + (a2 + a3) for four lanes.
+            let mut n = lanes;
+            while n > 1 {
+                n /= 2;
+                for l in 0..n {
+                    a[l] = a[2 * l] + a[2 * l + 1];
+                }
+            }
+            let mut sum = a[0];
             for j in full..IN {
-                sum += row[j].get() * x[j];
+                sum = I::madd(row[j].get(), x[j], sum);
             }
             y[i0 + r * stride] = bias[i0 + r * stride].get() + sum;
         }
@@ -90,49 +115,55 @@ fn dense<T: Real, W: Weight<T>, const IN: usize, const OUT: usize, const ROWS: u
     y
 }
 
-/// Outputs computed together by [`dense_columns`]: eight SSE registers of
-/// `f64` accumulators.
-const BLOCK: usize = 16;
+/// The most outputs [`dense_columns`] computes together: eight AVX-512
+/// registers of `f32` accumulators.
+const MAX_BLOCK: usize = 128;
 
 /// `W x + b` with `W` stored transposed (`wt[j]` is column j of W): each
-/// output is `b_i + w_i0 x_0 + w_i1 x_1 + …` summed in that order, BLOCK
-/// outputs at a time, so the loop over outputs vectorizes with `x_j`
+/// output is `b_i + w_i0 x_0 + w_i1 x_1 + …` summed in that order,
+/// eight registers of accumulators at a time ([`Isa::NET_BLOCK`] `f64`,
+/// twice as many `f32`), so the loop over outputs vectorizes with `x_j`
 /// broadcast (a row-major layout makes the compiler gather across rows).
-#[inline]
-fn dense_columns<const IN: usize, const OUT: usize>(
-    wt: &[[f64; OUT]; IN],
-    bias: &[f64; OUT],
-    x: &[f64; IN],
-) -> [f64; OUT] {
-    const { assert!(OUT.is_multiple_of(BLOCK)) };
-    let mut y = *bias;
-    for (ib, yb) in y.as_chunks_mut::<BLOCK>().0.iter_mut().enumerate() {
-        let mut acc = *yb;
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn dense_columns<I: Isa, T: Real, W: Weight<T>, const IN: usize, const OUT: usize>(
+    wt: &[[W; OUT]; IN],
+    bias: &[W; OUT],
+    x: &[T; IN],
+) -> [T; OUT] {
+    let block = I::NET_BLOCK * size_of::<f64>() / size_of::<T>();
+    let block = if block > OUT { OUT } else { block };
+    debug_assert!(OUT.is_multiple_of(block) && block <= MAX_BLOCK);
+    let mut y: [T; OUT] = core::array::from_fn(|i| bias[i].get());
+    for o in (0..OUT).step_by(block) {
+        let mut acc = [T::zero(); MAX_BLOCK];
+        acc[..block].copy_from_slice(&y[o..o + block]);
         // Two inputs per iteration (the same additions in the same order;
         // half the loop overhead).
         let (pairs, rest) = wt.as_chunks::<2>();
         let (xpairs, xrest) = x.as_chunks::<2>();
         for ([c0, c1], &[x0, x1]) in pairs.iter().zip(xpairs) {
-            let (w0, w1) = (&c0.as_chunks::<BLOCK>().0[ib], &c1.as_chunks::<BLOCK>().0[ib]);
-            for t in 0..BLOCK {
-                acc[t] += w0[t] * x0;
-                acc[t] += w1[t] * x1;
+            let (w0, w1) = (&c0[o..o + block], &c1[o..o + block]);
+            for t in 0..block {
+                acc[t] = I::madd(w0[t].get(), x0, acc[t]);
+                acc[t] = I::madd(w1[t].get(), x1, acc[t]);
             }
         }
         for (col, &xj) in rest.iter().zip(xrest) {
-            let w = &col.as_chunks::<BLOCK>().0[ib];
-            for t in 0..BLOCK {
-                acc[t] += w[t] * xj;
+            let w = &col[o..o + block];
+            for t in 0..block {
+                acc[t] = I::madd(w[t].get(), xj, acc[t]);
             }
         }
-        *yb = acc;
+        y[o..o + block].copy_from_slice(&acc[..block]);
     }
     y
 }
 
 /// The hidden activation over a whole layer (one pass, so that `tanh`
 /// vectorizes).
-#[inline]
+#[allow(clippy::inline_always)]
+#[inline(always)]
 fn activate<T: Real, const N: usize>(y: &mut [T; N], act: Activation, tanh: impl Fn(T) -> T) {
     match act {
         Activation::Tanh => y.iter_mut().for_each(|v| *v = tanh(*v)),
@@ -142,7 +173,8 @@ fn activate<T: Real, const N: usize>(y: &mut [T; N], act: Activation, tanh: impl
 
 /// Evaluates the polynomial with coefficients `c` (highest degree first)
 /// at `x` by Horner's rule.
-#[inline]
+#[allow(clippy::inline_always)]
+#[inline(always)]
 fn horner<const N: usize>(x: f64, c: [f64; N]) -> f64 {
     c[1..].iter().fold(c[0], |acc, &k| acc * x + k)
 }
@@ -154,7 +186,8 @@ fn horner<const N: usize>(x: f64, c: [f64; N]) -> f64 {
 /// folded so that one division serves both branches. ±1 for `|x| ≥ 20`, NaN for
 /// NaN. Only IEEE `+ − × ÷` and bit operations: the same bits on every
 /// platform.
-#[inline]
+#[allow(clippy::inline_always)]
+#[inline(always)]
 pub(crate) fn tanh_f64(x: f64) -> f64 {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²: adding it rounds to an integer
     let a = x.abs();
@@ -205,12 +238,29 @@ pub trait NetScalar: Real {
     type Store: NetStore<Self>;
 }
 
+/// `f32` without `std` (no dispatched kernels): the model's weights are
+/// read where they live, no copy.
+#[cfg(not(feature = "std"))]
 impl NetScalar for f32 {
     type Store = ();
 }
 
+/// `f32` with `std`: the portable kernels read the model's weights where
+/// they live (the same bits as a `no_std` build); the dispatched ones a
+/// transposed copy (51 kB).
+#[cfg(feature = "std")]
+impl NetScalar for f32 {
+    type Store = Converted<f32>;
+}
+
+#[cfg(not(feature = "std"))]
 impl NetScalar for f64 {
-    type Store = Converted;
+    type Store = Converted<f64>;
+}
+
+#[cfg(feature = "std")]
+impl NetScalar for f64 {
+    type Store = Net64;
 }
 
 /// How an estimator holds the network for the scalar `T` (see
@@ -220,95 +270,228 @@ impl NetScalar for f64 {
 pub trait NetStore<T>: Clone + core::fmt::Debug + Send + Sync + 'static {
     /// Built once from the model's checked `f32` layers.
     fn new(net: &Mlp<'_>) -> Self;
-    /// Φ_net at the already standardized input `z`; `net` is the same
-    /// network this store was built from.
-    fn features(&self, net: &Mlp<'_>, z: &[T; INPUT]) -> NetFeatures<T>;
-}
+    /// Φ_net at the already standardized input `z` on instruction set
+    /// `I`; `net` is the same network this store was built from.
+    /// Implementations are `#[inline(always)]` (see `simd::Kernel`).
+    fn features_isa<I: Isa>(&self, net: &Mlp<'_>, z: &[T; INPUT]) -> NetFeatures<T>;
 
-/// `f32`: the model's own weights are read where they are.
-impl NetStore<f32> for () {
-    fn new(_: &Mlp<'_>) -> Self {}
-
+    /// Φ_net on kernel path `path`.
     #[inline]
-    fn features(&self, net: &Mlp<'_>, z: &[f32; INPUT]) -> NetFeatures<f32> {
-        // tanh in f64, rounded once: as deterministic as the f64 path.
-        let tanh = |v: f32| tanh_f64(f64::from(v)) as f32;
-        let [l0, l1, l2] = &net.layers;
-        let mut h1: [f32; HIDDEN] = dense::<_, _, INPUT, HIDDEN, 4>(l0.weight, l0.bias, z);
-        activate(&mut h1, net.activation, tanh);
-        let mut h2: [f32; HIDDEN] = dense::<_, _, HIDDEN, HIDDEN, 4>(l1.weight, l1.bias, &h1);
-        activate(&mut h2, net.activation, tanh);
-        let out: [f32; 4 * N_PHI] = dense::<_, _, HIDDEN, { 4 * N_PHI }, 4>(l2.weight, l2.bias, &h2);
-        NetFeatures::from_fn(|i, j| out[i * N_PHI + j])
+    fn features(&self, net: &Mlp<'_>, z: &[T; INPUT], path: KernelPath) -> NetFeatures<T>
+    where
+        T: Real,
+    {
+        crate::simd::dispatch(path, FeaturesOp { store: self, net, z, _t: core::marker::PhantomData })
     }
 }
 
-/// The network's weights converted to `f64` once, each layer transposed
+/// [`NetStore::features`] as a [`Kernel`].
+struct FeaturesOp<'a, 'n, T, S> {
+    store: &'a S,
+    net: &'a Mlp<'n>,
+    z: &'a [T; INPUT],
+    _t: core::marker::PhantomData<T>,
+}
+
+impl<T, S: NetStore<T>> Kernel for FeaturesOp<'_, '_, T, S> {
+    type Output = NetFeatures<T>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        self.store.features_isa::<I>(self.net, self.z)
+    }
+}
+
+/// tanh in f64, rounded once: as deterministic as the f64 path.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn tanh_f32(v: f32) -> f32 {
+    tanh_f64(f64::from(v)) as f32
+}
+
+/// Φ_net in `f32` from the model's own row-major weights, where they are
+/// (the portable `f32` kernels).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn features_in_place<I: Isa>(net: &Mlp<'_>, z: &[f32; INPUT]) -> NetFeatures<f32> {
+    let [l0, l1, l2] = &net.layers;
+    let mut h1: [f32; HIDDEN] = dense::<I, _, _, INPUT, HIDDEN, 4>(l0.weight, l0.bias, z);
+    activate(&mut h1, net.activation, tanh_f32);
+    let mut h2: [f32; HIDDEN] = dense::<I, _, _, HIDDEN, HIDDEN, 4>(l1.weight, l1.bias, &h1);
+    activate(&mut h2, net.activation, tanh_f32);
+    let out: [f32; 4 * N_PHI] = dense::<I, _, _, HIDDEN, { 4 * N_PHI }, 4>(l2.weight, l2.bias, &h2);
+    NetFeatures::from_fn(|i, j| out[i * N_PHI + j])
+}
+
+/// `f32` without `std`: the model's own weights are read where they are.
+#[cfg(not(feature = "std"))]
+impl NetStore<f32> for () {
+    fn new(_: &Mlp<'_>) -> Self {}
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn features_isa<I: Isa>(&self, net: &Mlp<'_>, z: &[f32; INPUT]) -> NetFeatures<f32> {
+        features_in_place::<I>(net, z)
+    }
+}
+
+/// `f32` with `std`: the portable path reads the model's weights in place,
+/// the dispatched paths the transposed copy.
+#[cfg(feature = "std")]
+impl NetStore<f32> for Converted<f32> {
+    fn new(net: &Mlp<'_>) -> Self {
+        Converted::convert(net)
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn features_isa<I: Isa>(&self, net: &Mlp<'_>, z: &[f32; INPUT]) -> NetFeatures<f32> {
+        if I::WIDTH > crate::simd::Portable::WIDTH {
+            self.columns::<I, f32>(z, tanh_f32)
+        } else {
+            features_in_place::<I>(net, z)
+        }
+    }
+}
+
+/// The network's weights converted to `T` once, each layer transposed
 /// for [`dense_columns`]. The output layer's columns are stored in the
 /// column-major order of Φ_net, so its output is Φ_net without a
 /// transposition.
 #[doc(hidden)]
 #[derive(Copy)]
-pub struct Converted {
+pub struct Converted<T> {
     activation: Activation,
-    w0: [[f64; HIDDEN]; INPUT],
-    b0: [f64; HIDDEN],
-    w1: [[f64; HIDDEN]; HIDDEN],
-    b1: [f64; HIDDEN],
-    w2: [[f64; 4 * N_PHI]; HIDDEN],
-    b2: [f64; 4 * N_PHI],
+    w0: [[T; HIDDEN]; INPUT],
+    b0: [T; HIDDEN],
+    w1: [[T; HIDDEN]; HIDDEN],
+    b1: [T; HIDDEN],
+    w2: [[T; 4 * N_PHI]; HIDDEN],
+    b2: [T; 4 * N_PHI],
 }
 
 // A memcpy on purpose: a derived clone would be field-wise.
 #[allow(clippy::expl_impl_clone_on_copy)]
-impl Clone for Converted {
+impl<T: Copy> Clone for Converted<T> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
-impl core::fmt::Debug for Converted {
+impl<T> core::fmt::Debug for Converted<T> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Converted").field("activation", &self.activation).finish_non_exhaustive()
     }
 }
 
 /// `wt[j][i] = W[row(i), j]` of a row-major OUT × IN `f32` layer.
-fn transposed<const IN: usize, const OUT: usize>(w: &[f32], row: impl Fn(usize) -> usize) -> [[f64; OUT]; IN] {
-    core::array::from_fn(|j| core::array::from_fn(|i| f64::from(w[row(i) * IN + j])))
+fn transposed<T: Real, const IN: usize, const OUT: usize>(w: &[f32], row: impl Fn(usize) -> usize) -> [[T; OUT]; IN] {
+    core::array::from_fn(|j| core::array::from_fn(|i| T::lit(f64::from(w[row(i) * IN + j]))))
 }
 
-impl NetStore<f64> for Converted {
-    fn new(net: &Mlp<'_>) -> Self {
+impl<T: Real> Converted<T> {
+    fn convert(net: &Mlp<'_>) -> Self {
         let [l0, l1, l2] = &net.layers;
         // Output r = j·4 + i of the stored output layer is output i·N_PHI + j
         // of the model's: Φ_net[i, j] in column-major order.
         let phi_order = |r: usize| (r % 4) * N_PHI + r / 4;
         let same = |r: usize| r;
+        let lit = |x: f32| T::lit(f64::from(x));
         Self {
             activation: net.activation,
-            w0: transposed::<INPUT, HIDDEN>(l0.weight, same),
-            b0: core::array::from_fn(|i| f64::from(l0.bias[i])),
-            w1: transposed::<HIDDEN, HIDDEN>(l1.weight, same),
-            b1: core::array::from_fn(|i| f64::from(l1.bias[i])),
-            w2: transposed::<HIDDEN, { 4 * N_PHI }>(l2.weight, phi_order),
-            b2: core::array::from_fn(|r| f64::from(l2.bias[phi_order(r)])),
+            w0: transposed::<T, INPUT, HIDDEN>(l0.weight, same),
+            b0: core::array::from_fn(|i| lit(l0.bias[i])),
+            w1: transposed::<T, HIDDEN, HIDDEN>(l1.weight, same),
+            b1: core::array::from_fn(|i| lit(l1.bias[i])),
+            w2: transposed::<T, HIDDEN, { 4 * N_PHI }>(l2.weight, phi_order),
+            b2: core::array::from_fn(|r| lit(l2.bias[phi_order(r)])),
         }
     }
 
-    #[inline]
-    fn features(&self, _: &Mlp<'_>, z: &[f64; INPUT]) -> NetFeatures<f64> {
-        let mut h1 = dense_columns(&self.w0, &self.b0, z);
-        activate(&mut h1, self.activation, tanh_f64);
-        let mut h2 = dense_columns(&self.w1, &self.b1, &h1);
-        activate(&mut h2, self.activation, tanh_f64);
-        NetFeatures::from_column_slice(&dense_columns(&self.w2, &self.b2, &h2))
+    /// Φ_net from the transposed copy.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn columns<I: Isa, U: Real>(&self, z: &[U; INPUT], tanh: impl Fn(U) -> U + Copy) -> NetFeatures<U>
+    where
+        T: Weight<U>,
+    {
+        let mut h1 = dense_columns::<I, U, T, INPUT, HIDDEN>(&self.w0, &self.b0, z);
+        activate(&mut h1, self.activation, tanh);
+        let mut h2 = dense_columns::<I, U, T, HIDDEN, HIDDEN>(&self.w1, &self.b1, &h1);
+        activate(&mut h2, self.activation, tanh);
+        NetFeatures::from_column_slice(&dense_columns::<I, U, T, HIDDEN, { 4 * N_PHI }>(&self.w2, &self.b2, &h2))
+    }
+}
+
+impl NetStore<f64> for Converted<f64> {
+    fn new(net: &Mlp<'_>) -> Self {
+        Self::convert(net)
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn features_isa<I: Isa>(&self, _: &Mlp<'_>, z: &[f64; INPUT]) -> NetFeatures<f64> {
+        self.columns::<I, f64>(z, tanh_f64)
+    }
+}
+
+/// `f64` with `std`: the portable path reads the `f64` copy; the
+/// dispatched paths the transposed `f32` copy, widened as it is read
+/// (exact, so the same numbers at half the memory traffic).
+#[cfg(feature = "std")]
+#[doc(hidden)]
+#[derive(Clone, Debug)]
+pub struct Net64 {
+    wide: Converted<f64>,
+    narrow: Converted<f32>,
+}
+
+#[cfg(feature = "std")]
+impl NetStore<f64> for Net64 {
+    fn new(net: &Mlp<'_>) -> Self {
+        Self { wide: Converted::convert(net), narrow: Converted::convert(net) }
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn features_isa<I: Isa>(&self, _: &Mlp<'_>, z: &[f64; INPUT]) -> NetFeatures<f64> {
+        if I::WIDTH > crate::simd::Portable::WIDTH {
+            self.narrow.columns::<I, f64>(z, tanh_f64)
+        } else {
+            self.wide.columns::<I, f64>(z, tanh_f64)
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::tanh_f64;
+
+    /// The dispatched f64 network reads the f32 copy widened: the same
+    /// bits as the f64 copy, on each dispatched instruction set (called
+    /// here without the target features: the same arithmetic, slower).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[test]
+    fn the_widened_f32_copy_gives_the_f64_copys_bits() {
+        use super::{Converted, INPUT, Layer, Mlp};
+        use crate::simd::{Avx2, Avx512};
+        use crate::weights::{Model, Variant};
+        fn borrow(x: &Layer<alloc::vec::Vec<f32>>) -> Layer<&[f32]> {
+            Layer { weight: x.weight.as_slice(), bias: x.bias.as_slice() }
+        }
+        let model = Model::untrained(Variant::Adaptive, 5);
+        let l = &model.layers;
+        let net = Mlp { layers: [borrow(&l[0]), borrow(&l[1]), borrow(&l[2])], activation: model.activation };
+        let (wide, narrow) = (Converted::<f64>::convert(&net), Converted::<f32>::convert(&net));
+        let mut rng = crate::excitation::Rng::new(1);
+        for _ in 0..50 {
+            let z: [f64; INPUT] = core::array::from_fn(|_| rng.normal());
+            let a = wide.columns::<Avx2, f64>(&z, tanh_f64);
+            assert_eq!(a, narrow.columns::<Avx2, f64>(&z, tanh_f64));
+            let b = wide.columns::<Avx512, f64>(&z, tanh_f64);
+            assert_eq!(b, narrow.columns::<Avx512, f64>(&z, tanh_f64));
+        }
+    }
 
     /// Within 2 representable values of libm's tanh (itself within 1 ulp
     /// of the truth) over

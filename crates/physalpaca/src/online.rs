@@ -39,6 +39,7 @@ use nalgebra::{Matrix4, Vector4};
 use crate::changepoint::{ChangeConfig, Step};
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Prediction};
+use crate::simd::KernelPath;
 use crate::{Real, Result, State};
 
 /// An online estimator: one Bayesian update per observed transition of a
@@ -132,6 +133,21 @@ pub trait OnlineEstimator<T: Real> {
     /// of a previous run: one hypothesis, the noise-scale statistics at
     /// their prior, the count and settings kept. On error nothing changes.
     fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()>;
+
+    /// The kernels the step runs on (`crate::simd`): the fastest the CPU
+    /// supports unless [`set_kernel_path`](Self::set_kernel_path) chose
+    /// another. An estimator without dispatched kernels (`nominal-ls`)
+    /// reports [`KernelPath::Portable`].
+    fn kernel_path(&self) -> KernelPath {
+        KernelPath::Portable
+    }
+    /// Runs the step on `path` from now on. A path this CPU does not
+    /// support is refused, and then nothing changes. The paths differ by
+    /// rounding only; an estimator without dispatched kernels accepts any
+    /// supported path and stays portable.
+    fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
+        path.checked("path").map(|_| ())
+    }
 
     /// The exact number of bytes [`save_state`](Self::save_state) writes now.
     #[cfg(feature = "serde")]

@@ -150,6 +150,12 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     fn set_posterior(&mut self, mean: &[T], cov: &[T]) -> Result<()> {
         forward!(self, e => e.set_posterior(mean, cov))
     }
+    fn kernel_path(&self) -> crate::simd::KernelPath {
+        forward!(self, e => e.kernel_path())
+    }
+    fn set_kernel_path(&mut self, path: crate::simd::KernelPath) -> Result<()> {
+        forward!(self, e => e.set_kernel_path(path))
+    }
     #[cfg(feature = "serde")]
     fn state_len(&self) -> usize {
         forward!(self, e => e.state_len())

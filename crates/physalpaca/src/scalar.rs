@@ -13,6 +13,12 @@ pub trait Real: RealField + Copy + Persist {
     fn widen(self) -> f64;
     /// `true` unless NaN or ±∞.
     fn finite(self) -> bool;
+    /// `self·b + c` with one rounding (the dispatched kernel paths,
+    /// `crate::simd`; one instruction wherever it is called).
+    #[cfg(feature = "std")]
+    #[doc(hidden)]
+    #[must_use]
+    fn fused_mul_add(self, b: Self, c: Self) -> Self;
 }
 
 /// With the feature `serde`, `Serialize + DeserializeOwned` (so that every
@@ -29,6 +35,12 @@ pub trait Persist {}
 impl<T> Persist for T {}
 
 impl Real for f32 {
+    #[cfg(feature = "std")]
+    #[allow(clippy::inline_always)] // see `crate::simd::Kernel`
+    #[inline(always)]
+    fn fused_mul_add(self, b: Self, c: Self) -> Self {
+        self.mul_add(b, c)
+    }
     #[inline]
     fn lit(x: f64) -> Self {
         x as f32
@@ -44,6 +56,12 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
+    #[cfg(feature = "std")]
+    #[allow(clippy::inline_always)] // see `crate::simd::Kernel`
+    #[inline(always)]
+    fn fused_mul_add(self, b: Self, c: Self) -> Self {
+        self.mul_add(b, c)
+    }
     #[inline]
     fn lit(x: f64) -> Self {
         x

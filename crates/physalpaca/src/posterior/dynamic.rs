@@ -5,6 +5,7 @@ use nalgebra::{Matrix4, Vector4};
 
 use super::{Prediction, Update, check_forgetting, check_spd, kernel};
 use crate::scalar::check_all_finite;
+use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
 
 /// [`Posterior`](super::Posterior) with the dimension chosen at run time (heap storage, the
@@ -148,7 +149,7 @@ impl<T: Real> DynPosterior<T> {
             q: &[],
             noise: &self.noise_cov,
         };
-        kernel::predict(m, &f, &mut c).map(|(p, _)| p)
+        simd::dispatch(KernelPath::auto(), PredictOp { m, f: &f, c: &mut c }).map(|(p, _)| p)
     }
 
     /// As [`Posterior::log_likelihood`](super::Posterior::log_likelihood).
@@ -162,10 +163,54 @@ impl<T: Real> DynPosterior<T> {
         let f = self.features(phi, b)?;
         check_all_finite(y, "y")?;
         let inflate = self.forgetting.recip();
-        let upd =
-            kernel::update(&mut self.mean, &mut self.cov, inflate, &[], &self.noise_cov, &f, y, &mut self.scratch)?
-                .update;
+        let op = UpdateOp {
+            mean: &mut self.mean,
+            cov: &mut self.cov,
+            inflate,
+            noise: &self.noise_cov,
+            f: &f,
+            y,
+            c: &mut self.scratch,
+        };
+        let upd = simd::dispatch(KernelPath::auto(), op)?.update;
         self.count += 1;
         Ok(upd)
+    }
+}
+
+/// [`DynPosterior::predict`] as a [`Kernel`], on the auto-detected path
+/// (as [`super::Posterior`]).
+struct PredictOp<'a, T: Real> {
+    m: kernel::Moments<'a, T>,
+    f: &'a kernel::Features<'a, T>,
+    c: &'a mut [T],
+}
+
+impl<T: Real> Kernel for PredictOp<'_, T> {
+    type Output = Result<(Prediction<T>, T)>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        kernel::predict::<I, T>(self.m, self.f, self.c)
+    }
+}
+
+/// [`DynPosterior::update`] as a [`Kernel`].
+struct UpdateOp<'a, T: Real> {
+    mean: &'a mut [T],
+    cov: &'a mut [T],
+    inflate: T,
+    noise: &'a Matrix4<T>,
+    f: &'a kernel::Features<'a, T>,
+    y: &'a Vector4<T>,
+    c: &'a mut [T],
+}
+
+impl<T: Real> Kernel for UpdateOp<'_, T> {
+    type Output = Result<kernel::Prepared<T>>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        kernel::update::<I, T>(self.mean, self.cov, self.inflate, &[], self.noise, self.f, self.y, self.c)
     }
 }

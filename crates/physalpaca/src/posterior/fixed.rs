@@ -5,6 +5,7 @@ use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
 
 use super::{NoiseModel, Prediction, Scale, Update, check_forgetting, check_spd, kernel, q_slice, student_log_density};
 use crate::scalar::check_all_finite;
+use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
 
 /// The belief `N(μ, P)` over θ ∈ R^N, with its prior, its noise model
@@ -235,7 +236,20 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// The predictive distribution of the next observation at features
     /// `(Φ, b)`: mean `Φμ + b`, covariance `Φ (P/λ + Q) Φᵀ + Σ_ε` (times
     /// `E[s]` under an unknown noise scale, where it is a Student-t).
+    /// On the fastest kernel path ([`KernelPath::auto`]).
     pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+        self.predict_on(KernelPath::auto(), phi, b)
+    }
+
+    /// [`Self::predict`] on kernel path `path` (an unsupported path runs
+    /// the portable kernels).
+    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+        simd::dispatch(path, PredictOp { post: self, phi, b })
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn predict_isa<I: Isa>(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
         let f = kernel::Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         let mut c = SMatrix::<T, N, 4>::zeros();
@@ -247,7 +261,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
             q: q_slice(q.as_ref()),
             noise: &self.noise_cov,
         };
-        let (mut prediction, _) = kernel::predict(m, &f, c.as_mut_slice())?;
+        let (mut prediction, _) = kernel::predict::<I, T>(m, &f, c.as_mut_slice())?;
         prediction.cov *= self.cov_factor(scale);
         Ok(prediction)
     }
@@ -276,6 +290,24 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// # Ok::<(), physalpaca::Error>(())
     /// ```
     pub fn update(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
+        self.update_on(KernelPath::auto(), phi, b, y)
+    }
+
+    /// [`Self::update`] on kernel path `path` (an unsupported path runs
+    /// the portable kernels).
+    pub fn update_on(
+        &mut self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        y: &Vector4<T>,
+    ) -> Result<Update<T>> {
+        simd::dispatch(path, UpdateOp { post: self, phi, b, y })
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn update_isa<I: Isa>(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
         let f = kernel::Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
@@ -290,14 +322,54 @@ impl<T: Real, const N: usize> Posterior<T, N> {
             q: qs,
             noise: &self.noise_cov,
         };
-        let prepared = kernel::prepare(m, &f, y, c.as_mut_slice())?;
+        let prepared = kernel::prepare::<I, T>(m, &f, y, c.as_mut_slice())?;
         let (upd, scale) = self.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && scale.rate.finite()) {
             return Err(Error::NumericalFailure { during: "posterior update" });
         }
-        kernel::commit(self.mean.as_mut_slice(), self.cov.as_mut_slice(), inflate, qs, c.as_slice(), &prepared.z);
+        kernel::commit::<I, T>(
+            self.mean.as_mut_slice(),
+            self.cov.as_mut_slice(),
+            inflate,
+            qs,
+            c.as_slice(),
+            &prepared.z,
+        );
         self.scale = scale;
         self.count += 1;
         Ok(upd)
+    }
+}
+
+/// [`Posterior::update_on`] as a [`Kernel`].
+struct UpdateOp<'a, T: Real, const N: usize> {
+    post: &'a mut Posterior<T, N>,
+    phi: &'a SMatrix<T, 4, N>,
+    b: &'a Vector4<T>,
+    y: &'a Vector4<T>,
+}
+
+impl<T: Real, const N: usize> Kernel for UpdateOp<'_, T, N> {
+    type Output = Result<Update<T>>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        self.post.update_isa::<I>(self.phi, self.b, self.y)
+    }
+}
+
+/// [`Posterior::predict_on`] as a [`Kernel`].
+struct PredictOp<'a, T: Real, const N: usize> {
+    post: &'a Posterior<T, N>,
+    phi: &'a SMatrix<T, 4, N>,
+    b: &'a Vector4<T>,
+}
+
+impl<T: Real, const N: usize> Kernel for PredictOp<'_, T, N> {
+    type Output = Result<Prediction<T>>;
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn run<I: Isa>(self) -> Self::Output {
+        self.post.predict_isa::<I>(self.phi, self.b)
     }
 }

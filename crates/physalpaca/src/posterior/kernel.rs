@@ -5,6 +5,7 @@
 
 use super::{Prediction, Update, gaussian_log_density, half_log_det};
 use crate::scalar::check_all_finite;
+use crate::simd::{Isa, MAX_ROWS, Portable};
 use crate::{Error, Real, Result};
 use nalgebra::{Matrix4, Vector4};
 
@@ -45,10 +46,6 @@ pub(crate) fn check<T: Real>(f: &Features<'_, T>) -> Result<()> {
     check_all_finite(f.b, "b")
 }
 
-/// Elements handled per step of the inner loops: two SSE registers of
-/// `f64`, one of `f32`.
-const LANES: usize = 4;
-
 /// The four columns of a p × 4 column-major scratch.
 fn columns<T>(c: &mut [T], p: usize) -> [&mut [T]; 4] {
     let (c0, rest) = c[..4 * p].split_at_mut(p);
@@ -59,44 +56,44 @@ fn columns<T>(c: &mut [T], p: usize) -> [&mut [T]; 4] {
 
 /// Predictive mean and covariance with the covariance inflated by
 /// `inflate = 1/λ`; writes `c = (P/λ) Φᵀ` (p × 4 column-major) into `c` and
-/// also returns `max |P_ij|` (read on the same pass, for [`prepare`]).
+/// also returns `max_i P_ii`, which bounds every `|P_ij|` of the positive
+/// definite P (for [`prepare`]'s overflow bound).
 // Inlined so that a compile-time N (Posterior, RunLengthPosterior) gives
 // the loops known trip counts.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [T]) -> Result<(Prediction<T>, T)> {
+pub(crate) fn predict<I: Isa, T: Real>(
+    m: Moments<'_, T>,
+    f: &Features<'_, T>,
+    c: &mut [T],
+) -> Result<(Prediction<T>, T)> {
     let Moments { mean, cov, inflate, q, noise } = m;
     let p = mean.len();
+    // Rows of c held in registers at a time (a constant per path).
+    let lanes = I::rows::<T>();
     let phi = &f.phi[..4 * p];
     let cov = &cov[..p * p];
     let mut cols = columns(c, p);
-    // c = P Φᵀ, LANES rows of c at a time held in registers, reading
+    // c = P Φᵀ, `lanes` rows of c at a time held in registers, reading
     // columns of P (P is symmetric, so column j of P is row j); every
-    // entry sums over j in order. The same pass finds max |P_ij|.
-    let mut mx = [T::zero(); LANES];
-    let full = p / LANES * LANES;
+    // entry sums over j in order.
+    let full = p / lanes * lanes;
     let phi4 = phi.as_chunks::<4>().0;
-    for b in 0..p / LANES {
-        let i0 = b * LANES;
-        let mut acc = [[T::zero(); LANES]; 4];
+    for b in 0..p / lanes {
+        let i0 = b * lanes;
+        let mut acc = [[T::zero(); MAX_ROWS]; 4];
         // Column j of P with row j of Φᵀ; the slice bounds are the same
         // for every column, so their check leaves the loop.
         for (col, fj) in cov.chunks_exact(p).zip(phi4) {
-            let v = &col[i0..i0 + LANES];
+            let v = &col[i0..i0 + lanes];
             for (a, &f) in acc.iter_mut().zip(fj) {
-                for l in 0..LANES {
-                    a[l] += v[l] * f;
+                for l in 0..lanes {
+                    a[l] = I::madd(v[l], f, a[l]);
                 }
-            }
-            for l in 0..LANES {
-                // Written so that it maps onto one max instruction
-                // (`mx` stays in its register).
-                let a = v[l].abs();
-                mx[l] = if mx[l] > a { mx[l] } else { a };
             }
         }
         for (col, a) in cols.iter_mut().zip(&acc) {
-            col[i0..i0 + LANES].copy_from_slice(a);
+            col[i0..i0 + lanes].copy_from_slice(&a[..lanes]);
         }
     }
     for i in full..p {
@@ -104,18 +101,19 @@ pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [
         for j in 0..p {
             let v = cov[p * j + i];
             for (a, &f) in acc.iter_mut().zip(&phi[4 * j..4 * j + 4]) {
-                *a += v * f;
-            }
-            let a = v.abs();
-            if a > mx[0] {
-                mx[0] = a;
+                *a = I::madd(v, f, *a);
             }
         }
         for (col, a) in cols.iter_mut().zip(acc) {
             col[i] = a;
         }
     }
-    let mut cov_max = mx.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
+    // |P_ij| ≤ √(P_ii P_jj) ≤ max_i P_ii for a positive definite P (every
+    // update keeps the diagonal positive; a restored belief is checked).
+    let mut cov_max = (0..p).fold(T::zero(), |m, i| {
+        let d = cov[i + p * i].abs();
+        if d > m { d } else { m }
+    });
     if inflate != T::one() {
         for col in &mut cols {
             for x in col.iter_mut() {
@@ -128,7 +126,7 @@ pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [
         let q = &q[..p];
         for (k, col) in cols.iter_mut().enumerate() {
             for i in 0..p {
-                col[i] += q[i] * phi[4 * i + k];
+                col[i] = I::madd(q[i], phi[4 * i + k], col[i]);
             }
         }
         cov_max += q.iter().fold(T::zero(), |m, &x| if x > m { x } else { m });
@@ -142,19 +140,19 @@ pub(crate) fn predict<T: Real>(m: Moments<'_, T>, f: &Features<'_, T>, c: &mut [
     for j in 0..p {
         let fj = [phi[4 * j], phi[4 * j + 1], phi[4 * j + 2], phi[4 * j + 3]];
         for k in 0..4 {
-            pred[k] += fj[k] * mean[j];
+            pred[k] = I::madd(fj[k], mean[j], pred[k]);
         }
         let cj = [c0[j], c1[j], c2[j], c3[j]];
-        s[0] += fj[0] * cj[0];
-        s[1] += fj[1] * cj[0];
-        s[2] += fj[1] * cj[1];
-        s[3] += fj[2] * cj[0];
-        s[4] += fj[2] * cj[1];
-        s[5] += fj[2] * cj[2];
-        s[6] += fj[3] * cj[0];
-        s[7] += fj[3] * cj[1];
-        s[8] += fj[3] * cj[2];
-        s[9] += fj[3] * cj[3];
+        s[0] = I::madd(fj[0], cj[0], s[0]);
+        s[1] = I::madd(fj[1], cj[0], s[1]);
+        s[2] = I::madd(fj[1], cj[1], s[2]);
+        s[3] = I::madd(fj[2], cj[0], s[3]);
+        s[4] = I::madd(fj[2], cj[1], s[4]);
+        s[5] = I::madd(fj[2], cj[2], s[5]);
+        s[6] = I::madd(fj[3], cj[0], s[6]);
+        s[7] = I::madd(fj[3], cj[1], s[7]);
+        s[8] = I::madd(fj[3], cj[2], s[8]);
+        s[9] = I::madd(fj[3], cj[3], s[9]);
     }
     let mut cov_y = *noise;
     let mut n = 0;
@@ -215,7 +213,9 @@ fn forward4<T: Real>(l: &Matrix4<T>, inv: &[T; 4], r: &Vector4<T>) -> Vector4<T>
 /// `DynPosterior` (feature `alloc`) calls it.
 #[allow(clippy::too_many_arguments)]
 #[cfg(feature = "alloc")]
-pub(super) fn update<T: Real>(
+#[allow(clippy::inline_always)]
+#[inline(always)]
+pub(super) fn update<I: Isa, T: Real>(
     mean: &mut [T],
     cov: &mut [T],
     inflate: T,
@@ -225,8 +225,8 @@ pub(super) fn update<T: Real>(
     y: &Vector4<T>,
     c: &mut [T],
 ) -> Result<Prepared<T>> {
-    let prepared = prepare(Moments { mean, cov, inflate, q, noise }, f, y, c)?;
-    commit(mean, cov, inflate, q, c, &prepared.z);
+    let prepared = prepare::<I, T>(Moments { mean, cov, inflate, q, noise }, f, y, c)?;
+    commit::<I, T>(mean, cov, inflate, q, c, &prepared.z);
     Ok(prepared)
 }
 
@@ -238,7 +238,7 @@ pub(super) fn update<T: Real>(
 // the loops known trip counts.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-pub(crate) fn prepare<T: Real>(
+pub(crate) fn prepare<I: Isa, T: Real>(
     m: Moments<'_, T>,
     f: &Features<'_, T>,
     y: &Vector4<T>,
@@ -247,7 +247,7 @@ pub(crate) fn prepare<T: Real>(
     let Moments { mean, cov, inflate, q, .. } = m;
     let p = mean.len();
     let fail = Error::NumericalFailure { during: "posterior update" };
-    let (prediction, cov_max) = predict(m, f, c)?;
+    let (prediction, cov_max) = predict::<I, T>(m, f, c)?;
     let l = cholesky4(&prediction.cov).ok_or(Error::Indefinite { matrix: "innovation covariance" })?;
     let inv = [l[(0, 0)].recip(), l[(1, 1)].recip(), l[(2, 2)].recip(), l[(3, 3)].recip()];
     let z = forward4(&l, &inv, &(y - prediction.mean));
@@ -262,21 +262,22 @@ pub(crate) fn prepare<T: Real>(
     let mut w_max = T::zero();
     let mut ok = true;
     for i in 0..p {
+        // `c − l·w` as `(−l)·w + c`: the same bits on the portable path.
         let w0 = c0[i] * inv[0];
-        let w1 = (c1[i] - l[(1, 0)] * w0) * inv[1];
-        let w2 = (c2[i] - l[(2, 0)] * w0 - l[(2, 1)] * w1) * inv[2];
-        let w3 = (c3[i] - l[(3, 0)] * w0 - l[(3, 1)] * w1 - l[(3, 2)] * w2) * inv[3];
+        let w1 = I::madd(-l[(1, 0)], w0, c1[i]) * inv[1];
+        let w2 = I::madd(-l[(2, 1)], w1, I::madd(-l[(2, 0)], w0, c2[i])) * inv[2];
+        let w3 = I::madd(-l[(3, 2)], w2, I::madd(-l[(3, 1)], w1, I::madd(-l[(3, 0)], w0, c3[i]))) * inv[3];
         (c0[i], c1[i], c2[i], c3[i]) = (w0, w1, w2, w3);
         for w in [w0, w1, w2, w3] {
             // One max instruction (`w_max` stays in its register).
             let a = w.abs();
             w_max = if w_max > a { w_max } else { a };
         }
-        let mut d = cov[i + p * i] * inflate - w0 * w0 - w1 * w1 - w2 * w2 - w3 * w3;
+        let mut d = I::madd(-w3, w3, I::madd(-w2, w2, I::madd(-w1, w1, I::madd(-w0, w0, cov[i + p * i] * inflate))));
         if !q.is_empty() {
             d += q[i];
         }
-        let m = mean[i] + w0 * z[0] + w1 * z[1] + w2 * z[2] + w3 * z[3];
+        let m = madd4::<I, T>(mean[i], [w0, w1, w2, w3], [z[0], z[1], z[2], z[3]]);
         ok &= d > T::zero() && m.finite();
     }
     let bound = cov_max * inflate + T::lit(4.0) * w_max * w_max;
@@ -300,14 +301,14 @@ pub(crate) fn prepare<T: Real>(
 // the loops known trip counts.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, q: &[T], c: &[T], z: &Vector4<T>) {
+pub(crate) fn commit<I: Isa, T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, q: &[T], c: &[T], z: &Vector4<T>) {
     let p = mean.len();
     let (w0, rest) = c[..4 * p].split_at(p);
     let (w1, rest) = rest.split_at(p);
     let (w2, w3) = rest.split_at(p);
     let cov = &mut cov[..p * p];
     for i in 0..p {
-        mean[i] = mean[i] + w0[i] * z[0] + w1[i] * z[1] + w2[i] * z[2] + w3[i] * z[3];
+        mean[i] = madd4::<I, T>(mean[i], [w0[i], w1[i], w2[i], w3[i]], [z[0], z[1], z[2], z[3]]);
     }
     // x·1 = x exactly: without forgetting the multiplication is skipped.
     let scaled = inflate != T::one();
@@ -319,13 +320,29 @@ pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, q: &[T]
         let (x, a, b, c, d) = (&mut col[j..], &w0[j..], &w1[j..], &w2[j..], &w3[j..]);
         let n = x.len();
         let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
+        let neg = [-wj[0], -wj[1], -wj[2], -wj[3]];
+        if I::WIDTH > Portable::WIDTH {
+            // Wide vectors: the whole column, contiguous, instead of the
+            // lower part and a strided copy of the upper. Entry (i, j) is
+            // the expression of (j, i) with each product's factors
+            // swapped (exact, fused or not), so P stays exactly symmetric.
+            let (a, b, c, d) = (&w0[..p], &w1[..p], &w2[..p], &w3[..p]);
+            for i in 0..p {
+                let x0 = if scaled { col[i] * inflate } else { col[i] };
+                col[i] = madd4::<I, T>(x0, [a[i], b[i], c[i], d[i]], neg);
+            }
+            if !q.is_empty() {
+                col[j] += q[j];
+            }
+            continue;
+        }
         if scaled {
             for i in 0..n {
-                x[i] = x[i] * inflate - a[i] * wj[0] - b[i] * wj[1] - c[i] * wj[2] - d[i] * wj[3];
+                x[i] = madd4::<I, T>(x[i] * inflate, [a[i], b[i], c[i], d[i]], neg);
             }
         } else {
             for i in 0..n {
-                x[i] = x[i] - a[i] * wj[0] - b[i] * wj[1] - c[i] * wj[2] - d[i] * wj[3];
+                x[i] = madd4::<I, T>(x[i], [a[i], b[i], c[i], d[i]], neg);
             }
         }
         // Process noise on the diagonal, after the downdate (the order
@@ -338,4 +355,12 @@ pub(crate) fn commit<T: Real>(mean: &mut [T], cov: &mut [T], inflate: T, q: &[T]
             *x = finished[j];
         }
     }
+}
+
+/// `x + a₀b₀ + a₁b₁ + a₂b₂ + a₃b₃`, summed left to right (`x − a·w` is
+/// `x + a·(−w)`, the same bits).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn madd4<I: Isa, T: Real>(x: T, a: [T; 4], b: [T; 4]) -> T {
+    I::madd(a[3], b[3], I::madd(a[2], b[2], I::madd(a[1], b[1], I::madd(a[0], b[0], x))))
 }
