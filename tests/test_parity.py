@@ -25,6 +25,8 @@ else:
     variants = pytest.importorskip("physalpaca_train.variants")
 
 NAMES = list(variants.SHIPPED)
+# Every kernel path this CPU supports (physalpaca::simd): the parity holds on each.
+KERNELS = physalpaca.kernel_paths()
 
 
 def random_inputs(n: int, seed: int):
@@ -33,10 +35,11 @@ def random_inputs(n: int, seed: int):
     return states, rng.uniform(-10, 10, n)
 
 
+@pytest.mark.parametrize("kernels", KERNELS)
 @pytest.mark.parametrize("name", NAMES)
-def test_features_match_torch(name):
+def test_features_match_torch(name, kernels):
     path = variants.weights_path(name)
-    est = physalpaca.Estimator.from_file(path)
+    est = physalpaca.Estimator.from_file(path, kernels=kernels)
     net = export.load(path)
     states, forces = random_inputs(1000, 1)
     worst = 0.0
@@ -49,8 +52,9 @@ def test_features_match_torch(name):
     assert worst < 1e-5, f"{name}: worst relative feature difference {worst:.2e}"
 
 
+@pytest.mark.parametrize("kernels", KERNELS)
 @pytest.mark.parametrize("name", NAMES)
-def test_online_posterior_matches_torch_closed_form(name):
+def test_online_posterior_matches_torch_closed_form(name, kernels):
     path = variants.weights_path(name)
     net = export.load(path)
     rng = np.random.default_rng(2)
@@ -61,12 +65,12 @@ def test_online_posterior_matches_torch_closed_form(name):
         # The Gaussian closed form: a model that records the scaled likelihood
         # is compared with its noise known (its scaled loss has its own test,
         # train/tests/test_noise_model.py).
-        est = physalpaca.Estimator.from_file(path, noise="known")
+        est = physalpaca.Estimator.from_file(path, noise="known", kernels=kernels)
         if n:
             est.run(states[: n + 1], forces[:n])
         mean_r, cov_r = est.posterior()
         mean_t, cov_t = tmodel.closed_form_posterior(net, states, forces, n)
-        assert np.max(np.abs(mean_r - mean_t)) <= 1e-8 * max(1.0, np.max(np.abs(mean_t))), (name, n)
+        assert np.max(np.abs(mean_r - mean_t)) <= 1e-8 * max(1.0, np.max(np.abs(mean_t))), (name, kernels, n)
         assert np.max(np.abs(cov_r - cov_t)) <= 1e-8 * max(1.0, np.max(np.abs(cov_t))), (name, n)
         if n < 20:
             # The predictive NLL of the next transition agrees too.

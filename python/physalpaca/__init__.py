@@ -30,6 +30,7 @@ from ._core import (
     Update,
     WeightsError,
     __version__,
+    kernel_paths,
     simulate_batch,
 )
 
@@ -50,5 +51,6 @@ __all__ = [
     "Update",
     "WeightsError",
     "__version__",
+    "kernel_paths",
     "simulate_batch",
 ]

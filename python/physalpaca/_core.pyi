@@ -15,6 +15,7 @@ __all__ = [
     "NominalModel",
     "Posterior",
     "simulate_batch",
+    "kernel_paths",
     "__version__",
     "PhysalpacaError",
     "InvalidInputError",
@@ -44,6 +45,7 @@ class _EstimatorOptions(TypedDict, total=False):
     scale_rate: float  # prior rate b0 (noise="scaled")
     scale_discount: float  # discount of (a, b) per step (noise="scaled")
     process_noise: float  # per-step variance growth, a fraction of the prior variance
+    kernels: Literal["auto", "portable", "avx2", "avx512"]  # the step's kernels (default: the fastest supported)
 
 class PhysalpacaError(ValueError):
     """Base class of every error physalpaca raises."""
@@ -97,6 +99,7 @@ class CartPole:
     @property
     def substeps(self) -> int: ...
 
+def kernel_paths() -> List[str]: ...
 def simulate_batch(
     params: ArrayLike,
     states0: ArrayLike,
@@ -259,6 +262,8 @@ class Estimator:
     def max_hypotheses(self) -> int: ...
     @property
     def noise(self) -> str: ...
+    @property
+    def kernels(self) -> str: ...
     @property
     def metadata(self) -> Dict[str, Any]: ...
 

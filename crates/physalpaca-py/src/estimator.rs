@@ -12,6 +12,7 @@ use physalpaca::changepoint::{ChangeConfig, Step};
 use physalpaca::estimator::Estimator as CoreEstimator;
 use physalpaca::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
 use physalpaca::posterior::NoiseModel;
+use physalpaca::simd::KernelPath;
 use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
 
 use crate::convert::{
@@ -90,6 +91,13 @@ impl Recipe for Nominal<'_> {
     }
 }
 
+/// The kernel paths this CPU supports, portable first (the values of the
+/// `kernels` option besides `"auto"`; `physalpaca::simd`).
+#[pyfunction]
+pub fn kernel_paths() -> Vec<&'static str> {
+    KernelPath::supported().map(KernelPath::name).collect()
+}
+
 /// The options every constructor takes as keywords, parsed in one place.
 struct Options {
     max_hypotheses: usize,
@@ -98,10 +106,12 @@ struct Options {
     /// `None`: the model's own noise model.
     noise: Option<NoiseModel<f64>>,
     process_noise: f64,
+    /// The kernels the step runs on (`physalpaca::simd`).
+    kernels: KernelPath,
 }
 
 /// The keyword options of `Estimator.pretrained`, `from_file` and `nominal`.
-const OPTIONS: [&str; 10] = [
+const OPTIONS: [&str; 11] = [
     "max_hypotheses",
     "hazard",
     "window",
@@ -112,6 +122,7 @@ const OPTIONS: [&str; 10] = [
     "scale_rate",
     "scale_discount",
     "process_noise",
+    "kernels",
 ];
 
 fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
@@ -184,7 +195,19 @@ impl Options {
                 )));
             }
         };
+        let kernels_name: String = option(options, "kernels", "auto".to_string())?;
+        let kernels = KernelPath::from_name(&kernels_name).ok_or_else(|| {
+            InvalidInputError::new_err(format!("`kernels` must be {}, got {kernels_name:?}", KernelPath::EXPECTED))
+        })?;
+        if !kernels.is_supported() {
+            let supported: Vec<&str> = KernelPath::supported().map(KernelPath::name).collect();
+            return Err(InvalidInputError::new_err(format!(
+                "`kernels` {kernels_name:?} is not supported by this CPU (supported: {})",
+                supported.join(", ")
+            )));
+        }
         Ok(Self {
+            kernels,
             max_hypotheses: option(options, "max_hypotheses", 1)?,
             config,
             forgetting: option(options, "forgetting", 1.0)?,
@@ -196,6 +219,7 @@ impl Options {
     /// Applies the settings that every estimator has after it is built.
     fn apply(&self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
         e.set_forgetting(self.forgetting).py()?;
+        e.set_kernel_path(self.kernels).py()?;
         if let Some(noise) = self.noise {
             e.set_noise_model(noise).py()?;
         }
@@ -514,9 +538,10 @@ impl Estimator {
     /// `threshold` (change detection), `forgetting`, `noise` (`"known"` or
     /// `"scaled"`: an unknown noise scale, with `scale_shape`, `scale_rate`,
     /// `scale_discount`; by default the noise model the file records, the
-    /// likelihood it was meta-trained with) and `process_noise` (per-step
+    /// likelihood it was meta-trained with), `process_noise` (per-step
     /// growth of each parameter's variance, as a fraction of its prior
-    /// variance).
+    /// variance) and `kernels` (`"auto"`, the fastest this CPU supports, or
+    /// one of `physalpaca.kernel_paths()`; the paths differ by rounding).
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
     fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -753,6 +778,16 @@ impl Estimator {
 
     fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
         self.clone()
+    }
+
+    /// The kernels the step runs on: `"portable"`, `"avx2"` or `"avx512"`
+    /// (option `kernels`; by default the fastest this CPU supports). The
+    /// paths differ by rounding only. A pickle does not carry it: the
+    /// unpickled estimator runs on the fastest path of the machine that
+    /// loads it.
+    #[getter]
+    fn kernels(&self) -> &'static str {
+        self.est().kernel_path().name()
     }
 
     /// Σ_ε (4, 4).

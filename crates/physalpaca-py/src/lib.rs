@@ -28,7 +28,7 @@ mod _core {
     #[pymodule_export]
     use super::controller::Controller;
     #[pymodule_export]
-    use super::estimator::{Estimator, Update};
+    use super::estimator::{Estimator, Update, kernel_paths};
     #[pymodule_export]
     use super::lsq::{InverseLeastSquares, LeastSquares, NominalLeastSquares};
     #[pymodule_export]
