@@ -56,6 +56,25 @@ step "the fuzz targets compile (cargo-fuzz runs them on nightly: fuzz/README.md)
 step "no_std without alloc: staticlib with its own panic handler, linked into C"
 crates/nostd-check/check.sh
 
+step "no_std for a Cortex-M4F (thumbv7em-none-eabihf, f32; docs/design.md#kernel-paths)"
+grep -qx thumbv7em-none-eabihf <<<"$(rustup target list --installed)" || rustup target add thumbv7em-none-eabihf
+(cd crates/nostd-check && RUSTFLAGS="-C target-cpu=cortex-m4" \
+  cargo build --release --quiet --target thumbv7em-none-eabihf --target-dir target/thumb)
+
+step "kernel paths: every dispatched kernel was inlined (no call of a software fma)"
+cargo build --release --quiet -p physalpaca-benches --example step_loop
+# Disassembled once into a file: `grep -q` on a pipe would end objdump
+# early, and pipefail would count that as a failure.
+disassembly=$(mktemp)
+objdump -d --no-show-raw-insn target/release/examples/step_loop > "$disassembly"
+if grep -E 'call.*<(fma|fmaf)(@plt)?>' "$disassembly"; then
+  echo "a kernel on a dispatched path calls fma(): something under simd::dispatch is not #[inline(always)]" >&2
+  exit 1
+fi
+grep -qE 'vfmadd[0-9]+pd.*%zmm' "$disassembly" \
+  || { echo "no AVX-512 fused multiply-adds in the release binary" >&2; exit 1; }
+rm -f "$disassembly"
+
 step "Python: virtual environment, dependencies, the abi3 wheel (maturin build --release), installed"
 command -v python3 >/dev/null || { echo "python3 not found (>= 3.9 needed)" >&2; exit 1; }
 [ -x .venv/bin/python ] || python3 -m venv .venv

@@ -8,11 +8,11 @@
 
 First all four run over the same trajectory from the prior and must agree
 (predictive mean and covariance, log likelihood, final posterior); then each
-is timed. Prints a markdown table of per-step medians and their ratios to the
-Rust step, and writes it to ``--out``. The Rust step is criterion's median of
-``estimator/adaptive/f64`` (``cargo bench -p physalpaca-benches --
-estimator/adaptive/f64`` writes it under ``target/criterion``); without it,
-the ratios are to (b).
+is timed, side by side: every round times each implementation once (and (b)
+once per kernel path, ``physalpaca.kernel_paths()``), so that a machine
+whose speed drifts slows them alike. Prints a markdown table of the
+per-step medians over the rounds and their ratios to (b) on the fastest
+path, and writes it to ``--out``.
 
     python benches/compare.py [--weights PATH] [--steps 2000] [--repeats 7]
 """
@@ -197,24 +197,17 @@ def check_agreement(path: Path, w, meta, states, forces) -> None:
     print(f"agreement: (a)-(d) match over {n} steps (largest relative difference {worst:.1e})")
 
 
-def per_step(setup, run, steps: int, repeats: int) -> float:
-    """Median over `repeats` of the time of `run(setup())` (which takes
-    `steps` steps), per step; `setup` is not timed."""
-    times = []
-    for _ in range(repeats):
-        obj = setup()
-        t0 = time.perf_counter()
-        run(obj)
-        times.append((time.perf_counter() - t0) / steps)
-    return statistics.median(times)
-
-
-def criterion_median(target: Path, name: str) -> float | None:
-    """criterion's median (s) of bench `name`, if it was run."""
-    path = target / "criterion" / name.replace("/", "_") / "new" / "estimates.json"
-    if not path.exists():
-        return None
-    return json.loads(path.read_text())["median"]["point_estimate"] * 1e-9
+def interleaved(cases, steps: int, rounds: int) -> list[float]:
+    """Median seconds per step of each `(setup, run)` in `cases`, timed once
+    per round each, the rounds alternating the cases."""
+    times: list[list[float]] = [[] for _ in cases]
+    for _ in range(rounds):
+        for i, (setup, run) in enumerate(cases):
+            obj = setup()
+            t0 = time.perf_counter()
+            run(obj)
+            times[i].append((time.perf_counter() - t0) / steps)
+    return [statistics.median(t) for t in times]
 
 
 def main() -> None:
@@ -222,7 +215,6 @@ def main() -> None:
     ap.add_argument("--weights", type=Path, default=weights_path("adaptive"))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--target-dir", type=Path, default=ROOT / "target", help="cargo's target dir (for criterion's result)")
     ap.add_argument("--out", type=Path, default=ROOT / "target" / "compare.md")
     args = ap.parse_args()
     if not args.weights.exists():
@@ -237,8 +229,8 @@ def main() -> None:
 
     T = args.steps
 
-    def fresh():
-        return physalpaca.Estimator.from_file(args.weights)
+    def fresh(kernels: str = "auto"):
+        return lambda: physalpaca.Estimator.from_file(args.weights, kernels=kernels)
 
     def loop_update(est):
         for k in range(T):
@@ -251,18 +243,23 @@ def main() -> None:
         for k in range(T):
             step.update(states[k], forces[k], states[k + 1])
 
-    slow = max(3, args.repeats // 2)
-    rows = [
-        ("(a) `Estimator.update` per step (Python loop)", per_step(fresh, loop_update, T, args.repeats)),
-        ("(b) `Estimator.run` over the trajectory", per_step(fresh, loop_run, T, args.repeats)),
-        ("(c) NumPy step", per_step(lambda: NumpyStep(w, meta), loop_step, T, slow)),
-        ("(d) PyTorch eager step (float64, 1 thread)", per_step(lambda: TorchStep(w, meta), loop_step, T, slow)),
-    ]
-    rust = criterion_median(args.target_dir, "estimator/adaptive/f64")
-    ref_name = "Rust step (criterion `estimator/adaptive/f64`)" if rust else "(b)"
-    ref = rust if rust else rows[1][1]
-    if rust:
-        rows.insert(0, ("Rust step (criterion `estimator/adaptive/f64`, median)", rust))
+    paths = physalpaca.kernel_paths()
+    fastest = paths[-1]
+    names = [
+        "(a) `Estimator.update` per step (Python loop)",
+        f"(b) `Estimator.run` over the trajectory ({fastest})",
+        "(c) NumPy step",
+        "(d) PyTorch eager step (float64, 1 thread)",
+    ] + [f"(b) on the {p} kernels" for p in paths[:-1]]
+    cases = [
+        (fresh(), loop_update),
+        (fresh(), loop_run),
+        (lambda: NumpyStep(w, meta), loop_step),
+        (lambda: TorchStep(w, meta), loop_step),
+    ] + [(fresh(p), loop_run) for p in paths[:-1]]
+    rows = list(zip(names, interleaved(cases, T, args.repeats)))
+    ref_name = f"(b) on {fastest}"
+    ref = rows[1][1]
     lines = [
         f"`adaptive` step, K = 1, f64, {T} steps ({meta['variant']}, {args.weights.name}); "
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, "

@@ -7,11 +7,15 @@
 #   benches/instructions.sh target/release/examples/step_loop
 #
 # Compare two builds (e.g. before and after a change) by running it on each
-# binary; the ratio is the change in work per step.
+# binary; the ratio is the change in work per step. Each configuration is
+# counted on the portable kernels and on the path the program picks under
+# valgrind (AVX2: valgrind hides AVX-512).
 set -euo pipefail
 bin=${1:?usage: benches/instructions.sh PATH/TO/step_loop}
 ir() { valgrind --tool=callgrind --callgrind-out-file=/dev/null "$bin" "$@" 2>&1 | grep -oP "Collected : \K[0-9]+"; }
 for cfg in "adaptive 1 f64" "adaptive 1 f32" "adaptive 16 f64" "alpaca 1 f64"; do
-  a=$(ir $cfg 1000); b=$(ir $cfg 3000)
-  echo "$cfg: $(( (b - a) / 2000 )) instructions/step"
+  for kernels in portable auto; do
+    a=$(STEP_LOOP_KERNELS=$kernels ir $cfg 1000); b=$(STEP_LOOP_KERNELS=$kernels ir $cfg 3000)
+    echo "$cfg, $kernels kernels: $(( (b - a) / 2000 )) instructions/step"
+  done
 done

@@ -7,16 +7,17 @@
 
 mod common;
 
-use common::{adaptive, after, bench_estimator, config, long_run};
+use common::{adaptive, after, bench_paths, config, long_run};
 use criterion::{Criterion, criterion_group, criterion_main};
 use physalpaca_benches::trajectory;
 
 fn change_detection(c: &mut Criterion) {
     let data = trajectory::<f64>(common::N, 1);
-    bench_estimator::<f64, 1>(c, "change/K1/f64", adaptive(), &data);
-    bench_estimator::<f64, 4>(c, "change/K4/f64", adaptive(), &data);
-    bench_estimator::<f64, 16>(c, "change/K16/f64", adaptive(), &data);
-    bench_estimator::<f64, 32>(c, "change/K32/f64", adaptive(), &data);
+    let m = adaptive();
+    bench_paths::<f64, 1>(c, "change/K1/f64", &m, &data);
+    bench_paths::<f64, 4>(c, "change/K4/f64", &m, &data);
+    bench_paths::<f64, 16>(c, "change/K16/f64", &m, &data);
+    bench_paths::<f64, 32>(c, "change/K32/f64", &m, &data);
 }
 
 fn steady_state(c: &mut Criterion) {

@@ -11,9 +11,10 @@
 mod common;
 
 use physalpaca::OnlineEstimator;
+use physalpaca::simd::KernelPath;
 use std::hint::black_box;
 
-use common::{Est, N, adaptive, after, bench_estimator, config, long_run};
+use common::{Est, N, adaptive, after, bench_estimator, bench_paths, config, long_run};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::NetScalar;
@@ -49,17 +50,21 @@ fn components(c: &mut Criterion) {
     posterior::<f32>(c, "posterior/update/P34/f32");
 }
 
+/// The network alone, once per kernel path (`{name}/{path}`).
 fn network<T: NetScalar>(c: &mut Criterion, name: &str) {
     let data = trajectory::<T>(N, 1);
-    let est = Est::<T, 1>::new(adaptive()).expect("valid model");
-    let mut k = 0;
-    c.bench_function(name, |b| {
-        b.iter(|| {
-            let t = &data[k % N];
-            k += 1;
-            black_box(est.network_features(black_box(&t.state), black_box(t.force)).expect("finite"))
+    for path in KernelPath::supported() {
+        let mut est = Est::<T, 1>::new(adaptive()).expect("valid model");
+        est.set_kernel_path(path).expect("supported");
+        let mut k = 0;
+        c.bench_function(&format!("{name}/{path}"), |b| {
+            b.iter(|| {
+                let t = &data[k % N];
+                k += 1;
+                black_box(est.network_features(black_box(&t.state), black_box(t.force)).expect("finite"))
+            });
         });
-    });
+    }
 }
 
 /// The posterior update alone, on the estimator's own features (Φ with the
@@ -75,20 +80,23 @@ fn posterior<T: NetScalar>(c: &mut Criterion, name: &str) {
             (phi, b, t.next_state - t.state)
         })
         .collect();
-    let mut post = Posterior::<T, DIM>::new(
+    let post = Posterior::<T, DIM>::new(
         SVector::from_column_slice(est.prior_mean()),
         SMatrix::from_column_slice(est.prior_cov()),
         *est.noise_cov(),
     )
     .expect("valid prior");
-    let mut k = 0;
-    c.bench_function(name, |b| {
-        b.iter(|| {
-            let (phi, bb, y) = &obs[k % N];
-            k += 1;
-            black_box(post.update(black_box(phi), black_box(bb), black_box(y)).expect("update"))
+    for path in KernelPath::supported() {
+        let mut post = post;
+        let mut k = 0;
+        c.bench_function(&format!("{name}/{path}"), |b| {
+            b.iter(|| {
+                let (phi, bb, y) = &obs[k % N];
+                k += 1;
+                black_box(post.update_on(path, black_box(phi), black_box(bb), black_box(y)).expect("update"))
+            });
         });
-    });
+    }
 }
 
 fn estimator(c: &mut Criterion) {
@@ -97,7 +105,9 @@ fn estimator(c: &mut Criterion) {
         let name = format!("estimator/{}/f64", variant.name());
         bench_estimator::<f64, 1>(c, &name, model(variant).0, &data);
     }
-    bench_estimator::<f32, 1>(c, "estimator/adaptive/f32", adaptive(), &trajectory::<f32>(N, 1));
+    // The README's step rows: every kernel path side by side.
+    bench_paths::<f64, 1>(c, "step/adaptive/f64", &adaptive(), &data);
+    bench_paths::<f32, 1>(c, "step/adaptive/f32", &adaptive(), &trajectory::<f32>(N, 1));
     let mut peer = Peer::new(&adaptive());
     let mut k = 0;
     c.bench_function("peer/nalgebra/adaptive/f64", |b| {

@@ -9,7 +9,9 @@
 //! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps. With
 //! `STEP_LOOP_NOISE=scaled` in the environment the estimator runs with an
 //! unknown noise scale (`NoiseModel::scaled()`), otherwise with the known
-//! noise of the model.
+//! noise of the model. `STEP_LOOP_KERNELS=portable` (or `avx2`, `avx512`)
+//! forces a kernel path; valgrind hides AVX-512 from the program, so
+//! under callgrind the default is the AVX2 path.
 
 use physalpaca::NetScalar;
 use physalpaca::OnlineEstimator;
@@ -22,6 +24,10 @@ use physalpaca_benches::{OwnedModel, model, trajectory};
 fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
     let data = trajectory::<T>(1000, 1);
     let mut est = Estimator::<T, Vec<f32>, String, K>::new(m).expect("valid model");
+    if let Ok(name) = std::env::var("STEP_LOOP_KERNELS") {
+        let path = physalpaca::simd::KernelPath::from_name(&name).expect("STEP_LOOP_KERNELS: a kernel path name");
+        est.set_kernel_path(path).expect("a supported kernel path");
+    }
     if std::env::var("STEP_LOOP_NOISE").is_ok_and(|v| v == "scaled") {
         est.set_noise_model(NoiseModel::scaled()).expect("valid noise model");
     }

@@ -1,6 +1,7 @@
 //! Helpers shared by the bench targets.
 
 use physalpaca::OnlineEstimator;
+use physalpaca::simd::KernelPath;
 use std::time::Duration;
 
 use criterion::{BatchSize, Criterion};
@@ -21,14 +22,40 @@ pub fn adaptive() -> OwnedModel {
     m
 }
 
-/// Steps `est` through `data` cyclically, one transition per iteration.
+/// Steps `est` through `data` cyclically, one transition per iteration,
+/// on the kernel path `KernelPath::auto()` picks.
+#[allow(dead_code)] // not every bench target uses every helper
 pub fn bench_estimator<T: NetScalar, const K: usize>(
     c: &mut Criterion,
     name: &str,
     model: OwnedModel,
     data: &[Transition<T>],
 ) {
+    bench_estimator_on::<T, K>(c, name, model, data, KernelPath::auto());
+}
+
+/// [`bench_estimator`] once per kernel path this CPU supports, named
+/// `{name}/{path}` (portable, avx2, avx512): the paths side by side.
+pub fn bench_paths<T: NetScalar, const K: usize>(
+    c: &mut Criterion,
+    name: &str,
+    model: &OwnedModel,
+    data: &[Transition<T>],
+) {
+    for path in KernelPath::supported() {
+        bench_estimator_on::<T, K>(c, &format!("{name}/{path}"), model.clone(), data, path);
+    }
+}
+
+fn bench_estimator_on<T: NetScalar, const K: usize>(
+    c: &mut Criterion,
+    name: &str,
+    model: OwnedModel,
+    data: &[Transition<T>],
+    path: KernelPath,
+) {
     let mut est = Est::<T, K>::new(model).expect("valid model");
+    est.set_kernel_path(path).expect("a supported path");
     let mut k = 0;
     c.bench_function(name, |b| {
         b.iter(|| {
@@ -40,7 +67,8 @@ pub fn bench_estimator<T: NetScalar, const K: usize>(
 }
 
 /// The cost of step `n + 1` exactly: a fresh copy of an estimator that has
-/// taken `n` steps makes one more (the copy is not timed).
+/// taken `n` steps makes one more (the copy is not timed); on the path
+/// `KernelPath::auto()` picks.
 pub fn after<const K: usize>(c: &mut Criterion, name: &str, n: usize) {
     let data = trajectory::<f64>(n + 1, 2);
     let mut est = Est::<f64, K>::new(adaptive()).expect("valid model");
