@@ -237,3 +237,15 @@ def random_rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):
     s0 = np.array([[rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi), rng.uniform(-2, 2)]])
     states = physalpaca.simulate_batch([[m_p, l]], s0, forces[None], substeps=4, noise_std=noise, seed=seed)[0]
     return states, forces
+
+
+def ref_shaped_noise(est, state):
+    """Σ_ε scaled row by row by the estimator's noise shape at the state's
+    |ω| (docs/design.md#noise-shape; ``np.interp`` is flat beyond the last knot)."""
+    noise = np.asarray(est.noise_cov)
+    shape = est.noise_shape
+    if shape is None:
+        return noise
+    lg = [np.interp(abs(state[3]), shape["knots"], row) for row in shape["log_gain"]]
+    d = np.sqrt(np.exp(lg))
+    return noise * np.outer(d, d)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import physalpaca
-from conftest import random_rollout
+from conftest import random_rollout, ref_shaped_noise
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
 # The shipped set, pinned on purpose (the bindings' tests do not import the
@@ -114,7 +114,7 @@ def test_first_prediction_is_the_prior_predictive():
     np.testing.assert_allclose(b, nphi, rtol=1e-12, atol=1e-15)
     mean, cov = est.predict(states[0], forces[0])
     np.testing.assert_allclose(mean, Phi @ mu0 + b, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(cov, Phi @ P0 @ Phi.T + est.noise_cov, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(cov, Phi @ P0 @ Phi.T + ref_shaped_noise(est, states[0]), rtol=1e-10, atol=1e-14)
     upd = est.update(states[0], forces[0], states[1])
     np.testing.assert_array_equal(upd.pred_mean, mean)
     r = states[1] - states[0] - mean

@@ -64,8 +64,9 @@ def test_online_posterior_matches_torch_closed_form(name, kernels):
     for n in (0, 1, 5, 20):
         # The Gaussian closed form: a model that records the scaled likelihood
         # is compared with its noise known (its scaled loss has its own test,
-        # train/tests/test_noise_model.py).
-        est = physalpaca.Estimator.from_file(path, noise="known", kernels=kernels)
+        # train/tests/test_noise_model.py); the torch model states one Σ_ε,
+        # so the fitted noise shape is off (tests/test_noise_shape.py).
+        est = physalpaca.Estimator.from_file(path, noise="known", noise_shape="none", kernels=kernels)
         if n:
             est.run(states[: n + 1], forces[:n])
         mean_r, cov_r = est.posterior()

@@ -39,6 +39,8 @@ pub struct Peer {
     l_est: f64,
     dt: f64,
     noise: Matrix4<f64>,
+    /// The model's state-dependent noise, if it has one.
+    shape: Option<physalpaca::weights::NoiseShape>,
     /// Posterior mean μ.
     pub mu: SVector<f64, N>,
     /// Posterior covariance.
@@ -63,6 +65,7 @@ impl Peer {
             l_est: m.l_est,
             dt: m.dt,
             noise: SMatrix::from_row_iterator(m.noise_cov.iter().map(f)),
+            shape: m.noise_shape,
             mu: SVector::from_iterator(m.prior_mean.iter().map(f)),
             cov: SMatrix::from_row_iterator(m.prior_cov.iter().map(f)),
         }
@@ -90,6 +93,17 @@ impl Peer {
         (phi, b)
     }
 
+    /// Σ_ε, scaled row by row by the noise shape's gains at `|ω|`.
+    fn noise_at(&self, omega: f64) -> Matrix4<f64> {
+        let Some(shape) = &self.shape else { return self.noise };
+        let k = &shape.knots;
+        let w = omega.abs().min(k[7]);
+        let j = (0..7).find(|&j| w <= k[j + 1]).unwrap_or(6);
+        let t = (w - k[j]) / (k[j + 1] - k[j]);
+        let d = Vector4::from_fn(|i, _| ((1.0 - t) * shape.log_gain[i][j] + t * shape.log_gain[i][j + 1]).exp().sqrt());
+        self.noise.component_mul(&(d * d.transpose()))
+    }
+
     /// Absorbs `s —u→ s_next`; `None` if the innovation covariance is not
     /// positive definite.
     pub fn update(&mut self, s: &State<f64>, u: f64, s_next: &State<f64>) -> Option<PeerStep> {
@@ -97,7 +111,7 @@ impl Peer {
         let y = s_next - s;
         let pred = phi * self.mu + b;
         let pht = self.cov * phi.transpose();
-        let s_cov = phi * pht + self.noise;
+        let s_cov = phi * pht + self.noise_at(s[3]);
         let chol = s_cov.cholesky()?;
         let r = y - pred;
         let gain = chol.solve(&pht.transpose()).transpose();

@@ -14,7 +14,8 @@ mod contract;
 #[allow(dead_code)]
 mod format;
 
-use contract::{Activation, Layer, Model, TrainedNoise, Variant};
+#[allow(unused_imports)] // `format` reads them through `super`
+use contract::{Activation, Layer, Model, NoiseShape, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant};
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -92,7 +93,7 @@ fn main() {
             "        {name:?} => Some(Model {{ variant: {}, activation: {}, \
              dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, layers: [{layers}], \
              input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-             noise_cov: {:?}, theta_guess: {:?}, noise: {}, metadata: {:?} }}),",
+             noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, metadata: {:?} }}),",
             variant_path(m.variant),
             activation_path(m.activation),
             m.dt,
@@ -104,6 +105,7 @@ fn main() {
             m.noise_cov,
             m.theta_guess,
             noise_path(m.noise),
+            ShapeExpr(&m.noise_shape, "NoiseShape"),
             m.metadata
         )
         .unwrap();

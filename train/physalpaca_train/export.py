@@ -40,7 +40,10 @@ OPTIONAL_COUNT_KEYS = ("world_size", "effective_batch_tasks")
 #: model) and ``task_options`` (the task-distribution fields of TASK_OPTIONS
 #: that differ from TrainConfig's defaults).
 OPTIONAL_RECIPE_KEYS = ("noise_model", "scale_prior", "task_options")
-OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS
+#: Written by ``physalpaca-train noise-shape`` after training: the fitted
+#: state-dependent noise (docs/weights.md), the estimator's default.
+OPTIONAL_FITTED_KEYS = ("noise_shape",)
+OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS + OPTIONAL_FITTED_KEYS
 #: TrainConfig fields recorded under ``task_options`` when not the default.
 TASK_OPTIONS = ("horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed",
                 "force_amplitude_range")
@@ -155,8 +158,12 @@ def save(model: PhysModel, path) -> None:
     c = model.cfg
     if [5, c.hidden, c.hidden, 4 * c.n_phi] != LAYER_SIZES or c.n_phi != N_PHI:
         raise WeightsError(f"layer sizes must be {LAYER_SIZES} with n_phi = {N_PHI} (docs/weights.md)")
-    arrays = tensors(model)
-    meta = metadata(model)
+    write_file(tensors(model), metadata(model), path)
+
+
+def write_file(arrays: Dict[str, np.ndarray], meta: dict, path) -> None:
+    """Writes tensors ``arrays`` and the metadata object ``meta`` to ``path``
+    (atomically: nothing is left on failure)."""
     for key, value in meta.items():
         if isinstance(value, float) and not math.isfinite(value):
             raise WeightsError(f"metadata {key} is not finite")
@@ -197,7 +204,10 @@ def restamp(path, out: str | None = None) -> None:
         command = shlex.join(words)
     model = load(path)
     model.cfg = config_from_command(command, world_size=meta.get("world_size", 1))
-    save(model, path)
+    fresh = metadata(model)
+    # What was fitted after training is not part of the recipe: it stays.
+    fresh.update({k: meta[k] for k in OPTIONAL_FITTED_KEYS if k in meta})
+    write_file(tensors(model), fresh, path)
 
 
 def read_metadata(path) -> dict:

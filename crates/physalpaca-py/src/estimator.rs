@@ -108,10 +108,12 @@ struct Options {
     process_noise: f64,
     /// The kernels the step runs on (`physalpaca::simd`).
     kernels: KernelPath,
+    /// `false`: Σ_ε at every state instead of the model's fitted noise shape.
+    noise_shape: bool,
 }
 
 /// The keyword options of `Estimator.pretrained`, `from_file` and `nominal`.
-const OPTIONS: [&str; 11] = [
+const OPTIONS: [&str; 12] = [
     "max_hypotheses",
     "hazard",
     "window",
@@ -123,6 +125,7 @@ const OPTIONS: [&str; 11] = [
     "scale_discount",
     "process_noise",
     "kernels",
+    "noise_shape",
 ];
 
 fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
@@ -206,8 +209,19 @@ impl Options {
                 supported.join(", ")
             )));
         }
+        let shape_name: String = option(options, "noise_shape", "fitted".to_string())?;
+        let noise_shape = match shape_name.as_str() {
+            "fitted" => true,
+            "none" => false,
+            other => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`noise_shape` must be \"fitted\" (the model's state-dependent noise, if it has one) or \"none\" (Σ_ε at every state), got {other:?}"
+                )));
+            }
+        };
         Ok(Self {
             kernels,
+            noise_shape,
             max_hypotheses: option(options, "max_hypotheses", 1)?,
             config,
             forgetting: option(options, "forgetting", 1.0)?,
@@ -220,6 +234,9 @@ impl Options {
     fn apply(&self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
         e.set_forgetting(self.forgetting).py()?;
         e.set_kernel_path(self.kernels).py()?;
+        if !self.noise_shape {
+            e.set_noise_shape(None).py()?;
+        }
         if let Some(noise) = self.noise {
             e.set_noise_model(noise).py()?;
         }
@@ -540,7 +557,9 @@ impl Estimator {
     /// `scale_discount`; by default the noise model the file records, the
     /// likelihood it was meta-trained with), `process_noise` (per-step
     /// growth of each parameter's variance, as a fraction of its prior
-    /// variance) and `kernels` (`"auto"`, the fastest this CPU supports, or
+    /// variance), `noise_shape` (`"fitted"`, the model's state-dependent
+    /// noise when it records one, or `"none"`: Σ_ε at every state) and
+    /// `kernels` (`"auto"`, the fastest this CPU supports, or
     /// one of `physalpaca.kernel_paths()`; the paths differ by rounding).
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
@@ -757,10 +776,20 @@ impl Estimator {
     /// model's name, a weights file's bytes or the nominal model's
     /// constants), then restored from `state`.
     #[staticmethod]
-    fn _from_pickle(tag: &str, payload: &Bound<'_, PyAny>, max_hypotheses: usize, state: &[u8]) -> PyResult<Self> {
+    #[pyo3(signature = (tag, payload, max_hypotheses, state, noise_shape = true))]
+    fn _from_pickle(
+        tag: &str,
+        payload: &Bound<'_, PyAny>,
+        max_hypotheses: usize,
+        state: &[u8],
+        noise_shape: bool,
+    ) -> PyResult<Self> {
         let source = Source::from_args(tag, payload)?;
         let mut est = Self::wrap(source.build(max_hypotheses), source)?;
         est.restore_state(state)?;
+        if !noise_shape {
+            est.inner.set_noise_shape(None).py()?;
+        }
         Ok(est)
     }
 
@@ -768,7 +797,8 @@ impl Estimator {
         let py = slf.py();
         let this = slf.borrow();
         let (tag, payload) = this.source.args(py)?;
-        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?).into_pyobject(py)?;
+        let shaped = this.est().noise_shape().is_some();
+        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?, shaped).into_pyobject(py)?;
         Ok((slf.get_type().getattr("_from_pickle")?, args))
     }
 
@@ -788,6 +818,20 @@ impl Estimator {
     #[getter]
     fn kernels(&self) -> &'static str {
         self.est().kernel_path().name()
+    }
+
+    /// The state-dependent noise the step uses (docs/design.md, "Noise
+    /// shape"): `{"knots": [8 |ω| in rad/s], "log_gain": 4 rows of 8}`, the
+    /// noise covariance at pole speed ω being `D Σ_ε D` with
+    /// `D = diag(√g_i(|ω|))`; `None` when the noise is Σ_ε at every state
+    /// (option `noise_shape="none"`, or a model without a fitted shape).
+    #[getter]
+    fn noise_shape<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(shape) = self.est().noise_shape() else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("knots", shape.knots.to_vec())?;
+        d.set_item("log_gain", shape.log_gain.iter().map(|r| r.to_vec()).collect::<Vec<_>>())?;
+        Ok(Some(d))
     }
 
     /// Σ_ε (4, 4).

@@ -485,14 +485,35 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// [`Self::predict`] on kernel path `path` (an unsupported path runs
     /// the portable kernels).
     pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
-        simd::dispatch(path, PredictOp { post: self, phi, b })
+        simd::dispatch(path, PredictOp { post: self, phi, b, noise: None })
+    }
+
+    /// [`Self::predict_on`] with this step's noise covariance `noise` in
+    /// place of the prior's Σ_ε (a state-dependent noise,
+    /// `docs/design.md#noise-shape`); `noise` must be finite and positive
+    /// definite.
+    pub fn predict_with_noise_on(
+        &self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        noise: &Matrix4<T>,
+    ) -> Result<Prediction<T>> {
+        check_noise(noise)?;
+        simd::dispatch(path, PredictOp { post: self, phi, b, noise: Some(noise) })
     }
 
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn predict_isa<I: Isa>(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    fn predict_isa<I: Isa>(
+        &self,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        noise: Option<&Matrix4<T>>,
+    ) -> Result<Prediction<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
+        let noise = noise.unwrap_or(self.prior.noise_cov());
         let w = self.weights();
         let mut c = SMatrix::<T, N, 4>::zeros();
         let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
@@ -504,7 +525,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 cov: h.cov.as_slice(),
                 inflate: self.inflate(),
                 q: q_slice(q.as_ref()),
-                noise: self.prior.noise_cov(),
+                noise,
             };
             preds[j] = kernel::predict::<I, T>(m, &f, c.as_mut_slice())?.0;
             preds[j].cov *= self.prior.cov_factor(scale);
@@ -701,17 +722,39 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         b: &Vector4<T>,
         y: &Vector4<T>,
     ) -> Result<Step<T>> {
-        simd::dispatch(path, UpdateOp { post: self, phi, b, y })
+        simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise: None })
+    }
+
+    /// [`Self::update_on`] with this step's noise covariance `noise` in
+    /// place of the prior's Σ_ε (a state-dependent noise,
+    /// `docs/design.md#noise-shape`); `noise` must be finite and positive
+    /// definite. On any error the belief is unchanged.
+    pub fn update_with_noise_on(
+        &mut self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        y: &Vector4<T>,
+        noise: &Matrix4<T>,
+    ) -> Result<Step<T>> {
+        check_noise(noise)?;
+        simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise: Some(noise) })
     }
 
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn update_isa<I: Isa>(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
+    fn update_isa<I: Isa>(
+        &mut self,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        y: &Vector4<T>,
+        noise: Option<&Matrix4<T>>,
+    ) -> Result<Step<T>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
         let inflate = self.inflate();
-        let noise = *self.prior.noise_cov();
+        let noise = *noise.unwrap_or(self.prior.noise_cov());
         if K == 1 {
             return self.update_single::<I>(&f, inflate, &noise, y);
         }
@@ -811,12 +854,21 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     }
 }
 
+/// Refuses a per-step noise covariance that is not finite or not
+/// positive definite.
+fn check_noise<T: Real>(noise: &Matrix4<T>) -> Result<()> {
+    check_all_finite(noise, "noise")?;
+    kernel::cholesky4(noise).map(|_| ()).ok_or(Error::NotPositiveDefinite { matrix: "noise" })
+}
+
 /// [`RunLengthPosterior::update_on`] as a [`Kernel`].
 struct UpdateOp<'a, T: Real, const N: usize, const K: usize> {
     post: &'a mut RunLengthPosterior<T, N, K>,
     phi: &'a SMatrix<T, 4, N>,
     b: &'a Vector4<T>,
     y: &'a Vector4<T>,
+    /// This step's noise covariance; `None`: the prior's Σ_ε.
+    noise: Option<&'a Matrix4<T>>,
 }
 
 impl<T: Real, const N: usize, const K: usize> Kernel for UpdateOp<'_, T, N, K> {
@@ -824,7 +876,7 @@ impl<T: Real, const N: usize, const K: usize> Kernel for UpdateOp<'_, T, N, K> {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
-        self.post.update_isa::<I>(self.phi, self.b, self.y)
+        self.post.update_isa::<I>(self.phi, self.b, self.y, self.noise)
     }
 }
 
@@ -833,6 +885,7 @@ struct PredictOp<'a, T: Real, const N: usize, const K: usize> {
     post: &'a RunLengthPosterior<T, N, K>,
     phi: &'a SMatrix<T, 4, N>,
     b: &'a Vector4<T>,
+    noise: Option<&'a Matrix4<T>>,
 }
 
 impl<T: Real, const N: usize, const K: usize> Kernel for PredictOp<'_, T, N, K> {
@@ -840,7 +893,7 @@ impl<T: Real, const N: usize, const K: usize> Kernel for PredictOp<'_, T, N, K> 
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
-        self.post.predict_isa::<I>(self.phi, self.b)
+        self.post.predict_isa::<I>(self.phi, self.b, self.noise)
     }
 }
 

@@ -34,7 +34,7 @@ use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
 use crate::simd::KernelPath;
-use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, TrainedNoise, Variant};
+use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, SHAPE_KNOTS, TrainedNoise, Variant};
 use crate::{Error, Real, Result, State};
 
 /// N of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
@@ -112,6 +112,8 @@ pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     belief: Belief<T, K>,
     /// The kernels the step runs on ([`KernelPath::auto`] unless set).
     path: KernelPath,
+    /// The state-dependent noise (the model's unless set; `None`: Σ_ε).
+    noise_shape: Option<NoiseShape>,
     /// The model's fingerprint without its metadata, computed once
     /// (feature `serde`; [`Model::fingerprint`] adds the metadata).
     #[cfg(feature = "serde")]
@@ -126,6 +128,24 @@ fn check_len(s: &[f32], expected: usize, argument: &'static str, shape: &'static
         return Err(Error::NonFinite { argument });
     }
     Ok(())
+}
+
+/// The noise covariance `D Σ_ε D` at pole speed `omega`, `D = diag(√g_i)`,
+/// `ln g_i` interpolated linearly in `|ω|` between the knots and flat
+/// beyond the last (`docs/design.md#noise-shape`).
+pub fn shaped_noise<T: Real>(shape: &NoiseShape, noise: &Matrix4<T>, omega: T) -> Matrix4<T> {
+    let w = omega.widen().abs();
+    let k = &shape.knots;
+    // The segment [k[j], k[j+1]] holding w, and the weight of its right end.
+    let (j, t) = match k.iter().rposition(|&x| x <= w) {
+        Some(j) if j + 1 < SHAPE_KNOTS => (j, (w - k[j]) / (k[j + 1] - k[j])),
+        _ => (SHAPE_KNOTS - 2, 1.0),
+    };
+    let d: [T; 4] = core::array::from_fn(|i| {
+        let lg = shape.log_gain[i][j] * (1.0 - t) + shape.log_gain[i][j + 1] * t;
+        T::lit(0.5 * lg).exp()
+    });
+    Matrix4::from_fn(|r, c| noise[(r, c)] * d[r] * d[c])
 }
 
 fn to_t<T: Real>(x: f32) -> T {
@@ -238,6 +258,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             input_inv_std: model.input_std.map(|s| T::one() / to_t::<T>(s)),
             belief,
             path: KernelPath::auto(),
+            noise_shape: model.noise_shape,
             model,
         })
     }
@@ -278,6 +299,12 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
     /// b of the network-only variants.
     fn net_offset(&self, a: &SMatrix<T, 4, 2>, b: &Vector4<T>) -> Vector4<T> {
         if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
+    }
+
+    /// This step's noise covariance under the noise shape (`None`: Σ_ε).
+    fn step_noise(&self, state: &State<T>) -> Option<Matrix4<T>> {
+        let noise = on_belief!(&self.belief, p => p.prior().noise_cov());
+        self.noise_shape.as_ref().map(|shape| shaped_noise(shape, noise, state[3]))
     }
 
     fn stacked(a: &SMatrix<T, 4, 2>, net: &NetFeatures<T>) -> SMatrix<T, 4, N_STACKED> {
@@ -365,9 +392,12 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
         let net = self.network_features(state, force)?;
         let (a, b) = self.nominal.features_unchecked(state, force);
-        match &self.belief {
-            Belief::Net(p) => p.predict_on(self.path, &net, &self.net_offset(&a, &b)),
-            Belief::Stacked(p) => p.predict_on(self.path, &Self::stacked(&a, &net), &b),
+        let offset = self.net_offset(&a, &b);
+        match (&self.belief, self.step_noise(state)) {
+            (Belief::Net(p), None) => p.predict_on(self.path, &net, &offset),
+            (Belief::Stacked(p), None) => p.predict_on(self.path, &Self::stacked(&a, &net), &b),
+            (Belief::Net(p), Some(n)) => p.predict_with_noise_on(self.path, &net, &offset, &n),
+            (Belief::Stacked(p), Some(n)) => p.predict_with_noise_on(self.path, &Self::stacked(&a, &net), &b, &n),
         }
     }
 
@@ -377,9 +407,13 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
         let (a, b) = self.nominal.features_unchecked(state, force);
         let y = next_state - state;
         let offset = self.net_offset(&a, &b);
-        match &mut self.belief {
-            Belief::Net(p) => p.update_on(self.path, &net, &offset, &y),
-            Belief::Stacked(p) => p.update_on(self.path, &Self::stacked(&a, &net), &b, &y),
+        let path = self.path;
+        let noise = self.step_noise(state);
+        match (&mut self.belief, noise) {
+            (Belief::Net(p), None) => p.update_on(path, &net, &offset, &y),
+            (Belief::Stacked(p), None) => p.update_on(path, &Self::stacked(&a, &net), &b, &y),
+            (Belief::Net(p), Some(n)) => p.update_with_noise_on(path, &net, &offset, &y, &n),
+            (Belief::Stacked(p), Some(n)) => p.update_with_noise_on(path, &Self::stacked(&a, &net), &b, &y, &n),
         }
     }
 
@@ -434,6 +468,16 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     }
     fn kernel_path(&self) -> KernelPath {
         self.path
+    }
+    fn noise_shape(&self) -> Option<NoiseShape> {
+        self.noise_shape
+    }
+    fn set_noise_shape(&mut self, shape: Option<NoiseShape>) -> Result<()> {
+        if let Some(s) = &shape {
+            s.check().map_err(|expected| Error::InvalidArgument { argument: "noise_shape", expected })?;
+        }
+        self.noise_shape = shape;
+        Ok(())
     }
     fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
         self.path = path.checked("path")?;

@@ -40,7 +40,8 @@ use crate::changepoint::{ChangeConfig, Step};
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Prediction};
 use crate::simd::KernelPath;
-use crate::{Real, Result, State};
+use crate::weights::NoiseShape;
+use crate::{Error, Real, Result, State};
 
 /// An online estimator: one Bayesian update per observed transition of a
 /// plant, a predictive density before each, and a read-out of the belief.
@@ -147,6 +148,26 @@ pub trait OnlineEstimator<T: Real> {
     /// supported path and stays portable.
     fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
         path.checked("path").map(|_| ())
+    }
+
+    /// The state-dependent noise the step uses (`docs/design.md#noise-shape`):
+    /// the model's fitted shape unless [`set_noise_shape`](Self::set_noise_shape)
+    /// chose otherwise; `None` when the noise is Σ_ε at every state.
+    fn noise_shape(&self) -> Option<NoiseShape> {
+        None
+    }
+    /// Uses `shape` from the next step on (`None`: Σ_ε at every state). A
+    /// shape that fails [`NoiseShape::check`] is refused, and then nothing
+    /// changes; an estimator without a trained model (`nominal-ls`) takes
+    /// only `None`.
+    fn set_noise_shape(&mut self, shape: Option<NoiseShape>) -> Result<()> {
+        match shape {
+            None => Ok(()),
+            Some(_) => Err(Error::InvalidArgument {
+                argument: "noise_shape",
+                expected: "None: this estimator has no trained model to fit a noise shape to",
+            }),
+        }
     }
 
     /// The exact number of bytes [`save_state`](Self::save_state) writes now.

@@ -156,6 +156,12 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     fn set_kernel_path(&mut self, path: crate::simd::KernelPath) -> Result<()> {
         forward!(self, e => e.set_kernel_path(path))
     }
+    fn noise_shape(&self) -> Option<crate::weights::NoiseShape> {
+        forward!(self, e => e.noise_shape())
+    }
+    fn set_noise_shape(&mut self, shape: Option<crate::weights::NoiseShape>) -> Result<()> {
+        forward!(self, e => e.set_noise_shape(shape))
+    }
     #[cfg(feature = "serde")]
     fn state_len(&self) -> usize {
         forward!(self, e => e.state_len())

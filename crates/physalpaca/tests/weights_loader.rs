@@ -314,3 +314,46 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn the_fitted_noise_shape_is_the_estimators_default() {
+    use physalpaca::weights::NoiseShape;
+    let v = "adaptive";
+    let t = tensors(v, 5);
+    let plain = weights::from_bytes(&valid(v)).unwrap();
+    assert_eq!(plain.noise_shape, None);
+    assert_eq!(Estimator::<f64, _, _>::new(plain).unwrap().noise_shape(), None);
+    let knots = [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0];
+    let row = [0.0, 0.1, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0];
+    let mut m = metadata(v);
+    m["noise_shape"] =
+        json!({"knots": knots, "log_gain": [row, row, row, row], "command": "physalpaca-train noise-shape"});
+    let shaped = weights::from_bytes(&encode(&t, &m, "F32")).unwrap();
+    let expected = NoiseShape { knots, log_gain: [row; 4] };
+    assert_eq!(shaped.noise_shape, Some(expected));
+    assert_eq!(Estimator::<f32, _, _>::new(shaped).unwrap().noise_shape(), Some(expected));
+    let mut unsorted = knots;
+    unsorted.swap(2, 3);
+    let huge = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 25.0];
+    for (value, needle) in [
+        (json!([1, 2]), "`noise_shape` must be an object"),
+        (json!({"knots": knots}), "needs `log_gain`"),
+        (json!({"knots": knots, "log_gain": [row, row, row]}), "4 lists"),
+        (json!({"knots": [0.0, 1.0], "log_gain": [row, row, row, row]}), "list of 8 numbers"),
+        (json!({"knots": unsorted, "log_gain": [row, row, row, row]}), "strictly increasing"),
+        (
+            json!({"knots": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], "log_gain": [row, row, row, row]}),
+            "first knot must be 0",
+        ),
+        (json!({"knots": knots, "log_gain": [row, row, row, huge]}), "within +-20"),
+        (json!({"knots": knots, "log_gain": [row, row, row, row], "bins": 3}), "unknown key `bins`"),
+        (
+            json!({"knots": knots, "log_gain": [row, row, row, row], "command": 3}),
+            "`noise_shape.command` must be a string",
+        ),
+    ] {
+        let mut bad = metadata(v);
+        bad["noise_shape"] = value;
+        refused(&encode(&t, &bad, "F32"), needle);
+    }
+}

@@ -134,6 +134,58 @@ pub enum TrainedNoise {
     },
 }
 
+/// Knots of a [`NoiseShape`].
+pub const SHAPE_KNOTS: usize = 8;
+
+/// A state-dependent one-step noise, the metadata's optional `noise_shape`
+/// key (`docs/design.md#noise-shape`): the noise covariance at a state with
+/// pole speed ω is `D Σ_ε D`, `D = diag(√g_i(|ω|))`, where `ln g_i` is
+/// piecewise linear in `|ω|` between the knots and flat beyond the last one.
+/// Fitted offline to a trained model's one-step errors (`physalpaca-train
+/// noise-shape`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseShape {
+    /// `|ω|` at the knots (rad/s): 0 first, then strictly increasing.
+    pub knots: [f64; SHAPE_KNOTS],
+    /// `ln g_i` at the knots, one row per output row `[Δx, Δv, Δθ, Δω]`.
+    pub log_gain: [[f64; SHAPE_KNOTS]; 4],
+}
+
+impl NoiseShape {
+    /// The largest `|ln g|` a shape may hold (a gain within `e^±20`).
+    pub const MAX_LOG_GAIN: f64 = 20.0;
+
+    /// Checks the knots (finite, 0 first, strictly increasing) and the log
+    /// gains (finite, within ±[`Self::MAX_LOG_GAIN`]); the message says which.
+    pub fn check(&self) -> Result<(), &'static str> {
+        if self.knots[0] != 0.0 {
+            return Err("noise_shape knots: the first knot must be 0");
+        }
+        if !self.knots.iter().all(|k| k.is_finite()) || !self.knots.windows(2).all(|w| w[0] < w[1]) {
+            return Err("noise_shape knots: finite and strictly increasing");
+        }
+        let ok = |g: &f64| g.is_finite() && g.abs() <= Self::MAX_LOG_GAIN;
+        if !self.log_gain.iter().all(|row| row.iter().all(ok)) {
+            return Err("noise_shape log_gain: finite and within +-20");
+        }
+        Ok(())
+    }
+}
+
+/// The Rust expression of an optional [`NoiseShape`], with the type named
+/// by `path` (code generation of the shipped and the firmware models).
+#[doc(hidden)]
+pub struct ShapeExpr<'a>(pub &'a Option<NoiseShape>, pub &'a str);
+
+impl fmt::Display for ShapeExpr<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            None => f.write_str("None"),
+            Some(s) => write!(f, "Some({} {{ knots: {:?}, log_gain: {:?} }})", self.1, s.knots, s.log_gain),
+        }
+    }
+}
+
 /// One dense layer, `y = W x + b`, `W` row-major (outputs × inputs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layer<S> {
@@ -175,6 +227,9 @@ pub struct Model<S, M> {
     pub theta_guess: [f32; 2],
     /// The likelihood of the meta-loss, and so the estimator's default noise model.
     pub noise: TrainedNoise,
+    /// The state-dependent noise fitted to the model, if any (the
+    /// estimator's default: [`NoiseShape`]).
+    pub noise_shape: Option<NoiseShape>,
     /// The metadata JSON object as stored in the file.
     pub metadata: M,
 }

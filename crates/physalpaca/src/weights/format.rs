@@ -18,7 +18,9 @@ use alloc::vec::Vec;
 use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
-use super::{Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, TrainedNoise, Variant};
+use super::{
+    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, SHAPE_KNOTS, TrainedNoise, Variant,
+};
 
 /// Largest header accepted (bytes).
 pub const MAX_HEADER_BYTES: usize = 1 << 20;
@@ -49,8 +51,8 @@ const META_KEYS: [&str; 19] = [
 /// Metadata keys a file may have: the first two recorded by distributed
 /// training, the others by a recipe that leaves the defaults
 /// (`docs/weights.md`).
-const OPTIONAL_META_KEYS: [&str; 5] =
-    ["world_size", "effective_batch_tasks", "noise_model", "scale_prior", "task_options"];
+const OPTIONAL_META_KEYS: [&str; 6] =
+    ["world_size", "effective_batch_tasks", "noise_model", "scale_prior", "task_options", "noise_shape"];
 
 /// The integer-valued optional keys.
 const OPTIONAL_COUNTS: [&str; 2] = ["world_size", "effective_batch_tasks"];
@@ -72,6 +74,7 @@ struct Meta {
     g: f64,
     l_est: f64,
     noise: TrainedNoise,
+    noise_shape: Option<NoiseShape>,
 }
 
 /// The exact tensor set of a variant with shapes.
@@ -211,8 +214,10 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
             }
         }
     }
+    let noise_shape = check_shape(m)?;
     Ok(Meta {
         noise,
+        noise_shape,
         variant,
         activation,
         dt: positive(m, "dt")?,
@@ -220,6 +225,41 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
         g: non_negative(m, "g")?,
         l_est: positive(m, "l_est")?,
     })
+}
+
+/// The fitted state-dependent noise: `noise_shape` {`knots`: 8 numbers,
+/// `log_gain`: 4 lists of 8, and optionally `command`, the command that
+/// fitted it}, checked by [`NoiseShape::check`].
+fn check_shape(m: &Map<String, Value>) -> Result<Option<NoiseShape>, String> {
+    let Some(v) = m.get("noise_shape") else { return Ok(None) };
+    let o = v.as_object().ok_or("metadata `noise_shape` must be an object {knots, log_gain, command}")?;
+    for key in o.keys() {
+        if !["knots", "log_gain", "command"].contains(&key.as_str()) {
+            return Err(format!("unknown key `{key}` in metadata `noise_shape` (expected knots, log_gain, command)"));
+        }
+    }
+    if o.get("command").is_some_and(|c| !c.is_string()) {
+        return Err("metadata `noise_shape.command` must be a string".into());
+    }
+    let list = |v: Option<&Value>, what: &str| -> Result<[f64; SHAPE_KNOTS], String> {
+        let v = v.ok_or_else(|| format!("metadata `noise_shape` needs `{what}`"))?;
+        let x = finite_list(v, SHAPE_KNOTS, what)?;
+        Ok(core::array::from_fn(|i| x[i]))
+    };
+    let knots = list(o.get("knots"), "noise_shape.knots")?;
+    let rows = o
+        .get("log_gain")
+        .ok_or("metadata `noise_shape` needs `log_gain`")?
+        .as_array()
+        .filter(|a| a.len() == 4)
+        .ok_or("metadata `noise_shape.log_gain` must be 4 lists (one per output row)")?;
+    let mut log_gain = [[0.0; SHAPE_KNOTS]; 4];
+    for (row, v) in log_gain.iter_mut().zip(rows) {
+        *row = list(Some(v), "noise_shape.log_gain")?;
+    }
+    let shape = NoiseShape { knots, log_gain };
+    shape.check().map_err(|e| format!("metadata {e}"))?;
+    Ok(Some(shape))
 }
 
 /// The recorded likelihood: `noise_model` (`known`, `scaled`) and, for
@@ -355,6 +395,7 @@ pub fn parse(bytes: &[u8]) -> Result<Model<Vec<f32>, String>, String> {
         noise_cov,
         theta_guess,
         noise: meta.noise,
+        noise_shape: meta.noise_shape,
         metadata: meta_json.to_string(),
     })
 }

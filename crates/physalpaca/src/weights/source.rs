@@ -25,7 +25,7 @@
 
 use core::fmt::{self, Write};
 
-use super::{Activation, Layer, Model, TrainedNoise, Variant};
+use super::{Activation, Layer, Model, TrainedNoise, Variant, contract::ShapeExpr};
 
 fn array(out: &mut dyn Write, ident: &str, values: &[f32]) -> fmt::Result {
     write!(out, "static {ident}: [f32; {}] = [", values.len())?;
@@ -63,6 +63,8 @@ fn activation_path(a: Activation) -> &'static str {
 /// physalpaca::weights::write_static_model(&model, "my_pole", &mut src).unwrap();
 /// assert!(src.contains("pub fn my_pole() -> ::physalpaca::weights::Model<&'static [f32], &'static str>"));
 /// assert!(src.contains("static MY_POLE_W0: [f32; 320] = ["));
+/// // The fitted noise shape travels with it (docs/design.md#noise-shape).
+/// assert!(src.contains("noise_shape: Some(::physalpaca::weights::NoiseShape { knots: [0.0, 2.0, 4.0,"));
 /// ```
 pub fn write_static_model<S: AsRef<[f32]>, M: AsRef<str>>(
     model: &Model<S, M>,
@@ -107,12 +109,13 @@ pub fn write_static_model<S: AsRef<[f32]>, M: AsRef<str>>(
     writeln!(
         out,
         "], input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-         noise_cov: {:?}, theta_guess: {:?}, noise: {}, metadata: {:?} }}\n}}",
+         noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, metadata: {:?} }}\n}}",
         model.input_mean,
         model.input_std,
         model.noise_cov,
         model.theta_guess,
         NoisePath(model.noise),
+        ShapeExpr(&model.noise_shape, "::physalpaca::weights::NoiseShape"),
         model.metadata.as_ref()
     )
 }

@@ -1,0 +1,71 @@
+"""The state-dependent noise (docs/design.md#noise-shape) from Python: the
+option, the property, the prediction it gives, and what copies and pickles keep."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+import physalpaca
+from conftest import random_rollout, ref_shaped_noise
+
+TRAINED = [n for n in physalpaca.Estimator.pretrained_names() if n != "nominal-ls"]
+
+
+@pytest.mark.parametrize("name", TRAINED)
+def test_every_shipped_model_carries_a_fitted_shape(name):
+    shape = physalpaca.Estimator.pretrained(name).noise_shape
+    assert shape is not None, name
+    assert shape["knots"][0] == 0.0 and np.all(np.diff(shape["knots"]) > 0) and len(shape["knots"]) == 8
+    lg = np.asarray(shape["log_gain"])
+    assert lg.shape == (4, 8) and np.all(np.abs(lg) <= 20)
+    # The fit found the error growing with the pole's speed on the velocity
+    # rows: more than 50-fold from 0 to 14 rad/s for every shipped model.
+    assert np.all(lg[[1, 3], -1] > lg[[1, 3], 0] + np.log(50.0)), (name, lg[:, [0, -1]])
+    assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
+
+
+def test_the_option_is_checked():
+    with pytest.raises(physalpaca.InvalidInputError, match="noise_shape.*fitted.*none"):
+        physalpaca.Estimator.pretrained("adaptive", noise_shape="learned")
+    with pytest.raises(TypeError, match="noise_shape"):
+        physalpaca.Estimator.pretrained("adaptive", noise_shape=True)
+    assert physalpaca.Estimator.nominal().noise_shape is None
+    assert physalpaca.Estimator.nominal(noise_shape="none").noise_shape is None
+
+
+@pytest.mark.parametrize("omega", [0.0, 3.0, -9.0, 25.0])
+def test_the_prediction_adds_the_shaped_noise(omega):
+    est = physalpaca.Estimator.pretrained("adaptive", noise="known")
+    plain = physalpaca.Estimator.pretrained("adaptive", noise="known", noise_shape="none")
+    state, force = np.array([0.1, -0.5, 0.4, omega]), 3.0
+    (m1, c1), (m2, c2) = est.predict(state, force), plain.predict(state, force)
+    np.testing.assert_array_equal(m1, m2)
+    added = ref_shaped_noise(est, state) - np.asarray(est.noise_cov)
+    np.testing.assert_allclose(c1 - c2, added, rtol=1e-9, atol=1e-15)
+
+
+def test_copies_and_pickles_keep_the_choice():
+    states, forces = random_rollout(T=30, seed=4)
+    for shape in ("fitted", "none"):
+        est = physalpaca.Estimator.pretrained("adaptive", max_hypotheses=4, noise_shape=shape)
+        est.run(states[:11], forces[:10])
+        for again in (copy.copy(est), copy.deepcopy(est), pickle.loads(pickle.dumps(est))):
+            assert again.noise_shape == est.noise_shape
+            a = again.run(states[10:], forces[10:])
+            b = copy.copy(est).run(states[10:], forces[10:])
+            np.testing.assert_array_equal(a["pred_cov"], b["pred_cov"])
+
+
+def test_run_batch_is_run_under_the_shape():
+    pairs = [random_rollout(T=40, seed=5 + k) for k in range(3)]
+    states = np.stack([p[0] for p in pairs])
+    forces = np.stack([p[1] for p in pairs])
+    est = physalpaca.Estimator.pretrained("adaptive", max_hypotheses=4)
+    batch = est.run_batch(states, forces)
+    for k in range(3):
+        one = copy.copy(est).run(states[k], forces[k])
+        np.testing.assert_array_equal(batch["pred_cov"][k], one["pred_cov"])

@@ -1,0 +1,204 @@
+"""Fits a trained model's state-dependent noise (docs/design.md#noise-shape).
+
+    physalpaca-train noise-shape --weights FILE [--tasks 128] [--steps 300] [--seed 17] [--dry-run]
+
+A meta-trained model states one noise covariance Σ_ε for every state, but its
+one-step error grows with the pole's speed: on fast spins the features are
+extrapolating. The noise shape makes that part of the likelihood. At a state
+with pole speed ω the estimator uses ``D Σ_ε D``, ``D = diag(√g_i(|ω|))``,
+where ``ln g_i`` is piecewise linear in ``|ω|`` between the knots ``KNOTS``
+and flat beyond the last one. The estimator stays linear-Gaussian (a known
+noise per step), so the update is still one closed-form step.
+
+The fit uses the model's own training task distribution (its recorded
+recipe, ``export.config_from_metadata``), with runs of ``--steps``
+transitions and initial speeds of at least |v| ≤ 3, |ω| ≤ 10 so that the
+fast spins of long runs are seen (under the training excitation only; the
+held-out excitations of ``physalpaca_train.calibration`` stay unseen). The
+estimator runs with ``noise="known"``, K = 1 and no shape, and for
+transitions ``START`` on, row i's standardized squared error
+``z_i = e_i² / C_ii`` (C the predictive covariance) is regressed on |ω| by
+maximum likelihood: ``e_i ~ N(0, g_i(|ω|)·C_ii)``, i.e. the convex problem
+
+    min over ln g:  mean(ln g_i(|ω|) + z_i / g_i(|ω|)) + SMOOTH · ‖Δ² ln g_i‖²
+
+(Δ² the second difference over the knots). Because the shape changes the
+posterior it is fitted to, the fit is repeated ``PASSES`` times, each on the
+errors of the estimator with the shape so far, and the corrections added.
+
+Writes the key ``noise_shape`` {knots, log_gain, command} into the file's
+metadata, the tensors unchanged (``--dry-run``: print only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+KNOTS = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
+#: Transitions before the errors count (the posterior has settled).
+START = 30
+#: Weight of the second-difference penalty on ln g.
+SMOOTH = 1e-2
+#: Fits, each on the errors of the estimator with the shape so far.
+PASSES = 2
+#: The widest initial speeds of the fit's tasks: |v| ≤ 3, |ω| ≤ 10.
+FIT_SPEED = (3.0, 10.0)
+ROWS = ("Δx", "Δv", "Δθ", "Δω")
+
+
+def hat_basis(w: np.ndarray, knots=KNOTS) -> np.ndarray:
+    """(n, len(knots)): ``ln g(w) = B @ log_gain``, linear between the knots,
+    flat beyond the last (the Rust ``estimator::shaped_noise``)."""
+    k = np.asarray(knots, dtype=float)
+    w = np.minimum(np.abs(w), k[-1])
+    j = np.clip(np.searchsorted(k, w, side="right") - 1, 0, len(k) - 2)
+    t = (w - k[j]) / (k[j + 1] - k[j])
+    B = np.zeros((len(w), len(k)))
+    rows = np.arange(len(w))
+    B[rows, j] = 1.0 - t
+    B[rows, j + 1] += t
+    return B
+
+
+def fit_row(B: np.ndarray, z: np.ndarray, smooth: float = SMOOTH) -> np.ndarray:
+    """The ``ln g`` at the knots that minimizes the penalized Gaussian NLL of
+    standardized squared errors ``z`` (convex; L-BFGS-B with the exact gradient)."""
+    from scipy.optimize import minimize
+
+    m = B.shape[1]
+    D = np.diff(np.eye(m), n=2, axis=0)
+
+    def f(lg):
+        x = B @ lg
+        r = z * np.exp(-x)
+        pen = D @ lg
+        value = np.mean(x + r) + smooth * pen @ pen
+        grad = B.T @ (1.0 - r) / len(z) + 2.0 * smooth * D.T @ pen
+        return value, grad
+
+    start = np.full(m, np.log(max(np.mean(z), 1e-12)))
+    res = minimize(f, start, jac=True, method="L-BFGS-B", options=dict(maxiter=500))
+    if not res.success:
+        raise RuntimeError(f"noise-shape fit did not converge: {res.message}")
+    return np.clip(res.x, -19.0, 19.0)
+
+
+def fit_tasks(meta: dict, tasks: int, steps: int, seed: int):
+    """The fit's rollouts: the model's training tasks, ``steps`` long, with
+    initial speeds widened to at least ``FIT_SPEED``."""
+    from .data import sample_tasks
+    from .export import config_from_metadata
+
+    cfg = config_from_metadata(meta)
+    speed = tuple(max(a, b) for a, b in zip(cfg.initial_speed, FIT_SPEED))
+    cfg = dataclasses.replace(cfg, horizon=steps, initial_speed=speed)
+    return sample_tasks(cfg, np.random.default_rng([seed, 0x5A9E]), tasks)
+
+
+def standardized_errors(est, batch) -> tuple[np.ndarray, np.ndarray]:
+    """|ω| at each counted transition (n,) and ``e_i² / C_ii`` (n, 4)."""
+    out = est.run_batch(batch.states, batch.forces)
+    e = np.diff(batch.states, axis=1) - out["pred_mean"]
+    c = np.diagonal(out["pred_cov"], axis1=2, axis2=3)
+    z = (e**2 / c)[:, START:].reshape(-1, 4)
+    w = np.abs(batch.states[:, :-1, 3])[:, START:].reshape(-1)
+    return w, z
+
+
+def band_means(w: np.ndarray, z: np.ndarray, edges=(0, 2, 4, 6, 8, 10, 12, 14, np.inf)) -> list:
+    """(count, mean z per row) in each |ω| band."""
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (w >= lo) & (w < hi)
+        out.append((lo, hi, int(m.sum()), z[m].mean(axis=0) if m.any() else np.full(4, np.nan)))
+    return out
+
+
+def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=print) -> dict:
+    """The fitted ``noise_shape`` of the file at ``path`` (not written)."""
+    import physalpaca
+
+    from .export import read_metadata
+
+    meta = read_metadata(path)
+    batch = fit_tasks(meta, tasks, steps, seed)
+    opts = dict(noise="known", max_hypotheses=1)
+    est = physalpaca.Estimator.from_file(path, noise_shape="none", **opts)
+    log_gain = np.zeros((4, len(KNOTS)))
+    w, z = standardized_errors(est, batch)
+    before = band_means(w, z)
+    for k in range(PASSES):
+        B = hat_basis(w)
+        log_gain += np.stack([fit_row(B, z[:, i]) for i in range(4)])
+        shaped = _with_shape(path, log_gain, opts)
+        w, z = standardized_errors(shaped, batch)
+        log(f"pass {k + 1}: mean z per row {np.round(z.mean(axis=0), 3)}")
+    shape = {"knots": list(KNOTS), "log_gain": np.round(log_gain, 6).tolist()}
+    log(f"{path.name}: {tasks} tasks × {steps} transitions (from {START} on), {len(w)} errors")
+    log("| |ω| band | n | " + " | ".join(f"mean z {r} (no shape / shape)" for r in ROWS) + " |")
+    log("|---|---:|" + "---:|" * 4)
+    for (lo, hi, n, zb), (_, _, _, za) in zip(before, band_means(w, z)):
+        cells = " | ".join(f"{a:.2f} / {b:.2f}" for a, b in zip(zb, za))
+        log(f"| {lo:g}–{hi:g} | {n} | {cells} |")
+    log("gains g_i at the knots " + str(list(KNOTS)) + ":")
+    for r, lg in zip(ROWS, log_gain):
+        log(f"  {r}: " + ", ".join(f"{g:.3g}" for g in np.exp(lg)))
+    return shape
+
+
+def _with_shape(path: Path, log_gain: np.ndarray, opts: dict):
+    """The estimator of ``path`` under the shape ``log_gain`` (through a
+    temporary copy of the file: the shape is a file's key)."""
+    import tempfile
+
+    import physalpaca
+
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d) / path.name
+        write_shape(path, {"knots": list(KNOTS), "log_gain": log_gain.tolist()}, out=tmp)
+        return physalpaca.Estimator.from_file(tmp, **opts)
+
+
+def write_shape(path: Path, shape: dict, out: Path | None = None) -> None:
+    """Writes ``shape`` as the metadata key ``noise_shape`` of ``path`` (or of
+    a copy at ``out``), the tensors and every other key unchanged."""
+    from safetensors import safe_open
+
+    from .export import read_metadata, write_file
+
+    meta = read_metadata(path)
+    with safe_open(str(path), framework="np") as f:
+        arrays = {k: f.get_tensor(k) for k in f.keys()}
+    meta["noise_shape"] = shape
+    write_file(arrays, meta, path if out is None else out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="physalpaca-train noise-shape", description=__doc__.split("\n\n")[0])
+    p.add_argument("--weights", type=Path, required=True, help="the .safetensors file to fit (and write)")
+    p.add_argument("--tasks", type=int, default=128, help="rollouts of the fit (default 128)")
+    p.add_argument("--steps", type=int, default=300, help="transitions per rollout (default 300)")
+    p.add_argument("--seed", type=int, default=17)
+    p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing")
+    args = p.parse_args(argv)
+    if args.tasks < 1 or args.steps <= START:
+        p.error(f"need --tasks >= 1 and --steps > {START}")
+    if not args.weights.is_file():
+        p.error(f"--weights {args.weights}: no such file")
+    shape = fit(args.weights, args.tasks, args.steps, args.seed)
+    argv = sys.argv[1:] if argv is None else argv
+    shape["command"] = shlex.join(["physalpaca-train", "noise-shape", *[a for a in argv if a != "--dry-run"]])
+    if not args.dry_run:
+        write_shape(args.weights, shape)
+        print(f"wrote noise_shape into {args.weights}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
