@@ -31,6 +31,9 @@ rollouts under a 6-sine multisine, docs/design.md#defaults-and-ranges):
 - **drift**: m_p ramps by +50% over the last T/2 transitions (constant
   within 10-step chunks), l fixed.
 
+Every estimator row uses the model's fitted noise shape (the default,
+docs/design.md#noise-shape) unless its label says ``no shape``.
+
 Metrics (one-step ones over transitions 20..T−1, where ``e`` is the observed
 increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
 
@@ -97,12 +100,18 @@ FORGETTING = 0.98
 #: Process-noise levels tried by :func:`choose_q` (0: none).
 Q_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2)
 K = 16
+#: The rows whose alarms and errors are split by |ω| (sines+steps, σ = 1e-3).
+SPEED_ROWS = ("adaptive known, no shape", "adaptive scaled, no shape", "adaptive known", "adaptive scaled")
 #: The model whose detector the sweep tunes: the generalist trained on wide tasks.
 SWEEP_MODEL = "adaptive-wide"
 #: The hazard/threshold/window grid of the detector sweep.
 SWEEP = {"hazard": (1e-3, 1e-2, 3e-2), "threshold": (0.5, 0.9, 0.99), "window": (1, 3, 10)}
+#: The sweep's no-change runs (sines+steps, σ = 1e-3; name → with friction)
+#: and switch runs (name → σ): a setting is judged by its worst set.
+SWEEP_STILL = {"σ = 1e-3": False, "σ = 1e-3, friction": True}
+SWEEP_SWITCH = {"σ = 1e-3": 1e-3, "σ = 1e-2": 1e-2}
 #: The detector's defaults (``Estimator`` options).
-DEFAULTS = {"hazard": 0.01, "threshold": 0.9, "window": 3}
+DEFAULTS = {"hazard": 0.001, "threshold": 0.9, "window": 3}
 DRIFT_CHUNK = 10
 SWITCH_MOVE = 0.3
 QUICK = {"tasks": 6, "steps": 300}
@@ -285,13 +294,24 @@ def drift_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]) -> Tasks:
 # --------------------------------------------------------------------------- methods
 
 
+#: The rows without the fitted noise shape (docs/design.md#noise-shape):
+#: every other row uses the model's shape, the estimator's default.
+NO_SHAPE_KNOWN = "adaptive known, no shape"
+NO_SHAPE = "adaptive scaled, no shape"
+NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
+
+
 def methods(q: float) -> dict:
     """Label → (model, ``Estimator`` options) of the rows of each no-change condition."""
     # The noise model is always named: a model's default is the one it records.
     det, sc, kn = {"max_hypotheses": K}, {"noise": "scaled"}, {"noise": "known"}
+    flat = {"noise_shape": "none"}
     return {
         "adaptive known": ("adaptive", {**det, **kn}),
         "adaptive scaled": ("adaptive", {**det, **sc}),
+        NO_SHAPE_KNOWN: ("adaptive", {**det, **kn, **flat}),
+        NO_SHAPE: ("adaptive", {**det, **sc, **flat}),
+        NO_SHAPE_WIDE: ("adaptive-wide", {**det, **sc, **flat}),
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
         "adaptive-wide scaled": ("adaptive-wide", {**det, **sc}),
         "adaptive-wide K=1 scaled": ("adaptive-wide", sc),
@@ -485,10 +505,10 @@ def choose_q(seed: int, n: int, T: int, at, weights: Path) -> tuple[float, dict]
     return best, {"tasks": n, "rows": table, "summary": summary}
 
 
-def switch_stage(seed: int, n: int, T: int, q: float, weights: Path) -> tuple[dict, dict]:
+def switch_stage(seed: int, n: int, T: int, q: float, weights: Path, sigma: float = SIGMAS[0]) -> tuple[dict, dict]:
     """The switch runs: detection and errors after the change per tracking
     method (K = 16), with inverse-ls over all data."""
-    pairs, t_change, tasks = switch_tasks(seed, n, T)
+    pairs, t_change, tasks = switch_tasks(seed, n, T, sigma)
     rows = {}
     for label, (model, options) in tracking_methods(q, K).items():
         out = run(model, options, tasks.states, tasks.forces, weights)
@@ -501,7 +521,7 @@ def switch_stage(seed: int, n: int, T: int, q: float, weights: Path) -> tuple[di
         at = sorted(set(int(t) + AFTER for t in t_change))
         rows[label] = {"tasks": n, **after_change(inverse_ls(tasks.states, tasks.forces, at, **options), t_change,
                                                   pairs[:, 1])}
-    info = {"tasks": n, "transitions": T, "sigma": SIGMAS[0], "family": "sines+steps",
+    info = {"tasks": n, "transitions": T, "sigma": sigma, "family": "sines+steps",
             "unchanged_mp": float(np.median(np.abs(pairs[:, 0, 0] / pairs[:, 1, 0] - 1))),
             "unchanged_l": float(np.median(np.abs(pairs[:, 0, 1] / pairs[:, 1, 1] - 1))),
             "t_change": [int(t_change.min()), int(t_change.max())]}
@@ -541,24 +561,35 @@ def sweep_grid() -> list:
     return [(h, w, thr) for h in SWEEP["hazard"] for w in SWEEP["window"] for thr in SWEEP["threshold"]]
 
 
-def sweep_stage(still: Tasks, switched, weights: Path, settings=None) -> list:
+def sweep_stage(still: dict, switched: dict, weights: Path, settings=None) -> list:
     """``SWEEP_MODEL`` with noise scaled (K = 16) over ``settings`` (default: the whole
-    hazard/threshold/window grid): false alarms on the no-change runs
-    ``still``, delay and misses on the switch runs ``switched`` = (pairs,
-    t_change, tasks)."""
-    _, t_change, sw = switched
+    hazard/threshold/window grid): false alarms on each set of no-change runs
+    ``still`` (name → Tasks), delay and misses on each set of switch runs
+    ``switched`` (name → (pairs, t_change, tasks)). A setting's
+    ``false_alarms_per_1000``, ``median_delay`` and ``missed`` are the worst
+    over the sets (``fa_by``, ``missed_by``: per set); the parameter metrics
+    are those of the first no-change set."""
     out = []
     for h, w, thr in (sweep_grid() if settings is None else settings):
         options = {"max_hypotheses": K, "noise": "scaled", "hazard": h, "window": w, "threshold": thr}
-        quiet = run(SWEEP_MODEL, options, still.states, still.forces, weights)
-        T = still.forces.shape[1]
-        widths = param_metrics(quiet["params_mean"], quiet["params_std"], still.truth, (T,), *intervals(quiet))
-        det = run(SWEEP_MODEL, options, sw.states, sw.forces, weights)["change_detected"]
-        out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(still.states),
-                    "switch_tasks": len(sw.states),
-                    "false_alarms_per_1000": alarms_per_1000(quiet["change_detected"]),
-                    **detection_metrics(det, t_change),
-                    **{k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}})
+        fa_by, widths = {}, None
+        for name, tasks in still.items():
+            quiet = run(SWEEP_MODEL, options, tasks.states, tasks.forces, weights)
+            fa_by[name] = alarms_per_1000(quiet["change_detected"])
+            if widths is None:
+                T = tasks.forces.shape[1]
+                widths = param_metrics(quiet["params_mean"], quiet["params_std"], tasks.truth, (T,), *intervals(quiet))
+                widths = {k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}
+        det_by = {}
+        for name, (_, t_change, sw) in switched.items():
+            det = run(SWEEP_MODEL, options, sw.states, sw.forces, weights)["change_detected"]
+            det_by[name] = detection_metrics(det, t_change)
+        worst = {k: max(d[k] for d in det_by.values())
+                 for k in ("median_delay", "mean_delay", "missed", "alarms_before_per_1000")}
+        out.append({"hazard": h, "window": w, "threshold": thr, "tasks": len(next(iter(still.values())).states),
+                    "switch_tasks": len(next(iter(switched.values()))[2].states),
+                    "false_alarms_per_1000": max(fa_by.values()), "fa_by": fa_by,
+                    "missed_by": {k: d["missed"] for k, d in det_by.items()}, **worst, **widths})
     return out
 
 
@@ -730,27 +761,38 @@ def tracking_table(rows: dict, switch_like: bool, T: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _per_set(g: dict, key: str, fmt) -> str:
+    """A setting's per-set values, in the order of the sets: ``a / b``."""
+    return " / ".join(fmt(v) for v in g[key].values())
+
+
 def check_table(check: dict, n: int, n_switch: int) -> str:
     """The tuned setting and the defaults on the evaluation runs."""
-    rows = ["| setting | hazard | window | threshold | false alarms / 1000 (" f"{n} runs) | median delay | missed ("
-            f"{n_switch} switches) |", "|---|---|---|---|---|---|---|"]
+    still, switched = " / ".join(check["best"]["fa_by"]), " / ".join(check["best"]["missed_by"])
+    rows = [f"| setting | hazard | window | threshold | false alarms / 1000 ({still}; {n} runs each) | median delay "
+            f"(worst) | missed ({switched}; {n_switch} switches each) |", "|---|---|---|---|---|---|---|"]
     for label, g in (("tuned (chosen on the tuning runs)", check["best"]), ("shipped defaults", check["defaults"])):
         rows.append(f"| {label} | {g['hazard']:g} | {g['window']} | {g['threshold']:g} | "
-                    f"{g['false_alarms_per_1000']:.2f} | {num(g['median_delay'], '{:.0f}')} | {pct(g['missed'])} |")
+                    f"{_per_set(g, 'fa_by', lambda x: f'{x:.2f}')} | {num(g['median_delay'], '{:.0f}')} | "
+                    f"{_per_set(g, 'missed_by', pct)} |")
     return "\n".join(rows)
 
 
 def sweep_table(grid: list, best: dict) -> str:
-    lines = ["| hazard | window | threshold | tasks (no-change / switch) | FA/1000 | median delay | missed "
+    still, switched = " / ".join(grid[0]["fa_by"]), " / ".join(grid[0]["missed_by"])
+    lines = [f"| hazard | window | threshold | tasks (no-change / switch, per set) | FA/1000 (worst) | FA/1000 ({still}) "
+             f"| median delay (worst) | missed (worst) | missed ({switched}) "
              "| alarms before the change / 1000 | m_p ± at the end | m_p cov90 at the end |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for g in grid:
         v = verdicts(g, None, ())
         tag = " **(best)**" if g is best else (" (default)" if all(g[k] == DEFAULTS[k] for k in DEFAULTS) else "")
         lines.append(f"| {g['hazard']:g} | {g['window']} | {g['threshold']:g}{tag} | {g['tasks']} / {g['switch_tasks']} | "
                      f"{mark(num(g['false_alarms_per_1000'], '{:.2f}'), 'false_alarms_per_1000', v)} | "
+                     f"{_per_set(g, 'fa_by', lambda x: f'{x:.2f}')} | "
                      f"{mark(num(g['median_delay'], '{:.0f}'), 'median_delay', v)} | "
-                     f"{mark(pct(g['missed']), 'missed', v)} | {num(g['alarms_before_per_1000'], '{:.2f}')} | "
+                     f"{mark(pct(g['missed']), 'missed', v)} | {_per_set(g, 'missed_by', pct)} | "
+                     f"{num(g['alarms_before_per_1000'], '{:.2f}')} | "
                      f"{pct(g['mp_hw@end'])} | {frac(g['mp_cover@end'])} |")
     return "\n".join(lines) + "\n"
 
@@ -907,7 +949,7 @@ def main(argv=None) -> int:
     figdir.mkdir(parents=True, exist_ok=True)
     conds = conditions()
     stages: dict = {}
-    bar = tqdm(total=len(conds) + 6, desc="calibration", unit="stage", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=len(conds) + 7, desc="calibration", unit="stage", file=sys.stderr, dynamic_ncols=True)
 
     def stage(name):
         return timed_stage(bar, stages, name, PROG)
@@ -929,34 +971,42 @@ def main(argv=None) -> int:
             tasks = condition_tasks(cond, bases[cond.family], caches[cond.family])
             keep = set(k1)
             if cond == Condition("sines+steps", SIGMAS[0]):
-                keep |= {"adaptive known", "adaptive scaled"}
+                keep |= set(SPEED_ROWS)
                 still = tasks
             rows, kept = condition_rows(tasks, at, q, args.weights, keep)
             res["conditions"].append({"condition": cond._asdict(), "name": cond.name, "rows": rows})
             if cond in (Condition("sines+steps", SIGMAS[0]), Condition("sines+steps", SIGMAS[-1])):
                 curves[cond.name] = {k: coverage_curve(kept[k], tasks.truth) for k in k1}
             if cond == Condition("sines+steps", SIGMAS[0]):
-                speed_runs = ({k: kept[k] for k in ("adaptive known", "adaptive scaled")}, tasks.states)
+                speed_runs = ({k: kept[k] for k in SPEED_ROWS}, tasks.states)
+            if cond == Condition("sines+steps", SIGMAS[0], friction=True):
+                still_friction = tasks
     with stage("switch"):
         res["switch"], sw = switch_stage(args.seed, n, T, q, args.weights)
         res["switch_info"] = sw["info"]
+    with stage("switch, σ = 1e-2"):
+        res["switch_noisy"], sw_noisy = switch_stage(args.seed + 1, n, T, q, args.weights, SIGMAS[-1])
+        res["switch_noisy_info"] = sw_noisy["info"]
     with stage("drift"):
         res["drift"] = drift_stage(args.seed, n, T, q, args.weights)
     with stage("detector sweep"):
         # Tuned on runs of their own seed; the choice and the defaults are
         # then measured on the evaluation runs above.
         tune_n = max(4, n // 2)
-        tune_still = condition_tasks(Condition("sines+steps", SIGMAS[0]),
-                                     base_draws(args.seed + 3, "sines+steps", tune_n, T), {})
-        tune_switch = switch_tasks(args.seed + 3, tune_n, T)
+        tune_base, tune_cache = base_draws(args.seed + 3, "sines+steps", tune_n, T), {}
+        tune_still = {name: condition_tasks(Condition("sines+steps", SIGMAS[0], friction=fr), tune_base, tune_cache)
+                      for name, fr in SWEEP_STILL.items()}
+        tune_switch = {name: switch_tasks(args.seed + 3, tune_n, T, sigma) for name, sigma in SWEEP_SWITCH.items()}
         res["sweep"] = sweep_stage(tune_still, tune_switch, args.weights)
         res["sweep_tasks"] = tune_n
         best = best_setting(res["sweep"])
         res["sweep_best"] = best
         chosen = [(best["hazard"], best["window"], best["threshold"])]
         defaults = [(DEFAULTS["hazard"], DEFAULTS["window"], DEFAULTS["threshold"])]
-        res["sweep_check"] = {"best": sweep_stage(still, sw["tasks"], args.weights, chosen)[0],
-                              "defaults": sweep_stage(still, sw["tasks"], args.weights, defaults)[0]}
+        check_still = dict(zip(SWEEP_STILL, (still, still_friction)))
+        check_switch = dict(zip(SWEEP_SWITCH, (sw["tasks"], sw_noisy["tasks"])))
+        res["sweep_check"] = {"best": sweep_stage(check_still, check_switch, args.weights, chosen)[0],
+                              "defaults": sweep_stage(check_still, check_switch, args.weights, defaults)[0]}
     with stage("figures"):
         figs = {
             "sweep": figure_sweep(figdir / "calibration_sweep.png", res["sweep"], best),
@@ -1003,7 +1053,7 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
         "## Headline: every no-change condition × method",
         "",
         f"{n} tasks of {T} transitions per row (the `tasks` column); K = 16 run-length hypotheses unless the name "
-        f"says K = 1; hazard 0.01, window 3, threshold 0.9. cov90: one-step χ² coverage over transitions "
+        f"says K = 1; hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold {DEFAULTS['threshold']:g} (the defaults). cov90: one-step χ² coverage over transitions "
         f"{START}..{T - 1}; parameter coverage and errors after n transitions. The ✗ count after the l coverage is "
         "how many of the six parameter-coverage cells miss [0.80, 0.95].",
         "",
@@ -1036,13 +1086,17 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
            f"{pct(si['unchanged_mp'])} (m_p) / {pct(si['unchanged_l'])} (l) off. Missed: no alarm onset within "
            f"{MISS_WITHIN} transitions of the change (these count as never in the median delay).", "",
            tracking_table(res["switch"], True, T),
+           "### At σ = 1e-2", "",
+           f"{res['switch_noisy_info']['tasks']} runs of their own seed, drawn the same way, at ten times the noise.", "",
+           tracking_table(res["switch_noisy"], True, T),
            "## Drift", "",
            f"m_p ramps by +50% over the last {T // 2} transitions (10-step chunks), l fixed; {n} runs. Errors against "
            "the last true value; alarms during a drift are not changes the detector was built for, but each one "
            "restarts the belief.", "", tracking_table(res["drift"], False, T),
            f"## Detector sweep ({SWEEP_MODEL} scaled, K = 16)", "",
-           f"Tuning runs of their own seed: false alarms on {res['sweep_tasks']} no-change runs of sines+steps, "
-           f"σ = 1e-3; delay and misses on {res['sweep_tasks']} switch runs. Best by `best_setting`: **hazard "
+           f"Tuning runs of their own seed, each set {res['sweep_tasks']} runs: false alarms on no-change runs of "
+           f"sines+steps at σ = 1e-3 without and with unmodelled friction; delay and misses on switch runs at "
+           f"σ = 1e-3 and σ = 1e-2. A setting counts by its worst set. Best by `best_setting`: **hazard "
            f"{best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}** "
            f"({best['false_alarms_per_1000']:.2f} false alarms / 1000, median delay "
            f"{num(best['median_delay'], '{:.0f}')}, missed {pct(best['missed'])} on the tuning runs).", "",
@@ -1111,10 +1165,17 @@ def reading(res: dict, at, counts: dict) -> str:
     by, ranges = res["by_speed"], res["state_ranges"]
     spins = ", ".join(f"{st['w'][1]:.1f} ({f})" for f, st in ranges.items() if f != TRAINING)
     faster = all(st["w"][1] > ranges[TRAINING]["w"][1] for f, st in ranges.items() if f != TRAINING)
+    ns, nsk = NO_SHAPE, NO_SHAPE_KNOWN
     bands = list(by[sc])
     fast = [b for (lo, _), b in zip(switch.SPEED_BANDS, bands) if lo >= 6.0]
-    alarms = {k: sum(by[sc][b][0] * by[sc][b][1] for b in bs) for k, bs in (("fast", fast), ("all", bands))}
     fast_share = sum(by[sc][b][0] for b in fast)
+
+    def share_fast(label):
+        alarms = {k: sum(by[label][b][0] * by[label][b][1] for b in bs) for k, bs in (("fast", fast), ("all", bands))}
+        return f"{100 * alarms['fast'] / alarms['all']:.0f}%" if alarms["all"] > 0 else "none (no alarms)"
+
+    def alarms_fast(label):
+        return f"{sum(by[label][b][0] * by[label][b][1] for b in fast) / max(fast_share, 1e-12):.2f}"
     grid = res["sweep"]
     default = next(g for g in grid if all(g[k] == DEFAULTS[k] for k in DEFAULTS))
     best = res["sweep_best"]
@@ -1122,6 +1183,8 @@ def reading(res: dict, at, counts: dict) -> str:
     cover_by_h = {h: float(np.median([g["mp_cover@end"] for g in grid if g["hazard"] == h])) for h in SWEEP["hazard"]}
     sw, dr = res["switch"], res["drift"]
     tracking = {k: m for k, m in sw.items() if not k.startswith("inverse-ls")}
+    noisy_sw = {k: m for k, m in res["switch_noisy"].items() if not k.startswith("inverse-ls")}
+    switch_met = noisy_sw[f"adaptive K={K} scaled, plain"]["missed"] <= TARGETS["missed"]
     pcov_best = max(int(counts.get(k, {}).get("pcov", (0, 0))[0]) for k in counts)
     se = float(np.sqrt(0.9 * 0.1 / res["tasks"]))
     k16_cover = vals(sc, f"mp_cover@{T}", plain)
@@ -1145,25 +1208,29 @@ def reading(res: dict, at, counts: dict) -> str:
         f"(`{k1k}`, which cannot restart, is {span(vals(k1k, f'mp@{n1}', noisy), pct)} off); "
         f"`{sc}` has {span(vals(sc, 'false_alarms_per_1000', noisy), f2)} and "
         f"{span(vals(sc, f'mp@{n1}', noisy), pct)}.",
-        f"- **False alarms ≤ 1 / 1000: missed in most conditions.** `{sc}` meets it in "
-        f"{met(sc, 'false_alarms_per_1000')} ({'; '.join(fa_met) or 'none'}), `{kn}` in "
-        f"{met(kn, 'false_alarms_per_1000')} ({span(vals(kn, 'false_alarms_per_1000'), f1)}). At "
-        f"σ = 1e-3 `{sc}` raises {span(vals(sc, 'false_alarms_per_1000', low), f1)}, with unmodelled "
-        f"friction {span(vals(sc, 'false_alarms_per_1000', fr_low), f1)}, with the rod "
-        f"{span(vals(sc, 'false_alarms_per_1000', rod), f1)}. There the sensor noise is small "
-        "against the model's own one-step error, which depends on the state: on sines+steps at σ = 1e-3, "
-        f"`{kn}`'s mean squared standardized error is {by[kn][bands[0]][2]:.2f} below 2 rad/s and "
-        f"{by[kn][bands[-1]][2]:.2f} above 8 rad/s, and {100 * alarms['fast'] / max(alarms['all'], 1e-12):.0f}% of "
-        f"`{sc}`'s alarms fall at |ω| ≥ 6 rad/s, {100 * fast_share:.0f}% of the transitions. The scaled model's mean "
-        f"e²/C_ii stays within {span([by[sc][b][2] for b in bands], f2)} in every band (the known "
-        f"model's: {span([by[kn][b][2] for b in bands], f2)}): on average its scale keeps up, but "
-        "the scale (discount 0.95, a memory of about 20 steps) follows the error with a lag, and a fast spin's first "
-        "steps look like a change. Under the held-out excitations the pole spins "
-        f"{'faster than in training' if faster else 'not faster than in training in every family'} (99th percentile "
-        f"of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). Friction and the unknown cart mass of the rod "
-        "are model errors of the same kind.",
-        f"- **Detector settings** (sweep, `{SWEEP_MODEL} scaled`, sines+steps at σ = 1e-3, on {res['sweep_tasks']} tuning runs of "
-        f"their own seed). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
+        f"- **False alarms ≤ 1 / 1000: met in {met(sc, 'false_alarms_per_1000')} conditions with the fitted noise "
+        f"shape (the default; design §6, \"Noise shape\"), in {met(ns, 'false_alarms_per_1000')} without it.** `{sc}` "
+        f"meets it in {'; '.join(fa_met) or 'none'}; `{kn}` in {met(kn, 'false_alarms_per_1000')} "
+        f"({span(vals(kn, 'false_alarms_per_1000'), f1)}). At σ = 1e-3 on the point mass without friction `{sc}` raises "
+        f"{span(vals(sc, 'false_alarms_per_1000', low), f2)} (without the shape "
+        f"{span(vals(ns, 'false_alarms_per_1000', low), f2)}), with unmodelled friction "
+        f"{span(vals(sc, 'false_alarms_per_1000', fr_low), f1)} (without {span(vals(ns, 'false_alarms_per_1000', fr_low), f1)}), "
+        f"with the rod {span(vals(sc, 'false_alarms_per_1000', rod), f1)} (without "
+        f"{span(vals(ns, 'false_alarms_per_1000', rod), f1)}). Without the shape the sensor noise is small against the "
+        "model's own one-step error, which depends on the state: on sines+steps at σ = 1e-3, "
+        f"`{nsk}`'s mean squared standardized error is {by[nsk][bands[0]][2]:.2f} below 2 rad/s and "
+        f"{by[nsk][bands[-1]][2]:.2f} above 8 rad/s, and {share_fast(ns)} of `{ns}`'s alarms fall at |ω| ≥ 6 rad/s, "
+        f"{100 * fast_share:.0f}% of the transitions; its noise scale (discount 0.95, a memory of about 20 steps) follows "
+        "the error with a lag, and a fast spin's first steps look like a change. With the shape, fitted on the training "
+        f"excitation only, `{kn}`'s error is {span([by[kn][b][2] for b in bands], f2)} in every band and `{sc}` raises "
+        f"{alarms_fast(sc)} alarms / 1000 fast transitions (without: {alarms_fast(ns)}). Under the held-out excitations "
+        f"the pole spins {'faster than in training' if faster else 'not faster than in training in every family'} "
+        f"(99th percentile of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). What the shape cannot absorb "
+        "are model errors that do not follow |ω|: unmodelled friction (for models trained without it) and the unknown "
+        "cart mass of the rod.",
+        f"- **Detector settings** (sweep, `{SWEEP_MODEL} scaled`, on tuning runs of their own seed, {res['sweep_tasks']} per "
+        "set: no-change runs of sines+steps at σ = 1e-3 without and with friction, switch runs at σ = 1e-3 and 1e-2; "
+        "a setting counts by its worst set). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
         f"{DEFAULTS['threshold']:g}) gives {default['false_alarms_per_1000']:.2f} false alarms / 1000; the best by the "
         f"stated rule, hazard {best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}, gives "
         f"{best['false_alarms_per_1000']:.2f} with median delay {num(best['median_delay'], '{:.0f}')} and "
@@ -1176,12 +1243,20 @@ def reading(res: dict, at, counts: dict) -> str:
         + "; ".join(f"{k} {' / '.join(f'{v:g}' for v in SWEEP[k])}: {' / '.join(f'{x:.2f}' for x in xs)}"
                     for k, xs in factor_means.items())
         + " (a wider window sums more young hypotheses into change_prob = P(r ≤ w)).",
-        f"- **Switch runs: met.** Every tracking method (plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, "
-        f"K = 16) detects with median delay {span([m['median_delay'] for m in tracking.values()], f0)} "
+        f"- **Switch runs ({'met' if switch_met else 'missed'} at σ = 1e-2 by the shipped `{sc}`: "
+        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed).** At σ = 1e-3 every tracking method "
+        f"(plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, K = 16) detects with median delay "
+        f"{span([m['median_delay'] for m in tracking.values()], f0)} "
         f"(the first transition with the new pole is delay 0), misses {span([m['missed'] for m in tracking.values()], pct)} "
         f"and is {span([m[f'mp@+{AFTER}'] for m in tracking.values()], pct)} (m_p) / "
         f"{span([m[f'l@+{AFTER}'] for m in tracking.values()], pct)} (l) off {AFTER} transitions after the change; "
-        f"only measured under sines+steps at σ = 1e-3 without friction. **Drift:** with K = 16 every method ends "
+        f"at σ = 1e-2 the scaled ones have median delay "
+        f"{span([m['median_delay'] for k, m in noisy_sw.items() if 'scaled' in k], f0)}, miss "
+        f"{span([m['missed'] for k, m in noisy_sw.items() if 'scaled' in k], pct)} and are "
+        f"{span([m[f'mp@+{AFTER}'] for k, m in noisy_sw.items() if 'scaled' in k], pct)} (m_p) off {AFTER} after "
+        f"(the known ones, which restart on the noise itself, miss "
+        f"{span([m['missed'] for k, m in noisy_sw.items() if 'known' in k], pct)}); sines+steps without friction. "
+        "A missed change is an alarm that did not fire: the belief still moves to the new pole. **Drift:** with K = 16 every method ends "
         f"{span([m['mp@end'] for k, m in dr.items() if f'K={K} ' in k], pct)} off in m_p; K = 1 without help "
         f"{pct(dr['adaptive K=1 scaled, plain']['mp@end'])} (it cannot follow), with λ = {FORGETTING:g} "
         f"{pct(dr[f'adaptive K=1 scaled, λ = {FORGETTING:g}']['mp@end'])}, with q = {q:g} "

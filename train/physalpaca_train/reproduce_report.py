@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 from .quality import NLL_AT, PARAM_AT
+from .switch import DETECTION
 
 
 def num(x, fmt="{:.3f}"):
@@ -107,8 +108,8 @@ def write_markdown(res: dict, figs: dict, out: Path) -> str:
            "per 1000 transitions without a change. `nominal-ls` predicts with a plug-in variance (its mean squared "
            "residual); `nominal-ls (Bayesian)` is the wheel's `Estimator.pretrained('nominal-ls')` (the nominal block alone "
            "with a physical prior and a stated noise), with `+ detection` the same change detector; `inverse-ls` "
-           "predicts nothing. `adaptive + detection`: K = 16 run-length hypotheses, hazard 0.01, "
-           "window 3, threshold 0.9.", ""]
+           f"predicts nothing. `adaptive + detection`: K = {DETECTION['max_hypotheses']} run-length hypotheses, "
+           f"hazard {DETECTION['hazard']:g}, window {DETECTION['window']}, threshold {DETECTION['threshold']:g}.", ""]
     for name, sc in res["scenarios"].items():
         info = sc["info"]
         md += [f"### `{name}`: {SCENARIO_TEXT[name]}", "",
