@@ -19,3 +19,8 @@ for cfg in "adaptive 1 f64" "adaptive 1 f32" "adaptive 16 f64" "alpaca 1 f64"; d
     echo "$cfg, $kernels kernels: $(( (b - a) / 2000 )) instructions/step"
   done
 done
+# The noise shape's cost: the same step with Σ_ε at every state.
+for cfg in "adaptive 1 f64" "adaptive 16 f64"; do
+  a=$(STEP_LOOP_SHAPE=none ir $cfg 1000); b=$(STEP_LOOP_SHAPE=none ir $cfg 3000)
+  echo "$cfg, auto kernels, no noise shape: $(( (b - a) / 2000 )) instructions/step"
+done

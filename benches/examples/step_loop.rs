@@ -11,7 +11,8 @@
 //! unknown noise scale (`NoiseModel::scaled()`), otherwise with the known
 //! noise of the model. `STEP_LOOP_KERNELS=portable` (or `avx2`, `avx512`)
 //! forces a kernel path; valgrind hides AVX-512 from the program, so
-//! under callgrind the default is the AVX2 path.
+//! under callgrind the default is the AVX2 path. `STEP_LOOP_SHAPE=none`
+//! turns the model's noise shape off (Σ_ε at every state).
 
 use physalpaca::NetScalar;
 use physalpaca::OnlineEstimator;
@@ -30,6 +31,9 @@ fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
     }
     if std::env::var("STEP_LOOP_NOISE").is_ok_and(|v| v == "scaled") {
         est.set_noise_model(NoiseModel::scaled()).expect("valid noise model");
+    }
+    if std::env::var("STEP_LOOP_SHAPE").is_ok_and(|v| v == "none") {
+        est.set_noise_shape(None).expect("None is always accepted");
     }
     let mut acc = 0.0;
     for k in 0..steps {

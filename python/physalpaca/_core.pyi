@@ -36,7 +36,7 @@ class _EstimatorOptions(TypedDict, total=False):
     """The keyword options of `Estimator.pretrained`, `from_file` and `nominal`."""
 
     max_hypotheses: int  # 1 (no change detection), 4, 16 or 32
-    hazard: float  # change detection: prior probability of a change per step (default 0.001)
+    hazard: float  # change detection: prior probability of a change per step (default 0.01)
     window: int  # change_prob = P(run length <= window)
     threshold: float  # an alarm onset when change_prob crosses it
     forgetting: float  # λ in (0, 1], P ← P/λ before each update

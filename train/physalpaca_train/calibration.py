@@ -111,7 +111,7 @@ SWEEP = {"hazard": (1e-3, 1e-2, 3e-2), "threshold": (0.5, 0.9, 0.99), "window": 
 SWEEP_STILL = {"σ = 1e-3": False, "σ = 1e-3, friction": True}
 SWEEP_SWITCH = {"σ = 1e-3": 1e-3, "σ = 1e-2": 1e-2}
 #: The detector's defaults (``Estimator`` options).
-DEFAULTS = {"hazard": 0.001, "threshold": 0.9, "window": 3}
+DEFAULTS = {"hazard": 0.01, "threshold": 0.9, "window": 3}
 DRIFT_CHUNK = 10
 SWITCH_MOVE = 0.3
 QUICK = {"tasks": 6, "steps": 300}
@@ -1230,7 +1230,7 @@ def reading(res: dict, at, counts: dict) -> str:
         "cart mass of the rod.",
         f"- **Detector settings** (sweep, `{SWEEP_MODEL} scaled`, on tuning runs of their own seed, {res['sweep_tasks']} per "
         "set: no-change runs of sines+steps at σ = 1e-3 without and with friction, switch runs at σ = 1e-3 and 1e-2; "
-        "a setting counts by its worst set). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
+        f"a setting counts by its worst set). There the default (hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold "
         f"{DEFAULTS['threshold']:g}) gives {default['false_alarms_per_1000']:.2f} false alarms / 1000; the best by the "
         f"stated rule, hazard {best['hazard']:g}, window {best['window']}, threshold {best['threshold']:g}, gives "
         f"{best['false_alarms_per_1000']:.2f} with median delay {num(best['median_delay'], '{:.0f}')} and "
@@ -1238,7 +1238,13 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{res['sweep_check']['best']['false_alarms_per_1000']:.2f} (defaults "
         f"{res['sweep_check']['defaults']['false_alarms_per_1000']:.2f}), median delay "
         f"{num(res['sweep_check']['best']['median_delay'], '{:.0f}')} and "
-        f"{pct(res['sweep_check']['best']['missed'])} missed. Mean false alarms / 1000 on the tuning runs over the "
+        f"{pct(res['sweep_check']['best']['missed'])} missed (defaults {pct(res['sweep_check']['defaults']['missed'])}; "
+        "the worst of σ = 1e-3 and 1e-2). "
+        + ("The tuned setting is not the default: it misses more changes on the evaluation runs than on the tuning "
+           f"runs, where {res['sweep_tasks']} switches per set resolve a miss rate only to "
+           f"±{100 / res['sweep_tasks']:.0f}% a switch. "
+           if res["sweep_check"]["best"]["missed"] > res["sweep_check"]["defaults"]["missed"] else "")
+        + "Mean false alarms / 1000 on the tuning runs over the "
         "other two factors: "
         + "; ".join(f"{k} {' / '.join(f'{v:g}' for v in SWEEP[k])}: {' / '.join(f'{x:.2f}' for x in xs)}"
                     for k, xs in factor_means.items())

@@ -10,7 +10,7 @@ training ranges with both parameters moving by at least 25%. The same
 number of rollouts without a change measure false alarms. Compared:
 
 - ``adaptive + detection``: run-length posterior with K = 16 hypotheses,
-  hazard 0.001, window 3, threshold 0.9 (the estimator's defaults);
+  hazard 0.01, window 3, threshold 0.9 (the estimator's defaults);
 - ``adaptive``: the plain posterior (K = 1), which the report used;
 - ``adaptive + forgetting``: P ← P/λ before each update, λ = 0.95;
 - ``nominal-ls (Bayesian)`` with and without detection: the nominal block
@@ -46,7 +46,7 @@ HORIZON = 200
 NAMED = ((0.2, 0.8), (0.45, 1.3))
 SEED = 4_242
 #: The change detector's settings (``Estimator`` options), here and in ``reproduce``.
-DETECTION = dict(max_hypotheses=16, hazard=0.001, window=3, threshold=0.9)
+DETECTION = dict(max_hypotheses=16, hazard=0.01, window=3, threshold=0.9)
 #: λ of ``adaptive + forgetting``.
 FORGETTING = 0.95
 METHODS = {

@@ -161,7 +161,7 @@ impl Options {
             InvalidInputError::new_err(format!("`window` must be a non-negative integer, got {window}"))
         })?;
         let config = ChangeConfig {
-            hazard: option(options, "hazard", 0.001)?,
+            hazard: option(options, "hazard", 0.01)?,
             window,
             threshold: option(options, "threshold", 0.9)?,
         };

@@ -46,12 +46,12 @@ pub struct ChangeConfig<T> {
 }
 
 impl<T: Real> Default for ChangeConfig<T> {
-    /// `h = 0.001`, `w = 3`, threshold 0.9: on the cart-pole's tuning runs
-    /// (`docs/calibration.md`, detector sweep) the same misses as `h = 0.01`
-    /// and fewer false alarms; on a synthetic stream the detection delays
-    /// and false-alarm rates of `tests/changepoint_stats.rs`.
+    /// `h = 0.01`, `w = 3`, threshold 0.9 (on a synthetic stream: median
+    /// delay 0 steps for a 5σ switch, 0.05 false alarms per 1000 steps;
+    /// `tests/changepoint_stats.rs`; on the cart-pole, the detector sweep
+    /// of `docs/calibration.md`).
     fn default() -> Self {
-        Self { hazard: T::lit(0.001), window: 3, threshold: T::lit(0.9) }
+        Self { hazard: T::lit(0.01), window: 3, threshold: T::lit(0.9) }
     }
 }
 
