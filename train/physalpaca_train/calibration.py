@@ -1250,7 +1250,8 @@ def reading(res: dict, at, counts: dict) -> str:
                     for k, xs in factor_means.items())
         + " (a wider window sums more young hypotheses into change_prob = P(r ≤ w)).",
         f"- **Switch runs ({'met' if switch_met else 'missed'} at σ = 1e-2 by the shipped `{sc}`: "
-        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed).** At σ = 1e-3 every tracking method "
+        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed; `{ws}`, trained over σ ∈ [1e-3, 1e-2]: "
+        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain']['missed'])}).** At σ = 1e-3 every tracking method "
         f"(plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, K = 16) detects with median delay "
         f"{span([m['median_delay'] for m in tracking.values()], f0)} "
         f"(the first transition with the new pole is delay 0), misses {span([m['missed'] for m in tracking.values()], pct)} "
