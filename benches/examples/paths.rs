@@ -33,14 +33,19 @@ const BLOCK: usize = 200;
 /// lower triangle 595·4.
 const STEP_MULTIPLY_ADDS: f64 = (320 + 4096 + 8192 + 4624 + 476 + 204 + 136 + 2380) as f64;
 
-/// The f64 fused multiply-add peak of one core in multiply-adds per µs:
-/// the clock /proc/cpuinfo states, times 2 FMA units of 8 f64 lanes
-/// (AVX-512; an assumption: some Xeons have one unit, and the clock under
-/// AVX-512 load is lower).
-fn fma_peak_per_us() -> Option<(f64, f64)> {
+/// The f64 fused multiply-add peak of one core on `path`, in multiply-adds
+/// per µs: the clock /proc/cpuinfo states, times 2 FMA units of the path's
+/// f64 lanes (8 on AVX-512, 4 on AVX2; an assumption: some Xeons have one
+/// AVX-512 unit, and the clock under AVX-512 load is lower).
+fn fma_peak_per_us(path: KernelPath) -> Option<(f64, f64, f64)> {
+    let lanes = match path {
+        KernelPath::Avx512 => 8.0,
+        KernelPath::Avx2 => 4.0,
+        KernelPath::Portable => return None,
+    };
     let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
     let mhz: f64 = info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()?;
-    Some((mhz, mhz * 2.0 * 8.0))
+    Some((mhz, lanes, mhz * 2.0 * lanes))
 }
 
 /// Something that steps: an estimator on one path, or the peer.
@@ -155,11 +160,11 @@ fn main() {
             fastest_k1 = (paths[paths.len() - 1], med[paths.len() - 1]);
         }
     }
-    if let Some((mhz, peak)) = fma_peak_per_us() {
-        let (path, t) = fastest_k1;
+    let (path, t) = fastest_k1;
+    if let Some((mhz, lanes, peak)) = fma_peak_per_us(path) {
         println!(
             "\nThe K = 1 f64 step on {path} does {STEP_MULTIPLY_ADDS:.0} multiply-adds in {t:.2} µs: {:.0} per µs, \
-             {:.1}% of one core's f64 FMA peak ({peak:.0} per µs: {mhz:.0} MHz × 2 units × 8 lanes).",
+             {:.1}% of one core's f64 FMA peak ({peak:.0} per µs: {mhz:.0} MHz × 2 units × {lanes:.0} lanes).",
             STEP_MULTIPLY_ADDS / t,
             100.0 * STEP_MULTIPLY_ADDS / t / peak
         );
