@@ -68,6 +68,16 @@ def trajectory(meta: dict, steps: int, seed: int = 1) -> tuple[np.ndarray, np.nd
     return states, forces
 
 
+def shape_gains(meta: dict):
+    """``|ω| ↦ √g (4,)``, the noise shape the file records (docs/design.md#noise-shape;
+    ``np.interp`` is flat beyond the last knot), or None."""
+    shape = meta.get("noise_shape")
+    if shape is None:
+        return None
+    knots, log_gain = np.asarray(shape["knots"]), np.asarray(shape["log_gain"])
+    return lambda w: np.sqrt(np.exp([np.interp(abs(w), knots, row) for row in log_gain]))
+
+
 class NumpyStep:
     """The adaptive step in NumPy, float64 throughout."""
 
@@ -79,6 +89,7 @@ class NumpyStep:
         self.z_mean, self.z_std = f("input_mean"), f("input_std")
         self.m_c, self.g, self.l, self.dt = meta["m_c"], meta["g"], meta["l_est"], meta["dt"]
         self.noise = f("noise_cov")
+        self.gains = shape_gains(meta)
         self.mu, self.P = f("prior_mean"), f("prior_cov")
         self.n_phi = self.W[2].shape[0] // 4
 
@@ -100,7 +111,8 @@ class NumpyStep:
         Phi, b = self.features(s, u)
         mean = Phi @ self.mu + b
         C = self.P @ Phi.T
-        S = Phi @ C + self.noise
+        noise = self.noise if self.gains is None else self.noise * np.outer(*(2 * [self.gains(s[3])]))
+        S = Phi @ C + noise
         L = np.linalg.cholesky(S)
         Linv = np.linalg.inv(L)
         z = Linv @ (s_next - s - mean)
@@ -126,6 +138,7 @@ class TorchStep:
         self.z_mean, self.z_std = t("input_mean"), t("input_std")
         self.m_c, self.g, self.l, self.dt = meta["m_c"], meta["g"], meta["l_est"], meta["dt"]
         self.noise = t("noise_cov")
+        self.gains = shape_gains(meta)
         self.mu, self.P = t("prior_mean"), t("prior_cov")
         self.n_phi = self.W[2].shape[0] // 4
 
@@ -146,7 +159,11 @@ class TorchStep:
             Phi = torch.cat([nom, net], dim=1)
             mean = Phi @ self.mu + b
             C = self.P @ Phi.T
-            S = Phi @ C + self.noise
+            noise = self.noise
+            if self.gains is not None:
+                d = torch.from_numpy(self.gains(w))
+                noise = noise * torch.outer(d, d)
+            S = Phi @ C + noise
             L = torch.linalg.cholesky(S)
             r = torch.from_numpy(s_next - s) - mean
             z = torch.linalg.solve_triangular(L, r[:, None], upper=False)[:, 0]
