@@ -42,7 +42,6 @@ use crate::Real;
 
 /// A way to run the kernels; see the [module documentation](self).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum KernelPath {
     /// The portable arithmetic: no fused multiply-add, the build's target.
     Portable,

@@ -312,47 +312,37 @@ pub(crate) fn commit<I: Isa, T: Real>(mean: &mut [T], cov: &mut [T], inflate: T,
     }
     // x·1 = x exactly: without forgetting the multiplication is skipped.
     let scaled = inflate != T::one();
+    // Wide vectors compute each whole column, contiguous, instead of its
+    // lower part and a strided copy of the upper: entry (i, j) is then the
+    // expression of (j, i) with each product's factors swapped (exact,
+    // fused or not), so P stays exactly symmetric either way.
+    let wide = I::WIDTH > Portable::WIDTH;
     for j in 0..p {
-        let wj = [w0[j], w1[j], w2[j], w3[j]];
+        let neg = [-w0[j], -w1[j], -w2[j], -w3[j]];
         let (done, rest) = cov.split_at_mut(p * j);
         let col = &mut rest[..p];
-        // Rows j.. of this column, every slice of the same length.
-        let (x, a, b, c, d) = (&mut col[j..], &w0[j..], &w1[j..], &w2[j..], &w3[j..]);
-        let n = x.len();
-        let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
-        let neg = [-wj[0], -wj[1], -wj[2], -wj[3]];
-        if I::WIDTH > Portable::WIDTH {
-            // Wide vectors: the whole column, contiguous, instead of the
-            // lower part and a strided copy of the upper. Entry (i, j) is
-            // the expression of (j, i) with each product's factors
-            // swapped (exact, fused or not), so P stays exactly symmetric.
-            let (a, b, c, d) = (&w0[..p], &w1[..p], &w2[..p], &w3[..p]);
-            for i in 0..p {
-                let x0 = if scaled { col[i] * inflate } else { col[i] };
-                col[i] = madd4::<I, T>(x0, [a[i], b[i], c[i], d[i]], neg);
-            }
-            if !q.is_empty() {
-                col[j] += q[j];
-            }
-            continue;
-        }
+        let start = if wide { 0 } else { j };
+        // Rows start.. of this column, every slice of the same length.
+        let (x, a, b, c, d) = (&mut col[start..], &w0[start..p], &w1[start..p], &w2[start..p], &w3[start..p]);
         if scaled {
-            for i in 0..n {
+            for i in 0..x.len() {
                 x[i] = madd4::<I, T>(x[i] * inflate, [a[i], b[i], c[i], d[i]], neg);
             }
         } else {
-            for i in 0..n {
+            for i in 0..x.len() {
                 x[i] = madd4::<I, T>(x[i], [a[i], b[i], c[i], d[i]], neg);
             }
         }
         // Process noise on the diagonal, after the downdate (the order
         // [`prepare`] checked it in).
         if !q.is_empty() {
-            x[0] += q[j];
+            col[j] += q[j];
         }
-        // Rows above the diagonal: row j of the finished columns.
-        for (x, finished) in col[..j].iter_mut().zip(done.chunks_exact(p)) {
-            *x = finished[j];
+        if !wide {
+            // Rows above the diagonal: row j of the finished columns.
+            for (x, finished) in col[..j].iter_mut().zip(done.chunks_exact(p)) {
+                *x = finished[j];
+            }
         }
     }
 }
