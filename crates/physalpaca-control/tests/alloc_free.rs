@@ -5,45 +5,21 @@
 //! `harness = false`, so no test thread allocates while we count.
 #![allow(unsafe_code, missing_docs)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::{NetScalar, State};
 use physalpaca_control::{Bayesian, Config, Controller, Identifier};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../physalpaca/tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::allocations;
 
 /// Allocations during 200 closed-loop steps (with a forced redesign every 20).
 fn count<T: NetScalar, I: Identifier<T>>(mut c: Controller<T, I>) -> usize {
     let plant = CartPole::new(CartPoleParams::new(T::lit(0.3), T::lit(0.7)).unwrap(), T::lit(0.05), 4).unwrap();
     let mut s = State::new(T::lit(0.0), T::lit(0.0), T::lit(0.05), T::lit(0.0));
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut redesigns = 0u32;
     for k in 0..200 {
         let f = c.act(&s).unwrap();
@@ -55,7 +31,7 @@ fn count<T: NetScalar, I: Identifier<T>>(mut c: Controller<T, I>) -> usize {
         s = next;
     }
     assert!(redesigns > 0);
-    ALLOCATIONS.load(Ordering::SeqCst) - before
+    allocations() - before
 }
 
 fn main() {
