@@ -323,40 +323,52 @@ impl Clone for Box<dyn Held> {
     }
 }
 
-/// The per-step outputs of a run, flat (row-major per step).
-struct RunOut {
-    pred_mean: Vec<f64>,
-    pred_cov: Vec<f64>,
-    log_likelihood: Vec<f64>,
-    mean: Vec<f64>,
-    std: Vec<f64>,
-    lo: Vec<f64>,
-    hi: Vec<f64>,
-    change_prob: Vec<f64>,
-    run_length: Vec<u64>,
-    change_detected: Vec<bool>,
-    noise_scale: Vec<f64>,
-    dof: Vec<f64>,
+/// Declares `RunOut` from one table of its fields: the field, its element
+/// type, the key of `run`'s dict and the shape of one step's entry; the
+/// capacity, `extend` and `into_dict` follow from it.
+macro_rules! run_out {
+    ($($field:ident: $ty:ty => $key:literal [$($dim:expr),*];)*) => {
+        /// The per-step outputs of a run, flat (row-major per step).
+        struct RunOut {
+            $($field: Vec<$ty>,)*
+        }
+
+        impl RunOut {
+            fn with_capacity(t: usize) -> Self {
+                Self { $($field: Vec::with_capacity(<[usize]>::iter(&[$($dim),*]).product::<usize>() * t),)* }
+            }
+
+            fn extend(&mut self, other: Self) {
+                $(self.$field.extend(other.$field);)*
+            }
+
+            /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).
+            fn into_dict<'py>(self, py: Python<'py>, lead: &[usize]) -> PyResult<Bound<'py, PyDict>> {
+                let shape = |tail: &[usize]| -> Vec<usize> { lead.iter().chain(tail).copied().collect() };
+                let d = PyDict::new(py);
+                $(d.set_item($key, PyArray1::from_vec(py, self.$field).reshape(shape(&[$($dim),*]))?)?;)*
+                Ok(d)
+            }
+        }
+    };
+}
+
+run_out! {
+    pred_mean: f64 => "pred_mean" [4];
+    pred_cov: f64 => "pred_cov" [4, 4];
+    log_likelihood: f64 => "log_likelihood" [];
+    mean: f64 => "params_mean" [2];
+    std: f64 => "params_std" [2];
+    lo: f64 => "params_lo" [2];
+    hi: f64 => "params_hi" [2];
+    change_prob: f64 => "change_prob" [];
+    run_length: u64 => "run_length" [];
+    change_detected: bool => "change_detected" [];
+    noise_scale: f64 => "noise_scale" [];
+    dof: f64 => "dof" [];
 }
 
 impl RunOut {
-    fn with_capacity(t: usize) -> Self {
-        Self {
-            pred_mean: Vec::with_capacity(4 * t),
-            pred_cov: Vec::with_capacity(16 * t),
-            log_likelihood: Vec::with_capacity(t),
-            mean: Vec::with_capacity(2 * t),
-            std: Vec::with_capacity(2 * t),
-            lo: Vec::with_capacity(2 * t),
-            hi: Vec::with_capacity(2 * t),
-            change_prob: Vec::with_capacity(t),
-            run_length: Vec::with_capacity(t),
-            change_detected: Vec::with_capacity(t),
-            noise_scale: Vec::with_capacity(t),
-            dof: Vec::with_capacity(t),
-        }
-    }
-
     fn push(&mut self, out: &StepOut) {
         self.pred_mean.extend_from_slice(out.step.prediction.mean.as_slice());
         // Row-major (4, 4) per step.
@@ -371,40 +383,6 @@ impl RunOut {
         self.change_detected.push(out.step.change_detected);
         self.noise_scale.push(out.step.noise_scale);
         self.dof.push(out.step.dof);
-    }
-
-    fn extend(&mut self, other: Self) {
-        self.pred_mean.extend(other.pred_mean);
-        self.pred_cov.extend(other.pred_cov);
-        self.log_likelihood.extend(other.log_likelihood);
-        self.mean.extend(other.mean);
-        self.std.extend(other.std);
-        self.lo.extend(other.lo);
-        self.hi.extend(other.hi);
-        self.change_prob.extend(other.change_prob);
-        self.run_length.extend(other.run_length);
-        self.change_detected.extend(other.change_detected);
-        self.noise_scale.extend(other.noise_scale);
-        self.dof.extend(other.dof);
-    }
-
-    /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).
-    fn into_dict<'py>(self, py: Python<'py>, lead: &[usize]) -> PyResult<Bound<'py, PyDict>> {
-        let shape = |tail: &[usize]| -> Vec<usize> { lead.iter().chain(tail).copied().collect() };
-        let d = PyDict::new(py);
-        d.set_item("pred_mean", PyArray1::from_vec(py, self.pred_mean).reshape(shape(&[4]))?)?;
-        d.set_item("pred_cov", PyArray1::from_vec(py, self.pred_cov).reshape(shape(&[4, 4]))?)?;
-        d.set_item("log_likelihood", PyArray1::from_vec(py, self.log_likelihood).reshape(shape(&[]))?)?;
-        d.set_item("params_mean", PyArray1::from_vec(py, self.mean).reshape(shape(&[2]))?)?;
-        d.set_item("params_std", PyArray1::from_vec(py, self.std).reshape(shape(&[2]))?)?;
-        d.set_item("params_lo", PyArray1::from_vec(py, self.lo).reshape(shape(&[2]))?)?;
-        d.set_item("params_hi", PyArray1::from_vec(py, self.hi).reshape(shape(&[2]))?)?;
-        d.set_item("change_prob", PyArray1::from_vec(py, self.change_prob).reshape(shape(&[]))?)?;
-        d.set_item("run_length", PyArray1::from_vec(py, self.run_length).reshape(shape(&[]))?)?;
-        d.set_item("change_detected", PyArray1::from_vec(py, self.change_detected).reshape(shape(&[]))?)?;
-        d.set_item("noise_scale", PyArray1::from_vec(py, self.noise_scale).reshape(shape(&[]))?)?;
-        d.set_item("dof", PyArray1::from_vec(py, self.dof).reshape(shape(&[]))?)?;
-        Ok(d)
     }
 }
 
