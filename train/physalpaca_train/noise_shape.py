@@ -1,6 +1,6 @@
 """Fits a trained model's state-dependent noise (docs/design.md#noise-shape).
 
-    physalpaca-train noise-shape --weights FILE [--tasks 128] [--steps 300] [--seed 17] [--dry-run]
+    physalpaca-train noise-shape --weights FILE [--tasks 128] [--steps 300] [--seed 17] [--dry-run] [--plot PNG]
 
 A meta-trained model states one noise covariance Σ_ε for every state, but its
 one-step error grows with the pole's speed: on fast spins the features are
@@ -27,7 +27,8 @@ posterior it is fitted to, the fit is repeated ``PASSES`` times, each on the
 errors of the estimator with the shape so far, and the corrections added.
 
 Writes the key ``noise_shape`` {knots, log_gain, command} into the file's
-metadata, the tensors unchanged (``--dry-run``: print only).
+metadata, the tensors unchanged (``--dry-run``: print only); ``--plot``
+draws the fitted gains and the errors per |ω| band before and after.
 """
 
 from __future__ import annotations
@@ -120,8 +121,9 @@ def band_means(w: np.ndarray, z: np.ndarray, edges=(0, 2, 4, 6, 8, 10, 12, 14, n
     return out
 
 
-def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=print) -> dict:
-    """The fitted ``noise_shape`` of the file at ``path`` (not written)."""
+def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=print, plot: Path | None = None) -> dict:
+    """The fitted ``noise_shape`` of the file at ``path`` (not written);
+    with ``plot``, also the figure of the fit at that path."""
     import physalpaca
 
     from .export import read_metadata
@@ -149,7 +151,34 @@ def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=prin
     log("gains g_i at the knots " + str(list(KNOTS)) + ":")
     for r, lg in zip(ROWS, log_gain):
         log(f"  {r}: " + ", ".join(f"{g:.3g}" for g in np.exp(lg)))
+    if plot is not None:
+        log(f"wrote {figure(plot, path.stem, log_gain, before, band_means(w, z), (tasks, steps))}")
     return shape
+
+
+def figure(path: Path, name: str, log_gain: np.ndarray, before: list, after: list, size: tuple) -> Path:
+    """Per output row: the fitted gain g_i(|ω|), and the mean standardized
+    squared error per |ω| band without the shape and with it (1: calibrated)."""
+    import matplotlib.pyplot as plt
+
+    from .plots import _save
+
+    fig, axes = plt.subplots(1, 4, figsize=(13.0, 3.4), sharex=True)
+    w = np.linspace(0.0, KNOTS[-1] + 4.0, 200)
+    mids = [0.5 * (lo + min(hi, KNOTS[-1] + 4.0)) for lo, hi, _, _ in before]
+    for i, (ax, row) in enumerate(zip(axes, ROWS)):
+        ax.plot(w, np.exp(hat_basis(w) @ log_gain[i]), color="black", lw=1.2, label="fitted gain g(|ω|)")
+        ax.plot(mids, [b[3][i] for b in before], "o", color="tab:red", ms=4, label="mean e²/C, no shape")
+        ax.plot(mids, [a[3][i] for a in after], "s", color="tab:blue", ms=4, label="mean e²/C, with the shape")
+        ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
+        ax.set_yscale("log")
+        ax.set_title(row, fontsize=9)
+        ax.set_xlabel("|ω| [rad/s]")
+    axes[0].set_ylabel("variance ratio")
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{name}: noise shape fitted on {size[0]} training tasks × {size[1]} transitions "
+                 "(physalpaca-train noise-shape)", fontsize=9)
+    return _save(fig, path)
 
 
 def _with_shape(path: Path, log_gain: np.ndarray, opts: dict):
@@ -179,21 +208,35 @@ def write_shape(path: Path, shape: dict, out: Path | None = None) -> None:
     write_file(arrays, meta, path if out is None else out)
 
 
+def _fit_args(argv: list) -> list:
+    """The arguments that determine the fit (not ``--dry-run``, ``--plot``)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--plot":
+            skip = True
+        elif a != "--dry-run" and not a.startswith("--plot="):
+            out.append(a)
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="physalpaca-train noise-shape", description=__doc__.split("\n\n")[0])
     p.add_argument("--weights", type=Path, required=True, help="the .safetensors file to fit (and write)")
     p.add_argument("--tasks", type=int, default=128, help="rollouts of the fit (default 128)")
     p.add_argument("--steps", type=int, default=300, help="transitions per rollout (default 300)")
     p.add_argument("--seed", type=int, default=17)
-    p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing")
+    p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing to the file")
+    p.add_argument("--plot", type=Path, default=None, help="also draw the fit into this .png")
     args = p.parse_args(argv)
     if args.tasks < 1 or args.steps <= START:
         p.error(f"need --tasks >= 1 and --steps > {START}")
     if not args.weights.is_file():
         p.error(f"--weights {args.weights}: no such file")
-    shape = fit(args.weights, args.tasks, args.steps, args.seed)
+    shape = fit(args.weights, args.tasks, args.steps, args.seed, plot=args.plot)
     argv = sys.argv[1:] if argv is None else argv
-    shape["command"] = shlex.join(["physalpaca-train", "noise-shape", *[a for a in argv if a != "--dry-run"]])
+    shape["command"] = shlex.join(["physalpaca-train", "noise-shape", *_fit_args(argv)])
     if not args.dry_run:
         write_shape(args.weights, shape)
         print(f"wrote noise_shape into {args.weights}")

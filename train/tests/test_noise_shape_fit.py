@@ -65,3 +65,21 @@ def test_every_shipped_shape_records_its_command():
         meta = export.read_metadata(weights_path(name))
         cmd = meta["noise_shape"]["command"]
         assert cmd.startswith("physalpaca-train noise-shape --weights ") and f"{name}.safetensors" in cmd, cmd
+
+
+def test_a_small_fit_runs_end_to_end_and_draws_its_figure(tmp_path):
+    src = weights_path("adaptive")
+    dst = tmp_path / "adaptive.safetensors"
+    dst.write_bytes(src.read_bytes())
+    png = tmp_path / "fit.png"
+    argv = ["--weights", str(dst), "--tasks", "4", "--steps", "80", "--plot", str(png)]
+    assert noise_shape.main(argv) == 0
+    assert png.stat().st_size > 10_000
+    shape = export.read_metadata(dst)["noise_shape"]
+    # The recorded command is the fit's own, without the figure.
+    assert shape["command"] == f"physalpaca-train noise-shape --weights {dst} --tasks 4 --steps 80"
+    assert physalpaca.Estimator.from_file(dst).noise_shape["log_gain"] == shape["log_gain"]
+    # --dry-run writes nothing.
+    before = dst.read_bytes()
+    assert noise_shape.main(["--weights", str(dst), "--tasks", "4", "--steps", "80", "--dry-run"]) == 0
+    assert dst.read_bytes() == before
