@@ -37,6 +37,34 @@ def test_the_option_is_checked():
     assert physalpaca.Estimator.nominal(noise_shape="none").noise_shape is None
 
 
+def _table(**change):
+    table = {"knots": [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0], "log_gain": [[0.0, 0.1, 0.3, 0.6, 1.0, 1.5, 2.0, 2.5]] * 4}
+    table.update(change)
+    return table
+
+
+def test_a_given_table_is_used_and_bad_tables_are_refused():
+    est = physalpaca.Estimator.pretrained("adaptive", noise="known", noise_shape=_table())
+    assert est.noise_shape == _table()
+    plain = physalpaca.Estimator.pretrained("adaptive", noise="known", noise_shape="none")
+    state = np.array([0.0, 0.2, 0.5, 7.0])
+    added = est.predict(state, 1.0)[1] - plain.predict(state, 1.0)[1]
+    np.testing.assert_allclose(added, ref_shaped_noise(est, state) - np.asarray(est.noise_cov), rtol=1e-9, atol=1e-15)
+    for bad, needle in [
+        (_table(knots=[1.0, 2, 3, 4, 5, 6, 7, 8]), "first knot must be 0"),
+        (_table(knots=[0.0, 2, 2, 6, 8, 10, 12, 14]), "strictly increasing"),
+        (_table(log_gain=[[0.0] * 8] * 3), "4 rows of 8"),
+        (_table(log_gain=[[0.0] * 7 + [30.0]] * 4), "within"),
+        (_table(log_gain=[[0.0] * 7 + [float("nan")]] * 4), "finite"),
+        ({**_table(), "command": "x"}, "unknown key"),
+        ({"knots": _table()["knots"]}, "log_gain"),
+    ]:
+        with pytest.raises(physalpaca.InvalidInputError, match=needle):
+            physalpaca.Estimator.pretrained("adaptive", noise_shape=bad)
+    with pytest.raises(physalpaca.InvalidInputError, match="noise_shape"):
+        physalpaca.Estimator.nominal(noise_shape=_table())
+
+
 @pytest.mark.parametrize("omega", [0.0, 3.0, -9.0, 25.0])
 def test_the_prediction_adds_the_shaped_noise(omega):
     est = physalpaca.Estimator.pretrained("adaptive", noise="known")
@@ -50,7 +78,7 @@ def test_the_prediction_adds_the_shaped_noise(omega):
 
 def test_copies_and_pickles_keep_the_choice():
     states, forces = random_rollout(T=30, seed=4)
-    for shape in ("fitted", "none"):
+    for shape in ("fitted", "none", _table()):
         est = physalpaca.Estimator.pretrained("adaptive", max_hypotheses=4, noise_shape=shape)
         est.run(states[:11], forces[:10])
         for again in (copy.copy(est), copy.deepcopy(est), pickle.loads(pickle.dumps(est))):

@@ -46,7 +46,7 @@ class _EstimatorOptions(TypedDict, total=False):
     scale_discount: float  # discount of (a, b) per step (noise="scaled")
     process_noise: float  # per-step variance growth, a fraction of the prior variance
     kernels: Literal["auto", "portable", "avx2", "avx512"]  # the step's kernels (default: the fastest supported)
-    noise_shape: Literal["fitted", "none"]  # the model's state-dependent noise (default), or Σ_ε at every state
+    noise_shape: Union[Literal["fitted", "none"], Dict[str, Any]]  # the model's fitted shape (default), Σ_ε everywhere, or a table
 
 class PhysalpacaError(ValueError):
     """Base class of every error physalpaca raises."""
@@ -246,7 +246,7 @@ class Estimator:
     def restore_state(self, state: bytes) -> None: ...
     @staticmethod
     def _from_pickle(
-        tag: str, payload: Any, max_hypotheses: int, state: bytes, noise_shape: bool = True
+        tag: str, payload: Any, max_hypotheses: int, state: bytes, noise_shape: Optional[Any] = None
     ) -> Estimator: ...
     def __reduce__(self) -> Tuple[Any, ...]: ...
     def __copy__(self) -> Estimator: ...

@@ -108,8 +108,86 @@ struct Options {
     process_noise: f64,
     /// The kernels the step runs on (`physalpaca::simd`).
     kernels: KernelPath,
-    /// `false`: Σ_ε at every state instead of the model's fitted noise shape.
-    noise_shape: bool,
+    /// The noise shape the option asks for.
+    noise_shape: ShapeChoice,
+}
+
+/// What the `noise_shape` option asks for (parsed once per constructor
+/// call, so the size of `Given` does not matter).
+#[derive(Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
+enum ShapeChoice {
+    /// `"fitted"` (the default): the model's own shape, if it has one.
+    Fitted,
+    /// `"none"`: Σ_ε at every state.
+    Flat,
+    /// A dict `{"knots": 8 numbers, "log_gain": 4 rows of 8}`.
+    Given(weights::NoiseShape),
+}
+
+impl ShapeChoice {
+    const EXPECTED: &'static str = "\"fitted\" (the model's state-dependent noise, if it has one), \"none\" (Σ_ε at \
+        every state) or a dict {\"knots\": 8 numbers, \"log_gain\": 4 rows of 8} (as `Estimator.noise_shape` returns)";
+
+    /// Reads the option (`None`: not given, the fitted shape).
+    fn from_py(v: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let Some(v) = v else { return Ok(Self::Fitted) };
+        if let Ok(d) = v.cast::<PyDict>() {
+            return Self::from_dict(d).map(Self::Given);
+        }
+        match v.extract::<String>().ok().as_deref() {
+            Some("fitted") => Ok(Self::Fitted),
+            Some("none") => Ok(Self::Flat),
+            Some(other) => {
+                Err(InvalidInputError::new_err(format!("`noise_shape` must be {}, got {other:?}", Self::EXPECTED)))
+            }
+            None => {
+                let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
+                Err(PyTypeError::new_err(format!("`noise_shape` must be {}, got {type_name}", Self::EXPECTED)))
+            }
+        }
+    }
+
+    fn from_dict(d: &Bound<'_, PyDict>) -> PyResult<weights::NoiseShape> {
+        let bad = || InvalidInputError::new_err(format!("`noise_shape` must be {}", Self::EXPECTED));
+        for key in d.keys() {
+            let key: String = key.extract().map_err(|_| bad())?;
+            if key != "knots" && key != "log_gain" {
+                return Err(InvalidInputError::new_err(format!(
+                    "`noise_shape` has an unknown key {key:?} (expected \"knots\" and \"log_gain\")"
+                )));
+            }
+        }
+        let knots: Vec<f64> = d.get_item("knots")?.ok_or_else(bad)?.extract().map_err(|_| bad())?;
+        let rows: Vec<Vec<f64>> = d.get_item("log_gain")?.ok_or_else(bad)?.extract().map_err(|_| bad())?;
+        let n = weights::SHAPE_KNOTS;
+        if knots.len() != n || rows.len() != 4 || rows.iter().any(|r| r.len() != n) {
+            return Err(bad());
+        }
+        let shape = weights::NoiseShape {
+            knots: core::array::from_fn(|j| knots[j]),
+            log_gain: core::array::from_fn(|i| core::array::from_fn(|j| rows[i][j])),
+        };
+        shape.check().map_err(|e| InvalidInputError::new_err(format!("`noise_shape`: {e}")))?;
+        Ok(shape)
+    }
+
+    /// Applies the choice to a built estimator.
+    fn apply(self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
+        match self {
+            Self::Fitted => Ok(()),
+            Self::Flat => e.set_noise_shape(None).py(),
+            Self::Given(shape) => e.set_noise_shape(Some(shape)).py(),
+        }
+    }
+}
+
+/// A noise shape as the dict `Estimator.noise_shape` returns.
+fn shape_dict<'py>(py: Python<'py>, shape: &weights::NoiseShape) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("knots", shape.knots.to_vec())?;
+    d.set_item("log_gain", shape.log_gain.iter().map(|r| r.to_vec()).collect::<Vec<_>>())?;
+    Ok(d)
 }
 
 /// The keyword options of `Estimator.pretrained`, `from_file` and `nominal`.
@@ -209,16 +287,8 @@ impl Options {
                 supported.join(", ")
             )));
         }
-        let shape_name: String = option(options, "noise_shape", "fitted".to_string())?;
-        let noise_shape = match shape_name.as_str() {
-            "fitted" => true,
-            "none" => false,
-            other => {
-                return Err(InvalidInputError::new_err(format!(
-                    "`noise_shape` must be \"fitted\" (the model's state-dependent noise, if it has one) or \"none\" (Σ_ε at every state), got {other:?}"
-                )));
-            }
-        };
+        let noise_shape =
+            ShapeChoice::from_py(options.map(|o| o.get_item("noise_shape")).transpose()?.flatten().as_ref())?;
         Ok(Self {
             kernels,
             noise_shape,
@@ -234,9 +304,7 @@ impl Options {
     fn apply(&self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
         e.set_forgetting(self.forgetting).py()?;
         e.set_kernel_path(self.kernels).py()?;
-        if !self.noise_shape {
-            e.set_noise_shape(None).py()?;
-        }
+        self.noise_shape.apply(e)?;
         if let Some(noise) = self.noise {
             e.set_noise_model(noise).py()?;
         }
@@ -536,7 +604,8 @@ impl Estimator {
     /// likelihood it was meta-trained with), `process_noise` (per-step
     /// growth of each parameter's variance, as a fraction of its prior
     /// variance), `noise_shape` (`"fitted"`, the model's state-dependent
-    /// noise when it records one, or `"none"`: Σ_ε at every state) and
+    /// noise when it records one, `"none"`: Σ_ε at every state, or a dict
+    /// like `Estimator.noise_shape`'s: that table) and
     /// `kernels` (`"auto"`, the fastest this CPU supports, or
     /// one of `physalpaca.kernel_paths()`; the paths differ by rounding).
     #[staticmethod]
@@ -754,20 +823,18 @@ impl Estimator {
     /// model's name, a weights file's bytes or the nominal model's
     /// constants), then restored from `state`.
     #[staticmethod]
-    #[pyo3(signature = (tag, payload, max_hypotheses, state, noise_shape = true))]
+    #[pyo3(signature = (tag, payload, max_hypotheses, state, noise_shape = None))]
     fn _from_pickle(
         tag: &str,
         payload: &Bound<'_, PyAny>,
         max_hypotheses: usize,
         state: &[u8],
-        noise_shape: bool,
+        noise_shape: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let source = Source::from_args(tag, payload)?;
         let mut est = Self::wrap(source.build(max_hypotheses), source)?;
         est.restore_state(state)?;
-        if !noise_shape {
-            est.inner.set_noise_shape(None).py()?;
-        }
+        ShapeChoice::from_py(noise_shape)?.apply(&mut *est.inner)?;
         Ok(est)
     }
 
@@ -775,8 +842,12 @@ impl Estimator {
         let py = slf.py();
         let this = slf.borrow();
         let (tag, payload) = this.source.args(py)?;
-        let shaped = this.est().noise_shape().is_some();
-        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?, shaped).into_pyobject(py)?;
+        // The shape in use: its table, or "none" (a pickle without it takes the fitted one).
+        let shape = match this.est().noise_shape() {
+            Some(s) => shape_dict(py, &s)?.into_any(),
+            None => "none".into_pyobject(py)?.into_any(),
+        };
+        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?, shape).into_pyobject(py)?;
         Ok((slf.get_type().getattr("_from_pickle")?, args))
     }
 
@@ -805,11 +876,7 @@ impl Estimator {
     /// (option `noise_shape="none"`, or a model without a fitted shape).
     #[getter]
     fn noise_shape<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some(shape) = self.est().noise_shape() else { return Ok(None) };
-        let d = PyDict::new(py);
-        d.set_item("knots", shape.knots.to_vec())?;
-        d.set_item("log_gain", shape.log_gain.iter().map(|r| r.to_vec()).collect::<Vec<_>>())?;
-        Ok(Some(d))
+        self.est().noise_shape().map(|s| shape_dict(py, &s)).transpose()
     }
 
     /// Σ_ε (4, 4).
