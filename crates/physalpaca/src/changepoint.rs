@@ -486,7 +486,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// [`Self::predict`] on kernel path `path` (an unsupported path runs
     /// the portable kernels).
     pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
-        simd::dispatch(path, PredictOp { post: self, phi, b, noise: None })
+        self.predict_noise_on(path, phi, b, None)
     }
 
     /// [`Self::predict_on`] with this step's noise covariance `noise` in
@@ -501,7 +501,20 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         noise: &Matrix4<T>,
     ) -> Result<Prediction<T>> {
         check_noise(noise)?;
-        simd::dispatch(path, PredictOp { post: self, phi, b, noise: Some(noise) })
+        self.predict_noise_on(path, phi, b, Some(noise))
+    }
+
+    /// [`Self::predict_on`] with `noise` unchecked (`None`: the prior's
+    /// Σ_ε), for a caller whose noise is positive definite by construction
+    /// (the estimator's noise shape, `D Σ_ε D` with `D > 0`).
+    pub(crate) fn predict_noise_on(
+        &self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        noise: Option<&Matrix4<T>>,
+    ) -> Result<Prediction<T>> {
+        simd::dispatch(path, PredictOp { post: self, phi, b, noise })
     }
 
     #[allow(clippy::inline_always)]
@@ -723,7 +736,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         b: &Vector4<T>,
         y: &Vector4<T>,
     ) -> Result<Step<T>> {
-        simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise: None })
+        self.update_noise_on(path, phi, b, y, None)
     }
 
     /// [`Self::update_on`] with this step's noise covariance `noise` in
@@ -739,7 +752,21 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         noise: &Matrix4<T>,
     ) -> Result<Step<T>> {
         check_noise(noise)?;
-        simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise: Some(noise) })
+        self.update_noise_on(path, phi, b, y, Some(noise))
+    }
+
+    /// [`Self::update_on`] with `noise` unchecked (`None`: the prior's
+    /// Σ_ε), for a caller whose noise is positive definite by construction
+    /// (the estimator's noise shape, `D Σ_ε D` with `D > 0`).
+    pub(crate) fn update_noise_on(
+        &mut self,
+        path: KernelPath,
+        phi: &SMatrix<T, 4, N>,
+        b: &Vector4<T>,
+        y: &Vector4<T>,
+        noise: Option<&Matrix4<T>>,
+    ) -> Result<Step<T>> {
+        simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise })
     }
 
     #[allow(clippy::inline_always)]

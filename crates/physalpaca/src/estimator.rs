@@ -301,7 +301,8 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         if self.model.variant == Variant::Residual { a * self.theta_guess + b } else { Vector4::zeros() }
     }
 
-    /// This step's noise covariance under the noise shape (`None`: Σ_ε).
+    /// This step's noise covariance under the noise shape (`None`: Σ_ε),
+    /// positive definite whenever Σ_ε is (the constructor checked it).
     fn step_noise(&self, state: &State<T>) -> Option<Matrix4<T>> {
         let noise = on_belief!(&self.belief, p => p.prior().noise_cov());
         self.noise_shape.as_ref().map(|shape| shaped_noise(shape, noise, state[3]))
@@ -392,12 +393,10 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     fn predict(&self, state: &State<T>, force: T) -> Result<Prediction<T>> {
         let net = self.network_features(state, force)?;
         let (a, b) = self.nominal.features_unchecked(state, force);
-        let offset = self.net_offset(&a, &b);
-        match (&self.belief, self.step_noise(state)) {
-            (Belief::Net(p), None) => p.predict_on(self.path, &net, &offset),
-            (Belief::Stacked(p), None) => p.predict_on(self.path, &Self::stacked(&a, &net), &b),
-            (Belief::Net(p), Some(n)) => p.predict_with_noise_on(self.path, &net, &offset, &n),
-            (Belief::Stacked(p), Some(n)) => p.predict_with_noise_on(self.path, &Self::stacked(&a, &net), &b, &n),
+        let noise = self.step_noise(state);
+        match &self.belief {
+            Belief::Net(p) => p.predict_noise_on(self.path, &net, &self.net_offset(&a, &b), noise.as_ref()),
+            Belief::Stacked(p) => p.predict_noise_on(self.path, &Self::stacked(&a, &net), &b, noise.as_ref()),
         }
     }
 
@@ -407,13 +406,10 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
         let (a, b) = self.nominal.features_unchecked(state, force);
         let y = next_state - state;
         let offset = self.net_offset(&a, &b);
-        let path = self.path;
         let noise = self.step_noise(state);
-        match (&mut self.belief, noise) {
-            (Belief::Net(p), None) => p.update_on(path, &net, &offset, &y),
-            (Belief::Stacked(p), None) => p.update_on(path, &Self::stacked(&a, &net), &b, &y),
-            (Belief::Net(p), Some(n)) => p.update_with_noise_on(path, &net, &offset, &y, &n),
-            (Belief::Stacked(p), Some(n)) => p.update_with_noise_on(path, &Self::stacked(&a, &net), &b, &y, &n),
+        match &mut self.belief {
+            Belief::Net(p) => p.update_noise_on(self.path, &net, &offset, &y, noise.as_ref()),
+            Belief::Stacked(p) => p.update_noise_on(self.path, &Self::stacked(&a, &net), &b, &y, noise.as_ref()),
         }
     }
 
