@@ -137,8 +137,9 @@ def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=prin
     before = band_means(w, z)
     for k in range(PASSES):
         B = hat_basis(w)
-        log_gain += np.stack([fit_row(B, z[:, i]) for i in range(4)])
-        shaped = _with_shape(path, log_gain, opts)
+        log_gain = np.clip(log_gain + np.stack([fit_row(B, z[:, i]) for i in range(4)]), -19.0, 19.0)
+        table = {"knots": list(KNOTS), "log_gain": log_gain.tolist()}
+        shaped = physalpaca.Estimator.from_file(path, noise_shape=table, **opts)
         w, z = standardized_errors(shaped, batch)
         log(f"pass {k + 1}: mean z per row {np.round(z.mean(axis=0), 3)}")
     shape = {"knots": list(KNOTS), "log_gain": np.round(log_gain, 6).tolist()}
@@ -179,19 +180,6 @@ def figure(path: Path, name: str, log_gain: np.ndarray, before: list, after: lis
     fig.suptitle(f"{name}: noise shape fitted on {size[0]} training tasks × {size[1]} transitions "
                  "(physalpaca-train noise-shape)", fontsize=9)
     return _save(fig, path)
-
-
-def _with_shape(path: Path, log_gain: np.ndarray, opts: dict):
-    """The estimator of ``path`` under the shape ``log_gain`` (through a
-    temporary copy of the file: the shape is a file's key)."""
-    import tempfile
-
-    import physalpaca
-
-    with tempfile.TemporaryDirectory() as d:
-        tmp = Path(d) / path.name
-        write_shape(path, {"knots": list(KNOTS), "log_gain": log_gain.tolist()}, out=tmp)
-        return physalpaca.Estimator.from_file(tmp, **opts)
 
 
 def write_shape(path: Path, shape: dict, out: Path | None = None) -> None:
