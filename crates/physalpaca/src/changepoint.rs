@@ -24,7 +24,7 @@
 //! `change_prob = P(r ≤ w)` for a small window `w` instead, and the MAP run
 //! length.
 
-use nalgebra::{Matrix4, RealField, SMatrix, SVector, Vector4};
+use nalgebra::{RealField, SMatrix, SVector};
 
 use crate::physical::{Component, PhysicalEstimate};
 use crate::posterior::kernel::{self, Features, Moments};
@@ -83,10 +83,10 @@ struct Hypothesis<T: Real, const N: usize> {
 /// What one update reports: [`RunLengthPosterior::update`], and so every
 /// estimator's [`crate::OnlineEstimator::update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step<T: Real> {
+pub struct Step<T: Real, const D: usize = 4> {
     /// The moment-matched mixture prediction of this observation, made
     /// before it.
-    pub prediction: Prediction<T>,
+    pub prediction: Prediction<T, D>,
     /// `log Σ_r b(r) N(y; hypothesis r)`: the mixture's log density of `y`.
     pub log_likelihood: T,
     /// `P(r ≤ window)` after the update.
@@ -116,8 +116,8 @@ pub struct Step<T: Real> {
 /// refuses a belief that breaks the rules an update keeps (`crate::state`).
 #[derive(Debug, Copy)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize), serde(remote = "Self", bound = ""))]
-pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
-    prior: Posterior<T, N>,
+pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize, const D: usize = 4> {
+    prior: Posterior<T, N, D>,
     config: ChangeConfig<T>,
     /// All K slots, so that the encoded size is fixed by K; slots at and
     /// after `active` are not part of the belief.
@@ -126,9 +126,9 @@ pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize> {
     active: usize,
     /// One `W` (N × 4) per hypothesis plus one for the fresh one.
     #[cfg_attr(feature = "serde", serde(skip))]
-    scratch: [SMatrix<T, N, 4>; K],
+    scratch: [SMatrix<T, N, D>; K],
     #[cfg_attr(feature = "serde", serde(skip))]
-    fresh_scratch: SMatrix<T, N, 4>,
+    fresh_scratch: SMatrix<T, N, D>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
     steps: u64,
@@ -147,14 +147,14 @@ impl<T: Real, const N: usize> Clone for Hypothesis<T, N> {
 }
 
 #[allow(clippy::expl_impl_clone_on_copy)]
-impl<T: Real, const N: usize, const K: usize> Clone for RunLengthPosterior<T, N, K> {
+impl<T: Real, const N: usize, const K: usize, const D: usize> Clone for RunLengthPosterior<T, N, K, D> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
 /// Equal beliefs (the scratch space is not part of the state).
-impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T, N, K> {
+impl<T: Real, const N: usize, const K: usize, const D: usize> PartialEq for RunLengthPosterior<T, N, K, D> {
     fn eq(&self, other: &Self) -> bool {
         self.prior == other.prior
             && self.config == other.config
@@ -167,7 +167,7 @@ impl<T: Real, const N: usize, const K: usize> PartialEq for RunLengthPosterior<T
 }
 
 #[cfg(feature = "serde")]
-impl<T: Real, const N: usize, const K: usize> serde::Serialize for RunLengthPosterior<T, N, K> {
+impl<T: Real, const N: usize, const K: usize, const D: usize> serde::Serialize for RunLengthPosterior<T, N, K, D> {
     fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
         Self::serialize(self, s)
     }
@@ -181,10 +181,10 @@ fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     max + values.fold(T::zero(), |acc, x| acc + (x - max).exp()).ln()
 }
 
-impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
+impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior<T, N, K, D> {
     /// A detector whose every hypothesis starts from `prior` (its mean,
     /// covariance, noise and forgetting factor).
-    pub fn new(prior: Posterior<T, N>, config: ChangeConfig<T>) -> Result<Self> {
+    pub fn new(prior: Posterior<T, N, D>, config: ChangeConfig<T>) -> Result<Self> {
         if K == 0 {
             return Err(Error::InvalidArgument { argument: "K", expected: ">= 1" });
         }
@@ -245,7 +245,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         self.active
     }
     /// The prior every hypothesis starts from.
-    pub fn prior(&self) -> &Posterior<T, N> {
+    pub fn prior(&self) -> &Posterior<T, N, D> {
         &self.prior
     }
     /// Observations absorbed since the start (or the last reset).
@@ -479,13 +479,13 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
 
     /// The mixture prediction of the next observation at `(Φ, b)`, on
     /// the fastest kernel path ([`KernelPath::auto`]).
-    pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    pub fn predict(&self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>) -> Result<Prediction<T, D>> {
         self.predict_on(KernelPath::auto(), phi, b)
     }
 
     /// [`Self::predict`] on kernel path `path` (an unsupported path runs
     /// the portable kernels).
-    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, D, N>, b: &SVector<T, D>) -> Result<Prediction<T, D>> {
         self.predict_noise_on(path, phi, b, None)
     }
 
@@ -496,10 +496,10 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     pub fn predict_with_noise_on(
         &self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        noise: &Matrix4<T>,
-    ) -> Result<Prediction<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        noise: &SMatrix<T, D, D>,
+    ) -> Result<Prediction<T, D>> {
         check_noise(noise)?;
         self.predict_noise_on(path, phi, b, Some(noise))
     }
@@ -510,10 +510,10 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     pub(crate) fn predict_noise_on(
         &self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        noise: Option<&Matrix4<T>>,
-    ) -> Result<Prediction<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        noise: Option<&SMatrix<T, D, D>>,
+    ) -> Result<Prediction<T, D>> {
         simd::dispatch(path, PredictOp { post: self, phi, b, noise })
     }
 
@@ -521,16 +521,16 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     #[inline(always)]
     fn predict_isa<I: Isa>(
         &self,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        noise: Option<&Matrix4<T>>,
-    ) -> Result<Prediction<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        noise: Option<&SMatrix<T, D, D>>,
+    ) -> Result<Prediction<T, D>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         let noise = noise.unwrap_or(self.prior.noise_cov());
         let w = self.weights();
-        let mut c = SMatrix::<T, N, 4>::zeros();
-        let mut preds = [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K];
+        let mut c = SMatrix::<T, N, D>::zeros();
+        let mut preds = [Prediction::zeros(); K];
         for j in 0..self.active {
             let h = &self.hyps[j];
             let (scale, q) = self.prior.time_update(h.scale);
@@ -541,21 +541,21 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 q: q_slice(q.as_ref()),
                 noise,
             };
-            preds[j] = kernel::predict::<I, T>(m, &f, c.as_mut_slice())?.0;
+            preds[j] = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?.0;
             preds[j].cov *= self.prior.cov_factor(scale);
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
     }
 
-    fn moment_match(preds: &[Prediction<T>], w: &[T]) -> Prediction<T> {
+    fn moment_match(preds: &[Prediction<T, D>], w: &[T]) -> Prediction<T, D> {
         if preds.len() == 1 {
             return preds[0];
         }
-        let mut mean = Vector4::zeros();
+        let mut mean = SVector::zeros();
         for (p, &wi) in preds.iter().zip(w) {
             mean += p.mean * wi;
         }
-        let mut cov = Matrix4::zeros();
+        let mut cov = SMatrix::zeros();
         for (p, &wi) in preds.iter().zip(w) {
             let d = p.mean - mean;
             cov += (p.cov + d * d.transpose()) * wi;
@@ -596,22 +596,22 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     #[inline(always)]
     fn update_single<I: Isa>(
         &mut self,
-        f: &Features<'_, T>,
+        f: &Features<'_, T, D>,
         inflate: T,
-        noise: &Matrix4<T>,
-        y: &Vector4<T>,
-    ) -> Result<Step<T>> {
+        noise: &SMatrix<T, D, D>,
+        y: &SVector<T, D>,
+    ) -> Result<Step<T, D>> {
         let (scale, q) = self.prior.time_update(self.hyps[0].scale);
         let qs = q_slice(q.as_ref());
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
         let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
-        let prepared = kernel::prepare::<I, T>(m, f, y, scratch)?;
+        let prepared = kernel::prepare::<I, T, D>(m, f, y, scratch)?;
         let (upd, new_scale) = self.prior.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
             return Err(Error::NumericalFailure { during: "posterior update" });
         }
-        kernel::commit::<I, T>(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
+        kernel::commit::<I, T, D>(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
         h.scale = new_scale;
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
@@ -630,7 +630,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     /// its slot (in place, so no N × N copy beyond the prior's).
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn place_fresh<I: Isa>(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N>) {
+    fn place_fresh<I: Isa>(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N, D>) {
         let qs = q_slice(fresh.q.as_ref());
         let new = &mut self.hyps[slot];
         new.mean = *self.prior.prior_mean();
@@ -638,7 +638,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         new.scale = fresh.scale;
         new.run_length = 0;
         new.log_weight = log_weight;
-        kernel::commit::<I, T>(
+        kernel::commit::<I, T, D>(
             new.mean.as_mut_slice(),
             new.cov.as_mut_slice(),
             inflate,
@@ -654,15 +654,15 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     #[inline(always)]
     fn prepare_grown<I: Isa>(
         &mut self,
-        f: &Features<'_, T>,
-        y: &Vector4<T>,
+        f: &Features<'_, T, D>,
+        y: &SVector<T, D>,
         inflate: T,
-        noise: &Matrix4<T>,
-    ) -> Result<Grown<T, N, K>> {
+        noise: &SMatrix<T, D, D>,
+    ) -> Result<Grown<T, N, K, D>> {
         let mut g = Grown {
-            preds: [Prediction { mean: Vector4::zeros(), cov: Matrix4::zeros() }; K],
+            preds: [Prediction::zeros(); K],
             ll: [T::zero(); K],
-            z: [Vector4::zeros(); K],
+            z: [SVector::zeros(); K],
             scales: [self.hyps[0].scale; K],
             qs: [None; K],
         };
@@ -677,7 +677,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
                 q: q_slice(g.qs[j].as_ref()),
                 noise,
             };
-            let prepared = kernel::prepare::<I, T>(m, f, y, self.scratch[j].as_mut_slice())?;
+            let prepared = kernel::prepare::<I, T, D>(m, f, y, self.scratch[j].as_mut_slice())?;
             let (upd, new_scale) = self.prior.observe(&prepared, scale);
             g.preds[j] = upd.prediction;
             g.ll[j] = upd.log_likelihood;
@@ -695,12 +695,12 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     #[inline(always)]
     fn prepare_fresh<I: Isa>(
         &mut self,
-        f: &Features<'_, T>,
-        y: &Vector4<T>,
+        f: &Features<'_, T, D>,
+        y: &SVector<T, D>,
         inflate: T,
-        noise: &Matrix4<T>,
+        noise: &SMatrix<T, D, D>,
         w_before: &[T; K],
-    ) -> Result<Fresh<T, N>> {
+    ) -> Result<Fresh<T, N, D>> {
         let fresh_prior = match self.prior.noise_model() {
             NoiseModel::Known => self.prior.noise_model().prior_scale(),
             NoiseModel::Scaled { shape, .. } => {
@@ -716,14 +716,14 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             q: q_slice(fresh_q.as_ref()),
             noise,
         };
-        let prepared = kernel::prepare::<I, T>(prior, f, y, self.fresh_scratch.as_mut_slice())?;
+        let prepared = kernel::prepare::<I, T, D>(prior, f, y, self.fresh_scratch.as_mut_slice())?;
         Ok(Fresh { scale: self.prior.observe(&prepared, fresh_scale).1, q: fresh_q, z: prepared.z })
     }
 
     /// Absorbs one observation `y` at features `(Φ, b)`, on the fastest
     /// kernel path ([`KernelPath::auto`]). On any error the belief is
     /// unchanged.
-    pub fn update(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Step<T>> {
+    pub fn update(&mut self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>, y: &SVector<T, D>) -> Result<Step<T, D>> {
         self.update_on(KernelPath::auto(), phi, b, y)
     }
 
@@ -732,10 +732,10 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     pub fn update_on(
         &mut self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        y: &Vector4<T>,
-    ) -> Result<Step<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+    ) -> Result<Step<T, D>> {
         self.update_noise_on(path, phi, b, y, None)
     }
 
@@ -746,11 +746,11 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     pub fn update_with_noise_on(
         &mut self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        y: &Vector4<T>,
-        noise: &Matrix4<T>,
-    ) -> Result<Step<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+        noise: &SMatrix<T, D, D>,
+    ) -> Result<Step<T, D>> {
         check_noise(noise)?;
         self.update_noise_on(path, phi, b, y, Some(noise))
     }
@@ -761,11 +761,11 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     pub(crate) fn update_noise_on(
         &mut self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        y: &Vector4<T>,
-        noise: Option<&Matrix4<T>>,
-    ) -> Result<Step<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+        noise: Option<&SMatrix<T, D, D>>,
+    ) -> Result<Step<T, D>> {
         simd::dispatch(path, UpdateOp { post: self, phi, b, y, noise })
     }
 
@@ -773,11 +773,11 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
     #[inline(always)]
     fn update_isa<I: Isa>(
         &mut self,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        y: &Vector4<T>,
-        noise: Option<&Matrix4<T>>,
-    ) -> Result<Step<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+        noise: Option<&SMatrix<T, D, D>>,
+    ) -> Result<Step<T, D>> {
         let f = Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
@@ -805,7 +805,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
             self.steps += 1;
             let q = q_slice(qs[0].as_ref());
             let h = &mut self.hyps[0];
-            kernel::commit::<I, T>(
+            kernel::commit::<I, T, D>(
                 h.mean.as_mut_slice(),
                 h.cov.as_mut_slice(),
                 inflate,
@@ -844,7 +844,7 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
         for j in 0..self.active {
             let q = q_slice(qs[j].as_ref());
             let h = &mut self.hyps[j];
-            kernel::commit::<I, T>(
+            kernel::commit::<I, T, D>(
                 h.mean.as_mut_slice(),
                 h.cov.as_mut_slice(),
                 inflate,
@@ -884,23 +884,23 @@ impl<T: Real, const N: usize, const K: usize> RunLengthPosterior<T, N, K> {
 
 /// Refuses a per-step noise covariance that is not finite or not
 /// positive definite.
-fn check_noise<T: Real>(noise: &Matrix4<T>) -> Result<()> {
+fn check_noise<T: Real, const D: usize>(noise: &SMatrix<T, D, D>) -> Result<()> {
     check_all_finite(noise, "noise")?;
-    kernel::cholesky4(noise).map(|_| ()).ok_or(Error::NotPositiveDefinite { matrix: "noise" })
+    kernel::cholesky(noise).map(|_| ()).ok_or(Error::NotPositiveDefinite { matrix: "noise" })
 }
 
 /// [`RunLengthPosterior::update_on`] as a [`Kernel`].
-struct UpdateOp<'a, T: Real, const N: usize, const K: usize> {
-    post: &'a mut RunLengthPosterior<T, N, K>,
-    phi: &'a SMatrix<T, 4, N>,
-    b: &'a Vector4<T>,
-    y: &'a Vector4<T>,
+struct UpdateOp<'a, T: Real, const N: usize, const K: usize, const D: usize> {
+    post: &'a mut RunLengthPosterior<T, N, K, D>,
+    phi: &'a SMatrix<T, D, N>,
+    b: &'a SVector<T, D>,
+    y: &'a SVector<T, D>,
     /// This step's noise covariance; `None`: the prior's Σ_ε.
-    noise: Option<&'a Matrix4<T>>,
+    noise: Option<&'a SMatrix<T, D, D>>,
 }
 
-impl<T: Real, const N: usize, const K: usize> Kernel for UpdateOp<'_, T, N, K> {
-    type Output = Result<Step<T>>;
+impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for UpdateOp<'_, T, N, K, D> {
+    type Output = Result<Step<T, D>>;
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
@@ -909,15 +909,15 @@ impl<T: Real, const N: usize, const K: usize> Kernel for UpdateOp<'_, T, N, K> {
 }
 
 /// [`RunLengthPosterior::predict_on`] as a [`Kernel`].
-struct PredictOp<'a, T: Real, const N: usize, const K: usize> {
-    post: &'a RunLengthPosterior<T, N, K>,
-    phi: &'a SMatrix<T, 4, N>,
-    b: &'a Vector4<T>,
-    noise: Option<&'a Matrix4<T>>,
+struct PredictOp<'a, T: Real, const N: usize, const K: usize, const D: usize> {
+    post: &'a RunLengthPosterior<T, N, K, D>,
+    phi: &'a SMatrix<T, D, N>,
+    b: &'a SVector<T, D>,
+    noise: Option<&'a SMatrix<T, D, D>>,
 }
 
-impl<T: Real, const N: usize, const K: usize> Kernel for PredictOp<'_, T, N, K> {
-    type Output = Result<Prediction<T>>;
+impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for PredictOp<'_, T, N, K, D> {
+    type Output = Result<Prediction<T, D>>;
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
@@ -926,25 +926,26 @@ impl<T: Real, const N: usize, const K: usize> Kernel for PredictOp<'_, T, N, K> 
 }
 
 /// Phase 1 of an update for the live hypotheses.
-struct Grown<T: Real, const N: usize, const K: usize> {
-    preds: [Prediction<T>; K],
+struct Grown<T: Real, const N: usize, const K: usize, const D: usize> {
+    preds: [Prediction<T, D>; K],
     ll: [T; K],
-    z: [Vector4<T>; K],
+    z: [SVector<T, D>; K],
     scales: [Scale<T>; K],
     qs: [Option<SVector<T, N>>; K],
 }
 
 /// The fresh hypothesis of a step, decided before anything is written.
-struct Fresh<T: Real, const N: usize> {
+struct Fresh<T: Real, const N: usize, const D: usize> {
     scale: Scale<T>,
     q: Option<SVector<T, N>>,
-    z: Vector4<T>,
+    z: SVector<T, D>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::excitation::Rng;
+    use nalgebra::{Matrix4, Vector4};
 
     const N: usize = 3;
 
@@ -1235,28 +1236,28 @@ mod persist {
         }
     }
 
-    struct BeliefVisitor<T, const N: usize, const K: usize>(PhantomData<T>);
+    struct BeliefVisitor<T, const N: usize, const K: usize, const D: usize>(PhantomData<T>);
 
     fn field<'de, A: SeqAccess<'de>, X: serde::Deserialize<'de>>(seq: &mut A, i: usize) -> Result<X, A::Error> {
         seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &"a run-length belief"))
     }
 
-    fn start<T: Real, const N: usize, const K: usize, E: de::Error>(
-        prior: crate::posterior::Posterior<T, N>,
+    fn start<T: Real, const N: usize, const K: usize, const D: usize, E: de::Error>(
+        prior: crate::posterior::Posterior<T, N, D>,
         config: super::ChangeConfig<T>,
-    ) -> Result<RunLengthPosterior<T, N, K>, E> {
+    ) -> Result<RunLengthPosterior<T, N, K, D>, E> {
         RunLengthPosterior::new(prior, config).map_err(E::custom)
     }
 
-    fn finish<T: Real, const N: usize, const K: usize, E: de::Error>(
-        mut out: RunLengthPosterior<T, N, K>,
-    ) -> Result<RunLengthPosterior<T, N, K>, E> {
+    fn finish<T: Real, const N: usize, const K: usize, const D: usize, E: de::Error>(
+        mut out: RunLengthPosterior<T, N, K, D>,
+    ) -> Result<RunLengthPosterior<T, N, K, D>, E> {
         out.check_state().map_err(E::custom)?;
         Ok(out)
     }
 
-    impl<'de, T: Real, const N: usize, const K: usize> Visitor<'de> for BeliefVisitor<T, N, K> {
-        type Value = RunLengthPosterior<T, N, K>;
+    impl<'de, T: Real, const N: usize, const K: usize, const D: usize> Visitor<'de> for BeliefVisitor<T, N, K, D> {
+        type Value = RunLengthPosterior<T, N, K, D>;
         fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
             f.write_str("a run-length belief")
         }
@@ -1282,7 +1283,7 @@ mod persist {
                 let prior = crate::posterior::Posterior::new(
                     nalgebra::SVector::zeros(),
                     nalgebra::SMatrix::identity(),
-                    nalgebra::Matrix4::identity(),
+                    nalgebra::SMatrix::identity(),
                 );
                 prior.and_then(|p| RunLengthPosterior::new(p, super::ChangeConfig::default()))
             };
@@ -1311,9 +1312,11 @@ mod persist {
         }
     }
 
-    impl<'de, T: Real, const N: usize, const K: usize> serde::Deserialize<'de> for RunLengthPosterior<T, N, K> {
+    impl<'de, T: Real, const N: usize, const K: usize, const D: usize> serde::Deserialize<'de>
+        for RunLengthPosterior<T, N, K, D>
+    {
         /// Refuses a belief that no sequence of updates produces.
-        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        fn deserialize<De: Deserializer<'de>>(d: De) -> Result<Self, De::Error> {
             d.deserialize_struct("RunLengthPosterior", FIELDS, BeliefVisitor(PhantomData))
         }
     }

@@ -132,7 +132,7 @@ macro_rules! validated_serde {
         }
         impl<'de, $($g)*> serde::Deserialize<'de> for $ty {
             /// Refuses a value that no constructor and updates produce.
-            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> core::result::Result<Self, D::Error> {
+            fn deserialize<De: serde::Deserializer<'de>>(d: De) -> core::result::Result<Self, De::Error> {
                 let mut v = <$ty>::deserialize(d)?;
                 v.check_state().map_err(serde::de::Error::custom)?;
                 Ok(v)

@@ -129,7 +129,7 @@ impl<T: Real> DynPosterior<T> {
         self.count = 0;
     }
 
-    fn features<'a>(&self, phi: &'a [T], b: &'a Vector4<T>) -> Result<kernel::Features<'a, T>> {
+    fn features<'a>(&self, phi: &'a [T], b: &'a Vector4<T>) -> Result<kernel::Features<'a, T, 4>> {
         if phi.len() != 4 * self.dim {
             return Err(Error::LengthMismatch { argument: "Phi", expected: 4 * self.dim, got: phi.len() });
         }
@@ -181,8 +181,8 @@ impl<T: Real> DynPosterior<T> {
 /// [`DynPosterior::predict`] as a [`Kernel`], on the auto-detected path
 /// (as [`super::Posterior`]).
 struct PredictOp<'a, T: Real> {
-    m: kernel::Moments<'a, T>,
-    f: &'a kernel::Features<'a, T>,
+    m: kernel::Moments<'a, T, 4>,
+    f: &'a kernel::Features<'a, T, 4>,
     c: &'a mut [T],
 }
 
@@ -191,7 +191,7 @@ impl<T: Real> Kernel for PredictOp<'_, T> {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
-        kernel::predict::<I, T>(self.m, self.f, self.c)
+        kernel::predict::<I, T, 4>(self.m, self.f, self.c)
     }
 }
 
@@ -201,16 +201,16 @@ struct UpdateOp<'a, T: Real> {
     cov: &'a mut [T],
     inflate: T,
     noise: &'a Matrix4<T>,
-    f: &'a kernel::Features<'a, T>,
+    f: &'a kernel::Features<'a, T, 4>,
     y: &'a Vector4<T>,
     c: &'a mut [T],
 }
 
 impl<T: Real> Kernel for UpdateOp<'_, T> {
-    type Output = Result<kernel::Prepared<T>>;
+    type Output = Result<kernel::Prepared<T, 4>>;
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
-        kernel::update::<I, T>(self.mean, self.cov, self.inflate, &[], self.noise, self.f, self.y, self.c)
+        kernel::update::<I, T, 4>(self.mean, self.cov, self.inflate, &[], self.noise, self.f, self.y, self.c)
     }
 }

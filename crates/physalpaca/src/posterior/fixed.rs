@@ -1,14 +1,15 @@
 //! [`Posterior`]: the belief at a compile-time dimension `N`, on the stack
 //! (what the estimators and embedded code use).
 
-use nalgebra::{Matrix4, SMatrix, SVector, Vector4};
+use nalgebra::{SMatrix, SVector};
 
 use super::{NoiseModel, Prediction, Scale, Update, check_forgetting, check_spd, kernel, q_slice, student_log_density};
 use crate::scalar::check_all_finite;
 use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
 
-/// The belief `N(μ, P)` over θ ∈ R^N, with its prior, its noise model
+/// The belief `N(μ, P)` over θ ∈ R^N from observations of dimension `D`
+/// (default 4, the state increment), with its prior, its noise model
 /// (known, or scaled by an unknown `s` with the statistics `(a, b)`: then
 /// `θ | s ~ N(μ, s·P)`), forgetting and process noise.
 ///
@@ -20,10 +21,10 @@ use crate::{Error, Real, Result};
 /// keep.
 #[derive(Debug, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
-pub struct Posterior<T: Real, const N: usize> {
+pub struct Posterior<T: Real, const N: usize, const D: usize = 4> {
     prior_mean: SVector<T, N>,
     prior_cov: SMatrix<T, N, N>,
-    noise_cov: Matrix4<T>,
+    noise_cov: SMatrix<T, D, D>,
     forgetting: T,
     noise_model: NoiseModel<T>,
     /// The diagonal of Q (absolute units of θ², per step); `has_q` skips it.
@@ -37,16 +38,16 @@ pub struct Posterior<T: Real, const N: usize> {
 
 // A memcpy on purpose: the derived clone is field-wise (see the type's docs).
 #[allow(clippy::expl_impl_clone_on_copy)]
-impl<T: Real, const N: usize> Clone for Posterior<T, N> {
+impl<T: Real, const N: usize, const D: usize> Clone for Posterior<T, N, D> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
 #[cfg(feature = "serde")]
-validated_serde!([T: Real, const N: usize] Posterior<T, N>);
+validated_serde!([T: Real, const N: usize, const D: usize] Posterior<T, N, D>);
 
-impl<T: Real, const N: usize> Posterior<T, N> {
+impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
     /// Checks a restored posterior.
     #[cfg(feature = "serde")]
     fn check_state(&mut self) -> Result<()> {
@@ -56,7 +57,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         check_spd(c.as_mut_slice(), N, scratch.as_mut_slice(), "prior_cov")
             .map_err(|_| invalid("prior_cov: symmetric positive definite"))?;
         let (mut c, mut scratch) = (self.noise_cov, self.noise_cov);
-        check_spd(c.as_mut_slice(), 4, scratch.as_mut_slice(), "noise_cov")
+        check_spd(c.as_mut_slice(), D, scratch.as_mut_slice(), "noise_cov")
             .map_err(|_| invalid("noise_cov: symmetric positive definite"))?;
         check_forgetting(self.forgetting).map_err(|_| invalid("forgetting: in (0, 1]"))?;
         self.noise_model.check().map_err(|_| invalid("noise model"))?;
@@ -71,12 +72,16 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// A posterior equal to the prior `N(prior_mean, prior_cov)` with noise
     /// covariance `noise_cov`; both covariances must be finite, symmetric and
     /// positive definite (they are stored exactly symmetrized).
-    pub fn new(prior_mean: SVector<T, N>, mut prior_cov: SMatrix<T, N, N>, mut noise_cov: Matrix4<T>) -> Result<Self> {
+    pub fn new(
+        prior_mean: SVector<T, N>,
+        mut prior_cov: SMatrix<T, N, N>,
+        mut noise_cov: SMatrix<T, D, D>,
+    ) -> Result<Self> {
         check_all_finite(&prior_mean, "prior_mean")?;
         let mut scratch = prior_cov;
         check_spd(prior_cov.as_mut_slice(), N, scratch.as_mut_slice(), "prior_cov")?;
         let mut scratch4 = noise_cov;
-        check_spd(noise_cov.as_mut_slice(), 4, scratch4.as_mut_slice(), "noise_cov")?;
+        check_spd(noise_cov.as_mut_slice(), D, scratch4.as_mut_slice(), "noise_cov")?;
         let noise_model = NoiseModel::Known;
         Ok(Self {
             prior_mean,
@@ -178,15 +183,15 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// from the kernel's Gaussian ones: with an unknown scale the Student-t
     /// with `2a` degrees of freedom, covariance `E[s]·S`, and the updated
     /// statistics.
-    pub(crate) fn observe(&self, prepared: &kernel::Prepared<T>, scale: Scale<T>) -> (Update<T>, Scale<T>) {
+    pub(crate) fn observe(&self, prepared: &kernel::Prepared<T, D>, scale: Scale<T>) -> (Update<T, D>, Scale<T>) {
         match self.noise_model {
             NoiseModel::Known => (prepared.update, scale),
             NoiseModel::Scaled { .. } => {
                 let z2 = prepared.z.norm_squared();
                 let mut prediction = prepared.update.prediction;
                 prediction.cov *= scale.mean();
-                let log_likelihood = student_log_density(z2, prepared.half_log_det, scale);
-                (Update { prediction, log_likelihood }, scale.observed(z2))
+                let log_likelihood = student_log_density::<T, D>(z2, prepared.half_log_det, scale);
+                (Update { prediction, log_likelihood }, scale.observed::<D>(z2))
             }
         }
     }
@@ -216,7 +221,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
         &self.prior_cov
     }
     /// The observation noise covariance Σ_ε.
-    pub fn noise_cov(&self) -> &Matrix4<T> {
+    pub fn noise_cov(&self) -> &SMatrix<T, D, D> {
         &self.noise_cov
     }
     /// Observations absorbed since the prior.
@@ -237,22 +242,22 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// `(Φ, b)`: mean `Φμ + b`, covariance `Φ (P/λ + Q) Φᵀ + Σ_ε` (times
     /// `E[s]` under an unknown noise scale, where it is a Student-t).
     /// On the fastest kernel path ([`KernelPath::auto`]).
-    pub fn predict(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    pub fn predict(&self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>) -> Result<Prediction<T, D>> {
         self.predict_on(KernelPath::auto(), phi, b)
     }
 
     /// [`Self::predict`] on kernel path `path` (an unsupported path runs
     /// the portable kernels).
-    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    pub fn predict_on(&self, path: KernelPath, phi: &SMatrix<T, D, N>, b: &SVector<T, D>) -> Result<Prediction<T, D>> {
         simd::dispatch(path, PredictOp { post: self, phi, b })
     }
 
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn predict_isa<I: Isa>(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>) -> Result<Prediction<T>> {
+    fn predict_isa<I: Isa>(&self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>) -> Result<Prediction<T, D>> {
         let f = kernel::Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
-        let mut c = SMatrix::<T, N, 4>::zeros();
+        let mut c = SMatrix::<T, N, D>::zeros();
         let (scale, q) = self.time_update(self.scale);
         let m = kernel::Moments {
             mean: self.mean.as_slice(),
@@ -261,14 +266,14 @@ impl<T: Real, const N: usize> Posterior<T, N> {
             q: q_slice(q.as_ref()),
             noise: &self.noise_cov,
         };
-        let (mut prediction, _) = kernel::predict::<I, T>(m, &f, c.as_mut_slice())?;
+        let (mut prediction, _) = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?;
         prediction.cov *= self.cov_factor(scale);
         Ok(prediction)
     }
 
     /// Log density of `y` under [`Self::predict`]`(Φ, b)` (the Student-t
     /// under an unknown noise scale). Nothing changes.
-    pub fn log_likelihood(&self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<T> {
+    pub fn log_likelihood(&self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>, y: &SVector<T, D>) -> Result<T> {
         let mut copy = *self;
         copy.update(phi, b, y).map(|u| u.log_likelihood)
     }
@@ -289,7 +294,7 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     /// assert!((post.mean()[0] - 1.0).abs() < 1e-15 && (post.cov()[(0, 0)] - 0.5).abs() < 1e-15);
     /// # Ok::<(), physalpaca::Error>(())
     /// ```
-    pub fn update(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
+    pub fn update(&mut self, phi: &SMatrix<T, D, N>, b: &SVector<T, D>, y: &SVector<T, D>) -> Result<Update<T, D>> {
         self.update_on(KernelPath::auto(), phi, b, y)
     }
 
@@ -298,20 +303,25 @@ impl<T: Real, const N: usize> Posterior<T, N> {
     pub fn update_on(
         &mut self,
         path: KernelPath,
-        phi: &SMatrix<T, 4, N>,
-        b: &Vector4<T>,
-        y: &Vector4<T>,
-    ) -> Result<Update<T>> {
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+    ) -> Result<Update<T, D>> {
         simd::dispatch(path, UpdateOp { post: self, phi, b, y })
     }
 
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn update_isa<I: Isa>(&mut self, phi: &SMatrix<T, 4, N>, b: &Vector4<T>, y: &Vector4<T>) -> Result<Update<T>> {
+    fn update_isa<I: Isa>(
+        &mut self,
+        phi: &SMatrix<T, D, N>,
+        b: &SVector<T, D>,
+        y: &SVector<T, D>,
+    ) -> Result<Update<T, D>> {
         let f = kernel::Features { phi: phi.as_slice(), b };
         kernel::check(&f)?;
         check_all_finite(y, "y")?;
-        let mut c = SMatrix::<T, N, 4>::zeros();
+        let mut c = SMatrix::<T, N, D>::zeros();
         let inflate = self.forgetting.recip();
         let (scale, q) = self.time_update(self.scale);
         let qs = q_slice(q.as_ref());
@@ -322,12 +332,12 @@ impl<T: Real, const N: usize> Posterior<T, N> {
             q: qs,
             noise: &self.noise_cov,
         };
-        let prepared = kernel::prepare::<I, T>(m, &f, y, c.as_mut_slice())?;
+        let prepared = kernel::prepare::<I, T, D>(m, &f, y, c.as_mut_slice())?;
         let (upd, scale) = self.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && scale.rate.finite()) {
             return Err(Error::NumericalFailure { during: "posterior update" });
         }
-        kernel::commit::<I, T>(
+        kernel::commit::<I, T, D>(
             self.mean.as_mut_slice(),
             self.cov.as_mut_slice(),
             inflate,
@@ -342,15 +352,15 @@ impl<T: Real, const N: usize> Posterior<T, N> {
 }
 
 /// [`Posterior::update_on`] as a [`Kernel`].
-struct UpdateOp<'a, T: Real, const N: usize> {
-    post: &'a mut Posterior<T, N>,
-    phi: &'a SMatrix<T, 4, N>,
-    b: &'a Vector4<T>,
-    y: &'a Vector4<T>,
+struct UpdateOp<'a, T: Real, const N: usize, const D: usize> {
+    post: &'a mut Posterior<T, N, D>,
+    phi: &'a SMatrix<T, D, N>,
+    b: &'a SVector<T, D>,
+    y: &'a SVector<T, D>,
 }
 
-impl<T: Real, const N: usize> Kernel for UpdateOp<'_, T, N> {
-    type Output = Result<Update<T>>;
+impl<T: Real, const N: usize, const D: usize> Kernel for UpdateOp<'_, T, N, D> {
+    type Output = Result<Update<T, D>>;
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
@@ -359,14 +369,14 @@ impl<T: Real, const N: usize> Kernel for UpdateOp<'_, T, N> {
 }
 
 /// [`Posterior::predict_on`] as a [`Kernel`].
-struct PredictOp<'a, T: Real, const N: usize> {
-    post: &'a Posterior<T, N>,
-    phi: &'a SMatrix<T, 4, N>,
-    b: &'a Vector4<T>,
+struct PredictOp<'a, T: Real, const N: usize, const D: usize> {
+    post: &'a Posterior<T, N, D>,
+    phi: &'a SMatrix<T, D, N>,
+    b: &'a SVector<T, D>,
 }
 
-impl<T: Real, const N: usize> Kernel for PredictOp<'_, T, N> {
-    type Output = Result<Prediction<T>>;
+impl<T: Real, const N: usize, const D: usize> Kernel for PredictOp<'_, T, N, D> {
+    type Output = Result<Prediction<T, D>>;
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {

@@ -1,4 +1,7 @@
-//! Bayesian linear regression over θ ∈ R^N with 4 × N features (`docs/design.md#4-posterior-update`).
+//! Bayesian linear regression over θ ∈ R^N with D × N features
+//! (`docs/design.md#4-posterior-update`): `D = 4`, the state increment, for
+//! every state-space model, `D = 2` for the force-space rows
+//! (`crate::force_space`).
 //!
 //! The model is `y = Φ θ + b + ε`, `ε ~ N(0, Σ_ε)`, `θ ~ N(μ, P)`. One
 //! observation updates the belief by the Kalman measurement update with a
@@ -6,8 +9,8 @@
 //!
 //! ```text
 //! r = y − Φμ − b                 innovation
-//! S = Φ P Φᵀ + Σ_ε = L Lᵀ        4 × 4, Cholesky-factored
-//! W = P Φᵀ L⁻ᵀ                   N × 4
+//! S = Φ P Φᵀ + Σ_ε = L Lᵀ        D × D, Cholesky-factored
+//! W = P Φᵀ L⁻ᵀ                   N × D
 //! μ ← μ + W L⁻¹ r
 //! P ← P − W Wᵀ
 //! ```
@@ -15,7 +18,7 @@
 //! ## Update form
 //!
 //! `P − W Wᵀ` equals the textbook `P − G S Gᵀ` (with `G = P Φᵀ S⁻¹`) but is
-//! a *symmetric rank-4 downdate*: entry `(i, j)` and entry `(j, i)` are
+//! a *symmetric rank-D downdate*: entry `(i, j)` and entry `(j, i)` are
 //! the same expression with the factors of each product swapped, and IEEE
 //! multiplication commutes exactly, so the stored covariance (symmetrized
 //! exactly when it is set) stays exactly symmetric by construction. This keeps P symmetric positive definite through 10⁶
@@ -40,64 +43,76 @@ mod tests;
 pub use dynamic::{DynPosterior, View};
 pub use fixed::Posterior;
 
-use nalgebra::{Cholesky, Matrix4, Vector4};
+use nalgebra::{Cholesky, SMatrix, SVector};
 
 use crate::scalar::check_all_finite;
 use crate::{Error, Real, Result};
 
-/// A predictive distribution `N(mean, cov)` of the 4-dimensional increment.
+/// A predictive distribution `N(mean, cov)` of the `D`-dimensional
+/// observation (by default the 4-dimensional increment).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Prediction<T: Real> {
+pub struct Prediction<T: Real, const D: usize = 4> {
     /// Predictive mean `Φμ + b`.
-    pub mean: Vector4<T>,
+    pub mean: SVector<T, D>,
     /// Predictive covariance `S = Φ P Φᵀ + Σ_ε`.
-    pub cov: Matrix4<T>,
+    pub cov: SMatrix<T, D, D>,
 }
 
-impl<T: Real> Prediction<T> {
+impl<T: Real, const D: usize> Prediction<T, D> {
+    /// An all-zero prediction (a placeholder before the first step).
+    pub(crate) fn zeros() -> Self {
+        Self { mean: SVector::zeros(), cov: SMatrix::zeros() }
+    }
+
     /// Log density of `y` under this prediction (with the `log 2π` term).
-    pub fn log_density(&self, y: &Vector4<T>) -> Result<T> {
+    pub fn log_density(&self, y: &SVector<T, D>) -> Result<T> {
         check_all_finite(y, "y")?;
         let chol = Cholesky::new(self.cov).ok_or(Error::Indefinite { matrix: "predictive covariance" })?;
         let z = chol
             .l()
             .solve_lower_triangular(&(y - self.mean))
             .ok_or(Error::NumericalFailure { during: "log density" })?;
-        Ok(gaussian_log_density(z.norm_squared(), half_log_det(&chol.l())))
+        Ok(gaussian_log_density::<T, D>(z.norm_squared(), half_log_det(&chol.l())))
     }
 }
 
-/// `ln |L|` of a lower triangular 4 × 4 Cholesky factor: one logarithm of
+/// `ln |L|` of a lower triangular D × D Cholesky factor: one logarithm of
 /// the product of the diagonal, unless that product leaves the normal range
 /// (then one per entry).
-fn half_log_det<T: Real>(l: &Matrix4<T>) -> T {
-    let prod = l[(0, 0)] * l[(1, 1)] * l[(2, 2)] * l[(3, 3)];
+fn half_log_det<T: Real, const D: usize>(l: &SMatrix<T, D, D>) -> T {
+    let prod = (1..D).fold(l[(0, 0)], |p, i| p * l[(i, i)]);
     if prod > T::lit(1e-30) && prod < T::lit(1e30) {
         prod.ln()
     } else {
-        (0..4).fold(T::zero(), |acc, i| acc + l[(i, i)].ln())
+        (0..D).fold(T::zero(), |acc, i| acc + l[(i, i)].ln())
     }
 }
 
 /// `log N(r; 0, S)` from `zᵀz` (`z = L⁻¹ r`, `S = L Lᵀ`) and `ln |L|`.
-fn gaussian_log_density<T: Real>(z2: T, half_log_det: T) -> T {
-    -(z2 * T::lit(0.5)) - half_log_det - T::lit(2.0 * LN_2PI)
+fn gaussian_log_density<T: Real, const D: usize>(z2: T, half_log_det: T) -> T {
+    -(z2 * T::lit(0.5)) - half_log_det - T::lit(D as f64 * 0.5 * LN_2PI)
 }
 
-/// `log t(r; 0, (b/a)·S, ν = 2a)`, the 4-dimensional Student-t of the
-/// Normal-Inverse-Gamma predictive, from `zᵀz`, `ln |L|` and the scale
-/// statistics `(a, b)`. With `d = 4` the Gamma functions cancel to
-/// `Γ(a + 2)/Γ(a) = a (a + 1)`:
+/// `log t(r; 0, (b/a)·S, ν = 2a)`, the D-dimensional Student-t of the
+/// Normal-Inverse-Gamma predictive (D even), from `zᵀz`, `ln |L|` and the
+/// scale statistics `(a, b)`. With `h = D/2` the Gamma functions cancel to
+/// `Γ(a + h)/Γ(a) = a (a + 1) ⋯ (a + h − 1)`:
 ///
 /// ```text
-/// log p = ln a + ln(a + 1) − 2 ln(2π b) − ln|L| − (a + 2) ln(1 + zᵀz / (2b))
+/// log p = Σ_{k<h} ln(a + k) − h ln(2π b) − ln|L| − (a + h) ln(1 + zᵀz / (2b))
 /// ```
-pub(crate) fn student_log_density<T: Real>(z2: T, half_log_det: T, scale: Scale<T>) -> T {
+pub(crate) fn student_log_density<T: Real, const D: usize>(z2: T, half_log_det: T, scale: Scale<T>) -> T {
+    const { assert!(D.is_multiple_of(2), "the closed-form Student-t needs an even observation dimension") };
     let Scale { shape: a, rate: b } = scale;
-    a.ln() + (a + T::one()).ln()
-        - T::lit(2.0) * (T::two_pi() * b).ln()
+    let h = D / 2;
+    let mut log_gamma_ratio = a.ln();
+    for k in 1..h {
+        log_gamma_ratio += (a + T::lit(k as f64)).ln();
+    }
+    log_gamma_ratio
+        - T::lit(h as f64) * (T::two_pi() * b).ln()
         - half_log_det
-        - (a + T::lit(2.0)) * (z2 / (T::lit(2.0) * b)).ln_1p()
+        - (a + T::lit(h as f64)) * (z2 / (T::lit(2.0) * b)).ln_1p()
 }
 
 /// The diagonal of Q for the kernel: empty when there is none, so the
@@ -202,10 +217,10 @@ impl<T: Real> Scale<T> {
     pub(crate) fn discounted(self, discount: T) -> Self {
         if discount == T::one() { self } else { Self { shape: self.shape * discount, rate: self.rate * discount } }
     }
-    /// The measurement update with `zᵀz = eᵀS⁻¹e` of one 4-dimensional
-    /// observation: `a += 2`, `b += zᵀz/2`.
-    pub(crate) fn observed(self, z2: T) -> Self {
-        Self { shape: self.shape + T::lit(2.0), rate: self.rate + z2 * T::lit(0.5) }
+    /// The measurement update with `zᵀz = eᵀS⁻¹e` of one D-dimensional
+    /// observation: `a += D/2`, `b += zᵀz/2`.
+    pub(crate) fn observed<const D: usize>(self, z2: T) -> Self {
+        Self { shape: self.shape + T::lit(D as f64 * 0.5), rate: self.rate + z2 * T::lit(0.5) }
     }
 }
 
@@ -215,9 +230,9 @@ const LN_2PI: f64 = 1.837_877_066_409_345_3;
 /// What one [`Posterior::update`] returns: the prediction made *before* the
 /// observation and the observation's log density under it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Update<T: Real> {
+pub struct Update<T: Real, const D: usize = 4> {
     /// The predictive distribution before this observation.
-    pub prediction: Prediction<T>,
+    pub prediction: Prediction<T, D>,
     /// `log N(y; prediction)`: what change detection scores.
     pub log_likelihood: T,
 }

@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::excitation::Rng;
-use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use nalgebra::{DMatrix, DVector, Matrix4, SMatrix, SVector, Vector4};
 
 fn random_matrix<const R: usize, const C: usize>(rng: &mut Rng, scale: f64) -> SMatrix<f64, R, C> {
     SMatrix::from_fn(|_, _| scale * rng.normal())
