@@ -368,6 +368,14 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// each hypothesis a Student-t with `2a` degrees of freedom under an
     /// unknown noise scale ([`PhysicalEstimate::from_mixture`]).
     pub fn physical_head(&self) -> Result<PhysicalEstimate<T>> {
+        self.physical_pair(0, 1)
+    }
+
+    /// [`Self::physical_head`] of the entries `first` and `second` of θ,
+    /// read as `[m_p, m_p·l]` (`crate::force_space` reads `[l, m_p·l]` this
+    /// way and swaps the two outputs). Both indices must be below N.
+    pub(crate) fn physical_pair(&self, first: usize, second: usize) -> Result<PhysicalEstimate<T>> {
+        let (i, k) = (first, second);
         let w = self.weights();
         let mut comps = [Component {
             weight: T::zero(),
@@ -379,8 +387,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             let h = &self.hyps[j];
             let f = self.cov_factor(j);
             c.weight = w[j];
-            c.mean = nalgebra::Vector2::new(h.mean[0], h.mean[1]);
-            c.cov = nalgebra::Matrix2::new(h.cov[(0, 0)], h.cov[(0, 1)], h.cov[(1, 0)], h.cov[(1, 1)]) * f;
+            c.mean = nalgebra::Vector2::new(h.mean[i], h.mean[k]);
+            c.cov = nalgebra::Matrix2::new(h.cov[(i, i)], h.cov[(i, k)], h.cov[(k, i)], h.cov[(k, k)]) * f;
             c.dof = self.dof(h.scale);
         }
         PhysicalEstimate::from_mixture(&comps[..self.active])

@@ -16,7 +16,7 @@ use crate::scalar::{check_all_finite, check_finite, wrap_angle};
 use crate::{Error, Real, Result, State};
 
 /// Checks one transition `(s, F, s')`.
-fn check_transition<T: Real>(state: &State<T>, force: T, next_state: &State<T>) -> Result<()> {
+pub(crate) fn check_transition<T: Real>(state: &State<T>, force: T, next_state: &State<T>) -> Result<()> {
     check_all_finite(state, "state")?;
     check_finite(force, "force")?;
     check_all_finite(next_state, "next_state")

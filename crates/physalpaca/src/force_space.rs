@@ -1,0 +1,413 @@
+//! The force-space estimator (`docs/design.md#force-space`): the exact
+//! inverse dynamics of the cart-pole, affine in physical parameters, as a
+//! Bayesian regression with a 2-dimensional observation, inside the same
+//! posterior and run-length machinery as every other estimator.
+//!
+//! Per transition `s —F→ s'`, with `a = Δv/dt`, `α = Δω/dt`,
+//! `θ̄ = θ + wrap(Δθ)/2`, `ω̄ = (ω+ω')/2`, `v̄ = (v+v')/2`:
+//!
+//! ```text
+//! cart row:  F − m_c·a                  = m_p·a + (m_p·l)·Δ(ω cos θ)/dt + b_c·v̄
+//! pole row:  −(a cos θ̄ + g sin θ̄)·σ     = l·α + β·Δθ/dt,       β = b_p / (m_p·l)
+//! θ = [m_p, m_p·l, b_c, l, β],   σ = sinc(Δθ/2) = sin(Δθ/2)/(Δθ/2)
+//! ```
+//!
+//! Each row is its equation of motion averaged over the step
+//! (`docs/design.md#force-space`): `a`, `α` and `Δθ/dt` are the exact
+//! averages of `ẍ`, `θ̈` and `ω`; the cart row's moment term is exact
+//! (`θ̈ cos θ − ω² sin θ = d(ω cos θ)/dt`, the momentum balance); the
+//! averages of `cos θ` and `sin θ` are exact for a constant `ω`. The rows of
+//! `inverse-ls` (`crate::lsq`) evaluate the same equations at the midpoint
+//! instead, which is off by O((ω·dt)²): 1.5% in `l` on fast spins
+//! (|ω| > 8 rad/s) where these rows are within 0.35% (`tests/force_space.rs`).
+//! Here the rows get a prior (the training ranges), a noise model (by
+//! default the unknown Normal-Inverse-Gamma scale) and change detection.
+//!
+//! * **Read-out.** `l = θ₃` from the pole row, and `m_p = θ₁/θ₃`, i.e.
+//!   `(m_p·l)/l`: the cart row's coefficient of `a`, `θ₀`, also absorbs
+//!   mass that moves with the cart (a rod's `m/4`, a cart heavier than
+//!   stated), the coefficient of the pole's moment `m_p·l` does not.
+//! * **Errors in variables.** The regressors contain the measured
+//!   accelerations, whose noise biases a least-squares fit toward zero
+//!   (attenuation). [`Smoothing::Binomial`] passes both sides of every row
+//!   through the same causal `(1, 2, 1)/4` filter over the last three
+//!   transitions. The model is linear in θ, so the filtered rows hold
+//!   exactly for a constant θ, and the acceleration noise drops 8×
+//!   in variance (its differences telescope: `(n₊₂ + n₊₁ − n − n₋₁)/4dt`
+//!   against `(n₊₁ − n)/dt`).
+//!
+//! ```
+//! use physalpaca::dynamics::{CartPole, CartPoleParams};
+//! use physalpaca::force_space::ForceSpaceEstimator;
+//! use physalpaca::State;
+//! let plant = CartPole::new(CartPoleParams::new(0.3, 0.9)?.with_damping(0.5, 0.02)?, 0.05, 4)?;
+//! let mut est = ForceSpaceEstimator::<f64, 16>::standard()?;
+//! let mut s = State::new(0.0, 0.0, 1.0, 0.0);
+//! for k in 0..60 {
+//!     let force = 5.0 * (0.7 * f64::from(k)).sin();
+//!     let next = plant.step(&s, force)?;
+//!     let step = est.update(&s, force, &next)?;
+//!     assert!(!step.change_detected);
+//!     s = next;
+//! }
+//! let pole = est.physical()?;
+//! assert!((pole.pole_mass - 0.3).abs() < 0.01 && (pole.pole_length - 0.9).abs() < 0.01);
+//! assert!((est.friction()?.cart_friction - 0.5).abs() < 0.05);
+//! # Ok::<(), physalpaca::Error>(())
+//! ```
+
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+
+use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
+use crate::lsq::check_transition;
+use crate::nominal::NominalModel;
+use crate::physical::{FrictionParams, PhysicalEstimate, prior_from_ranges};
+use crate::posterior::{NoiseModel, Posterior};
+use crate::scalar::wrap_angle;
+use crate::simd::KernelPath;
+use crate::{Error, Real, Result, State};
+
+/// The number of parameters, `θ = [m_p, m_p·l, b_c, l, β]`.
+pub const FORCE_PARAMS: usize = 5;
+
+/// The observation dimension: the cart row and the pole row.
+pub const FORCE_ROWS: usize = 2;
+
+/// The default `Σ_ε` of the two raw rows (row-major 2 × 2, N² and
+/// (m/s²)²): what sensor noise of σ = 1e-3 on `v` and `ω` makes of them at
+/// the middle of the training ranges. The finite-difference accelerations
+/// carry noise of variance `s² = 2σ²/dt²` (8e-4 at dt = 0.05 s), which the
+/// rows weigh by their coefficients of `a` and `α` at `m_p = 0.3 kg`,
+/// `l = 1 m`, `m_c = 1 kg` and `E[cos² θ̄] = ½`:
+///
+/// ```text
+/// cart:  ((m_c + m_p)² + (m_p l)²/2)·s² = 1.39e-3
+/// pole:  (1/2 + l²)·s²                 = 1.20e-3
+/// ```
+///
+/// The cross term averages out over the angle (it changes sign with
+/// `cos θ̄`). Under the default unknown noise scale only the shape matters;
+/// `tests/force_space.rs` checks it against the rows' residuals on data.
+pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
+
+/// The errors-in-variables correction of the rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum Smoothing {
+    /// Every transition's rows as they are.
+    None,
+    /// The causal `(1, 2, 1)/4` filter over the rows of the last three
+    /// transitions (the first two steps use `r₀` and `(r₀ + r₁)/2`), with
+    /// the noise covariance scaled by what the filter does to the
+    /// acceleration noise: 1, 1/4, then 1/8.
+    Binomial,
+}
+
+/// One observation: the two rows `y = Φ θ + ε`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
+struct Obs<T: Real> {
+    phi: SMatrix<T, FORCE_ROWS, FORCE_PARAMS>,
+    y: Vector2<T>,
+}
+
+impl<T: Real> Obs<T> {
+    fn zeros() -> Self {
+        Self { phi: SMatrix::zeros(), y: Vector2::zeros() }
+    }
+
+    /// The rows of `state —force→ next_state` for a cart of mass
+    /// `cart_mass`, gravity `gravity` and step `dt` (finite, unchecked):
+    /// the averages over the step of both equations of motion, each term
+    /// in a form that is exact, or exact when ω is constant over the step.
+    fn of(cart_mass: T, gravity: T, dt: T, state: &State<T>, force: T, next_state: &State<T>) -> Self {
+        let (z, half) = (T::zero(), T::lit(0.5));
+        // Averages over the step: of ẍ and θ̈ exactly, of v by the trapezoid.
+        let a = (next_state[1] - state[1]) / dt;
+        let alpha = (next_state[3] - state[3]) / dt;
+        let v = half * (state[1] + next_state[1]);
+        let dtheta = wrap_angle(next_state[2] - state[2]);
+        let omega = dtheta / dt;
+        // m_p l (θ̈ cos θ − ω² sin θ) = m_p l · d(ω cos θ)/dt: exact.
+        let moment = (next_state[3] * next_state[2].cos() - state[3] * state[2].cos()) / dt;
+        // The averages of cos θ and sin θ, exact for a constant ω:
+        // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
+        let (sin, cos) = (state[2] + half * dtheta).sin_cos();
+        let x = half * dtheta;
+        let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
+        #[rustfmt::skip]
+        let phi = SMatrix::<T, FORCE_ROWS, FORCE_PARAMS>::new(
+            a, moment, v, z, z,
+            z, z, z, alpha, omega,
+        );
+        let y = Vector2::new(force - cart_mass * a, -(a * cos + gravity * sin) * sinc);
+        Self { phi, y }
+    }
+
+    /// `Σ wᵢ oᵢ`.
+    fn blend(parts: &[(T, &Self)]) -> Self {
+        let mut out = Self::zeros();
+        for (w, o) in parts {
+            out.phi += o.phi * *w;
+            out.y += o.y * *w;
+        }
+        out
+    }
+}
+
+/// The physical block in force space, with at most `K` run-length
+/// hypotheses of change detection (`K = 1`: the plain posterior).
+///
+/// No allocation; `f32` or `f64`; every method that can refuse its input
+/// returns `Err` and leaves the estimator unchanged.
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
+pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
+    model: NominalModel<T>,
+    smoothing: Smoothing,
+    /// The raw rows of the last two transitions, oldest first; `held` of
+    /// them are valid.
+    history: [Obs<T>; 2],
+    held: u8,
+    belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
+    #[cfg_attr(feature = "serde", serde(skip, default = "KernelPath::auto"))]
+    path: KernelPath,
+}
+
+impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
+    /// The defaults: a cart of 1 kg, g = 9.81 m/s², dt = 0.05 s, the prior
+    /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
+    /// scale ([`NoiseModel::scaled`]), [`Smoothing::Binomial`] and
+    /// [`ChangeConfig::default`].
+    pub fn standard() -> Result<Self> {
+        let (mean, cov) = Self::standard_prior()?;
+        let mut est = Self::new(
+            NominalModel::new(T::one(), T::lit(9.81), T::one(), T::lit(0.05))?,
+            mean,
+            cov,
+            Matrix2::from_row_slice(&FORCE_NOISE_COV.map(T::lit)),
+            ChangeConfig::default(),
+        )?;
+        est.set_noise_model(NoiseModel::scaled())?;
+        Ok(est)
+    }
+
+    /// The prior of `θ = [m_p, m_p·l, b_c, l, β]` when `m_p ~ U[0.1, 0.5]`,
+    /// `l ~ U[0.5, 1.5]`, `b_c ~ U[0, 1]` and `β ~ U[0, 1]` are independent
+    /// (the friction scenario's ranges: `b_p ≤ 0.05` and `m_p·l ≥ 0.05` give
+    /// `β ≤ 1`): its mean and covariance.
+    pub fn standard_prior() -> Result<(SVector<T, FORCE_PARAMS>, SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>)> {
+        force_prior_from_ranges(
+            (T::lit(0.1), T::lit(0.5)),
+            (T::lit(0.5), T::lit(1.5)),
+            (T::zero(), T::one()),
+            (T::zero(), T::one()),
+        )
+    }
+
+    /// An estimator for the cart-pole of `model` (its cart mass, gravity and
+    /// `dt`; `l_est` is unused), prior `N(prior_mean, prior_cov)` of θ, noise
+    /// covariance `noise_cov` of the raw rows (known noise), change-detection
+    /// settings `config` and [`Smoothing::Binomial`].
+    pub fn new(
+        model: NominalModel<T>,
+        prior_mean: SVector<T, FORCE_PARAMS>,
+        prior_cov: SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>,
+        noise_cov: Matrix2<T>,
+        config: ChangeConfig<T>,
+    ) -> Result<Self> {
+        let prior = Posterior::new(prior_mean, prior_cov, noise_cov)?;
+        Ok(Self {
+            model,
+            smoothing: Smoothing::Binomial,
+            history: [Obs::zeros(); 2],
+            held: 0,
+            belief: RunLengthPosterior::new(prior, config)?,
+            path: KernelPath::auto(),
+        })
+    }
+
+    /// `"force-physics"`: the physics block alone, in force space.
+    pub fn name(&self) -> &'static str {
+        "force-physics"
+    }
+
+    /// The errors-in-variables correction in use.
+    pub fn smoothing(&self) -> Smoothing {
+        self.smoothing
+    }
+
+    /// Uses `smoothing` from the next transition on; the filter's history
+    /// restarts (the belief is kept).
+    pub fn set_smoothing(&mut self, smoothing: Smoothing) {
+        self.smoothing = smoothing;
+        self.held = 0;
+    }
+
+    /// The cart's mass, gravity and time step (`l_est` unused).
+    pub fn model(&self) -> &NominalModel<T> {
+        &self.model
+    }
+
+    /// The run-length belief over θ.
+    pub fn belief(&self) -> &RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS> {
+        &self.belief
+    }
+
+    /// Transitions absorbed since the prior.
+    pub fn count(&self) -> u64 {
+        self.belief.steps()
+    }
+
+    /// The raw rows `(Φ, y)` of one transition, `y = Φθ + ε` (checked).
+    pub fn rows(
+        &self,
+        state: &State<T>,
+        force: T,
+        next_state: &State<T>,
+    ) -> Result<(SMatrix<T, FORCE_ROWS, FORCE_PARAMS>, Vector2<T>)> {
+        check_transition(state, force, next_state)?;
+        let m = &self.model;
+        let o = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state);
+        Ok((o.phi, o.y))
+    }
+
+    /// Absorbs the transition `state —force→ next_state`: the prediction of
+    /// this step's (filtered) rows made before it, their log density and
+    /// the change-detection read-out. On error nothing changes.
+    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
+        let (phi, y) = self.rows(state, force, next_state)?;
+        let raw = Obs { phi, y };
+        let (half, quarter) = (T::lit(0.5), T::lit(0.25));
+        let (obs, factor) = match (self.smoothing, self.held) {
+            (Smoothing::None, _) | (Smoothing::Binomial, 0) => (raw, None),
+            (Smoothing::Binomial, 1) => (Obs::blend(&[(half, &self.history[1]), (half, &raw)]), Some(quarter)),
+            (Smoothing::Binomial, _) => (
+                Obs::blend(&[(quarter, &self.history[0]), (half, &self.history[1]), (quarter, &raw)]),
+                Some(T::lit(0.125)),
+            ),
+        };
+        let noise = factor.map(|f| self.belief.prior().noise_cov() * f);
+        let step = self.belief.update_noise_on(self.path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+        self.history = [self.history[1], raw];
+        self.held = (self.held + 1).min(2);
+        Ok(step)
+    }
+
+    /// The pole: `l = θ₃` and `m_p = θ₁/θ₃` with their standard deviations
+    /// (delta method on the moment-matched mixture) and the mixture's own
+    /// 90% intervals.
+    pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
+        // [l, m_p·l] read as [m_p, m_p·l] gives (l, m_p): swap the outputs.
+        let e = self.belief.physical_pair(3, 1)?;
+        Ok(PhysicalEstimate {
+            pole_mass: e.pole_length,
+            pole_length: e.pole_mass,
+            pole_mass_std: e.pole_length_std,
+            pole_length_std: e.pole_mass_std,
+            pole_mass_interval: e.pole_length_interval,
+            pole_length_interval: e.pole_mass_interval,
+        })
+    }
+
+    /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, from the
+    /// mixture mean.
+    pub fn friction(&self) -> Result<FrictionParams<T>> {
+        let (mean, _) = self.belief.mixture();
+        let (cart_friction, pivot_damping) = (mean[2], mean[4] * mean[1]);
+        if cart_friction.finite() && pivot_damping.finite() {
+            Ok(FrictionParams { cart_friction, pivot_damping })
+        } else {
+            Err(Error::NumericalFailure { during: "friction read-out" })
+        }
+    }
+
+    /// The belief over θ (the moment-matched mixture when K > 1; under an
+    /// unknown noise scale each hypothesis' `E[s]·P`) into `mean` (5) and
+    /// `cov` (5 × 5, column-major).
+    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        self.belief.posterior_into(mean, cov)
+    }
+
+    /// `P(run length ≤ window)` now.
+    pub fn change_prob(&self) -> T {
+        self.belief.change_prob()
+    }
+
+    /// The noise model.
+    pub fn noise_model(&self) -> NoiseModel<T> {
+        self.belief.prior().noise_model()
+    }
+
+    /// Sets the noise model of every hypothesis (the scale statistics
+    /// restart, the belief over θ is kept).
+    pub fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        self.belief.set_noise_model(noise_model)
+    }
+
+    /// Sets the forgetting factor λ ∈ (0, 1].
+    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        self.belief.set_forgetting(forgetting)
+    }
+
+    /// Sets the process noise `Q = q·diag(P₀)` (`q ≥ 0`).
+    pub fn set_process_noise(&mut self, q: T) -> Result<()> {
+        self.belief.set_relative_process_noise(q)
+    }
+
+    /// The kernels the step runs on.
+    pub fn kernel_path(&self) -> KernelPath {
+        self.path
+    }
+
+    /// Runs the step on `path` (refused, with nothing changed, if this CPU
+    /// does not support it).
+    pub fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
+        self.path = path.checked("path")?;
+        Ok(())
+    }
+
+    /// Returns to the prior; the filter's history restarts.
+    pub fn reset(&mut self) {
+        self.belief.reset();
+        self.held = 0;
+    }
+}
+
+/// Mean and covariance of `θ = [m_p, m_p·l, b_c, l, β]` when `m_p`, `l`,
+/// `b_c` and `β` are independent and uniform on the given `(low, high)`
+/// ranges (`b_c` and `β` may start at 0).
+pub fn force_prior_from_ranges<T: Real>(
+    mass: (T, T),
+    length: (T, T),
+    cart_friction: (T, T),
+    beta: (T, T),
+) -> Result<(SVector<T, FORCE_PARAMS>, SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>)> {
+    let (head_mean, head_cov) = prior_from_ranges(mass.0, mass.1, length.0, length.1)?;
+    let uniform = |(lo, hi): (T, T), argument: &'static str| {
+        if lo.finite() && hi.finite() && lo >= T::zero() && hi > lo {
+            Ok((T::lit(0.5) * (lo + hi), (hi - lo) * (hi - lo) * T::lit(1.0 / 12.0)))
+        } else {
+            Err(Error::InvalidArgument { argument, expected: "finite with 0 <= low < high" })
+        }
+    };
+    let (eb, vb) = uniform(cart_friction, "cart friction range")?;
+    let (e_beta, v_beta) = uniform(beta, "beta range")?;
+    let (el, vl) = uniform(length, "pole length range")?;
+    let em = head_mean[0];
+    let mut mean = SVector::<T, FORCE_PARAMS>::zeros();
+    mean[0] = head_mean[0];
+    mean[1] = head_mean[1];
+    mean[2] = eb;
+    mean[3] = el;
+    mean[4] = e_beta;
+    let mut cov = SMatrix::<T, FORCE_PARAMS, FORCE_PARAMS>::zeros();
+    cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&head_cov);
+    cov[(2, 2)] = vb;
+    cov[(3, 3)] = vl;
+    cov[(4, 4)] = v_beta;
+    // Cov(m_p·l, l) = E[m_p]·Var(l); Cov(m_p, l) = 0.
+    cov[(1, 3)] = em * vl;
+    cov[(3, 1)] = em * vl;
+    Ok((mean, cov))
+}

@@ -1,0 +1,272 @@
+//! The force-space estimator: recovery, the noise default against data,
+//! the posterior against the batch conjugate formula, the D = 2 Student-t
+//! against its closed form, the errors-in-variables correction, change
+//! detection, the read-out under mass on the cart, and refusals.
+
+use nalgebra::{Matrix2, SMatrix, SVector};
+use physalpaca::State;
+use physalpaca::changepoint::ChangeConfig;
+use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::excitation::{MultiSine, Rng, random_state};
+use physalpaca::force_space::{FORCE_NOISE_COV, ForceSpaceEstimator, Smoothing};
+use physalpaca::nominal::NominalModel;
+use physalpaca::posterior::NoiseModel;
+
+/// Observed transitions `(seen_k, F_k, seen_{k+1})` of `steps` steps of
+/// `params` under a random multisine, each state observed with noise `sigma`.
+fn rollout(params: CartPoleParams<f64>, steps: usize, sigma: f64, rng: &mut Rng) -> Vec<(State<f64>, f64, State<f64>)> {
+    let plant = CartPole::new(params, 0.05, 4).unwrap();
+    let force = MultiSine::standard(rng);
+    let mut s: State<f64> = random_state(rng);
+    let mut seen = s + State::from_fn(|_, _| sigma * rng.normal());
+    let mut out = Vec::with_capacity(steps);
+    for k in 0..steps {
+        let f = force.at(k as f64 * 0.05);
+        let (next, next_seen) = plant.step_noisy(&s, f, sigma, rng).unwrap();
+        out.push((seen, f, next_seen));
+        (s, seen) = (next, next_seen);
+    }
+    out
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn recovers_pole_and_friction_on_clean_data() {
+    let mut rng = Rng::new(3);
+    for (m, l, bc, bp) in [(0.15, 0.7, 0.0, 0.0), (0.4, 1.3, 0.8, 0.04), (0.3, 0.9, 0.3, 0.01)] {
+        let params = CartPoleParams::new(m, l).unwrap().with_damping(bc, bp).unwrap();
+        let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+        for (s, f, n) in rollout(params, 100, 0.0, &mut rng) {
+            est.update(&s, f, &n).unwrap();
+        }
+        let pole = est.physical().unwrap();
+        let fr = est.friction().unwrap();
+        assert!(rel(pole.pole_mass, m) < 0.01, "m_p {} against {m}", pole.pole_mass);
+        assert!(rel(pole.pole_length, l) < 0.005, "l {} against {l}", pole.pole_length);
+        assert!((fr.cart_friction - bc).abs() < 0.03, "b_c {} against {bc}", fr.cart_friction);
+        assert!((fr.pivot_damping - bp).abs() < 0.005, "b_p {} against {bp}", fr.pivot_damping);
+        let (lo, hi) = pole.pole_length_interval;
+        assert!(lo < pole.pole_length && pole.pole_length < hi);
+    }
+}
+
+#[test]
+fn default_noise_matches_the_rows_residuals_at_sigma_1e_3() {
+    // E[r rᵀ] of the raw rows' residual at the true θ over the training ranges.
+    let mut rng = Rng::new(5);
+    let est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    let mut second = Matrix2::<f64>::zeros();
+    let mut n = 0.0;
+    for _ in 0..200 {
+        let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
+        let theta = SVector::<f64, 5>::from([m, m * l, 0.0, l, 0.0]);
+        for (s, f, nx) in rollout(CartPoleParams::new(m, l).unwrap(), 60, 1e-3, &mut rng) {
+            let (phi, y) = est.rows(&s, f, &nx).unwrap();
+            let r = y - phi * theta;
+            second += r * r.transpose();
+            n += 1.0;
+        }
+    }
+    second /= n;
+    for (i, &stated) in [FORCE_NOISE_COV[0], FORCE_NOISE_COV[3]].iter().enumerate() {
+        let ratio = second[(i, i)] / stated;
+        // Measured (seed 5): 1.23× and 1.28× the stated values; the sensor noise on
+        // x and θ and the remaining O(dt²) error of the rows make the rest.
+        assert!((0.8..1.5).contains(&ratio), "row {i}: measured {:.3e}, stated {stated:.3e}", second[(i, i)]);
+    }
+    // The cross term is small against the variances, as stated.
+    let corr = second[(0, 1)] / (second[(0, 0)] * second[(1, 1)]).sqrt();
+    assert!(corr.abs() < 0.3, "correlation {corr}");
+}
+
+#[test]
+fn known_noise_posterior_is_the_batch_conjugate_formula() {
+    let mut rng = Rng::new(9);
+    let model = NominalModel::new(1.0, 9.81, 1.0, 0.05).unwrap();
+    let (mean0, cov0) = ForceSpaceEstimator::<f64, 1>::standard_prior().unwrap();
+    let noise = Matrix2::new(2e-3, 3e-4, 3e-4, 1e-3);
+    let mut est = ForceSpaceEstimator::<f64, 1>::new(model, mean0, cov0, noise, ChangeConfig::default()).unwrap();
+    est.set_smoothing(Smoothing::None);
+    let params = CartPoleParams::new(0.25, 1.1).unwrap().with_damping(0.4, 0.02).unwrap();
+    let inv_noise = noise.try_inverse().unwrap();
+    let mut precision = cov0.try_inverse().unwrap();
+    let mut info = precision * mean0;
+    for (s, f, n) in rollout(params, 40, 1e-3, &mut rng) {
+        let (phi, y) = est.rows(&s, f, &n).unwrap();
+        precision += phi.transpose() * inv_noise * phi;
+        info += phi.transpose() * inv_noise * y;
+        est.update(&s, f, &n).unwrap();
+    }
+    let cov = precision.try_inverse().unwrap();
+    let mean = cov * info;
+    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    est.posterior_into(&mut m, &mut c).unwrap();
+    let (m, c) = (SVector::<f64, 5>::from(m), SMatrix::<f64, 5, 5>::from_column_slice(&c));
+    let dm = (m - mean).component_div(&cov.diagonal().map(f64::sqrt)).amax();
+    let dc = (c - cov).amax() / cov.amax();
+    assert!(dm < 1e-10 && dc < 1e-10, "mean {dm:e} (in posterior sds), cov {dc:e}");
+}
+
+#[test]
+fn scaled_noise_log_density_is_the_two_dimensional_student_t() {
+    // One update from the prior: the log-predictive is t₂ₐ(y; Φμ, (b/a)S).
+    let mut rng = Rng::new(2);
+    let (a, b) = (3.0, 0.7);
+    let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    est.set_smoothing(Smoothing::None);
+    est.set_noise_model(NoiseModel::Scaled { shape: a, rate: b, discount: 1.0 }).unwrap();
+    let params = CartPoleParams::new(0.3, 0.8).unwrap();
+    let (s, f, n) = rollout(params, 1, 1e-3, &mut rng)[0];
+    let (phi, y) = est.rows(&s, f, &n).unwrap();
+    let (mean0, cov0) = ForceSpaceEstimator::<f64, 1>::standard_prior().unwrap();
+    let scale = (phi * cov0 * phi.transpose() + Matrix2::from_row_slice(&FORCE_NOISE_COV)) * (b / a);
+    let e = y - phi * mean0;
+    let nu = 2.0 * a;
+    let maha = (e.transpose() * scale.try_inverse().unwrap() * e)[0];
+    // d = 2: Γ((ν+2)/2) / Γ(ν/2) = ν/2.
+    let direct = (nu / 2.0).ln()
+        - (nu * std::f64::consts::PI).ln()
+        - 0.5 * scale.determinant().ln()
+        - f64::midpoint(nu, 2.0) * (maha / nu).ln_1p();
+    let step = est.update(&s, f, &n).unwrap();
+    assert!((step.log_likelihood - direct).abs() < 1e-10, "{} against {direct}", step.log_likelihood);
+    assert!((step.dof - nu).abs() < 1e-12, "the predictive's ν = 2a: {}", step.dof);
+    // a += D/2 = 1 per 2-dimensional observation (no discount here).
+    let (s2, f2, n2) = rollout(params, 1, 1e-3, &mut rng)[0];
+    assert!((est.update(&s2, f2, &n2).unwrap().dof - (nu + 2.0)).abs() < 1e-12);
+}
+
+#[test]
+fn smoothing_removes_most_of_the_attenuation_bias_at_sigma_1e_2() {
+    let mut rng = Rng::new(21);
+    let (mut raw, mut smooth) = (Vec::new(), Vec::new());
+    for _ in 0..24 {
+        let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
+        let data = rollout(CartPoleParams::new(m, l).unwrap(), 100, 1e-2, &mut rng);
+        for (smoothing, out) in [(Smoothing::None, &mut raw), (Smoothing::Binomial, &mut smooth)] {
+            let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+            est.set_smoothing(smoothing);
+            for (s, f, n) in &data {
+                est.update(s, *f, n).unwrap();
+            }
+            out.push(est.physical().unwrap().pole_mass / m - 1.0);
+        }
+    }
+    let (raw, smooth) = (median(raw), median(smooth));
+    // Attenuation: the raw rows read m_p low.
+    assert!(raw < -0.02, "raw median signed m_p error {raw}");
+    assert!(smooth.abs() < raw.abs() / 2.0, "smoothed {smooth} against raw {raw}");
+}
+
+#[test]
+fn detects_a_switch_and_stays_quiet_without_one() {
+    let mut rng = Rng::new(33);
+    let mut est = ForceSpaceEstimator::<f64, 16>::standard().unwrap();
+    let before = CartPoleParams::new(0.2, 0.7).unwrap();
+    let after = CartPoleParams::new(0.4, 1.2).unwrap();
+    let mut alarms = Vec::new();
+    let mut k = 0;
+    for params in [before, after] {
+        for (s, f, n) in rollout(params, 300, 1e-3, &mut rng) {
+            if est.update(&s, f, &n).unwrap().change_detected {
+                alarms.push(k);
+            }
+            k += 1;
+        }
+    }
+    // The switch is at 300; the rollouts also restart from a new state there.
+    assert!(alarms.iter().any(|&a| (300..=305).contains(&a)), "alarms {alarms:?}");
+    assert!(alarms.iter().filter(|&&a| !(300..=305).contains(&a)).count() == 0, "false alarms {alarms:?}");
+    let pole = est.physical().unwrap();
+    assert!(rel(pole.pole_mass, 0.4) < 0.03 && rel(pole.pole_length, 1.2) < 0.01, "{pole:?}");
+}
+
+#[test]
+fn mass_on_the_cart_does_not_bias_the_pole_read_out() {
+    // A cart 0.15 kg heavier than the estimator's 1 kg: the cart row's
+    // coefficient of a absorbs it, m_p = (m_p·l)/l does not.
+    let mut rng = Rng::new(8);
+    let params = CartPoleParams::new(0.3, 1.0).unwrap().with_cart_mass(1.15).unwrap();
+    let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    for (s, f, n) in rollout(params, 200, 1e-3, &mut rng) {
+        est.update(&s, f, &n).unwrap();
+    }
+    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    est.posterior_into(&mut m, &mut c).unwrap();
+    assert!((m[0] - 0.45).abs() < 0.03, "the coefficient of a: {}", m[0]);
+    let pole = est.physical().unwrap();
+    assert!(rel(pole.pole_mass, 0.3) < 0.02 && rel(pole.pole_length, 1.0) < 0.01, "{pole:?}");
+}
+
+#[test]
+fn refused_input_changes_nothing() {
+    let mut rng = Rng::new(1);
+    let mut est = ForceSpaceEstimator::<f64, 4>::standard().unwrap();
+    for (s, f, n) in rollout(CartPoleParams::new(0.3, 1.0).unwrap(), 5, 1e-3, &mut rng) {
+        est.update(&s, f, &n).unwrap();
+    }
+    let before = est.clone();
+    let ok = State::new(0.0, 0.0, 0.1, 0.0);
+    assert!(est.update(&State::new(f64::NAN, 0.0, 0.0, 0.0), 1.0, &ok).is_err());
+    assert!(est.update(&ok, f64::INFINITY, &ok).is_err());
+    assert!(est.update(&ok, 0.0, &State::new(0.0, 1e300, 0.0, 0.0)).is_err());
+    assert!(est.set_forgetting(0.0).is_err() && est.set_process_noise(-1.0).is_err());
+    assert!(est.set_noise_model(NoiseModel::Scaled { shape: 0.5, rate: 1.0, discount: 1.0 }).is_err());
+    assert_eq!(est, before);
+    let bad_prior = ForceSpaceEstimator::<f64, 1>::new(
+        NominalModel::new(1.0, 9.81, 1.0, 0.05).unwrap(),
+        SVector::zeros(),
+        -SMatrix::identity(),
+        Matrix2::identity(),
+        ChangeConfig::default(),
+    );
+    assert!(bad_prior.unwrap_err().to_string().contains("prior_cov"));
+    assert!(ForceSpaceEstimator::<f64, 1>::standard().unwrap().physical().is_ok());
+}
+
+#[test]
+fn f32_tracks_f64() {
+    let mut rng = Rng::new(4);
+    let params = CartPoleParams::new(0.35, 0.9).unwrap().with_damping(0.2, 0.01).unwrap();
+    let mut e64 = ForceSpaceEstimator::<f64, 16>::standard().unwrap();
+    let mut e32 = ForceSpaceEstimator::<f32, 16>::standard().unwrap();
+    for (s, f, n) in rollout(params, 300, 1e-3, &mut rng) {
+        e64.update(&s, f, &n).unwrap();
+        e32.update(&s.cast(), f as f32, &n.cast()).unwrap();
+    }
+    let (p64, p32) = (e64.physical().unwrap(), e32.physical().unwrap());
+    assert!(rel(f64::from(p32.pole_mass), p64.pole_mass) < 2e-3, "{} / {}", p32.pole_mass, p64.pole_mass);
+    assert!(rel(f64::from(p32.pole_length), p64.pole_length) < 1e-3);
+}
+
+/// The l and m_p errors (the larger of the two) of K = 1 after 300
+/// noise-free transitions, on slow runs and on fast spins (|ω| > 8 rad/s).
+#[test]
+fn rows_stay_exact_on_fast_spins() {
+    let mut errs = [Vec::new(), Vec::new()];
+    for seed in 0..30 {
+        let mut rng = Rng::new(100 + seed);
+        let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
+        let data = rollout(CartPoleParams::new(m, l).unwrap(), 300, 0.0, &mut rng);
+        let fast = data.iter().any(|d| d.0[3].abs() > 8.0);
+        let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+        est.set_smoothing(Smoothing::None);
+        for (s, f, n) in &data {
+            est.update(s, *f, n).unwrap();
+        }
+        let p = est.physical().unwrap();
+        errs[usize::from(fast)].push(rel(p.pole_length, l).max(rel(p.pole_mass, m)));
+    }
+    for (name, e) in ["slow", "fast"].iter().zip(&errs) {
+        let worst = e.iter().fold(0.0f64, |a, &b| a.max(b));
+        assert!(e.len() >= 8 && worst < 0.005, "{name}: {} runs, worst {worst}", e.len());
+    }
+}
