@@ -76,3 +76,34 @@ pub fn to_py1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
 pub fn to_py2<'py>(py: Python<'py>, column_major: &[f64], rows: usize, cols: usize) -> Bound<'py, PyArray2<f64>> {
     DMatrixView::from_slice(column_major, rows, cols).to_pyarray(py)
 }
+
+/// Declares a run's output struct (`name`) from one table of its fields:
+/// the field, its element type, the key of `run`'s dict and the shape of
+/// one step's entry; the capacity, `extend` and `into_dict` follow from it.
+macro_rules! run_out {
+    ($name:ident; $($field:ident: $ty:ty => $key:literal [$($dim:expr),*];)*) => {
+        /// The per-step outputs of a run, flat (row-major per step).
+        struct $name {
+            $($field: Vec<$ty>,)*
+        }
+
+        impl $name {
+            fn with_capacity(t: usize) -> Self {
+                Self { $($field: Vec::with_capacity(<[usize]>::iter(&[$($dim),*]).product::<usize>() * t),)* }
+            }
+
+            fn extend(&mut self, other: Self) {
+                $(self.$field.extend(other.$field);)*
+            }
+
+            /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).
+            fn into_dict<'py>(self, py: Python<'py>, lead: &[usize]) -> PyResult<Bound<'py, PyDict>> {
+                let shape = |tail: &[usize]| -> Vec<usize> { lead.iter().chain(tail).copied().collect() };
+                let d = PyDict::new(py);
+                $(d.set_item($key, PyArray1::from_vec(py, self.$field).reshape(shape(&[$($dim),*]))?)?;)*
+                Ok(d)
+            }
+        }
+    };
+}
+pub(crate) use run_out;

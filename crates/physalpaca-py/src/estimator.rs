@@ -16,7 +16,7 @@ use physalpaca::simd::KernelPath;
 use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
 
 use crate::convert::{
-    Arr, MatrixVector, VectorMatrix, read, read_matrix, shape_error, to_py1, to_py2, transition, vec4,
+    Arr, MatrixVector, VectorMatrix, read, read_matrix, run_out, shape_error, to_py1, to_py2, transition, vec4,
 };
 use crate::errors::{IntoPyResult, InvalidInputError, StateError, py_err, weights_err};
 
@@ -36,7 +36,7 @@ where
 }
 
 /// The hypothesis bounds compiled into the wheel.
-const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
+pub(crate) const MAX_HYPOTHESES: [usize; 4] = [1, 4, 16, 32];
 
 /// How to build an estimator once its bound `K` is a compile-time constant.
 trait Recipe {
@@ -99,15 +99,15 @@ pub fn kernel_paths() -> Vec<&'static str> {
 }
 
 /// The options every constructor takes as keywords, parsed in one place.
-struct Options {
-    max_hypotheses: usize,
-    config: ChangeConfig<f64>,
-    forgetting: f64,
+pub(crate) struct Options {
+    pub(crate) max_hypotheses: usize,
+    pub(crate) config: ChangeConfig<f64>,
+    pub(crate) forgetting: f64,
     /// `None`: the model's own noise model.
-    noise: Option<NoiseModel<f64>>,
-    process_noise: f64,
+    pub(crate) noise: Option<NoiseModel<f64>>,
+    pub(crate) process_noise: f64,
     /// The kernels the step runs on (`physalpaca::simd`).
-    kernels: KernelPath,
+    pub(crate) kernels: KernelPath,
     /// The noise shape the option asks for.
     noise_shape: ShapeChoice,
 }
@@ -222,7 +222,7 @@ fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
 
 impl Options {
     /// Reads the options from the keywords, refusing an unknown one.
-    fn from_kwargs(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+    pub(crate) fn from_kwargs(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         if let Some(o) = options {
             for key in o.keys() {
                 let key: String = key.extract()?;
@@ -391,37 +391,8 @@ impl Clone for Box<dyn Held> {
     }
 }
 
-/// Declares `RunOut` from one table of its fields: the field, its element
-/// type, the key of `run`'s dict and the shape of one step's entry; the
-/// capacity, `extend` and `into_dict` follow from it.
-macro_rules! run_out {
-    ($($field:ident: $ty:ty => $key:literal [$($dim:expr),*];)*) => {
-        /// The per-step outputs of a run, flat (row-major per step).
-        struct RunOut {
-            $($field: Vec<$ty>,)*
-        }
-
-        impl RunOut {
-            fn with_capacity(t: usize) -> Self {
-                Self { $($field: Vec::with_capacity(<[usize]>::iter(&[$($dim),*]).product::<usize>() * t),)* }
-            }
-
-            fn extend(&mut self, other: Self) {
-                $(self.$field.extend(other.$field);)*
-            }
-
-            /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).
-            fn into_dict<'py>(self, py: Python<'py>, lead: &[usize]) -> PyResult<Bound<'py, PyDict>> {
-                let shape = |tail: &[usize]| -> Vec<usize> { lead.iter().chain(tail).copied().collect() };
-                let d = PyDict::new(py);
-                $(d.set_item($key, PyArray1::from_vec(py, self.$field).reshape(shape(&[$($dim),*]))?)?;)*
-                Ok(d)
-            }
-        }
-    };
-}
-
 run_out! {
+    RunOut;
     pred_mean: f64 => "pred_mean" [4];
     pred_cov: f64 => "pred_cov" [4, 4];
     log_likelihood: f64 => "log_likelihood" [];

@@ -16,6 +16,7 @@ mod controller;
 mod convert;
 mod errors;
 mod estimator;
+mod force;
 mod lsq;
 mod posterior;
 mod simulator;
@@ -29,6 +30,8 @@ mod _core {
     use super::controller::Controller;
     #[pymodule_export]
     use super::estimator::{Estimator, Update, kernel_paths};
+    #[pymodule_export]
+    use super::force::ForceSpaceEstimator;
     #[pymodule_export]
     use super::lsq::{InverseLeastSquares, LeastSquares, NominalLeastSquares};
     #[pymodule_export]

@@ -160,8 +160,12 @@ impl<T: Real> Obs<T> {
 ///
 /// No allocation; `f32` or `f64`; every method that can refuse its input
 /// returns `Err` and leaves the estimator unchanged.
+///
+/// With the feature `serde` its whole state saves and restores
+/// ([`Self::save_state`], [`Self::from_state`]; the kernel path is not
+/// part of it and restores as [`KernelPath::auto`]).
 #[derive(Debug, Clone, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     smoothing: Smoothing,
@@ -172,6 +176,41 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
     #[cfg_attr(feature = "serde", serde(skip, default = "KernelPath::auto"))]
     path: KernelPath,
+}
+
+#[cfg(feature = "serde")]
+validated_serde!([T: Real, const K: usize] ForceSpaceEstimator<T, K>);
+
+#[cfg(feature = "serde")]
+impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
+    /// Refuses a restored filter history that no update writes (the model
+    /// and the belief check themselves).
+    fn check_state(&mut self) -> Result<()> {
+        let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()));
+        if self.held <= 2 && finite { Ok(()) } else { Err(crate::state::invalid("force-space filter history")) }
+    }
+
+    fn header() -> crate::state::Header {
+        crate::state::Header::new(crate::state::Kind::ForceSpace, 0, size_of::<T>(), FORCE_PARAMS, K)
+    }
+
+    /// The exact length of [`Self::save_state`]'s bytes.
+    pub fn state_len(&self) -> usize {
+        crate::state::encoded_len(&Self::header(), self)
+    }
+
+    /// Writes the whole estimator (constants, settings, filter history and
+    /// belief) into `buf`, checksummed (module `state`); returns the bytes
+    /// written.
+    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
+        crate::state::encode(&Self::header(), self, buf)
+    }
+
+    /// The estimator [`Self::save_state`] wrote; a state of another kind,
+    /// scalar type or `K`, or a corrupt one, is refused.
+    pub fn from_state(bytes: &[u8]) -> Result<Self> {
+        crate::state::decode(bytes, &Self::header())
+    }
 }
 
 impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {

@@ -73,6 +73,8 @@ pub enum Kind {
     InverseLs,
     /// [`crate::lsq::NominalLeastSquares`].
     NominalLs,
+    /// [`crate::force_space::ForceSpaceEstimator`].
+    ForceSpace,
 }
 
 /// What identifies the estimator a state belongs to; written before the

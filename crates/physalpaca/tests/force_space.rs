@@ -270,3 +270,29 @@ fn rows_stay_exact_on_fast_spins() {
         assert!(e.len() >= 8 && worst < 0.005, "{name}: {} runs, worst {worst}", e.len());
     }
 }
+
+#[cfg(feature = "serde")]
+#[test]
+fn state_round_trips_and_refuses_what_it_did_not_write() {
+    let mut rng = Rng::new(6);
+    let mut est = ForceSpaceEstimator::<f64, 16>::standard().unwrap();
+    let data = rollout(CartPoleParams::new(0.3, 1.0).unwrap(), 40, 1e-3, &mut rng);
+    for (s, f, n) in &data[..30] {
+        est.update(s, *f, n).unwrap();
+    }
+    let mut buf = vec![0u8; est.state_len()];
+    let len = est.save_state(&mut buf).unwrap();
+    assert_eq!(len, buf.len());
+    let mut back = ForceSpaceEstimator::<f64, 16>::from_state(&buf).unwrap();
+    assert_eq!(back, est);
+    // The restored filter history continues exactly.
+    for (s, f, n) in &data[30..] {
+        assert_eq!(back.update(s, *f, n).unwrap(), est.update(s, *f, n).unwrap());
+    }
+    let mut corrupt = buf.clone();
+    corrupt[len / 2] ^= 0x40;
+    assert!(ForceSpaceEstimator::<f64, 16>::from_state(&corrupt).is_err());
+    assert!(ForceSpaceEstimator::<f64, 4>::from_state(&buf).is_err());
+    assert!(ForceSpaceEstimator::<f32, 16>::from_state(&buf).is_err());
+    assert!(ForceSpaceEstimator::<f64, 16>::from_state(&buf[..len - 1]).is_err());
+}

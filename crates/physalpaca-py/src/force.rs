@@ -1,0 +1,408 @@
+//! `ForceSpaceEstimator`: the core's force-space physics block
+//! (`physalpaca::force_space`) behind one object-safe trait, so that the
+//! compiled bounds K = 1, 4, 16, 32 are one Python class. Its observation is
+//! the two force-space rows of a transition, not the state increment, so it
+//! is its own class: it has no `predict(state, force)` (the rows need the
+//! next state) and no network features.
+
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyTuple};
+
+use physalpaca::changepoint::Step;
+use physalpaca::force_space::{FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
+use physalpaca::nominal::NominalModel;
+use physalpaca::posterior::NoiseModel;
+use physalpaca::{Result, State};
+
+use crate::convert::{Arr, VectorMatrix, read, run_out, shape_error, to_py1, to_py2, transition};
+use crate::errors::{IntoPyResult, InvalidInputError, py_err};
+use crate::estimator::{MAX_HYPOTHESES, Options};
+
+/// A force-space estimator at any compiled bound K.
+trait Held: Send + Sync {
+    fn clone_box(&self) -> Box<dyn Held>;
+    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>>;
+    fn readout(&self) -> [[f64; 2]; 6];
+    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()>;
+    fn reset(&mut self);
+    fn count(&self) -> u64;
+    fn max_hypotheses(&self) -> usize;
+    fn smoothing(&self) -> Smoothing;
+    fn noise_model(&self) -> NoiseModel<f64>;
+    fn state(&self) -> Result<Vec<u8>>;
+    fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>>;
+}
+
+impl<const K: usize> Held for Core<f64, K> {
+    fn clone_box(&self) -> Box<dyn Held> {
+        Box::new(self.clone())
+    }
+    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>> {
+        Core::update(self, s, f, n)
+    }
+    /// `[m_p, l]`: mean, std, 90% interval ends, and `[b_c, b_p]`; then
+    /// the noise scale is in the step. NaN where a read-out is undefined.
+    fn readout(&self) -> [[f64; 2]; 6] {
+        let nan = [f64::NAN; 2];
+        let (p, fr) = (self.physical(), self.friction());
+        let mut out = [nan; 6];
+        if let Ok(p) = p {
+            let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
+            out[..4].copy_from_slice(&[
+                [p.pole_mass, p.pole_length],
+                [p.pole_mass_std, p.pole_length_std],
+                [m.0, l.0],
+                [m.1, l.1],
+            ]);
+        }
+        if let Ok(f) = fr {
+            out[4] = [f.cart_friction, f.pivot_damping];
+        }
+        out
+    }
+    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
+        Core::posterior_into(self, mean, cov)
+    }
+    fn reset(&mut self) {
+        Core::reset(self);
+    }
+    fn count(&self) -> u64 {
+        Core::count(self)
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn smoothing(&self) -> Smoothing {
+        Core::smoothing(self)
+    }
+    fn noise_model(&self) -> NoiseModel<f64> {
+        Core::noise_model(self)
+    }
+    fn state(&self) -> Result<Vec<u8>> {
+        let mut buf = vec![0u8; self.state_len()];
+        let n = self.save_state(&mut buf)?;
+        buf.truncate(n);
+        Ok(buf)
+    }
+    fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>> {
+        Ok(Box::new(Core::<f64, K>::from_state(bytes)?))
+    }
+}
+
+impl Clone for Box<dyn Held> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
+/// The estimator at bound `K` with the options applied.
+fn build<const K: usize>(model: NominalModel<f64>, smoothing: Smoothing, o: &Options) -> PyResult<Box<dyn Held>> {
+    o.config.check().py()?;
+    let (mean, cov) = Core::<f64, K>::standard_prior().py()?;
+    let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
+    let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
+    e.set_smoothing(smoothing);
+    e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
+    e.set_forgetting(o.forgetting).py()?;
+    e.set_process_noise(o.process_noise).py()?;
+    e.set_kernel_path(o.kernels).py()?;
+    Ok(Box::new(e))
+}
+
+run_out! {
+    ForceRunOut;
+    pred_mean: f64 => "pred_mean" [2];
+    pred_cov: f64 => "pred_cov" [2, 2];
+    log_likelihood: f64 => "log_likelihood" [];
+    mean: f64 => "params_mean" [2];
+    std: f64 => "params_std" [2];
+    lo: f64 => "params_lo" [2];
+    hi: f64 => "params_hi" [2];
+    friction: f64 => "friction" [2];
+    change_prob: f64 => "change_prob" [];
+    run_length: u64 => "run_length" [];
+    change_detected: bool => "change_detected" [];
+    noise_scale: f64 => "noise_scale" [];
+    dof: f64 => "dof" [];
+}
+
+impl ForceRunOut {
+    fn push(&mut self, step: &Step<f64, 2>, r: &[[f64; 2]; 6]) {
+        self.pred_mean.extend_from_slice(step.prediction.mean.as_slice());
+        self.pred_cov.extend(step.prediction.cov.transpose().iter().copied());
+        self.log_likelihood.push(step.log_likelihood);
+        self.mean.extend_from_slice(&r[0]);
+        self.std.extend_from_slice(&r[1]);
+        self.lo.extend_from_slice(&r[2]);
+        self.hi.extend_from_slice(&r[3]);
+        self.friction.extend_from_slice(&r[4]);
+        self.change_prob.push(step.change_prob);
+        self.run_length.push(step.run_length);
+        self.change_detected.push(step.change_detected);
+        self.noise_scale.push(step.noise_scale);
+        self.dof.push(step.dof);
+    }
+}
+
+/// One trajectory (`states` flat `(T+1) × 4`, `forces` `T`) through `e`;
+/// the index and error of the first refused step.
+fn run_task(
+    e: &mut dyn Held,
+    states: &[f64],
+    forces: &[f64],
+) -> std::result::Result<ForceRunOut, (usize, physalpaca::Error)> {
+    let mut out = ForceRunOut::with_capacity(forces.len());
+    for (k, &f) in forces.iter().enumerate() {
+        let a = State::from_column_slice(&states[4 * k..4 * k + 4]);
+        let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
+        let step = e.update(&a, f, &b).map_err(|err| (k, err))?;
+        out.push(&step, &e.readout());
+    }
+    Ok(out)
+}
+
+fn smoothing_name(s: Smoothing) -> &'static str {
+    match s {
+        Smoothing::None => "none",
+        Smoothing::Binomial => "binomial",
+    }
+}
+
+/// The physics block in force space (`physalpaca.force_space` in the
+/// core, docs/design.md "Force space"): the cart-pole's exact inverse
+/// dynamics as a Bayesian regression in `theta = [m_p, m_p*l, b_c, l,
+/// beta]`, `beta = b_p/(m_p*l)`, one update per transition, with change
+/// detection. No network and no training: `l` is read from the pole row
+/// and `m_p = (m_p*l)/l`, so mass moving with the cart does not bias it.
+///
+/// Keywords: `smoothing` (`"binomial"`, the default: the causal (1,2,1)/4
+/// errors-in-variables filter, or `"none"`), `cart_mass`, `gravity`, `dt`,
+/// and the options of `Estimator.pretrained` except `noise_shape`:
+/// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
+/// `noise` (default `"scaled"`), `scale_shape`, `scale_rate`,
+/// `scale_discount`, `process_noise`, `kernels`.
+#[pyclass(module = "physalpaca")]
+#[derive(Clone)]
+pub struct ForceSpaceEstimator {
+    inner: Box<dyn Held>,
+}
+
+#[pymethods]
+impl ForceSpaceEstimator {
+    #[new]
+    #[pyo3(signature = (*, smoothing="binomial", cart_mass=1.0, gravity=9.81, dt=0.05, **options))]
+    fn new(
+        smoothing: &str,
+        cart_mass: f64,
+        gravity: f64,
+        dt: f64,
+        options: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        if options.is_some_and(|o| o.contains("noise_shape").unwrap_or(false)) {
+            return Err(InvalidInputError::new_err(
+                "`noise_shape` applies to trained models (Estimator.pretrained); the force-space rows have none",
+            ));
+        }
+        let smoothing = match smoothing {
+            "binomial" => Smoothing::Binomial,
+            "none" => Smoothing::None,
+            other => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`smoothing` must be \"binomial\" or \"none\", got {other:?}"
+                )));
+            }
+        };
+        let o = Options::from_kwargs(options)?;
+        let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
+        let inner = match o.max_hypotheses {
+            1 => build::<1>(model, smoothing, &o),
+            4 => build::<4>(model, smoothing, &o),
+            16 => build::<16>(model, smoothing, &o),
+            32 => build::<32>(model, smoothing, &o),
+            k => Err(InvalidInputError::new_err(format!(
+                "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
+            ))),
+        }?;
+        Ok(Self { inner })
+    }
+
+    /// Absorbs the transition `state —force→ next_state`; returns a dict of
+    /// one step of `run`'s keys (arrays without the leading T). On error
+    /// nothing changes.
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        state: Arr<'_>,
+        force: f64,
+        next_state: Arr<'_>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (s, f, n) = transition(&state, force, &next_state)?;
+        let mut out = ForceRunOut::with_capacity(1);
+        let step = self.inner.update(&s, f, &n).py()?;
+        out.push(&step, &self.inner.readout());
+        let d = out.into_dict(py, &[1])?;
+        // One step: drop the leading axis of length 1.
+        let single = PyDict::new(py);
+        for (k, v) in d.iter() {
+            single.set_item(k, v.get_item(0)?)?;
+        }
+        Ok(single)
+    }
+
+    /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
+    /// current belief; returns a dict of `pred_mean (T, 2)` and `pred_cov
+    /// (T, 2, 2)` (the predictive of each step's force-space rows, made
+    /// before it), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
+    /// `params_std`, `params_lo`, `params_hi` (the 90% intervals),
+    /// `friction (T, 2)` (`[b_c, b_p]`), `change_prob`, `run_length`,
+    /// `change_detected`, `noise_scale`, `dof`. The estimator continues
+    /// from the run's end. On error nothing changes.
+    fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sshape = states.shape().to_vec();
+        let (_, f) = read(&forces, "forces", &[None])?;
+        let t = f.len();
+        let (_, s) = read(&states, "states", &[Some(t + 1), Some(4)]).map_err(|_| {
+            shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
+        })?;
+        let mut work = self.inner.clone_box();
+        let out = run_task(&mut *work, &s, &f)
+            .map_err(|(k, e)| (k, py_err(e)))
+            .map_err(|(k, e)| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
+        self.inner = work;
+        out.into_dict(py, &[t])
+    }
+
+    /// Runs N independent tasks in parallel on all cores with the GIL
+    /// released (`states (N, T+1, 4)`, `forces (N, T)`), each from the
+    /// current belief on its own copy; returns `run`'s keys stacked over
+    /// the tasks. The estimator itself does not change.
+    fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sshape = states.shape().to_vec();
+        let (fshape, f) = read(&forces, "forces", &[None, None])?;
+        let (n, t) = (fshape[0], fshape[1]);
+        let (_, s) = read(&states, "states", &[Some(n), Some(t + 1), Some(4)]).map_err(|_| {
+            shape_error("states", &format!("(N, T+1, 4) = ({n}, {}, 4) for forces of shape ({n}, {t})", t + 1), &sshape)
+        })?;
+        let template = &self.inner;
+        let runs = py.detach(|| {
+            physalpaca::fleet::map_tasks(template, n, |i, e| {
+                run_task(&mut **e, &s[i * (t + 1) * 4..(i + 1) * (t + 1) * 4], &f[i * t..(i + 1) * t])
+            })
+        });
+        let mut all = ForceRunOut::with_capacity(n * t);
+        for (i, run) in runs.into_iter().enumerate() {
+            match run {
+                Ok(out) => all.extend(out),
+                Err((k, e)) => {
+                    let e = py_err(e);
+                    return Err(PyErr::from_type(e.get_type(py), format!("task {i}, step {k}: {}", e.value(py))));
+                }
+            }
+        }
+        all.into_dict(py, &[n, t])
+    }
+
+    /// The current belief `(mean (5,), cov (5, 5))` of
+    /// `[m_p, m_p*l, b_c, l, beta]` (the moment-matched mixture over run
+    /// lengths; under the unknown noise scale, `E[s]*P`).
+    fn posterior<'py>(&self, py: Python<'py>) -> PyResult<VectorMatrix<'py>> {
+        let p = FORCE_PARAMS;
+        let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
+        self.inner.posterior_into(&mut mean, &mut cov).py()?;
+        Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
+    }
+
+    /// `[m_p, l]` now (NaN before the read-out is defined).
+    fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, &self.inner.readout()[0])
+    }
+
+    /// `[b_c, b_p]` now: cart friction (N*s/m) and pivot damping (N*m*s/rad).
+    fn friction_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        to_py1(py, &self.inner.readout()[4])
+    }
+
+    /// Returns to the prior (the filter's history restarts).
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// Transitions absorbed since the prior.
+    #[getter]
+    fn count(&self) -> u64 {
+        self.inner.count()
+    }
+    /// The bound K on run-length hypotheses.
+    #[getter]
+    fn max_hypotheses(&self) -> usize {
+        self.inner.max_hypotheses()
+    }
+    /// `"binomial"` or `"none"`.
+    #[getter]
+    fn smoothing(&self) -> &'static str {
+        smoothing_name(self.inner.smoothing())
+    }
+    /// `"known"` or `"scaled"`.
+    #[getter]
+    fn noise(&self) -> &'static str {
+        match self.inner.noise_model() {
+            NoiseModel::Known => "known",
+            NoiseModel::Scaled { .. } => "scaled",
+        }
+    }
+    /// `"force-physics"`.
+    #[getter]
+    fn variant(&self) -> &'static str {
+        "force-physics"
+    }
+
+    /// The whole estimator as checksummed bytes (`physalpaca::state`).
+    fn state_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        Ok(PyBytes::new(py, &self.inner.state().py()?))
+    }
+
+    /// Restores what `state_bytes()` wrote on an estimator of the same
+    /// `max_hypotheses`; anything else raises `StateError` and nothing
+    /// changes. The kernel path is not part of the state.
+    fn restore_state(&mut self, state: &[u8]) -> PyResult<()> {
+        self.inner = self.inner.restored(state).py()?;
+        Ok(())
+    }
+
+    /// The estimator a pickle holds.
+    #[staticmethod]
+    fn _from_pickle(py: Python<'_>, max_hypotheses: usize, state: &[u8]) -> PyResult<Self> {
+        let kw = PyDict::new(py);
+        kw.set_item("max_hypotheses", max_hypotheses)?;
+        // The state carries the constants, settings and belief.
+        let mut e = Self::new("binomial", 1.0, 9.81, 0.05, Some(&kw))?;
+        e.restore_state(state)?;
+        Ok(e)
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let args = (this.inner.max_hypotheses(), this.state_bytes(py)?).into_pyobject(py)?;
+        Ok((slf.get_type().getattr("_from_pickle")?, args))
+    }
+
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "ForceSpaceEstimator(max_hypotheses={}, smoothing={:?}, noise={:?}, count={})",
+            self.inner.max_hypotheses(),
+            self.smoothing(),
+            self.noise(),
+            self.inner.count()
+        )
+    }
+}
