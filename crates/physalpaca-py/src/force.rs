@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::changepoint::Step;
-use physalpaca::force_space::{FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
+use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{Result, State};
@@ -24,6 +24,7 @@ trait Held: Send + Sync {
     fn clone_box(&self) -> Box<dyn Held>;
     fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>>;
     fn readout(&self) -> [[f64; 2]; 6];
+    fn observed(&self) -> [f64; 2];
     fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()>;
     fn reset(&mut self);
     fn count(&self) -> u64;
@@ -60,6 +61,10 @@ impl<const K: usize> Held for Core<f64, K> {
             out[4] = [f.cart_friction, f.pivot_damping];
         }
         out
+    }
+    fn observed(&self) -> [f64; 2] {
+        let y = Core::observed(self);
+        [y[0], y[1]]
     }
     fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
         Core::posterior_into(self, mean, cov)
@@ -112,6 +117,7 @@ fn build<const K: usize>(model: NominalModel<f64>, smoothing: Smoothing, o: &Opt
 
 run_out! {
     ForceRunOut;
+    observed: f64 => "observed" [2];
     pred_mean: f64 => "pred_mean" [2];
     pred_cov: f64 => "pred_cov" [2, 2];
     log_likelihood: f64 => "log_likelihood" [];
@@ -128,7 +134,8 @@ run_out! {
 }
 
 impl ForceRunOut {
-    fn push(&mut self, step: &Step<f64, 2>, r: &[[f64; 2]; 6]) {
+    fn push(&mut self, step: &Step<f64, 2>, r: &[[f64; 2]; 6], observed: [f64; 2]) {
+        self.observed.extend_from_slice(&observed);
         self.pred_mean.extend_from_slice(step.prediction.mean.as_slice());
         self.pred_cov.extend(step.prediction.cov.transpose().iter().copied());
         self.log_likelihood.push(step.log_likelihood);
@@ -157,7 +164,7 @@ fn run_task(
         let a = State::from_column_slice(&states[4 * k..4 * k + 4]);
         let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
         let step = e.update(&a, f, &b).map_err(|err| (k, err))?;
-        out.push(&step, &e.readout());
+        out.push(&step, &e.readout(), e.observed());
     }
     Ok(out)
 }
@@ -181,7 +188,8 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// and the options of `Estimator.pretrained` except `noise_shape`:
 /// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
 /// `noise` (default `"scaled"`), `scale_shape`, `scale_rate`,
-/// `scale_discount`, `process_noise`, `kernels`.
+/// `scale_discount`, `process_noise` (default 1e-5, the core's
+/// `DEFAULT_PROCESS_NOISE`), `kernels`.
 #[pyclass(module = "physalpaca")]
 #[derive(Clone)]
 pub struct ForceSpaceEstimator {
@@ -213,7 +221,10 @@ impl ForceSpaceEstimator {
                 )));
             }
         };
-        let o = Options::from_kwargs(options)?;
+        let mut o = Options::from_kwargs(options)?;
+        if !options.is_some_and(|o| o.contains("process_noise").unwrap_or(false)) {
+            o.process_noise = DEFAULT_PROCESS_NOISE;
+        }
         let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
         let inner = match o.max_hypotheses {
             1 => build::<1>(model, smoothing, &o),
@@ -240,7 +251,7 @@ impl ForceSpaceEstimator {
         let (s, f, n) = transition(&state, force, &next_state)?;
         let mut out = ForceRunOut::with_capacity(1);
         let step = self.inner.update(&s, f, &n).py()?;
-        out.push(&step, &self.inner.readout());
+        out.push(&step, &self.inner.readout(), self.inner.observed());
         let d = out.into_dict(py, &[1])?;
         // One step: drop the leading axis of length 1.
         let single = PyDict::new(py);
@@ -251,9 +262,9 @@ impl ForceSpaceEstimator {
     }
 
     /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
-    /// current belief; returns a dict of `pred_mean (T, 2)` and `pred_cov
-    /// (T, 2, 2)` (the predictive of each step's force-space rows, made
-    /// before it), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
+    /// current belief; returns a dict of `observed (T, 2)` (each step's
+    /// force-space rows `y`, after the filter), `pred_mean (T, 2)` and
+    /// `pred_cov (T, 2, 2)` (their predictive, made before the step), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
     /// `params_std`, `params_lo`, `params_hi` (the 90% intervals),
     /// `friction (T, 2)` (`[b_c, b_p]`), `change_prob`, `run_length`,
     /// `change_detected`, `noise_scale`, `dof`. The estimator continues

@@ -90,6 +90,17 @@ pub const FORCE_ROWS: usize = 2;
 /// `tests/force_space.rs` checks it against the rows' residuals on data.
 pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 
+/// The default process noise `q` of [`ForceSpaceEstimator::standard`]
+/// (`P ← P + q·diag(P₀)` per step): the rows are exact only to O(dt²) and
+/// the filter leaves some attenuation, a bias of about 0.1–0.3% that no
+/// amount of data averages away; without a floor the intervals shrink
+/// below it (l covered in 0–45% of runs after 1000 steps). The smallest
+/// `q` of {1e-6, 1e-5, 1e-4} that keeps every parameter coverage at 20,
+/// 100 and 1000 steps ≥ 0.80 on tuning runs (seed 16023 of
+/// `python -m physalpaca_train.calibration`'s conditions, sines+steps,
+/// K = 16); the evaluation (`docs/calibration.md`) uses other tasks.
+pub const DEFAULT_PROCESS_NOISE: f64 = 1e-5;
+
 /// The errors-in-variables correction of the rows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -173,6 +184,8 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     /// them are valid.
     history: [Obs<T>; 2],
     held: u8,
+    /// The rows `y` the last update absorbed (after the filter).
+    observed: Vector2<T>,
     belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
     #[cfg_attr(feature = "serde", serde(skip, default = "KernelPath::auto"))]
     path: KernelPath,
@@ -186,7 +199,8 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// Refuses a restored filter history that no update writes (the model
     /// and the belief check themselves).
     fn check_state(&mut self) -> Result<()> {
-        let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()));
+        let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()))
+            && self.observed.iter().all(|x| x.finite());
         if self.held <= 2 && finite { Ok(()) } else { Err(crate::state::invalid("force-space filter history")) }
     }
 
@@ -216,7 +230,8 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
 impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The defaults: a cart of 1 kg, g = 9.81 m/s², dt = 0.05 s, the prior
     /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
-    /// scale ([`NoiseModel::scaled`]), [`Smoothing::Binomial`] and
+    /// scale ([`NoiseModel::scaled`]), process noise
+    /// [`DEFAULT_PROCESS_NOISE`], [`Smoothing::Binomial`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
         let (mean, cov) = Self::standard_prior()?;
@@ -228,6 +243,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
             ChangeConfig::default(),
         )?;
         est.set_noise_model(NoiseModel::scaled())?;
+        est.set_process_noise(T::lit(DEFAULT_PROCESS_NOISE))?;
         Ok(est)
     }
 
@@ -261,6 +277,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
             smoothing: Smoothing::Binomial,
             history: [Obs::zeros(); 2],
             held: 0,
+            observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
             path: KernelPath::auto(),
         })
@@ -330,7 +347,14 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         let step = self.belief.update_noise_on(self.path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
         self.history = [self.history[1], raw];
         self.held = (self.held + 1).min(2);
+        self.observed = obs.y;
         Ok(step)
+    }
+
+    /// The rows `y` (after the filter) that the last [`Self::update`]
+    /// absorbed, whose predictive its step reported; zero before the first.
+    pub fn observed(&self) -> Vector2<T> {
+        self.observed
     }
 
     /// The pole: `l = θ₃` and `m_p = θ₁/θ₃` with their standard deviations

@@ -123,6 +123,7 @@ fn scaled_noise_log_density_is_the_two_dimensional_student_t() {
     let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
     est.set_smoothing(Smoothing::None);
     est.set_noise_model(NoiseModel::Scaled { shape: a, rate: b, discount: 1.0 }).unwrap();
+    est.set_process_noise(0.0).unwrap();
     let params = CartPoleParams::new(0.3, 0.8).unwrap();
     let (s, f, n) = rollout(params, 1, 1e-3, &mut rng)[0];
     let (phi, y) = est.rows(&s, f, &n).unwrap();
@@ -259,6 +260,8 @@ fn rows_stay_exact_on_fast_spins() {
         let fast = data.iter().any(|d| d.0[3].abs() > 8.0);
         let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
         est.set_smoothing(Smoothing::None);
+        // The rows alone: no random walk that would follow their local error.
+        est.set_process_noise(0.0).unwrap();
         for (s, f, n) in &data {
             est.update(s, *f, n).unwrap();
         }
