@@ -1,0 +1,173 @@
+"""`physalpaca.ForceSpaceEstimator` against an independent NumPy reference of
+the force-space rows (docs/design.md, "Force space"): the rows, the posterior
+(batch conjugate formula), the 2-dimensional Student-t against scipy, the
+filter, run / run_batch / update agreement, pickling and refusals."""
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import physalpaca
+
+G, DT, MC = 9.81, 0.05, 1.0
+
+
+def wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def ref_rows(s, f, n):
+    """(Phi (2, 5), y (2,)) of one transition, from the design's equations."""
+    a, alpha = (n[1] - s[1]) / DT, (n[3] - s[3]) / DT
+    dth = wrap(n[2] - s[2])
+    th = s[2] + dth / 2
+    x = dth / 2
+    sinc = math.sin(x) / x if abs(x) > 1e-8 else 1.0
+    moment = (n[3] * math.cos(n[2]) - s[3] * math.cos(s[2])) / DT
+    phi = np.array([[a, moment, (s[1] + n[1]) / 2, 0, 0], [0, 0, 0, alpha, dth / DT]])
+    y = np.array([f - MC * a, -(a * math.cos(th) + G * math.sin(th)) * sinc])
+    return phi, y
+
+
+def ref_prior():
+    """θ = [m_p, m_p·l, b_c, l, β] of independent uniforms m_p ∈ [0.1, 0.5],
+    l ∈ [0.5, 1.5], b_c, β ∈ [0, 1]."""
+    em, vm, el, vl = 0.3, 0.4**2 / 12, 1.0, 1.0 / 12
+    mean = np.array([em, em * el, 0.5, el, 0.5])
+    cov = np.diag([vm, (vm + em**2) * (vl + el**2) - (em * el) ** 2, 1 / 12, vl, 1 / 12])
+    cov[0, 1] = cov[1, 0] = vm * el
+    cov[1, 3] = cov[3, 1] = em * vl
+    return mean, cov
+
+
+NOISE = np.diag([1.39e-3, 1.20e-3])
+
+
+@pytest.fixture(scope="module")
+def data():
+    plant = physalpaca.CartPole(pole_mass=0.25, pole_length=1.1, dt=DT, substeps=4, cart_friction=0.4,
+                                pivot_damping=0.02)
+    rng = np.random.default_rng(3)
+    forces = 6 * np.sin(0.6 * np.arange(120)) + rng.normal(0, 2, 120)
+    states = plant.rollout([0.0, 0.0, 2.0, 0.0], forces) + rng.normal(0, 1e-3, (121, 4))
+    return states, forces
+
+
+def test_observed_rows_match_the_reference(data):
+    states, forces = data
+    out = physalpaca.ForceSpaceEstimator(smoothing="none").run(states, forces)
+    ref = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
+    np.testing.assert_allclose(out["observed"], ref, rtol=1e-12, atol=1e-12)
+
+
+def test_binomial_filter_is_the_causal_1_2_1_average(data):
+    states, forces = data
+    out = physalpaca.ForceSpaceEstimator(smoothing="binomial").run(states, forces)
+    raw = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
+    np.testing.assert_allclose(out["observed"][0], raw[0], atol=1e-12)
+    np.testing.assert_allclose(out["observed"][1], (raw[0] + raw[1]) / 2, atol=1e-12)
+    np.testing.assert_allclose(out["observed"][2:], (raw[:-2] + 2 * raw[1:-1] + raw[2:]) / 4, atol=1e-12)
+
+
+def test_known_noise_posterior_is_the_batch_formula(data):
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(smoothing="none", noise="known", process_noise=0.0)
+    est.run(states, forces)
+    mean0, cov0 = ref_prior()
+    prec, info = np.linalg.inv(cov0), np.linalg.solve(cov0, mean0)
+    inv_noise = np.linalg.inv(NOISE)
+    for k in range(len(forces)):
+        phi, y = ref_rows(states[k], forces[k], states[k + 1])
+        prec += phi.T @ inv_noise @ phi
+        info += phi.T @ inv_noise @ y
+    cov = np.linalg.inv(prec)
+    mean, got_cov = est.posterior()
+    np.testing.assert_allclose(mean, cov @ info, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got_cov, cov, rtol=1e-8, atol=1e-16)
+
+
+def test_scaled_first_step_is_the_bivariate_student_t(data):
+    states, forces = data
+    a0 = b0 = 2.0
+    est = physalpaca.ForceSpaceEstimator(smoothing="none", noise="scaled", scale_shape=a0, scale_rate=b0,
+                                         scale_discount=1.0, process_noise=0.0)
+    u = est.update(states[0], forces[0], states[1])
+    phi, y = ref_rows(states[0], forces[0], states[1])
+    mean0, cov0 = ref_prior()
+    scale = (b0 / a0) * (phi @ cov0 @ phi.T + NOISE)
+    want = stats.multivariate_t(loc=phi @ mean0, shape=scale, df=2 * a0).logpdf(y)
+    assert u["log_likelihood"] == pytest.approx(want, rel=1e-10)
+    assert u["dof"] == 2 * a0
+    # pred_cov is the covariance: scale·ν/(ν − 2).
+    np.testing.assert_allclose(u["pred_cov"], scale * (2 * a0) / (2 * a0 - 2), rtol=1e-12)
+
+
+def test_run_update_and_run_batch_agree(data):
+    states, forces = data
+    a = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    b = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    run = a.run(states, forces)
+    for k in range(len(forces)):
+        u = b.update(states[k], forces[k], states[k + 1])
+    for key in ("params_mean", "params_lo", "params_hi", "friction", "change_prob", "noise_scale"):
+        np.testing.assert_array_equal(run[key][-1], u[key])
+    batch = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run_batch(np.stack([states, states]),
+                                                                        np.stack([forces, forces]))
+    for key, v in run.items():
+        np.testing.assert_array_equal(batch[key][1], v)
+    assert a.count == b.count == len(forces)
+
+
+def test_recovers_the_pole_and_friction(data):
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    out = est.run(states, forces)
+    m_p, l = out["params_mean"][-1]
+    assert abs(m_p / 0.25 - 1) < 0.02 and abs(l / 1.1 - 1) < 0.01
+    lo, hi = out["params_lo"][-1], out["params_hi"][-1]
+    assert np.all(lo < hi)
+    assert abs(est.friction_estimate()[0] - 0.4) < 0.1
+    assert not out["change_detected"].any()
+
+
+def test_pickle_continues_exactly(data):
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=4, smoothing="binomial")
+    est.run(states[:61], forces[:60])
+    back = pickle.loads(pickle.dumps(est))
+    assert back.max_hypotheses == 4 and back.count == 60 and back.smoothing == "binomial"
+    a, b = est.run(states[60:], forces[60:]), back.run(states[60:], forces[60:])
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    with pytest.raises(physalpaca.StateError):
+        physalpaca.ForceSpaceEstimator(max_hypotheses=16).restore_state(est.state_bytes())
+    bad = bytearray(est.state_bytes())
+    bad[len(bad) // 2] ^= 1
+    with pytest.raises(physalpaca.StateError):
+        est.restore_state(bytes(bad))
+
+
+def test_refusals_name_the_argument_and_change_nothing(data):
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    est.run(states[:11], forces[:10])
+    before = est.state_bytes()
+    with pytest.raises(physalpaca.InvalidInputError, match="state"):
+        est.update([np.nan, 0, 0, 0], 1.0, states[1])
+    with pytest.raises(physalpaca.InvalidInputError, match="states"):
+        est.run(states[:5], forces[:5])
+    bad = states[:11].copy()
+    bad[7, 1] = np.inf
+    with pytest.raises(physalpaca.InvalidInputError, match="step 6"):
+        est.run(bad, forces[:10])
+    assert est.state_bytes() == before
+    for kwargs, name in [({"smoothing": "median"}, "smoothing"), ({"max_hypotheses": 3}, "max_hypotheses"),
+                         ({"noise_shape": "none"}, "noise_shape"), ({"hazard": 2.0}, "hazard"),
+                         ({"dt": -1.0}, "dt")]:
+        with pytest.raises(physalpaca.InvalidInputError, match=name):
+            physalpaca.ForceSpaceEstimator(**kwargs)
+    with pytest.raises(TypeError, match="unexpected option"):
+        physalpaca.ForceSpaceEstimator(friction=True)
