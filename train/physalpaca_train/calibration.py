@@ -89,6 +89,8 @@ FRICTION = SCENARIO_TABLE["friction"]
 SIGMAS = (1e-3, 3e-3, 1e-2)
 #: χ²(4) 0.9 quantile: 1 − e^{−x/2}(1 + x/2) = 0.9.
 CHI2_4_90 = 7.779440339734858
+#: The 90% quantile of χ² with 2 degrees of freedom (the force-space rows): −2 ln 0.1.
+CHI2_2_90 = 4.605170185988091
 Z90 = plots.Z90
 #: First transition of the one-step metrics.
 START = 20
@@ -296,6 +298,9 @@ def drift_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]) -> Tasks:
 
 #: The rows without the fitted noise shape (docs/design.md#noise-shape):
 #: every other row uses the model's shape, the estimator's default.
+#: The force-space physics block (``physalpaca.ForceSpaceEstimator``), run in place of a model.
+FORCE = "force-physics"
+FORCE_ROW = "force-physics scaled"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
 NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
@@ -323,6 +328,11 @@ def methods(q: float) -> dict:
         "adaptive K=1 scaled": ("adaptive", sc),
         f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
+        # Its defaults: noise scaled, (1,2,1)/4 smoothing, process noise 1e-5.
+        FORCE_ROW: (FORCE, det),
+        "force-physics scaled, no smoothing": (FORCE, {**det, "smoothing": "none"}),
+        "force-physics scaled, q=0": (FORCE, {**det, "process_noise": 0.0}),
+        "force-physics K=1 scaled": (FORCE, {}),
     }
 
 
@@ -336,12 +346,16 @@ def tracking_methods(q: float, hypotheses: int) -> dict:
                                                                            "noise": noise, **extra})
     out[f"adaptive-wide K={hypotheses} scaled, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
                                                                             "noise": "scaled"})
+    out[f"force-physics K={hypotheses} scaled"] = (FORCE, {"max_hypotheses": hypotheses})
     return out
 
 
 def run(model: str, options: dict, states: np.ndarray, forces: np.ndarray, weights: Path = DEFAULT_WEIGHTS) -> dict:
     """Every output of ``Estimator.run`` over every rollout from the prior,
-    stacked (N, T, …): ``Estimator.run_batch``, on all cores."""
+    stacked (N, T, …): ``Estimator.run_batch``, on all cores (for ``FORCE``,
+    ``ForceSpaceEstimator.run_batch``)."""
+    if model == FORCE:
+        return physalpaca.ForceSpaceEstimator(**options).run_batch(states, forces)
     return estimator(model, weights, **options).run_batch(states, forces)
 
 
@@ -377,12 +391,16 @@ def inverse_ls(states: np.ndarray, forces: np.ndarray, at, **options) -> np.ndar
 
 
 def one_step(out: dict, states: np.ndarray, start: int = START) -> dict:
-    """Coverage and NLL of the one-step predictive over transitions start..T−1."""
-    e = (np.diff(states, axis=1) - out["pred_mean"])[:, start:]
+    """Coverage and NLL of the one-step predictive over transitions start..T−1:
+    of the state increment, or for a force-space run (one with ``observed``)
+    of its 2-dimensional rows."""
+    force = "observed" in out
+    y = out["observed"] if force else np.diff(states, axis=1)
+    e = (y - out["pred_mean"])[:, start:]
     C = out["pred_cov"][:, start:]
     d2 = np.einsum("nti,nti->nt", e, np.linalg.solve(C, e[..., None])[..., 0])
     z = np.abs(e) / np.sqrt(np.diagonal(C, axis1=2, axis2=3))
-    m = {"cov90": float(np.mean(d2 < CHI2_4_90)), "cov90_z": float(np.mean(z < Z90)),
+    m = {"cov90": float(np.mean(d2 < (CHI2_2_90 if force else CHI2_4_90))), "cov90_z": float(np.mean(z < Z90)),
          "nll": float(np.mean(-out["log_likelihood"][:, start:]))}
     if np.any(out["noise_scale"] != 1.0):
         m["noise_scale"] = float(np.median(out["noise_scale"][:, start:]))
@@ -1192,10 +1210,41 @@ def reading(res: dict, at, counts: dict) -> str:
     factor_means = {k: [float(np.mean([g["false_alarms_per_1000"] for g in grid if g[k] == v])) for v in SWEEP[k]]
                     for k in SWEEP}
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
+    F, Fns, Fq0 = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0"
+    fsw, fsw_noisy = sw[f"force-physics K={K} scaled"], noisy_sw[f"force-physics K={K} scaled"]
+    fdr = dr[f"force-physics K={K} scaled"]
+    every = lambda c: True  # noqa: E731
+    f_pcov = [r[F][f"{p}_cover@{k}"] for c, r in conds for p in ("mp", "l") for k in at]
     out = [
         f"What {res['tasks']} tasks per condition show ({N} no-change conditions of {T} transitions, one seed). "
         "Counts are conditions where the target is met / measured; the tables below have each cell.",
         "",
+        f"- **The force-space physics block (`{F}`: `physalpaca.ForceSpaceEstimator`, no network, no training; "
+        "design §2, \"Force space\"), against the targets.** False alarms ≤ 1 / 1000 in "
+        f"{met(F, 'false_alarms_per_1000')} conditions ({span(vals(F, 'false_alarms_per_1000'), f2)}), one-step "
+        f"coverage of its 2-dimensional rows in [0.85, 0.95] in {met(F, 'cov90')} ({span(vals(F, 'cov90'))}; "
+        f"per component {span(vals(F, 'cov90_z'))}), parameter coverage in [0.80, 0.95] at all of {', '.join(map(str, at))} "
+        f"in {met(F, 'pcov')} (every cell: {span(f_pcov)}), half-widths ≤ 5% in {met(F, 'hw')}, errors after {n1} in "
+        f"{met(F, 'err')} ({span(vals(F, f'mp@{n1}'), pct)} m_p, {span(vals(F, f'l@{n1}'), pct)} l; with friction "
+        f"{span(vals(F, f'mp@{n1}', fr), pct)}, with the rod {span(vals(F, f'mp@{n1}', rod), pct)}, where `{sc}` is "
+        f"{span(vals(sc, f'mp@{n1}', every), pct)} over all conditions). Its rows are the exact inverse dynamics "
+        "averaged over the step, with friction and damping among the unknowns, and `m_p = (m_p·l)/l` does not see "
+        "the rod's mass on the cart. Against `inverse-ls (friction)` (the classical baseline with the same unknowns): "
+        f"{span(vals('inverse-ls (friction)', f'mp@{n1}', every), pct)} m_p after {n1}, at σ = 1e-2 "
+        f"{span(vals('inverse-ls (friction)', f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)} against "
+        f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}: the (1, 2, 1)/4 filter removes "
+        f"most of the errors-in-variables bias (without it, `{Fns}`: "
+        f"{span(vals(Fns, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, signed "
+        f"{span(vals(Fns, f'mp_bias@{n1}', lambda c: c.sigma == SIGMAS[-1]), signed)}). Without its process noise "
+        f"(`{Fq0}`) the intervals fall below the rows' residual bias: l covered {span(vals(Fq0, f'l_cover@{T}'))} of "
+        f"runs after {T} (with it {span(vals(F, f'l_cover@{T}'))}). Switch runs: median delay "
+        f"{num(fsw['median_delay'], '{:.0f}')}, missed {pct(fsw['missed'])} at σ = 1e-3 and "
+        f"{num(fsw_noisy['median_delay'], '{:.0f}')} / {pct(fsw_noisy['missed'])} at σ = 1e-2, "
+        f"{pct(fsw[f'mp@+{AFTER}'])} / {pct(fsw[f'l@+{AFTER}'])} (m_p / l) off {AFTER} transitions after the change "
+        f"({pct(fsw_noisy[f'mp@+{AFTER}'])} / {pct(fsw_noisy[f'l@+{AFTER}'])} at σ = 1e-2). Drift: {pct(fdr['mp@end'])} off "
+        f"in m_p at the end, {fdr['alarms_per_1000_ramp']:.1f} alarms / 1000 during the ramp. Where it has no "
+        "column (actuator lag, Coulomb friction) it is not tested here; that is what the meta-learned residual "
+        "forces of issue #17 are for.",
         f"- **One-step 90% coverage in [0.85, 0.95]: met with the unknown noise scale, missed without it.** "
         f"`{sc}` meets it in {met(sc, 'cov90')} conditions (χ² coverage {span(vals(sc, 'cov90'))}), `{k1s}` in "
         f"{met(k1s, 'cov90')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90')}. The trained Gaussian does not: "
