@@ -80,8 +80,15 @@ def test_switch_drift_and_sweep_report_what_the_page_shows(quick):
         assert check["best"][key] == res["sweep_best"][key]
         assert check["defaults"][key] == calibration.DEFAULTS[key]
     assert check["best"]["tasks"] == res["tasks"]
-    assert len(res["switch"]) == 7 + len(calibration.inverse_ls_variants())
-    assert len(res["drift"]) == 14
+    tracked = calibration.tracking_methods(res["q"], calibration.K)
+    assert len(tracked) == 8 and f"force-physics K={calibration.K} scaled" in tracked
+    assert set(res["switch"]) == set(tracked) | set(calibration.inverse_ls_variants())
+    assert len(res["drift"]) == 2 * len(tracked)
+    # The force-space rows are judged on their own 2-dimensional predictive.
+    for c in res["conditions"]:
+        row = c["rows"][calibration.FORCE_ROW]
+        assert row["tasks"] == res["tasks"] and 0.0 <= row["cov90"] <= 1.0 and row["false_alarms_per_1000"] >= 0.0
+        assert np.isfinite(row[f"mp@{res['at'][1]}"]) and f"mp_cover@{res['steps']}" in row
     for m in res["drift"].values():
         assert m["tasks"] == res["tasks"] and np.isfinite(m["mp@end"])
     for rel in res["figures"].values():
