@@ -17,6 +17,7 @@ use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::{MultiSine, Rng, random_state};
+use physalpaca::force_space::ForceSpaceEstimator;
 use physalpaca::lsq::{InverseLeastSquares, NominalLeastSquares};
 use physalpaca::nominal::NominalModel;
 use physalpaca::nominal_estimator::NominalEstimator;
@@ -31,7 +32,8 @@ const READING: &str = "nominal-ls and the nominal block alone fit the Euler, D �
          biased; the meta-learned features absorb that model error, so the same physical block stacked with\n\
          them converges to the truth. inverse-ls regresses the exact force-form dynamics. After the change,\n\
          the plain posterior averages the two poles and stays confident about the wrong one; forgetting\n\
-         drifts over; change detection restarts the belief at the change.";
+         drifts over; change detection restarts the belief at the change. The force-space block regresses the\n\
+         same exact dynamics as inverse-ls with a prior, friction columns and change detection.";
 
 fn pm(e: &PhysicalEstimate<f64>) -> String {
     format!("{:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}", e.pole_mass, e.pole_mass_std, e.pole_length, e.pole_length_std)
@@ -75,6 +77,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The same detector with an unknown noise scale (Student-t predictive).
     let mut scaled = Estimator::<f64, _, _, 16>::pretrained("adaptive")?;
     scaled.set_noise_model(NoiseModel::scaled())?;
+    // The physics block alone in force space, exact, with its defaults (K = 16).
+    let mut force_space = ForceSpaceEstimator::<f64, 16>::standard()?;
+    let (mut force_alarms, mut force_reads) = (Vec::new(), Vec::new());
 
     let mut rng = Rng::new(seed);
     let force = MultiSine::standard(&mut rng);
@@ -124,6 +129,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if scaled.update(&obs, f, &next_obs)?.change_detected {
             scaled_alarms.push(k);
         }
+        if force_space.update(&obs, f, &next_obs)?.change_detected {
+            force_alarms.push(k);
+        }
+        if [20, CHANGE, CHANGE + 50].contains(&k) {
+            force_reads.push((k, force_space.physical()?));
+        }
         obs = next_obs;
         let physical = |e: &Estimator<f64, _, _>| e.physical().expect("adaptive has a physical block");
         if k <= CHANGE && [1, 2, 5, 10, 20, 50, 100, 200].contains(&k) {
@@ -155,6 +166,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         onsets(&alarms)
     );
     println!("with an unknown noise scale (NoiseModel::scaled()): {}.", onsets(&scaled_alarms));
+    println!("\nthe force-space physics block (ForceSpaceEstimator, K = 16, no network): {}.", onsets(&force_alarms));
+    for (k, e) in &force_reads {
+        let ((m0, m1), (l0, l1)) = (e.pole_mass_interval, e.pole_length_interval);
+        println!(
+            "  after step {k:>3}: m_p = {:.3} kg (90%: {m0:.3}–{m1:.3}), l = {:.3} m (90%: {l0:.3}–{l1:.3})",
+            e.pole_mass, e.pole_length
+        );
+    }
     println!("\n{READING}");
     Ok(())
 }
