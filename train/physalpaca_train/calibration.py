@@ -465,6 +465,9 @@ def condition_rows(tasks: Tasks, at, q: float, weights: Path, keep=()) -> tuple[
         m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out)))
         if options.get("max_hypotheses", 1) > 1:
             m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
+            # Start-up: onsets in the first START transitions, while the noise scale is still being learned.
+            m["startup_alarm_share"] = float(np.sum(out["change_detected"][:, :START]) /
+                                             max(int(np.sum(out["change_detected"])), 1))
             m["adjacent_onsets"] = int(np.sum(out["change_detected"][:, 1:] & out["change_detected"][:, :-1]))
         rows[label] = m
         if label in keep:
@@ -1241,7 +1244,11 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{num(fsw['median_delay'], '{:.0f}')}, missed {pct(fsw['missed'])} at σ = 1e-3 and "
         f"{num(fsw_noisy['median_delay'], '{:.0f}')} / {pct(fsw_noisy['missed'])} at σ = 1e-2, "
         f"{pct(fsw[f'mp@+{AFTER}'])} / {pct(fsw[f'l@+{AFTER}'])} (m_p / l) off {AFTER} transitions after the change "
-        f"({pct(fsw_noisy[f'mp@+{AFTER}'])} / {pct(fsw_noisy[f'l@+{AFTER}'])} at σ = 1e-2). Drift: {pct(fdr['mp@end'])} off "
+        f"({pct(fsw_noisy[f'mp@+{AFTER}'])} / {pct(fsw_noisy[f'l@+{AFTER}'])} at σ = 1e-2). At σ = 1e-2 "
+        f"{span(vals(F, 'startup_alarm_share', lambda c: c.sigma == SIGMAS[-1]), pct)} of its alarm onsets fall in "
+        f"the first {START} transitions, while the noise scale climbs from Σ_ε's (σ = 1e-3) to the data's "
+        f"(`{Fns}`, without the filter's correlated rows, raises {span(vals(Fns, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} "
+        f"there against {span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}). Drift: {pct(fdr['mp@end'])} off "
         f"in m_p at the end, {fdr['alarms_per_1000_ramp']:.1f} alarms / 1000 during the ramp. Where it has no "
         "column (actuator lag, Coulomb friction) it is not tested here; that is what the meta-learned residual "
         "forces of issue #17 are for.",
