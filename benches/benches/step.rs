@@ -19,6 +19,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::NetScalar;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::force_space::ForceSpaceEstimator;
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
 use physalpaca::weights::Variant;
@@ -119,6 +120,27 @@ fn estimator(c: &mut Criterion) {
     });
 }
 
+/// The force-space physics block (no network; N = 5, a 2-row observation),
+/// plain and with change detection, on the fastest kernel path.
+fn force_space(c: &mut Criterion) {
+    fn run<const K: usize>(c: &mut Criterion, name: &str, data: &[physalpaca_benches::Transition<f64>]) {
+        let mut est = ForceSpaceEstimator::<f64, K>::standard().expect("defaults");
+        let mut k = 0;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let t = &data[k % N];
+                k += 1;
+                black_box(
+                    est.update(black_box(&t.state), black_box(t.force), black_box(&t.next_state)).expect("update"),
+                )
+            });
+        });
+    }
+    let data = trajectory::<f64>(N, 1);
+    run::<1>(c, "step/force-physics/f64", &data);
+    run::<16>(c, "step/force-physics/K16/f64", &data);
+}
+
 fn steady_state(c: &mut Criterion) {
     after::<1>(c, "steady/K1/after_10", 10);
     after::<1>(c, "steady/K1/after_100000", long_run());
@@ -127,6 +149,6 @@ fn steady_state(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = config();
-    targets = components, estimator, steady_state
+    targets = components, estimator, force_space, steady_state
 }
 criterion_main!(benches);
