@@ -299,3 +299,22 @@ fn state_round_trips_and_refuses_what_it_did_not_write() {
     assert!(ForceSpaceEstimator::<f32, 16>::from_state(&buf).is_err());
     assert!(ForceSpaceEstimator::<f64, 16>::from_state(&buf[..len - 1]).is_err());
 }
+
+/// Noise-free data repeated, 10⁵ steps: the noise scale settles at its
+/// floor instead of collapsing (it overflowed after 18 774 steps before
+/// `posterior::SCALE_FLOOR`), and the estimate stays on the truth.
+#[test]
+fn noise_free_data_for_long_does_not_collapse_the_scale() {
+    let mut rng = Rng::new(1);
+    let data = rollout(CartPoleParams::new(0.3, 0.8).unwrap(), 1000, 0.0, &mut rng);
+    let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    let mut last = None;
+    for i in 0..100_000 {
+        let (s, f, n) = &data[i % data.len()];
+        last = Some(est.update(s, *f, n).unwrap_or_else(|e| panic!("step {i}: {e}")));
+    }
+    let scale = last.unwrap().noise_scale;
+    assert!(scale > 0.5 * physalpaca::posterior::SCALE_FLOOR && scale < 1e-3, "noise scale {scale:e}");
+    let pole = est.physical().unwrap();
+    assert!(rel(pole.pole_mass, 0.3) < 0.01 && rel(pole.pole_length, 0.8) < 0.01, "{pole:?}");
+}

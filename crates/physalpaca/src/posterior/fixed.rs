@@ -8,6 +8,16 @@ use crate::scalar::check_all_finite;
 use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
 
+/// The smallest point scale `ŝ = b/a` that turns absolute process noise
+/// into the belief's units (`Q/ŝ`). Without a floor, data so clean that
+/// the random walk dominates the predictive drive ŝ to zero geometrically:
+/// each step's whitened residual is then measured against a `Q/ŝ` that
+/// grows as ŝ shrinks (on a noise-free trajectory repeated, the force-space
+/// estimator reached ŝ = 1e-312 and overflowed after 18 774 steps; now
+/// `tests/force_space.rs` runs 10⁵ such steps). 1e-6 of Σ_ε is a sensor a
+/// thousand times quieter than the one Σ_ε states; above it nothing changes.
+pub const SCALE_FLOOR: f64 = 1e-6;
+
 /// The belief `N(μ, P)` over θ ∈ R^N from observations of dimension `D`
 /// (default 4, the state increment), with its prior, its noise model
 /// (known, or scaled by an unknown `s` with the statistics `(a, b)`: then
@@ -168,12 +178,17 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
 
     /// The time update before an observation from statistics `scale`: the
     /// discounted statistics and the process noise in the belief's units
-    /// (`Q/ŝ` under an unknown scale, since `θ | s ~ N(μ, s·P)`).
+    /// (`Q/ŝ` under an unknown scale, since `θ | s ~ N(μ, s·P)`, with ŝ
+    /// floored at [`SCALE_FLOOR`]).
     pub(crate) fn time_update(&self, scale: Scale<T>) -> (Scale<T>, Option<SVector<T, N>>) {
         let scale = scale.discounted(self.noise_model.discount());
         let q = match self.noise_model {
             _ if !self.has_q => None,
-            NoiseModel::Scaled { .. } => Some(self.process_noise / scale.point()),
+            NoiseModel::Scaled { .. } => {
+                let point = scale.point();
+                let floor = T::lit(SCALE_FLOOR);
+                Some(self.process_noise / if point > floor { point } else { floor })
+            }
             NoiseModel::Known => Some(self.process_noise),
         };
         (scale, q)

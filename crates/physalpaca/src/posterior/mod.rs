@@ -41,7 +41,7 @@ mod tests;
 
 #[cfg(feature = "alloc")]
 pub use dynamic::{DynPosterior, View};
-pub use fixed::Posterior;
+pub use fixed::{Posterior, SCALE_FLOOR};
 
 use nalgebra::{Cholesky, SMatrix, SVector};
 
