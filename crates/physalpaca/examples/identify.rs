@@ -54,6 +54,37 @@ fn onsets(alarms: &[u32]) -> String {
     format!("alarm onsets at steps {after} after the change; {before} false alarm(s) in the {CHANGE} steps before it")
 }
 
+/// The scaled detector's alarms, then the force-space block's alarms and
+/// its read-outs with their 90% intervals.
+fn print_alarms_and_force_space(scaled: &[u32], alarms: &[u32], reads: &[(u32, PhysicalEstimate<f64>)]) {
+    println!("with an unknown noise scale (NoiseModel::scaled()): {}.", onsets(scaled));
+    println!("\nthe force-space physics block (ForceSpaceEstimator, K = 16, no network): {}.", onsets(alarms));
+    for (k, e) in reads {
+        let ((m0, m1), (l0, l1)) = (e.pole_mass_interval, e.pole_length_interval);
+        println!(
+            "  after step {k:>3}: m_p = {:.3} kg (90%: {m0:.3}–{m1:.3}), l = {:.3} m (90%: {l0:.3}–{l1:.3})",
+            e.pole_mass, e.pole_length
+        );
+    }
+}
+
+/// The truth and Part 1's table header.
+fn print_header([m_p, l, m_p2, l2]: [f64; 4], dt: f64, sigma: f64, seed: u64) {
+    println!(
+        "truth: m_p = {m_p:.3} kg, l = {l:.3} m, then {m_p2:.3} kg, {l2:.3} m after step {CHANGE}   \
+         (dt = {dt} s, noise σ = {sigma}, |F| ≤ 10 N, seed {seed})\n"
+    );
+    println!("Part 1: identification (estimates after each number of observed transitions)");
+    println!(
+        "{:>5} | {:>33} | {:>17} | {:>17} | {:>33}",
+        "step", "adaptive (meta-learned), ±1σ", "nominal-ls", "inverse-ls", "nominal block alone, ±1σ"
+    );
+    println!(
+        "{:>5} | {:>16} {:>16} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}",
+        "", "m_p", "l", "m_p", "l", "m_p", "l", "m_p", "l"
+    );
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: f64| args.get(i).map_or(Ok(default), |a| a.parse::<f64>());
@@ -87,19 +118,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let observe = |s: &State<f64>, rng: &mut Rng| s + State::from_fn(|_, _| sigma * rng.normal());
     let mut obs = observe(&s, &mut rng);
 
-    println!(
-        "truth: m_p = {m_p:.3} kg, l = {l:.3} m, then {m_p2:.3} kg, {l2:.3} m after step {CHANGE}   \
-         (dt = {dt} s, noise σ = {sigma}, |F| ≤ 10 N, seed {seed})\n"
-    );
-    println!("Part 1: identification (estimates after each number of observed transitions)");
-    println!(
-        "{:>5} | {:>33} | {:>17} | {:>17} | {:>33}",
-        "step", "adaptive (meta-learned), ±1σ", "nominal-ls", "inverse-ls", "nominal block alone, ±1σ"
-    );
-    println!(
-        "{:>5} | {:>16} {:>16} | {:>8} {:>8} | {:>8} {:>8} | {:>16} {:>16}",
-        "", "m_p", "l", "m_p", "l", "m_p", "l", "m_p", "l"
-    );
+    print_header([m_p, l, m_p2, l2], dt, sigma, seed);
     let (mut alarms, mut scaled_alarms) = (Vec::new(), Vec::new());
     for k in 1..=STEPS {
         if k == CHANGE + 1 {
@@ -165,15 +184,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         config.threshold,
         onsets(&alarms)
     );
-    println!("with an unknown noise scale (NoiseModel::scaled()): {}.", onsets(&scaled_alarms));
-    println!("\nthe force-space physics block (ForceSpaceEstimator, K = 16, no network): {}.", onsets(&force_alarms));
-    for (k, e) in &force_reads {
-        let ((m0, m1), (l0, l1)) = (e.pole_mass_interval, e.pole_length_interval);
-        println!(
-            "  after step {k:>3}: m_p = {:.3} kg (90%: {m0:.3}–{m1:.3}), l = {:.3} m (90%: {l0:.3}–{l1:.3})",
-            e.pole_mass, e.pole_length
-        );
-    }
+    print_alarms_and_force_space(&scaled_alarms, &force_alarms, &force_reads);
     println!("\n{READING}");
     Ok(())
 }
