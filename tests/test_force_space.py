@@ -171,3 +171,23 @@ def test_refusals_name_the_argument_and_change_nothing(data):
             physalpaca.ForceSpaceEstimator(**kwargs)
     with pytest.raises(TypeError, match="unexpected option"):
         physalpaca.ForceSpaceEstimator(friction=True)
+
+
+def test_plugin_noise_keeps_the_prior_and_pickles(data):
+    """noise="plugin": the scale is learned as with "scaled" but the
+    covariance of θ is P itself, so the first step from the prior gives the
+    same predictive (ŝ = b₀/a₀ = 1) and later ones differ."""
+    states, forces = data
+    kw = dict(smoothing="none", process_noise=0.0, scale_discount=1.0)
+    plug = physalpaca.ForceSpaceEstimator(noise="plugin", **kw)
+    conj = physalpaca.ForceSpaceEstimator(noise="scaled", **kw)
+    assert plug.noise == "plugin" and conj.noise == "scaled"
+    a, b = plug.run(states, forces), conj.run(states, forces)
+    assert a["log_likelihood"][0] == pytest.approx(b["log_likelihood"][0], rel=1e-12)
+    assert not np.allclose(a["log_likelihood"][5:], b["log_likelihood"][5:])
+    np.testing.assert_array_equal(a["dof"], b["dof"])
+    back = pickle.loads(pickle.dumps(plug))
+    assert back.noise == "plugin"
+    np.testing.assert_array_equal(back.posterior()[1], plug.posterior()[1])
+    with pytest.raises(physalpaca.InvalidInputError, match="plugin"):
+        physalpaca.ForceSpaceEstimator(noise="robust")

@@ -41,7 +41,7 @@ class _EstimatorOptions(TypedDict, total=False):
     window: int  # change_prob = P(run length <= window)
     threshold: float  # an alarm onset when change_prob crosses it
     forgetting: float  # λ in (0, 1], P ← P/λ before each update
-    noise: Literal["known", "scaled"]  # "scaled": unknown noise scale, Student-t predictive
+    noise: Literal["known", "scaled", "plugin"]  # "scaled": unknown noise scale, Student-t predictive; "plugin": the same scale plugged into the θ update
     scale_shape: float  # prior shape a0 of the noise scale (noise="scaled")
     scale_rate: float  # prior rate b0 (noise="scaled")
     scale_discount: float  # discount of (a, b) per step (noise="scaled")
@@ -281,7 +281,7 @@ class _ForceSpaceOptions(TypedDict, total=False):
     window: int
     threshold: float
     forgetting: float
-    noise: Literal["known", "scaled"]  # default "scaled"
+    noise: Literal["known", "scaled", "plugin"]  # default "scaled"
     scale_shape: float
     scale_rate: float
     scale_discount: float

@@ -332,6 +332,7 @@ def methods(q: float) -> dict:
         FORCE_ROW: (FORCE, det),
         "force-physics scaled, no smoothing": (FORCE, {**det, "smoothing": "none"}),
         "force-physics scaled, q=0": (FORCE, {**det, "process_noise": 0.0}),
+        "force-physics plug-in": (FORCE, {**det, "noise": "plugin"}),
         "force-physics K=1 scaled": (FORCE, {}),
     }
 
@@ -1213,7 +1214,7 @@ def reading(res: dict, at, counts: dict) -> str:
     factor_means = {k: [float(np.mean([g["false_alarms_per_1000"] for g in grid if g[k] == v])) for v in SWEEP[k]]
                     for k in SWEEP}
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
-    F, Fns, Fq0 = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0"
+    F, Fns, Fq0, Fp = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0", "force-physics plug-in"
     fsw, fsw_noisy = sw[f"force-physics K={K} scaled"], noisy_sw[f"force-physics K={K} scaled"]
     fdr = dr[f"force-physics K={K} scaled"]
     every = lambda c: True  # noqa: E731
@@ -1249,7 +1250,15 @@ def reading(res: dict, at, counts: dict) -> str:
         f"the first {START} transitions, while the noise scale climbs from Σ_ε's (σ = 1e-3) to the data's "
         f"(`{Fns}`, without the filter's correlated rows, raises {span(vals(Fns, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} "
         f"there against {span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}). Drift: {pct(fdr['mp@end'])} off "
-        f"in m_p at the end, {fdr['alarms_per_1000_ramp']:.1f} alarms / 1000 during the ramp. Where it has no "
+        f"in m_p at the end, {fdr['alarms_per_1000_ramp']:.1f} alarms / 1000 during the ramp. The noise scale plugged "
+        f"into the θ update instead of scaling the prior (`{Fp}`, design §6) keeps the prior at σ = 1e-2: m_p after "
+        f"{at[0]} transitions {span(vals(Fp, f'mp@{at[0]}', lambda c: c.sigma == SIGMAS[-1]), pct)} against "
+        f"{span(vals(F, f'mp@{at[0]}', lambda c: c.sigma == SIGMAS[-1]), pct)}, after {n1} "
+        f"{span(vals(Fp, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)} against "
+        f"{span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, one-step coverage "
+        f"{span(vals(Fp, 'cov90', lambda c: c.sigma == SIGMAS[-1]))} against {span(vals(F, 'cov90', lambda c: c.sigma == SIGMAS[-1]))}, "
+        f"false alarms {span(vals(Fp, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} against "
+        f"{span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}; the conjugate form stays the default. Where it has no "
         "column (actuator lag, Coulomb friction) it is not tested here; that is what the meta-learned residual "
         "forces of issue #17 are for.",
         f"- **One-step 90% coverage in [0.85, 0.95]: met with the unknown noise scale, missed without it.** "

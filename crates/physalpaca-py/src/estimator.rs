@@ -247,7 +247,9 @@ impl Options {
         if !given("noise") {
             for key in ["scale_shape", "scale_rate", "scale_discount"] {
                 if given(key) {
-                    return Err(InvalidInputError::new_err(format!("`{key}` applies only with noise=\"scaled\"")));
+                    return Err(InvalidInputError::new_err(format!(
+                        "`{key}` applies only with noise=\"scaled\" or \"plugin\""
+                    )));
                 }
             }
         }
@@ -260,7 +262,9 @@ impl Options {
             "known" => {
                 for key in ["scale_shape", "scale_rate", "scale_discount"] {
                     if options.is_some_and(|o| o.contains(key).unwrap_or(false)) {
-                        return Err(InvalidInputError::new_err(format!("`{key}` applies only with noise=\"scaled\"")));
+                        return Err(InvalidInputError::new_err(format!(
+                            "`{key}` applies only with noise=\"scaled\" or \"plugin\""
+                        )));
                     }
                 }
                 Some(NoiseModel::Known)
@@ -270,9 +274,14 @@ impl Options {
                 rate: option(options, "scale_rate", rate)?,
                 discount: option(options, "scale_discount", discount)?,
             }),
+            "plugin" => Some(NoiseModel::PlugIn {
+                shape: option(options, "scale_shape", shape)?,
+                rate: option(options, "scale_rate", rate)?,
+                discount: option(options, "scale_discount", discount)?,
+            }),
             other => {
                 return Err(InvalidInputError::new_err(format!(
-                    "`noise` must be \"known\" or \"scaled\", got {other:?}"
+                    "`noise` must be \"known\", \"scaled\" or \"plugin\", got {other:?}"
                 )));
             }
         };
@@ -862,6 +871,7 @@ impl Estimator {
         match self.est().noise_model() {
             NoiseModel::Known => "known",
             NoiseModel::Scaled { .. } => "scaled",
+            NoiseModel::PlugIn { .. } => "plugin",
         }
     }
     /// Transitions absorbed since the prior.

@@ -360,6 +360,7 @@ impl ForceSpaceEstimator {
         match self.inner.noise_model() {
             NoiseModel::Known => "known",
             NoiseModel::Scaled { .. } => "scaled",
+            NoiseModel::PlugIn { .. } => "plugin",
         }
     }
     /// `"force-physics"`.

@@ -295,7 +295,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return T::one();
         }
         let w = self.weights();
-        (0..self.active).fold(T::zero(), |acc, j| acc + w[j] * self.cov_factor(j))
+        (0..self.active).fold(T::zero(), |acc, j| acc + w[j] * self.prior.noise_scale_of(self.hyps[j].scale))
     }
 
     /// Normalized weights of the live hypotheses.
@@ -542,15 +542,16 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         for j in 0..self.active {
             let h = &self.hyps[j];
             let (scale, q) = self.prior.time_update(h.scale);
+            let plugged = self.prior.step_noise(scale, noise);
             let m = Moments {
                 mean: h.mean.as_slice(),
                 cov: h.cov.as_slice(),
                 inflate: self.inflate(),
                 q: q_slice(q.as_ref()),
-                noise,
+                noise: plugged.as_ref().unwrap_or(noise),
             };
             preds[j] = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?.0;
-            preds[j].cov *= self.prior.cov_factor(scale);
+            preds[j].cov *= self.prior.pred_factor(scale);
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
     }
@@ -575,7 +576,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     fn dof(&self, scale: Scale<T>) -> T {
         match self.prior.noise_model() {
             NoiseModel::Known => T::lit(f64::INFINITY),
-            NoiseModel::Scaled { .. } => T::lit(2.0) * scale.shape,
+            NoiseModel::Scaled { .. } | NoiseModel::PlugIn { .. } => T::lit(2.0) * scale.shape,
         }
     }
 
@@ -613,6 +614,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let qs = q_slice(q.as_ref());
         let h = &mut self.hyps[0];
         let scratch = self.scratch[0].as_mut_slice();
+        let plugged = self.prior.step_noise(scale, noise);
+        let noise = plugged.as_ref().unwrap_or(noise);
         let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
         let prepared = kernel::prepare::<I, T, D>(m, f, y, scratch)?;
         let (upd, new_scale) = self.prior.observe(&prepared, scale);
@@ -629,7 +632,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             change_prob: T::zero(),
             run_length: h.run_length,
             change_detected: false,
-            noise_scale: self.prior.cov_factor(new_scale),
+            noise_scale: self.prior.noise_scale_of(new_scale),
             dof: self.dof(scale),
         })
     }
@@ -678,12 +681,13 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             let h = &self.hyps[j];
             let (scale, q) = self.prior.time_update(h.scale);
             g.qs[j] = q;
+            let plugged = self.prior.step_noise(scale, noise);
             let m = Moments {
                 mean: h.mean.as_slice(),
                 cov: h.cov.as_slice(),
                 inflate,
                 q: q_slice(g.qs[j].as_ref()),
-                noise,
+                noise: plugged.as_ref().unwrap_or(noise),
             };
             let prepared = kernel::prepare::<I, T, D>(m, f, y, self.scratch[j].as_mut_slice())?;
             let (upd, new_scale) = self.prior.observe(&prepared, scale);
@@ -711,18 +715,19 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     ) -> Result<Fresh<T, N, D>> {
         let fresh_prior = match self.prior.noise_model() {
             NoiseModel::Known => self.prior.noise_model().prior_scale(),
-            NoiseModel::Scaled { shape, .. } => {
+            NoiseModel::Scaled { shape, .. } | NoiseModel::PlugIn { shape, .. } => {
                 let point = (0..self.active).fold(T::zero(), |acc, j| acc + w_before[j] * self.hyps[j].scale.point());
                 Scale { shape, rate: shape * point }
             }
         };
         let (fresh_scale, fresh_q) = self.prior.time_update(fresh_prior);
+        let plugged = self.prior.step_noise(fresh_scale, noise);
         let prior = Moments {
             mean: self.prior.prior_mean().as_slice(),
             cov: self.prior.prior_cov().as_slice(),
             inflate,
             q: q_slice(fresh_q.as_ref()),
-            noise,
+            noise: plugged.as_ref().unwrap_or(noise),
         };
         let prepared = kernel::prepare::<I, T, D>(prior, f, y, self.fresh_scratch.as_mut_slice())?;
         Ok(Fresh { scale: self.prior.observe(&prepared, fresh_scale).1, q: fresh_q, z: prepared.z })

@@ -173,8 +173,8 @@ impl<T: Real> Obs<T> {
 /// returns `Err` and leaves the estimator unchanged.
 ///
 /// With the feature `serde` its whole state saves and restores
-/// ([`Self::save_state`], [`Self::from_state`]; the kernel path is not
-/// part of it and restores as [`KernelPath::auto`]).
+/// (`save_state`, `from_state`; the kernel path is not part of it and
+/// restores as [`KernelPath::auto`]).
 #[derive(Debug, Clone, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(remote = "Self", bound = ""))]
 pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {

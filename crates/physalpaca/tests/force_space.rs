@@ -318,3 +318,57 @@ fn noise_free_data_for_long_does_not_collapse_the_scale() {
     let pole = est.physical().unwrap();
     assert!(rel(pole.pole_mass, 0.3) < 0.01 && rel(pole.pole_length, 0.8) < 0.01, "{pole:?}");
 }
+
+/// The plugged-in noise scale against a direct computation: per step
+/// `(a, b) ← δ(a, b)`, `ŝ = b/a`, the Kalman update with noise `ŝ·Σ_ε`, the
+/// Student-t log density with 2a degrees of freedom and scale
+/// `S = ΦPΦᵀ + ŝΣ_ε`, then `a += 1`, `b += ŝ·eᵀS⁻¹e/2`.
+#[test]
+fn plugged_in_scale_is_the_direct_recursion() {
+    let mut rng = Rng::new(12);
+    let (a0, b0, delta) = (2.0, 2.0, 0.95);
+    let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    est.set_smoothing(Smoothing::None);
+    est.set_process_noise(0.0).unwrap();
+    est.set_noise_model(NoiseModel::PlugIn { shape: a0, rate: b0, discount: delta }).unwrap();
+    let noise = Matrix2::from_row_slice(&FORCE_NOISE_COV);
+    let (mut mean, mut cov) = ForceSpaceEstimator::<f64, 1>::standard_prior().unwrap();
+    let (mut a, mut b) = (a0, b0);
+    let params = CartPoleParams::new(0.35, 1.2).unwrap().with_damping(0.3, 0.01).unwrap();
+    for (s, f, n) in rollout(params, 60, 1e-2, &mut rng) {
+        let (phi, y) = est.rows(&s, f, &n).unwrap();
+        (a, b) = (a * delta, b * delta);
+        let point = b / a;
+        let big_s = phi * cov * phi.transpose() + noise * point;
+        let s_inv = big_s.try_inverse().unwrap();
+        let e = y - phi * mean;
+        let maha = (e.transpose() * s_inv * e)[0];
+        let nu = 2.0 * a;
+        let direct = (nu / 2.0).ln()
+            - (nu * std::f64::consts::PI).ln()
+            - 0.5 * big_s.determinant().ln()
+            - f64::midpoint(nu, 2.0) * (maha / nu).ln_1p();
+        let gain = cov * phi.transpose() * s_inv;
+        mean += gain * e;
+        cov -= gain * phi * cov;
+        (a, b) = (a + 1.0, b + 0.5 * point * maha);
+        let step = est.update(&s, f, &n).unwrap();
+        assert!(
+            (step.log_likelihood - direct).abs() < 1e-9 * direct.abs().max(1.0),
+            "{} / {direct}",
+            step.log_likelihood
+        );
+        np_close(&step.prediction.cov, &(big_s * (a - 1.0) / (a - 2.0)), 1e-9);
+        assert!((step.noise_scale - b / (a - 1.0)).abs() < 1e-9 * step.noise_scale);
+    }
+    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    est.posterior_into(&mut m, &mut c).unwrap();
+    np_close(&SMatrix::<f64, 5, 1>::from(m), &mean, 1e-9);
+    // θ's covariance is P itself: no factor E[s].
+    np_close(&SMatrix::<f64, 5, 5>::from_column_slice(&c), &cov, 1e-9);
+}
+
+fn np_close<const R: usize, const C: usize>(got: &SMatrix<f64, R, C>, want: &SMatrix<f64, R, C>, tol: f64) {
+    let err = (got - want).amax() / want.amax();
+    assert!(err < tol, "relative difference {err:e}");
+}

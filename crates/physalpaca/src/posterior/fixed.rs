@@ -189,9 +189,19 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
                 let floor = T::lit(SCALE_FLOOR);
                 Some(self.process_noise / if point > floor { point } else { floor })
             }
-            NoiseModel::Known => Some(self.process_noise),
+            NoiseModel::Known | NoiseModel::PlugIn { .. } => Some(self.process_noise),
         };
         (scale, q)
+    }
+
+    /// This step's noise covariance for the kernel from `noise` and the
+    /// time-updated statistics: `ŝ·noise` when the scale is plugged in,
+    /// `None` (use `noise` as it is) otherwise.
+    pub(crate) fn step_noise(&self, scale: Scale<T>, noise: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
+        match self.noise_model {
+            NoiseModel::PlugIn { .. } => Some(noise * scale.point()),
+            _ => None,
+        }
     }
 
     /// The prediction and density of an observation under the noise model,
@@ -208,17 +218,45 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
                 let log_likelihood = student_log_density::<T, D>(z2, prepared.half_log_det, scale);
                 (Update { prediction, log_likelihood }, scale.observed::<D>(z2))
             }
+            NoiseModel::PlugIn { .. } => {
+                // The kernel whitened with S = ΦPΦᵀ + ŝΣ_ε; the statistics
+                // and the t density take S/ŝ (the conjugate form's scale).
+                let point = scale.point();
+                let z2 = prepared.z.norm_squared() * point;
+                let half_log_det = prepared.half_log_det - T::lit(D as f64 * 0.5) * point.ln();
+                let mut prediction = prepared.update.prediction;
+                prediction.cov *= self.pred_factor(scale);
+                let log_likelihood = student_log_density::<T, D>(z2, half_log_det, scale);
+                (Update { prediction, log_likelihood }, scale.observed::<D>(z2))
+            }
         }
     }
 
-    /// The predictive covariance factor of the noise model (`E[s]` of the
-    /// time-updated statistics, 1 when the noise is known).
+    /// The factor from `P` to the covariance of θ (`E[s]` under the
+    /// conjugate unknown scale, 1 when the noise is known or plugged in).
     pub(crate) fn cov_factor(&self, scale: Scale<T>) -> T {
         match self.noise_model {
-            NoiseModel::Known => T::one(),
+            NoiseModel::Known | NoiseModel::PlugIn { .. } => T::one(),
             NoiseModel::Scaled { .. } => scale.mean(),
         }
     }
+
+    /// The estimated noise scale `E[s]` (1 when the noise is known).
+    pub(crate) fn noise_scale_of(&self, scale: Scale<T>) -> T {
+        if self.noise_model.learns_scale() { scale.mean() } else { T::one() }
+    }
+
+    /// The factor from the kernel's predictive covariance to the noise
+    /// model's: `E[s]` (conjugate), `ν/(ν − 2) = a/(a − 1)` (plugged in,
+    /// whose kernel covariance already holds ŝ), 1 (known).
+    pub(crate) fn pred_factor(&self, scale: Scale<T>) -> T {
+        match self.noise_model {
+            NoiseModel::Known => T::one(),
+            NoiseModel::Scaled { .. } => scale.mean(),
+            NoiseModel::PlugIn { .. } => scale.shape / (scale.shape - T::one()),
+        }
+    }
+
     /// The posterior mean μ.
     pub fn mean(&self) -> &SVector<T, N> {
         &self.mean
@@ -274,15 +312,16 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         kernel::check(&f)?;
         let mut c = SMatrix::<T, N, D>::zeros();
         let (scale, q) = self.time_update(self.scale);
+        let plugged = self.step_noise(scale, &self.noise_cov);
         let m = kernel::Moments {
             mean: self.mean.as_slice(),
             cov: self.cov.as_slice(),
             inflate: self.forgetting.recip(),
             q: q_slice(q.as_ref()),
-            noise: &self.noise_cov,
+            noise: plugged.as_ref().unwrap_or(&self.noise_cov),
         };
         let (mut prediction, _) = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?;
-        prediction.cov *= self.cov_factor(scale);
+        prediction.cov *= self.pred_factor(scale);
         Ok(prediction)
     }
 
@@ -340,12 +379,13 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         let inflate = self.forgetting.recip();
         let (scale, q) = self.time_update(self.scale);
         let qs = q_slice(q.as_ref());
+        let plugged = self.step_noise(scale, &self.noise_cov);
         let m = kernel::Moments {
             mean: self.mean.as_slice(),
             cov: self.cov.as_slice(),
             inflate,
             q: qs,
-            noise: &self.noise_cov,
+            noise: plugged.as_ref().unwrap_or(&self.noise_cov),
         };
         let prepared = kernel::prepare::<I, T, D>(m, &f, y, c.as_mut_slice())?;
         let (upd, scale) = self.observe(&prepared, scale);

@@ -140,6 +140,22 @@ pub enum NoiseModel<T> {
         /// Discount `δ ∈ (0, 1]` of `(a, b)` per step, with `δ·a₀ > 1`.
         discount: T,
     },
+    /// The unknown scale learned as in [`NoiseModel::Scaled`], but plugged
+    /// into the θ update instead of scaling the prior: `θ ~ N(μ, P)` in
+    /// θ's own units, each step's noise `ŝ·Σ_ε` with the point scale
+    /// `ŝ = b/a`, so the prior of θ stays the prior whatever the noise
+    /// (under the conjugate form a 100× noisier sensor widens it 100×). The
+    /// predictive is a Student-t with `2a` degrees of freedom and scale
+    /// `Φ P Φᵀ + ŝ·Σ_ε`; the statistics update as in `Scaled`, with
+    /// `zᵀz` measured against that scale divided by ŝ.
+    PlugIn {
+        /// Prior shape `a₀ > 1`.
+        shape: T,
+        /// Prior rate `b₀ > 0`.
+        rate: T,
+        /// Discount `δ ∈ (0, 1]` per step, with `δ·a₀ > 1`.
+        discount: T,
+    },
 }
 
 impl<T: Real> NoiseModel<T> {
@@ -151,7 +167,7 @@ impl<T: Real> NoiseModel<T> {
 
     /// Refuses a shape, rate or discount outside its range.
     pub fn check(&self) -> Result<()> {
-        if let Self::Scaled { shape, rate, discount } = *self {
+        if let Self::Scaled { shape, rate, discount } | Self::PlugIn { shape, rate, discount } = *self {
             if !(shape.finite() && shape > T::one()) {
                 return Err(Error::InvalidArgument { argument: "scale_shape", expected: "finite and > 1" });
             }
@@ -172,15 +188,25 @@ impl<T: Real> NoiseModel<T> {
     pub(crate) fn prior_scale(&self) -> Scale<T> {
         match *self {
             Self::Known => Scale { shape: T::one(), rate: T::one() },
-            Self::Scaled { shape, rate, .. } => Scale { shape, rate },
+            Self::Scaled { shape, rate, .. } | Self::PlugIn { shape, rate, .. } => Scale { shape, rate },
         }
+    }
+
+    /// `a₀ = b₀ = 2`, `δ = 0.95`, as [`NoiseModel::scaled`], plugged in.
+    pub fn plug_in() -> Self {
+        Self::PlugIn { shape: T::lit(2.0), rate: T::lit(2.0), discount: T::lit(0.95) }
+    }
+
+    /// Whether the scale is learned (`Scaled` or `PlugIn`).
+    pub fn learns_scale(&self) -> bool {
+        !matches!(self, Self::Known)
     }
 
     /// The discount, 1 when the noise is known.
     pub(crate) fn discount(&self) -> T {
         match *self {
             Self::Known => T::one(),
-            Self::Scaled { discount, .. } => discount,
+            Self::Scaled { discount, .. } | Self::PlugIn { discount, .. } => discount,
         }
     }
 }
