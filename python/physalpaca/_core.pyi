@@ -290,15 +290,15 @@ class _ForceSpaceOptions(TypedDict, total=False):
 
 @final
 class ForceSpaceEstimator:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
         smoothing: Literal["binomial", "none"] = "binomial",
         cart_mass: float = 1.0,
         gravity: float = 9.81,
         dt: float = 0.05,
         **options: Unpack[_ForceSpaceOptions],
-    ) -> None: ...
+    ) -> ForceSpaceEstimator: ...
     def update(self, state: ArrayLike, force: float, next_state: ArrayLike) -> Dict[str, Any]: ...
     def run(self, states: ArrayLike, forces: ArrayLike) -> Dict[str, _Array]: ...
     def run_batch(self, states: ArrayLike, forces: ArrayLike) -> Dict[str, _Array]: ...
