@@ -5,7 +5,7 @@ use nalgebra::{DMatrix, DMatrixView, Vector4};
 use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLikeDyn, PyUntypedArrayMethods, ToPyArray};
 use pyo3::prelude::*;
 
-use crate::errors::InvalidInputError;
+use crate::errors::{InvalidInputError, py_err};
 
 /// Any array-like of floats (converted to float64 if needed).
 pub type Arr<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
@@ -75,6 +75,58 @@ pub fn to_py1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
 /// A column-major `rows × cols` slice (the core's layout) as a 2-D array.
 pub fn to_py2<'py>(py: Python<'py>, column_major: &[f64], rows: usize, cols: usize) -> Bound<'py, PyArray2<f64>> {
     DMatrixView::from_slice(column_major, rows, cols).to_pyarray(py)
+}
+
+/// One trajectory's `states (T+1, 4)` and `forces (T,)`, flat, and T (what
+/// every estimator's `run` takes).
+pub fn read_run(states: &Arr<'_>, forces: &Arr<'_>) -> PyResult<(Vec<f64>, Vec<f64>, usize)> {
+    let sshape = states.shape().to_vec();
+    let (_, f) = read(forces, "forces", &[None])?;
+    let t = f.len();
+    let (_, s) = read(states, "states", &[Some(t + 1), Some(4)])
+        .map_err(|_| shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape))?;
+    Ok((s, f, t))
+}
+
+/// N trajectories' `states (N, T+1, 4)` and `forces (N, T)`, flat, and
+/// `(N, T)` (what every estimator's `run_batch` takes).
+pub fn read_batch(states: &Arr<'_>, forces: &Arr<'_>) -> PyResult<(Vec<f64>, Vec<f64>, usize, usize)> {
+    let sshape = states.shape().to_vec();
+    let (fshape, f) = read(forces, "forces", &[None, None])?;
+    let (n, t) = (fshape[0], fshape[1]);
+    let (_, s) = read(states, "states", &[Some(n), Some(t + 1), Some(4)]).map_err(|_| {
+        shape_error("states", &format!("(N, T+1, 4) = ({n}, {}, 4) for forces of shape ({n}, {t})", t + 1), &sshape)
+    })?;
+    Ok((s, f, n, t))
+}
+
+/// A core error at step `k` (of task `task` in a batch) as the Python
+/// exception of its kind, the place named first.
+pub fn at_step(py: Python<'_>, task: Option<usize>, k: usize, e: physalpaca::Error) -> PyErr {
+    let e = py_err(e);
+    let place = task.map_or_else(|| format!("step {k}"), |i| format!("task {i}, step {k}"));
+    PyErr::from_type(e.get_type(py), format!("{place}: {}", e.value(py)))
+}
+
+/// Runs task `i` of `read_batch`'s flat arrays through `run` on its own copy
+/// of `template`, every task in parallel with the GIL released; the outputs
+/// in task order, or the first refused task's error.
+pub fn run_tasks<E, O>(
+    py: Python<'_>,
+    template: &E,
+    (s, f, n, t): (&[f64], &[f64], usize, usize),
+    run: impl Fn(&mut E, &[f64], &[f64]) -> Result<O, (usize, physalpaca::Error)> + Sync,
+) -> PyResult<Vec<O>>
+where
+    E: Clone + Send + Sync,
+    O: Send,
+{
+    let runs = py.detach(|| {
+        physalpaca::fleet::map_tasks(template, n, |i, e| {
+            run(e, &s[i * (t + 1) * 4..(i + 1) * (t + 1) * 4], &f[i * t..(i + 1) * t])
+        })
+    });
+    runs.into_iter().enumerate().map(|(i, r)| r.map_err(|(k, e)| at_step(py, Some(i), k, e))).collect()
 }
 
 /// Declares a run's output struct (`name`) from one table of its fields:

@@ -3,7 +3,7 @@
 //! trait object ([`physalpaca::OnlineEstimator`]).
 
 use nalgebra::{Matrix2, Matrix4, Vector2};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods, ToPyArray};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, ToPyArray};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
@@ -16,9 +16,10 @@ use physalpaca::simd::KernelPath;
 use physalpaca::{DynCartPoleEstimator, OnlineEstimator, State, nominal, weights};
 
 use crate::convert::{
-    Arr, MatrixVector, VectorMatrix, read, read_matrix, run_out, shape_error, to_py1, to_py2, transition, vec4,
+    Arr, MatrixVector, VectorMatrix, at_step, read, read_batch, read_matrix, read_run, run_out, run_tasks, to_py1,
+    to_py2, transition, vec4,
 };
-use crate::errors::{IntoPyResult, InvalidInputError, StateError, py_err, weights_err};
+use crate::errors::{IntoPyResult, InvalidInputError, StateError, weights_err};
 
 /// An estimator the bindings can hold, clone (for `run`, which works on a
 /// copy) and send between threads.
@@ -695,16 +696,9 @@ impl Estimator {
     /// (T,)`, `noise_scale (T,)`, `dof (T,)`. The estimator continues from
     /// the run's end. On error nothing changes.
     fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let sshape = states.shape().to_vec();
-        let (_, f) = read(&forces, "forces", &[None])?;
-        let t = f.len();
-        let (_, s) = read(&states, "states", &[Some(t + 1), Some(4)]).map_err(|_| {
-            shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
-        })?;
+        let (s, f, t) = read_run(&states, &forces)?;
         let mut work = self.inner.clone_box();
-        let out = run_task(&mut *work, &s, &f)
-            .map_err(|(k, e)| (k, py_err(e)))
-            .map_err(|(k, e)| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
+        let out = run_task(&mut *work, &s, &f).map_err(|(k, e)| at_step(py, None, k, e))?;
         self.inner = work;
         out.into_dict(py, &[t])
     }
@@ -717,27 +711,11 @@ impl Estimator {
     /// each task's numbers are exactly those of `run` on it alone. An error
     /// names the first refused task and step, and nothing is returned.
     fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let sshape = states.shape().to_vec();
-        let (fshape, f) = read(&forces, "forces", &[None, None])?;
-        let (n, t) = (fshape[0], fshape[1]);
-        let (_, s) = read(&states, "states", &[Some(n), Some(t + 1), Some(4)]).map_err(|_| {
-            shape_error("states", &format!("(N, T+1, 4) = ({n}, {}, 4) for forces of shape ({n}, {t})", t + 1), &sshape)
-        })?;
-        let template = &self.inner;
-        let runs = py.detach(|| {
-            physalpaca::fleet::map_tasks(template, n, |i, e| {
-                run_task(&mut **e, &s[i * (t + 1) * 4..(i + 1) * (t + 1) * 4], &f[i * t..(i + 1) * t])
-            })
-        });
+        let (s, f, n, t) = read_batch(&states, &forces)?;
+        let runs = run_tasks(py, &self.inner, (&s, &f, n, t), |e, s, f| run_task(&mut **e, s, f))?;
         let mut all = RunOut::with_capacity(n * t);
-        for (i, run) in runs.into_iter().enumerate() {
-            match run {
-                Ok(out) => all.extend(out),
-                Err((k, e)) => {
-                    let e = py_err(e);
-                    return Err(PyErr::from_type(e.get_type(py), format!("task {i}, step {k}: {}", e.value(py))));
-                }
-            }
+        for out in runs {
+            all.extend(out);
         }
         all.into_dict(py, &[n, t])
     }

@@ -5,7 +5,7 @@
 //! is its own class: it has no `predict(state, force)` (the rows need the
 //! next state) and no network features.
 
-use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
@@ -15,8 +15,10 @@ use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{Result, State};
 
-use crate::convert::{Arr, VectorMatrix, read, run_out, shape_error, to_py1, to_py2, transition};
-use crate::errors::{IntoPyResult, InvalidInputError, py_err};
+use crate::convert::{
+    Arr, VectorMatrix, at_step, read_batch, read_run, run_out, run_tasks, to_py1, to_py2, transition,
+};
+use crate::errors::{IntoPyResult, InvalidInputError};
 use crate::estimator::{MAX_HYPOTHESES, Options};
 
 /// A force-space estimator at any compiled bound K.
@@ -270,16 +272,9 @@ impl ForceSpaceEstimator {
     /// `change_detected`, `noise_scale`, `dof`. The estimator continues
     /// from the run's end. On error nothing changes.
     fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let sshape = states.shape().to_vec();
-        let (_, f) = read(&forces, "forces", &[None])?;
-        let t = f.len();
-        let (_, s) = read(&states, "states", &[Some(t + 1), Some(4)]).map_err(|_| {
-            shape_error("states", &format!("(T+1, 4) = ({}, 4) for forces of length {t}", t + 1), &sshape)
-        })?;
+        let (s, f, t) = read_run(&states, &forces)?;
         let mut work = self.inner.clone_box();
-        let out = run_task(&mut *work, &s, &f)
-            .map_err(|(k, e)| (k, py_err(e)))
-            .map_err(|(k, e)| PyErr::from_type(e.get_type(py), format!("step {k}: {}", e.value(py))))?;
+        let out = run_task(&mut *work, &s, &f).map_err(|(k, e)| at_step(py, None, k, e))?;
         self.inner = work;
         out.into_dict(py, &[t])
     }
@@ -289,27 +284,11 @@ impl ForceSpaceEstimator {
     /// current belief on its own copy; returns `run`'s keys stacked over
     /// the tasks. The estimator itself does not change.
     fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let sshape = states.shape().to_vec();
-        let (fshape, f) = read(&forces, "forces", &[None, None])?;
-        let (n, t) = (fshape[0], fshape[1]);
-        let (_, s) = read(&states, "states", &[Some(n), Some(t + 1), Some(4)]).map_err(|_| {
-            shape_error("states", &format!("(N, T+1, 4) = ({n}, {}, 4) for forces of shape ({n}, {t})", t + 1), &sshape)
-        })?;
-        let template = &self.inner;
-        let runs = py.detach(|| {
-            physalpaca::fleet::map_tasks(template, n, |i, e| {
-                run_task(&mut **e, &s[i * (t + 1) * 4..(i + 1) * (t + 1) * 4], &f[i * t..(i + 1) * t])
-            })
-        });
+        let (s, f, n, t) = read_batch(&states, &forces)?;
+        let runs = run_tasks(py, &self.inner, (&s, &f, n, t), |e, s, f| run_task(&mut **e, s, f))?;
         let mut all = ForceRunOut::with_capacity(n * t);
-        for (i, run) in runs.into_iter().enumerate() {
-            match run {
-                Ok(out) => all.extend(out),
-                Err((k, e)) => {
-                    let e = py_err(e);
-                    return Err(PyErr::from_type(e.get_type(py), format!("task {i}, step {k}: {}", e.value(py))));
-                }
-            }
+        for out in runs {
+            all.extend(out);
         }
         all.into_dict(py, &[n, t])
     }
