@@ -204,27 +204,9 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         if self.held <= 2 && finite { Ok(()) } else { Err(crate::state::invalid("force-space filter history")) }
     }
 
-    fn header() -> crate::state::Header {
-        crate::state::Header::new(crate::state::Kind::ForceSpace, 0, size_of::<T>(), FORCE_PARAMS, K)
-    }
-
-    /// The exact length of [`Self::save_state`]'s bytes.
-    pub fn state_len(&self) -> usize {
-        crate::state::encoded_len(&Self::header(), self)
-    }
-
-    /// Writes the whole estimator (constants, settings, filter history and
-    /// belief) into `buf`, checksummed (module `state`); returns the bytes
-    /// written.
-    pub fn save_state(&self, buf: &mut [u8]) -> Result<usize> {
-        crate::state::encode(&Self::header(), self, buf)
-    }
-
-    /// The estimator [`Self::save_state`] wrote; a state of another kind,
-    /// scalar type or `K`, or a corrupt one, is refused.
-    pub fn from_state(bytes: &[u8]) -> Result<Self> {
-        crate::state::decode(bytes, &Self::header())
-    }
+    // state_len, save_state, from_state: the whole estimator (constants,
+    // settings, filter history and belief), tied to its K.
+    whole_state_methods!(ForceSpace, FORCE_PARAMS, K);
 }
 
 impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {

@@ -95,13 +95,17 @@ macro_rules! online_state_methods {
 }
 
 /// `state_len`, `save_state` and `from_state` of a value saved whole (its
-/// constants with its statistics: the least-squares baselines), under a
-/// header of kind `$kind` and dimension `$dim`.
+/// constants with its statistics: the least-squares baselines, the
+/// force-space estimator), under a header of kind `$kind`, dimension `$dim`
+/// and bound `$max_hypotheses` (0 where there is none).
 #[cfg(feature = "serde")]
 macro_rules! whole_state_methods {
     ($kind:ident, $dim:expr) => {
+        whole_state_methods!($kind, $dim, 0);
+    };
+    ($kind:ident, $dim:expr, $max_hypotheses:expr) => {
         fn header() -> crate::state::Header {
-            crate::state::Header::new(crate::state::Kind::$kind, 0, size_of::<T>(), $dim, 0)
+            crate::state::Header::new(crate::state::Kind::$kind, 0, size_of::<T>(), $dim, $max_hypotheses)
         }
         /// The exact length of [`Self::save_state`]'s bytes.
         pub fn state_len(&self) -> usize {
