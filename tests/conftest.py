@@ -27,35 +27,44 @@ G = 9.81
 # --------------------------------------------------------------------------
 
 
-def ref_derivative(s, force, m_p, l, m_c=1.0, g=G, b_c=0.0, b_p=0.0):
-    """ds/dt of docs/design.md#true-dynamics, with cart friction b_c and pivot damping b_p."""
+def ref_derivative(s, force, m_p, l, m_c=1.0, g=G, b_c=0.0, b_p=0.0, mu=0.0):
+    """ds/dt of docs/design.md#true-dynamics, with cart friction b_c, pivot damping b_p
+    and Coulomb cart friction mu (smoothed as mu·tanh(v / 0.01))."""
     x, v, th, om = s
     sn, cs = math.sin(th), math.cos(th)
     d = m_c + m_p * sn * sn
-    xdd = (force - b_c * v + m_p * g * sn * cs + m_p * l * om * om * sn + b_p * om * cs / l) / d
+    xdd = (force - b_c * v - mu * math.tanh(v / 0.01) + m_p * g * sn * cs + m_p * l * om * om * sn + b_p * om * cs / l) / d
     thdd = -(xdd * cs + g * sn) / l - b_p * om / (m_p * l * l)
     return np.array([v, xdd, om, thdd])
 
 
-def ref_step(s, force, m_p, l, m_c=1.0, g=G, b_c=0.0, b_p=0.0, dt=0.05, substeps=1):
-    """One step of length dt: `substeps` classic RK4 steps, force held constant."""
+def ref_step(s, force, m_p, l, m_c=1.0, g=G, b_c=0.0, b_p=0.0, dt=0.05, substeps=1, mu=0.0, applied=None):
+    """One step of length dt: `substeps` classic RK4 steps, the force held constant,
+    or, given ``applied = (a0, tau)``, the force of a first-order lag from a0 towards it."""
     s = np.asarray(s, dtype=np.float64).copy()
     h = dt / substeps
-    f = lambda z: ref_derivative(z, force, m_p, l, m_c, g, b_c, b_p)  # noqa: E731
-    for _ in range(substeps):
-        k1 = f(s)
-        k2 = f(s + 0.5 * h * k1)
-        k3 = f(s + 0.5 * h * k2)
-        k4 = f(s + h * k3)
+    force_at = (lambda t: force) if applied is None else (  # noqa: E731
+        lambda t: force + (applied[0] - force) * math.exp(-t / applied[1]))
+    f = lambda z, t: ref_derivative(z, force_at(t), m_p, l, m_c, g, b_c, b_p, mu)  # noqa: E731
+    for i in range(substeps):
+        t = i * h
+        k1 = f(s, t)
+        k2 = f(s + 0.5 * h * k1, t + 0.5 * h)
+        k3 = f(s + 0.5 * h * k2, t + 0.5 * h)
+        k4 = f(s + h * k3, t + h)
         s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return s
 
 
-def ref_rollout(s0, forces, **kw):
-    """(T+1, 4) states, the first one s0."""
+def ref_rollout(s0, forces, tau=0.0, **kw):
+    """(T+1, 4) states, the first one s0; with ``tau`` > 0 through a lagged actuator at rest."""
     out = [np.asarray(s0, dtype=np.float64)]
+    a = 0.0
     for f in forces:
-        out.append(ref_step(out[-1], float(f), **kw))
+        applied = (a, tau) if tau > 0 else None
+        out.append(ref_step(out[-1], float(f), applied=applied, **kw))
+        if tau > 0:
+            a = float(f) + (a - float(f)) * math.exp(-kw.get("dt", 0.05) / tau)
     return np.array(out)
 
 

@@ -270,6 +270,7 @@ CARTPOLE_BAD = [
     ("gravity", -9.81),
     ("cart_friction", -0.1),
     ("pivot_damping", -0.01),
+    ("coulomb_friction", -0.5),
     ("dt", 0.0),
     ("dt", -0.05),
     ("substeps", 0),
@@ -288,8 +289,8 @@ def test_cartpole_refuses_non_physical_parameters(name, value):
 
 @pytest.mark.parametrize("name,value", CARTPOLE_BAD)
 def test_simulate_batch_refuses_non_physical_parameters(name, value):
-    params, states0, forces = np.array([[0.2, 1.0, 0.0, 0.0]] * 3), np.zeros((3, 4)), np.ones((3, 4))
-    columns = {"pole_mass": 0, "pole_length": 1, "cart_friction": 2, "pivot_damping": 3}
+    params, states0, forces = np.array([[0.2, 1.0, 0.0, 0.0, 0.0, 0.0]] * 3), np.zeros((3, 4)), np.ones((3, 4))
+    columns = {"pole_mass": 0, "pole_length": 1, "cart_friction": 2, "pivot_damping": 3, "coulomb_friction": 4}
     if name in columns:
         params[1, columns[name]] = value
         names = ("params", name)
@@ -738,3 +739,9 @@ def test_a_refused_model_is_a_weights_error_and_a_refused_setting_is_not(tmp_pat
         pa.Estimator.from_file(bad)
     with pytest.raises(pa.InvalidInputError, match="threshold"):
         pa.Estimator.pretrained("alpaca", threshold=1.5)
+
+
+def test_simulate_batch_refuses_a_negative_actuator_lag():
+    params = np.array([[0.2, 1.0, 0.0, 0.0, 0.0, 0.05]] * 3)
+    params[2, 5] = -0.1
+    expect_named_value_error(pa.simulate_batch, params, np.zeros((3, 4)), np.ones((3, 4)), argument=("params[2]", "tau"))

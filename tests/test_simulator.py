@@ -295,3 +295,27 @@ def test_noise_statistics(noise_case, sigma):
     assert abs(comp) < 0.05
     rows = np.corrcoef(flat_t[:-1].ravel(), flat_t[1:].ravel())[0, 1]
     assert abs(rows) < 0.05
+
+
+def test_simulate_batch_with_coulomb_friction_and_actuator_lag():
+    """(N, 6) params: Coulomb friction μ and actuator lag τ, against the NumPy
+    reference; τ = μ = 0 is the (N, 4) simulator bit for bit."""
+    rng = np.random.default_rng(22)
+    n, t = 5, 40
+    params, states0, forces = _batch_inputs(rng, n, t, True)
+    extra = np.column_stack([rng.uniform(0.2, 1.0, n), rng.uniform(0.02, 0.15, n)])
+    extra[0] = 0.0
+    out = pa.simulate_batch(np.column_stack([params, extra]), states0, forces, substeps=4)
+    np.testing.assert_array_equal(out[0], pa.simulate_batch(params[:1], states0[:1], forces[:1], substeps=4)[0])
+    for i in range(n):
+        want = ref_rollout(states0[i], forces[i], tau=extra[i, 1], m_p=params[i, 0], l=params[i, 1], b_c=params[i, 2],
+                           b_p=params[i, 3], mu=extra[i, 0], substeps=4)
+        np.testing.assert_allclose(out[i], want, rtol=0, atol=1e-10)
+        if i:
+            # Each effect matters: the trajectory differs from the one without it.
+            assert np.abs(out[i] - pa.simulate_batch(params[i:i + 1], states0[i:i + 1], forces[i:i + 1],
+                                                     substeps=4)[0]).max() > 1e-2
+    cp = pa.CartPole(0.2, 1.0, coulomb_friction=0.5, substeps=4)
+    assert cp.coulomb_friction == 0.5 and "coulomb_friction=0.5" in repr(cp)
+    np.testing.assert_array_equal(cp.rollout(states0[1], forces[1]),
+                                  pa.simulate_batch([[0.2, 1.0, 0, 0, 0.5, 0]], states0[1:2], forces[1:2], substeps=4)[0])

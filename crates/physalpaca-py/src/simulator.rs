@@ -20,19 +20,20 @@ pub fn substeps(n: i64) -> PyResult<u32> {
         .ok_or_else(|| InvalidInputError::new_err(format!("`substeps` must be an integer >= 1, got {n}")))
 }
 
-/// A plant from `[m_p, l, b_c, b_p]` and the shared settings.
+/// A plant from `[m_p, l, b_c, b_p, μ]` and the shared settings.
 fn cart_pole(
-    pole: [f64; 4],
+    pole: [f64; 5],
     cart_mass: f64,
     gravity: f64,
     dt: f64,
     substeps: u32,
 ) -> physalpaca::Result<dyn_::CartPole<f64>> {
-    let [pole_mass, pole_length, cart_friction, pivot_damping] = pole;
+    let [pole_mass, pole_length, cart_friction, pivot_damping, coulomb] = pole;
     let p = dyn_::CartPoleParams::new(pole_mass, pole_length)?
         .with_cart_mass(cart_mass)?
         .with_gravity(gravity)?
-        .with_damping(cart_friction, pivot_damping)?;
+        .with_damping(cart_friction, pivot_damping)?
+        .with_coulomb_friction(coulomb)?;
     dyn_::CartPole::new(p, dt, substeps)
 }
 
@@ -59,6 +60,9 @@ pub struct CartPole {
     /// Pivot damping b_p (N·m·s/rad).
     #[pyo3(get)]
     pivot_damping: f64,
+    /// Coulomb cart friction μ (N), smoothed as μ·tanh(v / 0.01 m/s).
+    #[pyo3(get)]
+    coulomb_friction: f64,
     /// Step (s).
     #[pyo3(get)]
     dt: f64,
@@ -79,6 +83,7 @@ impl CartPole {
             gravity: p.gravity(),
             cart_friction: p.cart_friction(),
             pivot_damping: p.pivot_damping(),
+            coulomb_friction: p.coulomb_friction(),
             dt: inner.dt(),
             substeps: inner.substeps(),
             inner,
@@ -89,7 +94,7 @@ impl CartPole {
 #[pymethods]
 impl CartPole {
     #[new]
-    #[pyo3(signature = (pole_mass, pole_length, cart_mass=1.0, gravity=9.81, cart_friction=0.0, pivot_damping=0.0, dt=0.05, substeps=1))]
+    #[pyo3(signature = (pole_mass, pole_length, cart_mass=1.0, gravity=9.81, cart_friction=0.0, pivot_damping=0.0, dt=0.05, substeps=1, coulomb_friction=0.0))]
     fn new(
         pole_mass: f64,
         pole_length: f64,
@@ -99,8 +104,9 @@ impl CartPole {
         pivot_damping: f64,
         dt: f64,
         substeps: i64,
+        coulomb_friction: f64,
     ) -> PyResult<Self> {
-        let pole = [pole_mass, pole_length, cart_friction, pivot_damping];
+        let pole = [pole_mass, pole_length, cart_friction, pivot_damping, coulomb_friction];
         let inner = cart_pole(pole, cart_mass, gravity, dt, self::substeps(substeps)?).py()?;
         Ok(Self::wrap(inner))
     }
@@ -109,8 +115,17 @@ impl CartPole {
     /// other state).
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let c = slf.get();
-        let args =
-            (c.pole_mass, c.pole_length, c.cart_mass, c.gravity, c.cart_friction, c.pivot_damping, c.dt, c.substeps);
+        let args = (
+            c.pole_mass,
+            c.pole_length,
+            c.cart_mass,
+            c.gravity,
+            c.cart_friction,
+            c.pivot_damping,
+            c.dt,
+            c.substeps,
+            c.coulomb_friction,
+        );
         (slf.get_type(), args).into_pyobject(slf.py())
     }
 
@@ -140,7 +155,7 @@ impl CartPole {
 
     fn __repr__(&self) -> String {
         format!(
-            "CartPole(pole_mass={:?}, pole_length={:?}, cart_mass={:?}, gravity={:?}, cart_friction={:?}, pivot_damping={:?}, dt={:?}, substeps={})",
+            "CartPole(pole_mass={:?}, pole_length={:?}, cart_mass={:?}, gravity={:?}, cart_friction={:?}, pivot_damping={:?}, dt={:?}, substeps={}, coulomb_friction={:?})",
             self.pole_mass,
             self.pole_length,
             self.cart_mass,
@@ -148,7 +163,8 @@ impl CartPole {
             self.cart_friction,
             self.pivot_damping,
             self.dt,
-            self.substeps
+            self.substeps,
+            self.coulomb_friction
         )
     }
 }
@@ -160,8 +176,11 @@ fn trajectory_rng(seed: u64, i: usize) -> Rng {
 }
 
 /// Simulates N cart-poles at once: `(N, T+1, 4)` states from `states0 (N, 4)`
-/// under `forces (N, T)`, with `params` `(N, 2)` `[m_p, l]` or `(N, 4)`
-/// `[m_p, l, b_c, b_p]`. Releases the interpreter lock while it runs.
+/// under `forces (N, T)`, with `params` `(N, 2)` `[m_p, l]`, `(N, 4)`
+/// `[m_p, l, b_c, b_p]` or `(N, 6)` `[m_p, l, b_c, b_p, μ, τ]`: Coulomb cart
+/// friction μ (N) and a first-order actuator lag τ (s) between the force
+/// given and the force applied (`physalpaca::dynamics::LaggedActuator`, at
+/// rest at the start). Releases the interpreter lock while it runs.
 #[pyfunction]
 #[pyo3(signature = (params, states0, forces, *, dt=0.05, substeps=1, cart_mass=1.0, gravity=9.81, noise_std=0.0, seed=0))]
 pub fn simulate_batch<'py>(
@@ -178,8 +197,8 @@ pub fn simulate_batch<'py>(
 ) -> PyResult<Bound<'py, numpy::PyArray3<f64>>> {
     let substeps = self::substeps(substeps)?;
     let pshape = params.shape().to_vec();
-    if !(pshape.len() == 2 && (pshape[1] == 2 || pshape[1] == 4)) {
-        return Err(shape_error("params", "(N, 2) or (N, 4)", &pshape));
+    if !(pshape.len() == 2 && matches!(pshape[1], 2 | 4 | 6)) {
+        return Err(shape_error("params", "(N, 2), (N, 4) or (N, 6)", &pshape));
     }
     let n = pshape[0];
     let (_, p) = read(&params, "params", &[Some(n), Some(pshape[1])])?;
@@ -196,20 +215,22 @@ pub fn simulate_batch<'py>(
     let cols = pshape[1];
     let sims = (0..n)
         .map(|i| {
-            let row = &p[i * cols..(i + 1) * cols];
-            let (b_c, b_p) = if cols == 4 { (row[2], row[3]) } else { (0.0, 0.0) };
-            cart_pole([row[0], row[1], b_c, b_p], cart_mass, gravity, dt, substeps)
-                .map_err(|e| InvalidInputError::new_err(format!("params[{i}]: {e}")))
+            let mut pole = [0.0; 6];
+            pole[..cols].copy_from_slice(&p[i * cols..(i + 1) * cols]);
+            let sim = cart_pole([pole[0], pole[1], pole[2], pole[3], pole[4]], cart_mass, gravity, dt, substeps);
+            let motor = dyn_::LaggedActuator::new(pole[5]);
+            sim.and_then(|sim| Ok((sim, motor?))).map_err(|e| InvalidInputError::new_err(format!("params[{i}]: {e}")))
         })
         .collect::<PyResult<Vec<_>>>()?;
     let out = py.detach(|| -> Result<Vec<f64>, (usize, usize, physalpaca::Error)> {
         let mut out = vec![0.0; n * (t + 1) * 4];
-        for (i, sim) in sims.iter().enumerate() {
+        for (i, (sim, motor)) in sims.iter().enumerate() {
             let traj = &mut out[i * (t + 1) * 4..(i + 1) * (t + 1) * 4];
             let mut s = State::from_column_slice(&s0[i * 4..i * 4 + 4]);
+            let mut motor = *motor;
             traj[..4].copy_from_slice(s.as_slice());
             for k in 0..t {
-                s = sim.step(&s, f[i * t + k]).map_err(|e| (i, k, e))?;
+                s = motor.step(sim, &s, f[i * t + k]).map_err(|e| (i, k, e))?;
                 traj[(k + 1) * 4..(k + 2) * 4].copy_from_slice(s.as_slice());
             }
             if noise_std > 0.0 {

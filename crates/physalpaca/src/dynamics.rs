@@ -1,15 +1,17 @@
 //! The true cart-pole plant (`docs/design.md#true-dynamics`, report eq. 2), integrated by RK4.
 //!
 //! With `D = m_c + m_p sin²θ` and the optional unmodelled effects, viscous
-//! cart friction `b_c` and pivot damping `b_p`:
+//! cart friction `b_c`, pivot damping `b_p` and Coulomb cart friction `μ`
+//! (smoothed as `μ·tanh(v / v_μ)`, [`COULOMB_SPEED`]):
 //!
 //! ```text
-//! ẍ = (F − b_c v + m_p g sinθ cosθ + m_p l ω² sinθ + b_p ω cosθ / l) / D
+//! ẍ = (F − b_c v − μ tanh(v/v_μ) + m_p g sinθ cosθ + m_p l ω² sinθ + b_p ω cosθ / l) / D
 //! θ̈ = −(ẍ cosθ + g sinθ) / l − b_p ω / (m_p l²)
 //! ```
 //!
 //! The force is held constant over a step (zero-order hold); each step of
-//! length `dt` is `substeps` classic RK4 steps.
+//! length `dt` is `substeps` classic RK4 steps. [`LaggedActuator`] puts a
+//! first-order actuator lag between the commanded and the applied force.
 
 use crate::scalar::{check_all_finite, check_finite};
 use crate::{Error, Real, Result, State};
@@ -24,7 +26,13 @@ pub struct CartPoleParams<T> {
     gravity: T,
     cart_friction: T,
     pivot_damping: T,
+    coulomb_friction: T,
 }
+
+/// The speed `v_μ` (m/s) below which Coulomb friction is smoothed:
+/// `μ·tanh(v / v_μ)` in place of `μ·sign(v)`, so that the vector field stays
+/// smooth for RK4 (a stopped cart holds still instead of chattering).
+pub const COULOMB_SPEED: f64 = 0.01;
 
 fn positive<T: Real>(x: T, argument: &'static str) -> Result<T> {
     if x.finite() && x > T::zero() {
@@ -53,6 +61,7 @@ impl<T: Real> CartPoleParams<T> {
             gravity: T::lit(9.81),
             cart_friction: T::zero(),
             pivot_damping: T::zero(),
+            coulomb_friction: T::zero(),
         })
     }
 
@@ -74,6 +83,17 @@ impl<T: Real> CartPoleParams<T> {
             pivot_damping: non_negative(pivot_damping, "pivot_damping")?,
             ..self
         })
+    }
+
+    /// The same parameters with Coulomb cart friction of magnitude
+    /// `coulomb_friction` (N, ≥ 0), smoothed below [`COULOMB_SPEED`].
+    pub fn with_coulomb_friction(self, coulomb_friction: T) -> Result<Self> {
+        Ok(Self { coulomb_friction: non_negative(coulomb_friction, "coulomb_friction")?, ..self })
+    }
+
+    /// Coulomb cart friction `μ` (N).
+    pub fn coulomb_friction(&self) -> T {
+        self.coulomb_friction
     }
 
     /// Cart mass `m_c` (kg).
@@ -110,7 +130,12 @@ impl<T: Real> CartPoleParams<T> {
         let (m_c, m_p, l, g) = (self.cart_mass, self.pole_mass, self.pole_length, self.gravity);
         let (sin, cos) = theta.sin_cos();
         let d = m_c + m_p * sin * sin;
-        let acc = (force - self.cart_friction * v
+        let coulomb = if self.coulomb_friction > T::zero() {
+            self.coulomb_friction * (v / T::lit(COULOMB_SPEED)).tanh()
+        } else {
+            T::zero()
+        };
+        let acc = (force - self.cart_friction * v - coulomb
             + m_p * g * sin * cos
             + m_p * l * omega * omega * sin
             + self.pivot_damping * omega * cos / l)
@@ -225,17 +250,27 @@ impl<T: Real> CartPole<T> {
     /// RK4 over `dt` without checks (inputs assumed finite).
     #[inline]
     fn step_unchecked(&self, state: &State<T>, force: T) -> State<T> {
+        self.integrate(state, |_| force)
+    }
+
+    /// RK4 over `dt` under the force `force(t)`, `t ∈ [0, dt]` the time
+    /// since the step began, without checks.
+    #[inline]
+    fn integrate(&self, state: &State<T>, force: impl Fn(T) -> T) -> State<T> {
         let h = self.dt / T::lit(f64::from(self.substeps));
         let half = T::lit(0.5);
         let sixth = h / T::lit(6.0);
         let p = &self.params;
         let mut s = *state;
+        let mut t = T::zero();
         for _ in 0..self.substeps {
-            let k1 = p.derivative(&s, force);
-            let k2 = p.derivative(&(s + k1 * (half * h)), force);
-            let k3 = p.derivative(&(s + k2 * (half * h)), force);
-            let k4 = p.derivative(&(s + k3 * h), force);
+            let (f0, f_half, f1) = (force(t), force(t + half * h), force(t + h));
+            let k1 = p.derivative(&s, f0);
+            let k2 = p.derivative(&(s + k1 * (half * h)), f_half);
+            let k3 = p.derivative(&(s + k2 * (half * h)), f_half);
+            let k4 = p.derivative(&(s + k3 * h), f1);
             s += (k1 + (k2 + k3) * T::lit(2.0) + k4) * sixth;
+            t += h;
         }
         s
     }
@@ -260,6 +295,62 @@ impl<T: Real> CartPole<T> {
             out[k + 1] = next;
         }
         Ok(())
+    }
+}
+
+/// A first-order actuator lag between the commanded force `u` and the
+/// force `a` the cart feels: `τ ȧ = u − a`, solved exactly within each step
+/// under a command held over the step (`a(t) = u + (a₀ − u) e^{−t/τ}`), and
+/// integrated with the plant by RK4. An unmodelled effect for the
+/// estimators, which see only `u`. `τ = 0` applies the command directly.
+///
+/// ```
+/// use physalpaca::{State, dynamics::{CartPole, CartPoleParams, LaggedActuator}};
+/// let sim = CartPole::new(CartPoleParams::new(0.2, 1.0)?, 0.05, 4)?;
+/// let mut motor = LaggedActuator::new(0.1)?; // at rest: applies 0 N
+/// let s = motor.step(&sim, &State::new(0.0, 0.0, 0.0, 0.0), 10.0)?;
+/// assert!(motor.applied() > 3.9 && motor.applied() < 4.0); // 10·(1 − e^{−0.5})
+/// assert!(s[1] < sim.step(&State::new(0.0, 0.0, 0.0, 0.0), 10.0)?[1]);
+/// # Ok::<(), physalpaca::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaggedActuator<T> {
+    tau: T,
+    applied: T,
+}
+
+impl<T: Real> LaggedActuator<T> {
+    /// An actuator with time constant `tau` (s, ≥ 0), at rest (applying 0 N).
+    pub fn new(tau: T) -> Result<Self> {
+        Ok(Self { tau: non_negative(tau, "tau")?, applied: T::zero() })
+    }
+
+    /// The time constant τ (s).
+    pub fn tau(&self) -> T {
+        self.tau
+    }
+
+    /// The force applied at the end of the last step (N).
+    pub fn applied(&self) -> T {
+        self.applied
+    }
+
+    /// Advances `state` by one step of `sim` under the command `command`,
+    /// with the checks of [`CartPole::step`]. On error nothing changes.
+    pub fn step(&mut self, sim: &CartPole<T>, state: &State<T>, command: T) -> Result<State<T>> {
+        if self.tau == T::zero() {
+            let next = sim.step(state, command)?;
+            self.applied = command;
+            return Ok(next);
+        }
+        check_all_finite(state, "state")?;
+        check_finite(command, "command")?;
+        let (a0, tau) = (self.applied, self.tau);
+        let applied = |t: T| command + (a0 - command) * (-t / tau).exp();
+        let next = sim.integrate(state, applied);
+        check_all_finite(&next, "next_state").map_err(|_| Error::NumericalFailure { during: "simulation step" })?;
+        self.applied = applied(sim.dt);
+        Ok(next)
     }
 }
 
@@ -449,5 +540,84 @@ mod tests {
             s = sim.step(&s, f).unwrap();
             assert_eq!(out[k + 1], s);
         }
+    }
+
+    /// A cart with a negligible pole (its reaction is below 1e-5 N here).
+    fn bare_cart(coulomb: f64) -> CartPole<f64> {
+        let p = CartPoleParams::new(1e-6, 1.0).unwrap().with_coulomb_friction(coulomb).unwrap();
+        CartPole::new(p, 0.05, 4).unwrap()
+    }
+
+    #[test]
+    fn coulomb_friction_decelerates_at_mu_over_m_and_then_holds_the_cart() {
+        let sim = bare_cart(0.5);
+        let mut s = State::new(0.0, 1.0, 0.0, 0.0);
+        for k in 1..=60 {
+            s = sim.step(&s, 0.0).unwrap();
+            let t = f64::from(k) * 0.05;
+            if t <= 1.9 {
+                // v = v₀ − μ t / m_c while |v| ≫ v_μ.
+                assert!((s[1] - (1.0 - 0.5 * t)).abs() < 1e-4, "t = {t}: v = {}", s[1]);
+            }
+        }
+        assert!(s[1].abs() < 1e-6, "the cart should be at rest, v = {}", s[1]);
+        // 1 m/s for 2 s at a constant deceleration: 1 m.
+        assert!((s[0] - 1.0).abs() < 2e-3, "x = {}", s[0]);
+        // Below the friction level a push only creeps, at the speed where the
+        // smoothed friction balances it (v_μ·artanh(F/μ)); beyond it, the cart goes.
+        let still = State::new(0.0, 0.0, 0.0, 0.0);
+        let creep = (0..10).fold(still, |s, _| sim.step(&s, 0.4).unwrap())[1];
+        assert!((creep / (COULOMB_SPEED * 0.8f64.atanh()) - 1.0).abs() < 0.05, "creep {creep}");
+        let going = sim.step(&still, 1.5).unwrap()[1];
+        assert!((going - 0.05).abs() < 4e-3, "going {going}");
+        assert_eq!(
+            CartPoleParams::new(0.2, 1.0).unwrap().with_coulomb_friction(-1.0),
+            Err(Error::InvalidArgument { argument: "coulomb_friction", expected: "finite and >= 0" })
+        );
+    }
+
+    #[test]
+    fn coulomb_friction_only_removes_energy() {
+        let p = CartPoleParams::new(0.3, 0.8).unwrap().with_coulomb_friction(0.8).unwrap();
+        let sim = CartPole::new(p, 0.05, 8).unwrap();
+        let mut s = State::new(0.0, 1.5, 2.5, 1.0);
+        let mut e = p.energy(&s);
+        for _ in 0..200 {
+            s = sim.step(&s, 0.0).unwrap();
+            let e1 = p.energy(&s);
+            assert!(e1 <= e + 1e-9, "energy rose from {e} to {e1}");
+            e = e1;
+        }
+        assert!(e < p.energy(&State::new(0.0, 1.5, 2.5, 1.0)) - 0.5);
+    }
+
+    #[test]
+    fn lagged_actuator_follows_the_first_order_response() {
+        // Under a constant command u on a bare cart: a(t) = u (1 − e^{−t/τ})
+        // and v(t) = u (t − τ (1 − e^{−t/τ})) / m_c.
+        let (tau, u) = (0.1, 4.0);
+        let sim = bare_cart(0.0);
+        let mut motor = LaggedActuator::new(tau).unwrap();
+        let mut s = State::zeros();
+        for k in 1..=20 {
+            s = motor.step(&sim, &s, u).unwrap();
+            let t = f64::from(k) * 0.05;
+            let decay = (-t / tau).exp();
+            assert!((motor.applied() - u * (1.0 - decay)).abs() < 1e-12);
+            assert!((s[1] - u * (t - tau * (1.0 - decay))).abs() < 1e-5, "t = {t}: v = {}", s[1]);
+        }
+        // τ = 0 is the plain simulator, bit for bit.
+        let mut direct = LaggedActuator::new(0.0).unwrap();
+        let s0 = State::new(0.1, 0.2, 0.5, -0.3);
+        assert_eq!(direct.step(&sim, &s0, 2.5).unwrap(), sim.step(&s0, 2.5).unwrap());
+        assert_eq!(direct.applied(), 2.5);
+        // Refusals leave the actuator unchanged.
+        assert_eq!(
+            LaggedActuator::new(-0.1),
+            Err(Error::InvalidArgument { argument: "tau", expected: "finite and >= 0" })
+        );
+        let before = motor;
+        assert_eq!(motor.step(&sim, &s, f64::NAN), Err(Error::NonFinite { argument: "command" }));
+        assert_eq!(motor, before);
     }
 }
