@@ -610,7 +610,7 @@ mod tests {
         let mut direct = LaggedActuator::new(0.0).unwrap();
         let s0 = State::new(0.1, 0.2, 0.5, -0.3);
         assert_eq!(direct.step(&sim, &s0, 2.5).unwrap(), sim.step(&s0, 2.5).unwrap());
-        assert_eq!(direct.applied(), 2.5);
+        assert_eq!(direct.applied().to_bits(), 2.5f64.to_bits());
         // Refusals leave the actuator unchanged.
         assert_eq!(
             LaggedActuator::new(-0.1),
