@@ -35,6 +35,7 @@ DELEGATED = {
     "switch": ("physalpaca_train.switch", "change detection on the cart-pole (report Fig. 5)"),
     "reproduce": ("physalpaca_train.reproduce", "the report's experiments: figures, results.md and results.json"),
     "calibration": ("physalpaca_train.calibration", "honest uncertainty on unseen conditions: calibration.md"),
+    "force-basis": ("physalpaca_train.force_basis", "meta-learn a residual-force basis for force space (#17)"),
     "noise-shape": ("physalpaca_train.noise_shape", "fit a model's state-dependent noise into its file"),
 }
 

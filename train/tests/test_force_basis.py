@@ -1,0 +1,107 @@
+"""The trainer of the residual-force basis (``force_basis.py``): its rows
+against the Rust core, its loss against the online recursion, and a run."""
+
+import json
+import math
+
+import numpy as np
+import physalpaca
+import pytest
+import torch
+
+from physalpaca_train import force_basis as fb
+
+
+@pytest.fixture(scope="module")
+def tasks():
+    return fb.sample_tasks(np.random.default_rng(5), 6, 40)
+
+
+def test_rows_and_filter_are_the_rust_estimators():
+    rng = np.random.default_rng(3)
+    p = np.column_stack([[0.3, 0.2], [0.9, 1.3], [0.4, 0.0], [0.02, 0.0], [0.5, 0.0], [0.0, 0.1]])
+    s0 = np.array([[0.0, 0.5, 2.0, -4.0], [0.1, -0.3, -1.0, 6.0]])
+    forces = rng.uniform(-8, 8, (2, 50))
+    states = physalpaca.simulate_batch(p, s0, forces, substeps=4) + 1e-3 * rng.standard_normal((2, 51, 4))
+    y, H, z = fb.raw_rows(states, forces)
+    for i in range(2):
+        observed = physalpaca.ForceSpaceEstimator().run(states[i], forces[i])["observed"]
+        np.testing.assert_allclose(fb.smooth(y)[i], observed, rtol=1e-12, atol=1e-9)
+    # The rows hold at the truth on noise-free data (discretization only).
+    clean = physalpaca.simulate_batch(p[:1, :4], s0[:1], forces[:1], substeps=4)
+    y, H, z = fb.raw_rows(clean, forces[:1])
+    theta = np.array([0.3, 0.27, 0.4, 0.9, 0.02 / 0.27])
+    assert np.abs(y - H @ theta).max() < 0.05 * np.abs(y).max()
+    # The force history: z[..., 5 + j] is F_{k−1−j}, zero before the start.
+    np.testing.assert_array_equal(z[0, 3:, 6], forces[0, 1:-2])
+    assert np.all(z[0, :2, 6] == 0.0)
+
+
+def recursion(model, tasks, i):
+    """Sequential one-step Student-t log densities and the final mean, by the
+    textbook NIG recursion (no discount, no process noise)."""
+    X = model.design(tasks.H, tasks.z)[i].detach().numpy()
+    y = tasks.y[i].numpy()
+    R = model.noise(len(y)).detach().numpy()
+    mu, P = (t.detach().numpy().copy() for t in model.prior())
+    a, b = fb.SCALE_PRIOR
+    total = 0.0
+    for t in range(len(y)):
+        S = X[t] @ P @ X[t].T + np.diag(R[t])
+        e = y[t] - X[t] @ mu
+        q = e @ np.linalg.solve(S, e)
+        nu, d = 2 * a, 2
+        total += (math.lgamma((nu + d) / 2) - math.lgamma(nu / 2) - d / 2 * math.log(nu * math.pi)
+                  - 0.5 * np.linalg.slogdet((b / a) * S)[1] - (nu + d) / 2 * math.log1p(q / (nu * b / a)))
+        K = P @ X[t].T @ np.linalg.inv(S)
+        mu, P = mu + K @ e, P - K @ X[t] @ P
+        a, b = a + 1, b + 0.5 * q
+    return total, mu, b, P
+
+
+@pytest.mark.parametrize("features", [0, 3])
+def test_stacked_evidence_is_the_online_recursion(tasks, features):
+    model = fb.build(features, seed=1)
+    with torch.no_grad():
+        evidence = fb.log_evidence(model, tasks).numpy()
+        post = fb.posterior(model, tasks, tasks.y.shape[1])
+    for i in range(len(evidence)):
+        total, mu, rate, P = recursion(model, tasks, i)
+        assert abs(evidence[i] - total) < 1e-8 * abs(total) + 1e-8
+        np.testing.assert_allclose(post.mean[i].numpy(), mu, rtol=1e-8, atol=1e-10)
+        # The scale statistics: a_n = a₀ + n (two rows a transition), and the
+        # covariance is (b_n / a_n)·P_n, the marginal Student-t's scale.
+        assert float(post.shape[i]) == fb.SCALE_PRIOR[0] + 40
+        np.testing.assert_allclose(post.cov[i].numpy(), rate / post.shape[i].item() * P, rtol=1e-7, atol=1e-12)
+
+
+def test_physics_only_reads_the_pole_and_training_lowers_the_loss(tasks):
+    phys = fb.build(0, seed=2)
+    with torch.no_grad():
+        est = fb.read_out(fb.posterior(phys, tasks, 40))
+    assert np.median(np.abs(est[:, 1] / tasks.truth[:, 1] - 1)) < 0.02
+    model = fb.build(4, seed=2)
+    fixed = fb.sample_tasks(np.random.default_rng(9), 16, 60)
+
+    def loss():
+        with torch.no_grad():
+            return float(-fb.log_evidence(model, fixed).mean() / 120 + fb.LAMBDA * fb.physical_nll(model, fixed).mean())
+
+    before = loss()
+    curve = fb.train(model, 40, seed=4, batch=16, horizon=60, progress=False)
+    assert curve[0][0] == 0 and curve[-1][0] == 39
+    assert loss() < before - 0.05
+
+
+def test_quick_run_writes_every_condition(tmp_path):
+    assert fb.main(["--out", str(tmp_path), "--quick"]) == 0
+    res = json.loads((tmp_path / "force_basis.json").read_text())
+    assert set(res["errors"]) == set(fb.CONDITIONS)
+    for fams in res["errors"].values():
+        for models in fams.values():
+            assert set(models) == {"physics-only", "learned"}
+            for e in models.values():
+                assert len(e["m_p"]) == len(res["at"]) and all(np.isfinite(e["m_p"] + e["l"]))
+    md = (tmp_path / "force_basis.md").read_text()
+    assert res["command"] in md and "| actuator lag |" in md
+    assert (tmp_path / "force_basis.pt").exists()
