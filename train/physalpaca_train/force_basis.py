@@ -66,7 +66,7 @@ FORCE_NOISE = (1.39e-3, 1.20e-3)
 LAGS = 3
 INPUTS = 5 + LAGS
 #: Weight of the physical term in the meta-loss.
-LAMBDA = 0.1
+LAMBDA = 1.0
 #: The transitions after which the physical term is read.
 SUPERVISE_AT = (5, 20, 100)
 #: The scale prior ``(a₀, b₀)`` of ``NoiseModel::scaled``.
@@ -391,7 +391,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--features", type=int, default=8, help="learned columns per row (default 8)")
-    ap.add_argument("--iterations", type=int, default=1500)
+    ap.add_argument("--iterations", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=17003)
     ap.add_argument("--tasks", type=int, default=40, help="evaluation tasks per row")
     ap.add_argument("--steps", type=int, default=300, help="transitions per evaluation run")
