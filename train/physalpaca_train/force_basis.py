@@ -1,6 +1,6 @@
 """A meta-learned residual-force basis for the force-space estimator (issue #17, item 3).
 
-    physalpaca-train force-basis --out DIR [--features 8] [--iterations 1500] [--seed 17003] [--quick]
+    physalpaca-train force-basis --out DIR [--features 8] [--iterations 1000] [--seed 17003] [--save FILE] [--quick]
 
 The force-space estimator (``physalpaca.ForceSpaceEstimator``,
 docs/design.md#force-space) regresses two rows per transition on the
@@ -395,6 +395,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=17003)
     ap.add_argument("--tasks", type=int, default=40, help="evaluation tasks per row")
     ap.add_argument("--steps", type=int, default=300, help="transitions per evaluation run")
+    ap.add_argument("--save", type=Path, help="also write the trained basis (a torch state dict) here")
     ap.add_argument("--quick", action="store_true", help="a tiny run (a test of the pipeline)")
     args = ap.parse_args(argv)
     if args.features < 1 or args.iterations < 1 or args.tasks < 1 or args.steps < 3:
@@ -416,7 +417,8 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "force_basis.json").write_text(json.dumps(res, indent=1) + "\n")
     (args.out / "force_basis.md").write_text(markdown(res))
-    torch.save(learned.state_dict(), args.out / "force_basis.pt")
+    if args.save is not None:
+        torch.save(learned.state_dict(), args.save)
     print(f"wrote {args.out / 'force_basis.md'} ({res['seconds']:.0f} s)")
     return 0
 

@@ -94,7 +94,7 @@ def test_physics_only_reads_the_pole_and_training_lowers_the_loss(tasks):
 
 
 def test_quick_run_writes_every_condition(tmp_path):
-    assert fb.main(["--out", str(tmp_path), "--quick"]) == 0
+    assert fb.main(["--out", str(tmp_path), "--quick", "--save", str(tmp_path / "basis.pt")]) == 0
     res = json.loads((tmp_path / "force_basis.json").read_text())
     assert set(res["errors"]) == set(fb.CONDITIONS)
     for fams in res["errors"].values():
@@ -104,4 +104,5 @@ def test_quick_run_writes_every_condition(tmp_path):
                 assert len(e["m_p"]) == len(res["at"]) and all(np.isfinite(e["m_p"] + e["l"]))
     md = (tmp_path / "force_basis.md").read_text()
     assert res["command"] in md and "| actuator lag |" in md
-    assert (tmp_path / "force_basis.pt").exists()
+    state = torch.load(tmp_path / "basis.pt")
+    assert state["mu_w"].shape == (8,) and state["log_noise"].shape == (2,)
