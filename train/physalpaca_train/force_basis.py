@@ -329,7 +329,7 @@ def train(model: ForceBasis, iterations: int, seed: int, batch: int = 32, horizo
         loss.backward()
         opt.step()
         if it % 50 == 0 or it == iterations - 1:
-            curve.append((it, float(loss), float(ev)))
+            curve.append((it, loss.item(), ev.item()))
             bar.set_postfix(loss=f"{float(loss):.3f}")
     return curve
 
