@@ -300,6 +300,7 @@ class ForceSpaceEstimator:
         cart_mass: float = 1.0,
         gravity: float = 9.81,
         dt: float = 0.05,
+        basis: Optional[Union[str, PathLike[str]]] = None,
         **options: Unpack[_ForceSpaceOptions],
     ) -> ForceSpaceEstimator: ...
     def update(self, state: ArrayLike, force: float, next_state: ArrayLike) -> Dict[str, Any]: ...

@@ -1,6 +1,7 @@
 """A meta-learned residual-force basis for the force-space estimator (issue #17, item 3).
 
-    physalpaca-train force-basis --out DIR [--features 8] [--iterations 1000] [--seed 17003] [--save FILE] [--quick]
+    physalpaca-train force-basis --out DIR [--features 8] [--iterations 1000] [--seed 17003] [--save FILE]
+                                 [--export FILE] [--quick]
 
 The force-space estimator (``physalpaca.ForceSpaceEstimator``,
 docs/design.md#force-space) regresses two rows per transition on the
@@ -35,8 +36,10 @@ families of the calibration (``calibration.FAMILIES``), 300-step runs and
 conditions one at a time, against the physics-only block (``n_f = 0``)
 with the same conjugate batch posterior.
 
-Not yet in the Rust core: the file format, the estimator and the parity
-tests are the remaining part of the item.
+``--export FILE`` writes the basis file of the core's
+``physalpaca::force_basis`` (``physalpaca.ForceSpaceEstimator(basis=FILE)``):
+the core runs the same rows, filter and network online
+(``tests/test_force_basis.py`` checks the two against each other).
 """
 
 from __future__ import annotations
@@ -330,8 +333,57 @@ def train(model: ForceBasis, iterations: int, seed: int, batch: int = 32, horizo
         opt.step()
         if it % 50 == 0 or it == iterations - 1:
             curve.append((it, loss.item(), ev.item()))
-            bar.set_postfix(loss=f"{float(loss):.3f}")
+            bar.set_postfix(loss=f"{loss.item():.3f}")
     return curve
+
+
+# --------------------------------------------------------------------------- export
+
+#: The ``format`` the core's loader requires (``physalpaca::force_basis::BASIS_FORMAT``).
+BASIS_FORMAT = "physalpaca-force-basis/1"
+
+
+def export(model: ForceBasis, path: Path, command: str = "") -> None:
+    """Writes ``model`` as the core's force-basis file: the layers, input
+    scaling, prior of w and row noise in float32, the metadata ``format``
+    (and ``command``). Only a model with the compiled 8 columns loads."""
+    from safetensors.torch import save_file
+
+    if model.features != 8:
+        raise ValueError(f"the core's basis has 8 columns per row, this model {model.features}")
+    mean, cov = model.prior()
+    linear = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+    tensors = {f"layers.{i}.{k}": getattr(layer, k) for i, layer in enumerate(linear) for k in ("weight", "bias")}
+    tensors.update(input_mean=model.input_mean, input_std=model.input_std, prior_mean=mean[5:],
+                   prior_cov=cov[5:, 5:], noise_var=torch.exp(model.log_noise))
+    tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in tensors.items()}
+    save_file(tensors, str(path), metadata={"format": BASIS_FORMAT, "command": command})
+
+
+def load(path: Path) -> ForceBasis:
+    """A model read back from a basis file, in float64 with the file's
+    float32 values (what the core computes with)."""
+    from safetensors.torch import load_file
+
+    t = load_file(str(path))
+    model = ForceBasis(8, t["input_mean"].double().numpy(), t["input_std"].double().numpy())
+    linear = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for i, layer in enumerate(linear):
+            layer.weight.copy_(t[f"layers.{i}.weight"].double())
+            layer.bias.copy_(t[f"layers.{i}.bias"].double())
+        model.mu_w.copy_(t["prior_mean"].double())
+        model.log_noise.copy_(torch.log(t["noise_var"].double()))
+    cov = t["prior_cov"].double()
+    model.prior = lambda: _with_block(model, cov)  # type: ignore[method-assign]
+    return model
+
+
+def _with_block(model: ForceBasis, cov_w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    n = 5 + model.features
+    P = torch.zeros(n, n, dtype=torch.float64)
+    P[:5, :5], P[5:, 5:] = model.phys_cov, cov_w
+    return torch.cat([model.phys_mean, model.mu_w]), P
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -396,6 +448,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", type=int, default=40, help="evaluation tasks per row")
     ap.add_argument("--steps", type=int, default=300, help="transitions per evaluation run")
     ap.add_argument("--save", type=Path, help="also write the trained basis (a torch state dict) here")
+    ap.add_argument("--export", type=Path, help="also write the basis file the core reads "
+                    "(physalpaca.ForceSpaceEstimator(basis=FILE))")
     ap.add_argument("--quick", action="store_true", help="a tiny run (a test of the pipeline)")
     args = ap.parse_args(argv)
     if args.features < 1 or args.iterations < 1 or args.tasks < 1 or args.steps < 3:
@@ -419,6 +473,8 @@ def main(argv=None) -> int:
     (args.out / "force_basis.md").write_text(markdown(res))
     if args.save is not None:
         torch.save(learned.state_dict(), args.save)
+    if args.export is not None:
+        export(learned, args.export, command)
     print(f"wrote {args.out / 'force_basis.md'} ({res['seconds']:.0f} s)")
     return 0
 

@@ -106,3 +106,73 @@ def test_quick_run_writes_every_condition(tmp_path):
     assert res["command"] in md and "| actuator lag |" in md
     state = torch.load(tmp_path / "basis.pt")
     assert state["mu_w"].shape == (8,) and state["log_noise"].shape == (2,)
+
+
+def test_the_core_runs_the_exported_basis_as_torch_does(tmp_path):
+    """Export, read back by the core (physalpaca.ForceSpaceEstimator(basis=…)):
+    its posterior after a run equals the trainer's batch posterior of the
+    same file to rounding, so the network, the force history, the filter,
+    the prior and the noise agree."""
+    model = fb.build(8, seed=6)
+    fb.train(model, 3, seed=6, batch=8, horizon=30, progress=False)  # away from the initialization
+    path = tmp_path / "basis.safetensors"
+    fb.export(model, path, "test")
+    back = fb.load(path)
+    rng = np.random.default_rng(8)
+    p = np.array([[0.25, 0.8, 0.3, 0.01, 0.4, 0.08]])
+    forces = rng.uniform(-8, 8, (1, 60))
+    states = physalpaca.simulate_batch(p, np.array([[0.0, 0.3, 2.5, -1.0]]), forces, substeps=4)
+    states = states + 2e-3 * rng.standard_normal(states.shape)
+    y, H, z = fb.raw_rows(states, forces)
+    tasks = fb.Tasks(p[:, :2], torch.tensor(fb.smooth(y)), torch.tensor(fb.smooth(H)), torch.tensor(z))
+    with torch.no_grad():
+        want = fb.posterior(back, tasks, 60)
+        _, P_want = back.prior()
+    core = physalpaca.ForceSpaceEstimator(basis=path, noise="known", process_noise=0.0)
+    assert core.variant == "force-learned"
+    mean0, cov0 = core.posterior()
+    np.testing.assert_allclose(cov0, P_want.numpy(), rtol=1e-12, atol=1e-15)
+    core.run(states[0], forces[0])
+    mean, cov = core.posterior()
+    np.testing.assert_allclose(mean, want.mean[0].numpy(), rtol=1e-6, atol=1e-8)
+    # Under the unknown scale the mean is the same (it does not depend on s).
+    scaled = physalpaca.ForceSpaceEstimator(basis=path, process_noise=0.0, max_hypotheses=1)
+    scaled.run(states[0], forces[0])
+    np.testing.assert_allclose(scaled.posterior()[0], mean, rtol=1e-9, atol=1e-12)
+    # The learned columns matter: the physics-only block ends elsewhere.
+    plain = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0)
+    plain.run(states[0], forces[0])
+    assert np.abs(plain.posterior()[0] - mean[:5]).max() > 1e-4
+    # It saves nothing, and says so.
+    with pytest.raises(physalpaca.StateError):
+        core.state_bytes()
+
+
+def test_the_core_refuses_a_corrupt_basis(tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    good = tmp_path / "good.safetensors"
+    fb.export(fb.build(8, seed=1), good)
+    tensors = load_file(str(good))
+    cases = {
+        "missing": ({k: v for k, v in tensors.items() if k != "noise_var"}, {"format": fb.BASIS_FORMAT}),
+        "shape": ({**tensors, "input_mean": torch.zeros(7)}, {"format": fb.BASIS_FORMAT}),
+        "dtype": ({**tensors, "noise_var": tensors["noise_var"].double()}, {"format": fb.BASIS_FORMAT}),
+        "nan": ({**tensors, "prior_mean": torch.full((8,), float("nan"))}, {"format": fb.BASIS_FORMAT}),
+        "std": ({**tensors, "input_std": torch.zeros(8)}, {"format": fb.BASIS_FORMAT}),
+        "indefinite": ({**tensors, "prior_cov": -torch.eye(8)}, {"format": fb.BASIS_FORMAT}),
+        "format": (tensors, {"format": "something else"}),
+        "extra": ({**tensors, "bonus": torch.zeros(1)}, {"format": fb.BASIS_FORMAT}),
+    }
+    for name, (t, meta) in cases.items():
+        path = tmp_path / f"{name}.safetensors"
+        save_file(t, str(path), metadata=meta)
+        with pytest.raises(physalpaca.WeightsError):
+            physalpaca.ForceSpaceEstimator(basis=path)
+    data = good.read_bytes()
+    for cut in (0, 7, 100, len(data) - 3):
+        (tmp_path / "cut.safetensors").write_bytes(data[:cut])
+        with pytest.raises(physalpaca.WeightsError):
+            physalpaca.ForceSpaceEstimator(basis=tmp_path / "cut.safetensors")
+    with pytest.raises(physalpaca.WeightsError):
+        physalpaca.ForceSpaceEstimator(basis=tmp_path / "absent.safetensors")

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::changepoint::Step;
+use physalpaca::force_basis::{ForceBasis, LEARNED_PARAMS, LearnedForceEstimator as Learned};
 use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
@@ -35,6 +36,81 @@ trait Held: Send + Sync {
     fn noise_model(&self) -> NoiseModel<f64>;
     fn state(&self) -> Result<Vec<u8>>;
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>>;
+    /// Parameters of the belief: 5, or 13 with a learned basis.
+    fn params(&self) -> usize {
+        FORCE_PARAMS
+    }
+    fn variant(&self) -> &'static str {
+        "force-physics"
+    }
+}
+
+/// The `[m_p, l]` mean, std, interval ends and `[b_c, b_p]` of a read-out.
+fn readout_of(
+    p: Result<physalpaca::physical::PhysicalEstimate<f64>>,
+    fr: Result<physalpaca::physical::FrictionParams<f64>>,
+) -> [[f64; 2]; 6] {
+    let nan = [f64::NAN; 2];
+    let mut out = [nan; 6];
+    if let Ok(p) = p {
+        let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
+        out[..4].copy_from_slice(&[
+            [p.pole_mass, p.pole_length],
+            [p.pole_mass_std, p.pole_length_std],
+            [m.0, l.0],
+            [m.1, l.1],
+        ]);
+    }
+    if let Ok(f) = fr {
+        out[4] = [f.cart_friction, f.pivot_damping];
+    }
+    out
+}
+
+impl<const K: usize> Held for Learned<f64, K> {
+    fn clone_box(&self) -> Box<dyn Held> {
+        Box::new(self.clone())
+    }
+    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>> {
+        Learned::update(self, s, f, n)
+    }
+    fn readout(&self) -> [[f64; 2]; 6] {
+        readout_of(self.physical(), self.friction())
+    }
+    fn observed(&self) -> [f64; 2] {
+        let y = Learned::observed(self);
+        [y[0], y[1]]
+    }
+    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
+        Learned::posterior_into(self, mean, cov)
+    }
+    fn reset(&mut self) {
+        Learned::reset(self);
+    }
+    fn count(&self) -> u64 {
+        Learned::count(self)
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn smoothing(&self) -> Smoothing {
+        Learned::smoothing(self)
+    }
+    fn noise_model(&self) -> NoiseModel<f64> {
+        Learned::noise_model(self)
+    }
+    fn state(&self) -> Result<Vec<u8>> {
+        Err(physalpaca::Error::State(physalpaca::StateError::Unsupported))
+    }
+    fn restored(&self, _bytes: &[u8]) -> Result<Box<dyn Held>> {
+        Err(physalpaca::Error::State(physalpaca::StateError::Unsupported))
+    }
+    fn params(&self) -> usize {
+        LEARNED_PARAMS
+    }
+    fn variant(&self) -> &'static str {
+        "force-learned"
+    }
 }
 
 impl<const K: usize> Held for Core<f64, K> {
@@ -47,22 +123,7 @@ impl<const K: usize> Held for Core<f64, K> {
     /// `[m_p, l]`: mean, std, 90% interval ends, and `[b_c, b_p]`; then
     /// the noise scale is in the step. NaN where a read-out is undefined.
     fn readout(&self) -> [[f64; 2]; 6] {
-        let nan = [f64::NAN; 2];
-        let (p, fr) = (self.physical(), self.friction());
-        let mut out = [nan; 6];
-        if let Ok(p) = p {
-            let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
-            out[..4].copy_from_slice(&[
-                [p.pole_mass, p.pole_length],
-                [p.pole_mass_std, p.pole_length_std],
-                [m.0, l.0],
-                [m.1, l.1],
-            ]);
-        }
-        if let Ok(f) = fr {
-            out[4] = [f.cart_friction, f.pivot_damping];
-        }
-        out
+        readout_of(self.physical(), self.friction())
     }
     fn observed(&self) -> [f64; 2] {
         let y = Core::observed(self);
@@ -103,9 +164,24 @@ impl Clone for Box<dyn Held> {
     }
 }
 
-/// The estimator at bound `K` with the options applied.
-fn build<const K: usize>(model: NominalModel<f64>, smoothing: Smoothing, o: &Options) -> PyResult<Box<dyn Held>> {
+/// The estimator at bound `K` with the options applied, with the learned
+/// `basis` if one is given.
+fn build<const K: usize>(
+    model: NominalModel<f64>,
+    smoothing: Smoothing,
+    o: &Options,
+    basis: Option<ForceBasis>,
+) -> PyResult<Box<dyn Held>> {
     o.config.check().py()?;
+    if let Some(basis) = basis {
+        let mut e = Learned::<f64, K>::new(model, basis, o.config).py()?;
+        e.set_smoothing(smoothing);
+        e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
+        e.set_forgetting(o.forgetting).py()?;
+        e.set_process_noise(o.process_noise).py()?;
+        e.set_kernel_path(o.kernels).py()?;
+        return Ok(Box::new(e));
+    }
     let (mean, cov) = Core::<f64, K>::standard_prior().py()?;
     let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
     let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
@@ -185,6 +261,11 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// detection. No network and no training: `l` is read from the pole row
 /// and `m_p = (m_p*l)/l`, so mass moving with the cart does not bias it.
 ///
+/// With `basis` (the path of a file from `physalpaca-train force-basis
+/// --export`), the rows get the learned residual-force columns of that
+/// basis (`physalpaca::force_basis`, variant `"force-learned"`; its state
+/// does not save). A file that is not a valid basis raises `WeightsError`.
+///
 /// Keywords: `smoothing` (`"binomial"`, the default: the causal (1,2,1)/4
 /// errors-in-variables filter, or `"none"`), `cart_mass`, `gravity`, `dt`,
 /// and the options of `Estimator.pretrained` except `noise_shape`:
@@ -201,12 +282,13 @@ pub struct ForceSpaceEstimator {
 #[pymethods]
 impl ForceSpaceEstimator {
     #[new]
-    #[pyo3(signature = (*, smoothing="binomial", cart_mass=1.0, gravity=9.81, dt=0.05, **options))]
+    #[pyo3(signature = (*, smoothing="binomial", cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
     fn new(
         smoothing: &str,
         cart_mass: f64,
         gravity: f64,
         dt: f64,
+        basis: Option<std::path::PathBuf>,
         options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         if options.is_some_and(|o| o.contains("noise_shape").unwrap_or(false)) {
@@ -228,11 +310,15 @@ impl ForceSpaceEstimator {
             o.process_noise = DEFAULT_PROCESS_NOISE;
         }
         let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
+        let basis = basis
+            .map(|path| ForceBasis::from_file(&path))
+            .transpose()
+            .map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
         let inner = match o.max_hypotheses {
-            1 => build::<1>(model, smoothing, &o),
-            4 => build::<4>(model, smoothing, &o),
-            16 => build::<16>(model, smoothing, &o),
-            32 => build::<32>(model, smoothing, &o),
+            1 => build::<1>(model, smoothing, &o, basis),
+            4 => build::<4>(model, smoothing, &o, basis),
+            16 => build::<16>(model, smoothing, &o, basis),
+            32 => build::<32>(model, smoothing, &o, basis),
             k => Err(InvalidInputError::new_err(format!(
                 "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
             ))),
@@ -293,11 +379,12 @@ impl ForceSpaceEstimator {
         all.into_dict(py, &[n, t])
     }
 
-    /// The current belief `(mean (5,), cov (5, 5))` of
-    /// `[m_p, m_p*l, b_c, l, beta]` (the moment-matched mixture over run
-    /// lengths; under the unknown noise scale, `E[s]*P`).
+    /// The current belief `(mean (P,), cov (P, P))` of
+    /// `[m_p, m_p*l, b_c, l, beta]` (P = 5), followed by the basis weights
+    /// `w` with a learned basis (P = 13) (the moment-matched mixture over
+    /// run lengths; under the unknown noise scale, `E[s]*P`).
     fn posterior<'py>(&self, py: Python<'py>) -> PyResult<VectorMatrix<'py>> {
-        let p = FORCE_PARAMS;
+        let p = self.inner.params();
         let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
         self.inner.posterior_into(&mut mean, &mut cov).py()?;
         Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
@@ -342,10 +429,10 @@ impl ForceSpaceEstimator {
             NoiseModel::PlugIn { .. } => "plugin",
         }
     }
-    /// `"force-physics"`.
+    /// `"force-physics"`, or `"force-learned"` with a basis.
     #[getter]
     fn variant(&self) -> &'static str {
-        "force-physics"
+        self.inner.variant()
     }
 
     /// The whole estimator as checksummed bytes (`physalpaca::state`).
@@ -367,7 +454,7 @@ impl ForceSpaceEstimator {
         let kw = PyDict::new(py);
         kw.set_item("max_hypotheses", max_hypotheses)?;
         // The state carries the constants, settings and belief.
-        let mut e = Self::new("binomial", 1.0, 9.81, 0.05, Some(&kw))?;
+        let mut e = Self::new("binomial", 1.0, 9.81, 0.05, None, Some(&kw))?;
         e.restore_state(state)?;
         Ok(e)
     }

@@ -114,24 +114,51 @@ pub enum Smoothing {
     Binomial,
 }
 
-/// One observation: the two rows `y = Φ θ + ε`.
+/// One observation: the two rows `y = Φ θ + ε` over `N` columns (the
+/// physical five, then any learned ones, `crate::force_basis`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
-struct Obs<T: Real> {
-    phi: SMatrix<T, FORCE_ROWS, FORCE_PARAMS>,
-    y: Vector2<T>,
+pub(crate) struct Obs<T: Real, const N: usize = FORCE_PARAMS> {
+    pub(crate) phi: SMatrix<T, FORCE_ROWS, N>,
+    pub(crate) y: Vector2<T>,
 }
 
-impl<T: Real> Obs<T> {
-    fn zeros() -> Self {
+impl<T: Real, const N: usize> Obs<T, N> {
+    pub(crate) fn zeros() -> Self {
         Self { phi: SMatrix::zeros(), y: Vector2::zeros() }
     }
 
+    /// `Σ wᵢ oᵢ`.
+    fn blend(parts: &[(T, &Self)]) -> Self {
+        let mut out = Self::zeros();
+        for (w, o) in parts {
+            out.phi += o.phi * *w;
+            out.y += o.y * *w;
+        }
+        out
+    }
+
+    /// What `smoothing` makes of `raw` given the `held` valid rows of
+    /// `history` (oldest first): the rows to absorb and the factor on the
+    /// noise covariance (`None`: 1).
+    pub(crate) fn filtered(smoothing: Smoothing, held: u8, history: &[Self; 2], raw: Self) -> (Self, Option<T>) {
+        let (half, quarter) = (T::lit(0.5), T::lit(0.25));
+        match (smoothing, held) {
+            (Smoothing::None, _) | (Smoothing::Binomial, 0) => (raw, None),
+            (Smoothing::Binomial, 1) => (Self::blend(&[(half, &history[1]), (half, &raw)]), Some(quarter)),
+            (Smoothing::Binomial, _) => {
+                (Self::blend(&[(quarter, &history[0]), (half, &history[1]), (quarter, &raw)]), Some(T::lit(0.125)))
+            }
+        }
+    }
+}
+
+impl<T: Real> Obs<T> {
     /// The rows of `state —force→ next_state` for a cart of mass
     /// `cart_mass`, gravity `gravity` and step `dt` (finite, unchecked):
     /// the averages over the step of both equations of motion, each term
     /// in a form that is exact, or exact when ω is constant over the step.
-    fn of(cart_mass: T, gravity: T, dt: T, state: &State<T>, force: T, next_state: &State<T>) -> Self {
+    pub(crate) fn of(cart_mass: T, gravity: T, dt: T, state: &State<T>, force: T, next_state: &State<T>) -> Self {
         let (z, half) = (T::zero(), T::lit(0.5));
         // Averages over the step: of ẍ and θ̈ exactly, of v by the trapezoid.
         let a = (next_state[1] - state[1]) / dt;
@@ -153,16 +180,6 @@ impl<T: Real> Obs<T> {
         );
         let y = Vector2::new(force - cart_mass * a, -(a * cos + gravity * sin) * sinc);
         Self { phi, y }
-    }
-
-    /// `Σ wᵢ oᵢ`.
-    fn blend(parts: &[(T, &Self)]) -> Self {
-        let mut out = Self::zeros();
-        for (w, o) in parts {
-            out.phi += o.phi * *w;
-            out.y += o.y * *w;
-        }
-        out
     }
 }
 
@@ -316,15 +333,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
         let raw = Obs { phi, y };
-        let (half, quarter) = (T::lit(0.5), T::lit(0.25));
-        let (obs, factor) = match (self.smoothing, self.held) {
-            (Smoothing::None, _) | (Smoothing::Binomial, 0) => (raw, None),
-            (Smoothing::Binomial, 1) => (Obs::blend(&[(half, &self.history[1]), (half, &raw)]), Some(quarter)),
-            (Smoothing::Binomial, _) => (
-                Obs::blend(&[(quarter, &self.history[0]), (half, &self.history[1]), (quarter, &raw)]),
-                Some(T::lit(0.125)),
-            ),
-        };
+        let (obs, factor) = Obs::filtered(self.smoothing, self.held, &self.history, raw);
         let noise = factor.map(|f| self.belief.prior().noise_cov() * f);
         let step = self.belief.update_noise_on(self.path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
         self.history = [self.history[1], raw];

@@ -153,6 +153,7 @@ pub mod estimator;
 pub mod excitation;
 #[cfg(feature = "rayon")]
 pub mod fleet;
+pub mod force_basis;
 pub mod force_space;
 pub mod lsq;
 pub mod mlp;

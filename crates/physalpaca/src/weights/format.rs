@@ -292,7 +292,7 @@ fn check_noise(m: &Map<String, Value>) -> Result<TrainedNoise, String> {
 
 /// The header cap and the first look at a file, before the framing is
 /// parsed: what a file that is not safetensors at all is told.
-fn check_prefix(bytes: &[u8]) -> Result<(), String> {
+pub(crate) fn check_prefix(bytes: &[u8]) -> Result<(), String> {
     let Some(len8) = bytes.first_chunk::<8>() else {
         return Err(format!(
             "truncated file: {} bytes, a safetensors file starts with an 8-byte header length",

@@ -19,7 +19,7 @@ include!("dims.rs");
 
 mod contract;
 #[cfg(feature = "alloc")]
-mod format;
+pub(crate) mod format;
 mod source;
 
 pub use contract::{Activation, Layer, Model, NoiseShape, SHAPE_KNOTS, TrainedNoise, UnknownName, Variant};
@@ -162,7 +162,7 @@ impl core::fmt::Display for LoadError {
 impl core::error::Error for LoadError {}
 
 #[cfg(feature = "alloc")]
-fn refuse(message: impl Into<alloc::string::String>) -> LoadError {
+pub(crate) fn refuse(message: impl Into<alloc::string::String>) -> LoadError {
     LoadError { message: message.into() }
 }
 
