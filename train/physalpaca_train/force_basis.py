@@ -465,6 +465,8 @@ def main(argv=None) -> int:
     command = f"{PROG} --out {args.out}" + (" --quick" if args.quick else "")
     if not args.quick:
         command += f" --features {args.features} --iterations {args.iterations} --seed {args.seed}"
+    if args.export is not None:
+        command += f" --export {args.export}"
     res = {"command": command, "commit": git_commit(), "machine": machine(), "seconds": time.time() - start,
            "iterations": args.iterations, "batch": 32, "features": args.features, "tasks": args.tasks,
            "steps": args.steps, "at": [k for k in EVAL_AT if k <= args.steps], "curve": curve, "errors": errors}
