@@ -175,9 +175,17 @@ def methods() -> dict:
     return table
 
 
-#: The hook: label → spec, merged into :func:`methods` by :func:`main` (e.g. a
-#: meta-learned force-space method). Each is also judged against the targets.
-EXTRA_METHODS: dict = {}
+#: The meta-learned force-space rows: the shipped residual-force basis
+#: (``physalpaca-train force-basis``, docs/force_basis.md) with the same defaults.
+LEARNED = "force-learned scaled"
+LEARNED_K1 = "force-learned K=1 scaled"
+
+#: The hook: label → spec, merged into :func:`methods` by :func:`main`. Each
+#: is also judged against the targets.
+EXTRA_METHODS: dict = {
+    LEARNED: (FORCE, {"max_hypotheses": K, "basis": "force-learned"}),
+    LEARNED_K1: (FORCE, {"basis": "force-learned"}),
+}
 
 
 class Runner(NamedTuple):

@@ -176,3 +176,24 @@ def test_the_core_refuses_a_corrupt_basis(tmp_path):
             physalpaca.ForceSpaceEstimator(basis=tmp_path / "cut.safetensors")
     with pytest.raises(physalpaca.WeightsError):
         physalpaca.ForceSpaceEstimator(basis=tmp_path / "absent.safetensors")
+
+
+def test_the_shipped_basis_loads_by_name_and_reads_a_lagged_plant():
+    """``basis="force-learned"``: the file in the crate, made by the recorded
+    command; on a lagged plant it reads m_p closer than the physics-only block
+    after 20 transitions (the trainer's headline, online: a median at least 20% lower)."""
+    learned = physalpaca.ForceSpaceEstimator(basis="force-learned", max_hypotheses=1)
+    assert learned.variant == "force-learned" and learned.posterior()[0].shape == (13,)
+    rng = np.random.default_rng(11)
+    n, T = 24, 20
+    p = np.zeros((n, 6))
+    p[:, :2] = np.column_stack([rng.uniform(0.1, 0.5, n), rng.uniform(0.5, 1.5, n)])
+    p[:, 5] = rng.uniform(0.05, 0.15, n)
+    forces = fb.cal.forces_sines_steps(rng, n, T)
+    states = physalpaca.simulate_batch(p, fb.random_states(rng, n), forces, substeps=4)
+    states = states + 1e-3 * rng.standard_normal(states.shape)
+    err = {}
+    for label, est in {"learned": learned, "physics": physalpaca.ForceSpaceEstimator(max_hypotheses=1)}.items():
+        mp = est.run_batch(states, forces)["params_mean"][:, -1, 0]
+        err[label] = np.abs(mp / p[:, 0] - 1)
+    assert np.median(err["learned"]) < 0.8 * np.median(err["physics"]), err

@@ -40,7 +40,7 @@ def test_files_and_every_condition_times_method(quick):
         for suffix in ("", ", friction", ", rod", ", actuator lag", ", Coulomb friction"):
             assert f"{family}, σ = 0.001{suffix}" in names
         assert f"{family}, σ = 0.01" in names
-    expected = set(force_space.methods())
+    expected = set(force_space.methods()) | set(force_space.EXTRA_METHODS)
     assert {force_space.FORCE_ROW, force_space.FORCE_K1, force_space.ADAPTIVE, "adaptive-friction scaled",
             force_space.ILS, force_space.ILS_F} <= expected
     for c in res["conditions"]:
@@ -143,7 +143,9 @@ def test_markdown_targets_and_numbers(quick):
     for cell in l_fine["cells"]:
         m = _rows(res, cell["where"])[force_space.FORCE_ROW]
         assert cell["ok"] == all(m[f"l@{n}"] <= 0.005 for n in res["at"] if n >= 20)
-    assert "not there yet" in md
+    # The shipped meta-learned rows are judged beside the physics-only ones.
+    assert res["extra_methods"] == [force_space.LEARNED, force_space.LEARNED_K1]
+    assert f"`{force_space.LEARNED}`" in md and "not there yet" not in md
 
 
 def test_extra_methods_hook_adds_a_judged_row(quick, tmp_path, monkeypatch):
@@ -155,13 +157,14 @@ def test_extra_methods_hook_adds_a_judged_row(quick, tmp_path, monkeypatch):
     def same_as_physics(states, forces, at):
         return physalpaca.ForceSpaceEstimator(max_hypotheses=calibration.K).run_batch(states, forces)
 
-    monkeypatch.setitem(force_space.EXTRA_METHODS, "meta (test)", same_as_physics)
+    monkeypatch.setattr(force_space, "EXTRA_METHODS", {"meta (test)": same_as_physics})
     res, md = _run(tmp_path)
     assert res["extra_methods"] == ["meta (test)"] and "not there yet" not in md
     assert "`meta (test)`" in md
     for c, c0 in zip(res["conditions"], first["conditions"]):
         assert c["rows"]["meta (test)"] == c["rows"][force_space.FORCE_ROW]
-        assert {k: v for k, v in c["rows"].items() if k != "meta (test)"} == c0["rows"]
+        assert {k: v for k, v in c["rows"].items() if k != "meta (test)"} == {
+            k: v for k, v in c0["rows"].items() if k not in (force_space.LEARNED, force_space.LEARNED_K1)}
     for rows in res["switch"]:
         assert rows["meta (test)"] == rows[force_space.FORCE_ROW]
     assert [t["met"] for t in res["targets_judged"]["meta (test)"]] == [

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::changepoint::Step;
-use physalpaca::force_basis::{ForceBasis, LEARNED_PARAMS, LearnedForceEstimator as Learned};
+use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LEARNED_PARAMS, LearnedForceEstimator as Learned};
 use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
@@ -164,6 +164,11 @@ impl Clone for Box<dyn Held> {
     }
 }
 
+/// `basis` as a shipped basis' name, if it is one (a name wins over a path).
+fn builtin(p: &std::path::Path) -> Option<&str> {
+    p.to_str().filter(|n| BUILTIN_BASES.iter().any(|(b, _)| b == n))
+}
+
 /// The estimator at bound `K` with the options applied, with the learned
 /// `basis` if one is given.
 fn build<const K: usize>(
@@ -261,8 +266,8 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// detection. No network and no training: `l` is read from the pole row
 /// and `m_p = (m_p*l)/l`, so mass moving with the cart does not bias it.
 ///
-/// With `basis` (the path of a file from `physalpaca-train force-basis
-/// --export`), the rows get the learned residual-force columns of that
+/// With `basis` (a shipped basis, `"force-learned"`, or the path of a file
+/// from `physalpaca-train force-basis --export`), the rows get the learned residual-force columns of that
 /// basis (`physalpaca::force_basis`, variant `"force-learned"`; its state
 /// does not save). A file that is not a valid basis raises `WeightsError`.
 ///
@@ -311,7 +316,10 @@ impl ForceSpaceEstimator {
         }
         let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
         let basis = basis
-            .map(|path| ForceBasis::from_file(&path))
+            .map(|path| match builtin(&path) {
+                Some(name) => ForceBasis::builtin(name),
+                None => ForceBasis::from_file(&path),
+            })
             .transpose()
             .map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
         let inner = match o.max_hypotheses {

@@ -43,6 +43,11 @@ pub const LEARNED_PARAMS: usize = FORCE_PARAMS + BASIS_COLUMNS;
 /// The `format` the file's metadata must name.
 pub const BASIS_FORMAT: &str = "physalpaca-force-basis/1";
 
+/// The shipped bases, by name: the bytes of `weights/force/<name>.safetensors`
+/// (made by the command in each file's metadata, `docs/force_basis.md`).
+pub const BUILTIN_BASES: [(&str, &[u8]); 1] =
+    [("force-learned", include_bytes!("../weights/force/force-learned.safetensors"))];
+
 /// A trained residual-force basis: the network `8 → 32 → 32 → 2·8` (tanh),
 /// its input standardization, the prior `N(μ_w, P_w)` of its weights (in
 /// units of the noise scale) and the rows' noise variances. Plain arrays,
@@ -115,6 +120,18 @@ impl ForceBasis {
     #[cfg(feature = "alloc")]
     pub fn from_bytes(bytes: &[u8]) -> core::result::Result<Self, crate::weights::LoadError> {
         parse(bytes).map_err(crate::weights::refuse)
+    }
+
+    /// A shipped basis by name ([`BUILTIN_BASES`]), checked as a file is.
+    #[cfg(feature = "alloc")]
+    pub fn builtin(name: &str) -> core::result::Result<Self, crate::weights::LoadError> {
+        match BUILTIN_BASES.iter().find(|(n, _)| *n == name) {
+            Some((_, bytes)) => Self::from_bytes(bytes),
+            None => Err(crate::weights::refuse(alloc::format!(
+                "unknown basis `{name}` (shipped: {})",
+                BUILTIN_BASES.map(|(n, _)| n).join(", ")
+            ))),
+        }
     }
 
     /// Reads a basis file (at most `weights::MAX_FILE_BYTES`) and checks it
