@@ -19,6 +19,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::NetScalar;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
+use physalpaca::force_basis::{ForceBasis, LearnedForceEstimator};
 use physalpaca::force_space::ForceSpaceEstimator;
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
@@ -120,8 +121,9 @@ fn estimator(c: &mut Criterion) {
     });
 }
 
-/// The force-space physics block (no network; N = 5, a 2-row observation),
-/// plain and with change detection, on the fastest kernel path.
+/// The force-space physics block (no network; N = 5, a 2-row observation)
+/// and the same with the learned basis, plain and with change detection, on
+/// the fastest kernel path.
 fn force_space(c: &mut Criterion) {
     fn run<const K: usize>(c: &mut Criterion, name: &str, data: &[physalpaca_benches::Transition<f64>]) {
         let mut est = ForceSpaceEstimator::<f64, K>::standard().expect("defaults");
@@ -136,9 +138,26 @@ fn force_space(c: &mut Criterion) {
             });
         });
     }
+    fn learned<const K: usize>(c: &mut Criterion, name: &str, data: &[physalpaca_benches::Transition<f64>]) {
+        let basis = ForceBasis::builtin("force-learned").expect("shipped");
+        let mut est = LearnedForceEstimator::<f64, K>::standard(basis).expect("defaults");
+        let mut k = 0;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let t = &data[k % N];
+                k += 1;
+                black_box(
+                    est.update(black_box(&t.state), black_box(t.force), black_box(&t.next_state)).expect("update"),
+                )
+            });
+        });
+    }
     let data = trajectory::<f64>(N, 1);
     run::<1>(c, "step/force-physics/f64", &data);
     run::<16>(c, "step/force-physics/K16/f64", &data);
+    // With the shipped residual-force basis: N = 13, and the 8 → 32 → 32 → 16 network.
+    learned::<1>(c, "step/force-learned/f64", &data);
+    learned::<16>(c, "step/force-learned/K16/f64", &data);
 }
 
 fn steady_state(c: &mut Criterion) {
