@@ -191,3 +191,40 @@ def test_plugin_noise_keeps_the_prior_and_pickles(data):
     np.testing.assert_array_equal(back.posterior()[1], plug.posterior()[1])
     with pytest.raises(physalpaca.InvalidInputError, match="plugin"):
         physalpaca.ForceSpaceEstimator(noise="robust")
+
+
+def test_next_state_prediction_residuals_and_the_learned_basis(data):
+    """`predict` is the plant at the posterior mean (an independent NumPy RK4
+    of it), linearized; `run` carries it before each step, and the residual
+    of the rows against their predictive; the learned basis runs the same."""
+    from conftest import ref_step
+
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=4)
+    out = est.run(states, forces)
+    np.testing.assert_allclose(out["residual"], out["observed"] - out["pred_mean"], rtol=0, atol=1e-12)
+    s, f = states[-1], 3.0
+    mean, cov = est.predict(s, f)
+    theta = est.posterior()[0]
+    m_p, l = theta[1] / theta[3], theta[3]
+    want = ref_step(s, f, m_p=m_p, l=l, m_c=MC + theta[0] - m_p, b_c=theta[2], b_p=theta[4] * theta[1], dt=DT,
+                    substeps=4)
+    np.testing.assert_allclose(mean, want, rtol=0, atol=1e-12)
+    assert np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > -1e-15)
+    # The truth (noise-free plant) is close: 0.25 kg, 1.1 m, b_c 0.4, b_p 0.02.
+    truth = ref_step(s, f, m_p=0.25, l=1.1, b_c=0.4, b_p=0.02, dt=DT, substeps=4)
+    assert np.abs(mean - truth).max() < 1e-3
+    # run's pred_state is predict's before each step (replayed on a copy).
+    for k in (1, 50, 119):
+        replay = physalpaca.ForceSpaceEstimator(max_hypotheses=4)
+        replay.run(states[:k + 1], forces[:k])
+        np.testing.assert_allclose(out["pred_state"][k], replay.predict(states[k], forces[k])[0], rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(out["pred_state_cov"][k], replay.predict(states[k], forces[k])[1], rtol=1e-9,
+                                   atol=1e-15)
+    with pytest.raises(physalpaca.InvalidInputError, match="state"):
+        est.predict(np.zeros(3), 1.0)
+    learned = physalpaca.ForceSpaceEstimator(basis="force-learned")
+    lout = learned.run(states, forces)
+    assert lout["pred_state"].shape == (120, 4) and lout["residual"].shape == (120, 2)
+    assert np.abs(learned.predict(s, f)[0] - truth).max() < 1e-2

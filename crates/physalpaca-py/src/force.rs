@@ -36,6 +36,7 @@ trait Held: Send + Sync {
     fn noise_model(&self) -> NoiseModel<f64>;
     fn state(&self) -> Result<Vec<u8>>;
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>>;
+    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)>;
     /// Parameters of the belief: 5, or 13 with a learned basis.
     fn params(&self) -> usize {
         FORCE_PARAMS
@@ -105,6 +106,9 @@ impl<const K: usize> Held for Learned<f64, K> {
     fn restored(&self, _bytes: &[u8]) -> Result<Box<dyn Held>> {
         Err(physalpaca::Error::State(physalpaca::StateError::Unsupported))
     }
+    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)> {
+        Learned::predict(self, s, f)
+    }
     fn params(&self) -> usize {
         LEARNED_PARAMS
     }
@@ -156,6 +160,9 @@ impl<const K: usize> Held for Core<f64, K> {
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>> {
         Ok(Box::new(Core::<f64, K>::from_state(bytes)?))
     }
+    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)> {
+        Core::predict(self, s, f)
+    }
 }
 
 impl Clone for Box<dyn Held> {
@@ -201,6 +208,9 @@ fn build<const K: usize>(
 run_out! {
     ForceRunOut;
     observed: f64 => "observed" [2];
+    residual: f64 => "residual" [2];
+    pred_state: f64 => "pred_state" [4];
+    pred_state_cov: f64 => "pred_state_cov" [4, 4];
     pred_mean: f64 => "pred_mean" [2];
     pred_cov: f64 => "pred_cov" [2, 2];
     log_likelihood: f64 => "log_likelihood" [];
@@ -217,8 +227,17 @@ run_out! {
 }
 
 impl ForceRunOut {
-    fn push(&mut self, step: &Step<f64, 2>, r: &[[f64; 2]; 6], observed: [f64; 2]) {
+    fn push(
+        &mut self,
+        step: &Step<f64, 2>,
+        r: &[[f64; 2]; 6],
+        observed: [f64; 2],
+        state: &(State<f64>, nalgebra::Matrix4<f64>),
+    ) {
         self.observed.extend_from_slice(&observed);
+        self.residual.extend(observed.iter().zip(step.prediction.mean.iter()).map(|(y, m)| y - m));
+        self.pred_state.extend_from_slice(state.0.as_slice());
+        self.pred_state_cov.extend(state.1.transpose().iter().copied());
         self.pred_mean.extend_from_slice(step.prediction.mean.as_slice());
         self.pred_cov.extend(step.prediction.cov.transpose().iter().copied());
         self.log_likelihood.push(step.log_likelihood);
@@ -235,6 +254,12 @@ impl ForceRunOut {
     }
 }
 
+/// The next-state prediction before an update, NaN where the belief names
+/// no plant yet.
+fn predicted(e: &dyn Held, s: &State<f64>, f: f64) -> (State<f64>, nalgebra::Matrix4<f64>) {
+    e.predict(s, f).unwrap_or((State::repeat(f64::NAN), nalgebra::Matrix4::repeat(f64::NAN)))
+}
+
 /// One trajectory (`states` flat `(T+1) × 4`, `forces` `T`) through `e`;
 /// the index and error of the first refused step.
 fn run_task(
@@ -246,8 +271,9 @@ fn run_task(
     for (k, &f) in forces.iter().enumerate() {
         let a = State::from_column_slice(&states[4 * k..4 * k + 4]);
         let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
+        let predicted = predicted(e, &a, f);
         let step = e.update(&a, f, &b).map_err(|err| (k, err))?;
-        out.push(&step, &e.readout(), e.observed());
+        out.push(&step, &e.readout(), e.observed(), &predicted);
     }
     Ok(out)
 }
@@ -346,8 +372,9 @@ impl ForceSpaceEstimator {
     ) -> PyResult<Bound<'py, PyDict>> {
         let (s, f, n) = transition(&state, force, &next_state)?;
         let mut out = ForceRunOut::with_capacity(1);
+        let predicted = predicted(&*self.inner, &s, f);
         let step = self.inner.update(&s, f, &n).py()?;
-        out.push(&step, &self.inner.readout(), self.inner.observed());
+        out.push(&step, &self.inner.readout(), self.inner.observed(), &predicted);
         let d = out.into_dict(py, &[1])?;
         // One step: drop the leading axis of length 1.
         let single = PyDict::new(py);
@@ -359,7 +386,10 @@ impl ForceSpaceEstimator {
 
     /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
     /// current belief; returns a dict of `observed (T, 2)` (each step's
-    /// force-space rows `y`, after the filter), `pred_mean (T, 2)` and
+    /// force-space rows `y`, after the filter), `residual (T, 2)`
+    /// (`observed − pred_mean`), `pred_state (T, 4)` and `pred_state_cov
+    /// (T, 4, 4)` (the next state as `predict` gives it before the step; NaN
+    /// while the belief names no plant), `pred_mean (T, 2)` and
     /// `pred_cov (T, 2, 2)` (their predictive, made before the step), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
     /// `params_std`, `params_lo`, `params_hi` (the 90% intervals),
     /// `friction (T, 2)` (`[b_c, b_p]`), `change_prob`, `run_length`,
@@ -396,6 +426,16 @@ impl ForceSpaceEstimator {
         let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
         self.inner.posterior_into(&mut mean, &mut cov).py()?;
         Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
+    }
+
+    /// The next state from `state` under `force`: `(mean (4,), cov (4, 4))`,
+    /// the plant at the physical block's mean integrated by RK4 (4
+    /// sub-steps), and the covariance its uncertainty gives that state to
+    /// first order (linearization; no sensor noise, no learned residual).
+    fn predict<'py>(&self, py: Python<'py>, state: Arr<'_>, force: f64) -> PyResult<VectorMatrix<'py>> {
+        let s = crate::convert::vec4(&state, "state")?;
+        let (mean, cov) = self.inner.predict(&s, force).py()?;
+        Ok((to_py1(py, mean.as_slice()), to_py2(py, cov.as_slice(), 4, 4)))
     }
 
     /// `[m_p, l]` now (NaN before the read-out is defined).

@@ -377,6 +377,17 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
         })
     }
 
+    /// The next state by the plant at the physical block's mean, with the
+    /// covariance its uncertainty gives it
+    /// ([`predict_state`](crate::force_space::predict_state); the learned
+    /// residual force is not in it).
+    pub fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
+        let (mean, cov) = self.belief.mixture();
+        let head = mean.fixed_rows::<FORCE_PARAMS>(0).into_owned();
+        let block = cov.fixed_view::<FORCE_PARAMS, FORCE_PARAMS>(0, 0).into_owned();
+        crate::force_space::predict_state(&self.model, &head, &block, state, force, 4)
+    }
+
     /// The friction, read as [`ForceSpaceEstimator::friction`] reads it.
     pub fn friction(&self) -> Result<FrictionParams<T>> {
         let (mean, _) = self.belief.mixture();

@@ -59,6 +59,7 @@
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
+use crate::dynamics::{CartPole, CartPoleParams};
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
 use crate::physical::{FrictionParams, PhysicalEstimate, prior_from_ranges};
@@ -364,6 +365,14 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         })
     }
 
+    /// The next state from `state` under `force`, by the plant at the
+    /// belief's mean integrated with 4 RK4 sub-steps, with the covariance
+    /// θ's uncertainty gives it ([`predict_state`]).
+    pub fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
+        let (mean, cov) = self.belief.mixture();
+        predict_state(&self.model, &mean, &cov, state, force, 4)
+    }
+
     /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, from the
     /// mixture mean.
     pub fn friction(&self) -> Result<FrictionParams<T>> {
@@ -426,6 +435,58 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         self.belief.reset();
         self.held = 0;
     }
+}
+
+/// The plant that `θ = [m_p, m_p·l, b_c, l, β]` names, on the cart of
+/// `model`: `m_p = θ₁/θ₃`, `l = θ₃`, `b_c = θ₂`, `b_p = θ₄·θ₁`, and the
+/// cart's mass `m_c + θ₀ − m_p` (the mass the cart row sees beyond the
+/// pole). Refused as [`Error::InsufficientExcitation`] where θ names no
+/// physical plant (a mass or length ≤ 0).
+fn plant_of<T: Real>(model: &NominalModel<T>, theta: &[T; FORCE_PARAMS], substeps: u32) -> Result<CartPole<T>> {
+    let [t0, t1, t2, t3, t4] = *theta;
+    if !(t3 > T::zero() && t1 > T::zero()) {
+        return Err(Error::InsufficientExcitation);
+    }
+    let pole_mass = t1 / t3;
+    let params = CartPoleParams::new(pole_mass, t3)
+        .and_then(|p| p.with_cart_mass(model.cart_mass() + t0 - pole_mass))
+        .and_then(|p| p.with_gravity(model.gravity()))
+        .and_then(|p| p.with_damping(t2.max(T::zero()), (t4 * t1).max(T::zero())))
+        .map_err(|_| Error::InsufficientExcitation)?;
+    CartPole::new(params, model.dt(), substeps)
+}
+
+/// The next state from `state` under `force` of the plant at the belief's
+/// mean `mean` of θ, with the covariance that θ's covariance `cov` gives it
+/// to first order (linearization: `J cov Jᵀ`, `J = ∂s'/∂θ` by central
+/// differences through the RK4 step of `substeps` sub-steps). It is the
+/// uncertainty of the *true* next state that the parameters leave; the
+/// sensor noise is not in it, nor any learned residual force.
+pub fn predict_state<T: Real>(
+    model: &NominalModel<T>,
+    mean: &SVector<T, FORCE_PARAMS>,
+    cov: &SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>,
+    state: &State<T>,
+    force: T,
+    substeps: u32,
+) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
+    crate::scalar::check_all_finite(state, "state")?;
+    crate::scalar::check_finite(force, "force")?;
+    let theta: [T; FORCE_PARAMS] = core::array::from_fn(|i| mean[i]);
+    let next = plant_of(model, &theta, substeps)?.step(state, force)?;
+    let step = T::default_epsilon().cbrt();
+    let mut jac = SMatrix::<T, 4, FORCE_PARAMS>::zeros();
+    for i in 0..FORCE_PARAMS {
+        let h = step * theta[i].abs().max(T::lit(1e-2));
+        let (mut up, mut down) = (theta, theta);
+        up[i] += h;
+        down[i] -= h;
+        let d = plant_of(model, &up, substeps)?.step(state, force)?
+            - plant_of(model, &down, substeps)?.step(state, force)?;
+        jac.set_column(i, &(d / (h + h)));
+    }
+    let out = jac * cov * jac.transpose();
+    Ok((next, (out + out.transpose()) * T::lit(0.5)))
 }
 
 /// Mean and covariance of `θ = [m_p, m_p·l, b_c, l, β]` when `m_p`, `l`,

@@ -372,3 +372,45 @@ fn np_close<const R: usize, const C: usize>(got: &SMatrix<f64, R, C>, want: &SMa
     let err = (got - want).amax() / want.amax();
     assert!(err < tol, "relative difference {err:e}");
 }
+
+#[test]
+fn predicts_the_next_state_and_its_linearized_spread() {
+    use physalpaca::force_space::predict_state;
+    let truth = CartPoleParams::new(0.3, 0.9).unwrap().with_damping(0.4, 0.02).unwrap();
+    let plant = CartPole::new(truth, 0.05, 4).unwrap();
+    let mut rng = Rng::new(31);
+    let mut est = ForceSpaceEstimator::<f64>::standard().unwrap();
+    for (s, f, n) in rollout(truth, 150, 1e-3, &mut rng) {
+        est.update(&s, f, &n).unwrap();
+    }
+    let s = State::new(0.2, -0.5, 2.0, 3.0);
+    let (mean, cov) = est.predict(&s, 4.0).unwrap();
+    let want = plant.step(&s, 4.0).unwrap();
+    // After 150 transitions the plant at the mean is the plant, to the read-out's accuracy.
+    assert!((mean - want).amax() < 2e-3, "{mean} vs {want}");
+    assert!(cov.symmetric_eigenvalues().min() > -1e-15 && cov.trace() > 0.0);
+    // The linearization against Monte Carlo over θ ~ N(mean, cov), on a
+    // belief wide enough to see (the prior shrunk 100×).
+    let (theta, p) = ForceSpaceEstimator::<f64>::standard_prior().unwrap();
+    let p = p * 1e-2;
+    let model = NominalModel::new(1.0, 9.81, 1.0, 0.05).unwrap();
+    let (m, c) = predict_state(&model, &theta, &p, &s, 4.0, 4).unwrap();
+    let l = p.cholesky().unwrap().l();
+    let draws: Vec<State<f64>> = (0..4000)
+        .map(|_| {
+            let th = theta + l * SVector::<f64, 5>::from_fn(|_, _| rng.normal());
+            predict_state(&model, &th, &SMatrix::zeros(), &s, 4.0, 4).unwrap().0
+        })
+        .collect();
+    let avg = draws.iter().sum::<State<f64>>() / draws.len() as f64;
+    let emp = draws.iter().map(|d| (d - avg) * (d - avg).transpose()).sum::<nalgebra::Matrix4<f64>>()
+        / (draws.len() - 1) as f64;
+    assert!((avg - m).amax() < 0.05 * c.diagonal().map(f64::sqrt).amax() + 1e-6, "mean {avg} vs {m}");
+    for i in 0..4 {
+        assert!(rel(emp[(i, i)], c[(i, i)]) < 0.15, "var {i}: Monte Carlo {} vs {}", emp[(i, i)], c[(i, i)]);
+    }
+    // A θ that names no plant is refused.
+    let mut bad = theta;
+    bad[3] = -1.0;
+    assert_eq!(predict_state(&model, &bad, &p, &s, 4.0, 4).unwrap_err(), physalpaca::Error::InsufficientExcitation);
+}
