@@ -36,6 +36,7 @@ DELEGATED = {
     "reproduce": ("physalpaca_train.reproduce", "the report's experiments: figures, results.md and results.json"),
     "calibration": ("physalpaca_train.calibration", "honest uncertainty on unseen conditions: calibration.md"),
     "force-basis": ("physalpaca_train.force_basis", "meta-learn a residual-force basis for force space (#17)"),
+    "force-space": ("physalpaca_train.force_space", "every estimator under lag and Coulomb friction: force_space.md"),
     "noise-shape": ("physalpaca_train.noise_shape", "fit a model's state-dependent noise into its file"),
 }
 
