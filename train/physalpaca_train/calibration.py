@@ -44,8 +44,11 @@ increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
 - ``nll``: mean −log_likelihood per step;
 - false alarms per 1000 transitions: the alarm onsets (``change_detected``)
   on the no-change runs;
-- parameter coverage at n ∈ {20, 100, T}: share of tasks whose
-  ``mean ± 1.645·std`` after n transitions holds the truth (m_p, l apart);
+- parameter coverage at n ∈ {20, 100, T}: share of tasks whose 90%
+  interval after n transitions holds the truth (m_p, l apart): the
+  estimator's own interval (``params_lo``, ``params_hi``, the belief's
+  quantiles) where the run has one, else ``mean ± 1.645·std``
+  (``reproduce_stages.param_coverage``);
   half-width: median ``1.645·std / truth``; errors: median
   ``|estimate / truth − 1|``;
 - switch: delay = transitions from the first one with the new pole to the
@@ -169,10 +172,12 @@ FAMILIES = {"sines+steps": forces_sines_steps, "chirp": forces_chirp}
 
 def rollouts(params: np.ndarray, states0: np.ndarray, forces: np.ndarray, cart_mass=None) -> np.ndarray:
     """Noise-free states (N, T+1, 4) under ``params`` (N, P) or per transition
-    (N, T, P) (P = 2: [m_p, l]; 4: with b_c, b_p), simulated segment by
-    segment between the transitions where any task's parameters change, each
-    segment continuing from the state the last one reached. ``cart_mass``
-    (N,) per task (default 1)."""
+    (N, T, P) (P = 2: [m_p, l]; 4: with b_c, b_p; 6: with Coulomb friction μ
+    and an actuator lag τ), simulated segment by segment between the
+    transitions where any task's parameters change, each segment continuing
+    from the state the last one reached. ``cart_mass`` (N,) per task
+    (default 1). The actuator restarts at rest in each segment, so a lag is
+    exact only in runs whose parameters do not change."""
     N, T = forces.shape
     params = np.asarray(params, dtype=float)
     if params.ndim == 2:
