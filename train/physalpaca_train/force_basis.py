@@ -75,6 +75,8 @@ SUPERVISE_AT = (5, 20, 100)
 #: The scale prior ``(a₀, b₀)`` of ``NoiseModel::scaled``.
 SCALE_PRIOR = (2.0, 2.0)
 EVAL_AT = (3, 5, 10, 20, 100, 300)
+#: The probability that each effect is present in a training task.
+PRESENT = 0.5
 #: Evaluation conditions: name → (effect, σ).
 CONDITIONS = {
     "σ = 1e-3": ("none", 1e-3),
@@ -164,7 +166,7 @@ def sample_tasks(rng: np.random.Generator, n: int, T: int, effect: str = "mixed"
     offsets = np.zeros(n)
     if effect == "mixed":
         def present() -> np.ndarray:
-            return rng.random(n) < 0.5
+            return rng.random(n) < PRESENT
         p[:, 2] = rng.uniform(0.0, 1.0, n) * present()
         p[:, 3] = rng.uniform(0.0, 0.05, n) * present()
         p[:, 4] = rng.uniform(0.0, 1.0, n) * present()
