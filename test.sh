@@ -90,7 +90,9 @@ wheels=("$scratch"/wheel/*.whl)
 wheel=${wheels[0]}
 echo "$(basename "$wheel") ($(du -k "$wheel" | cut -f1) KiB)"
 # One wheel for every CPython >= 3.9 (pyo3 feature abi3-py39), and a stripped
-# extension ([tool.maturin] strip = true): unstripped it is about 12 MB.
+# extension ([tool.maturin] strip = true): unstripped it is about 12 MB;
+# stripped 4.40 MB since the learned force-space estimator (4 bounds K of
+# a 13-parameter posterior), below 4 MB before it.
 case "$(basename "$wheel")" in
   physalpaca-*-cp39-abi3-*.whl) ;;
   *) echo "not an abi3 (cp39-abi3) wheel: $(basename "$wheel")" >&2; exit 1 ;;
@@ -101,7 +103,7 @@ names = zipfile.ZipFile(sys.argv[1]).infolist()
 (so,) = [i for i in names if i.filename.startswith("physalpaca/_core.") and i.filename.endswith(".so")]
 print(f"{so.filename}: {so.file_size} bytes")
 assert so.filename == "physalpaca/_core.abi3.so", so.filename
-assert so.file_size < 4_000_000, f"{so.filename} is {so.file_size} bytes: not stripped?"
+assert so.file_size < 6_000_000, f"{so.filename} is {so.file_size} bytes: not stripped?"
 EOF
 .venv/bin/python -m pip install --quiet --force-reinstall --no-deps "$wheel"
 # A leftover extension from `maturin develop` would shadow nothing (tests
