@@ -58,10 +58,10 @@ def test_files_and_every_condition_times_method(quick):
                 assert "cov90" not in m and "mp_cover@20" not in m and "false_alarms_per_1000" not in m
             else:
                 # The force-space rows are 2-d (χ²(2)), the forward models' increments 4-d (χ²(4)).
-                assert m["chi2_dof"] == (2 if label.startswith("force-physics") else 4), label
+                assert m["chi2_dof"] == (2 if label.startswith("force-") else 4), label
                 assert np.isfinite(m["nll"])
                 # Alarms are counted for the estimators with change detection (K = 16) only.
-                assert ("false_alarms_per_1000" in m) == (label != force_space.FORCE_K1), label
+                assert ("false_alarms_per_1000" in m) == (label not in (force_space.FORCE_K1, force_space.LEARNED_K1)), label
                 assert m.get("false_alarms_per_1000", 0.0) >= 0.0
                 assert {f"{p}_cover@{n}" for p in ("mp", "l") for n in force_space.COVER_AT} <= set(m)
             # The figure's curve is the same median as the table's, at the table's n.
@@ -113,11 +113,11 @@ def test_switch_runs_detection_rows(quick):
     _, res, _ = quick
     assert [i["sigma"] for i in res["switch_info"]] == list(force_space.SWITCH_SIGMAS)
     for rows, info in zip(res["switch"], res["switch_info"]):
-        assert set(rows) == set(force_space.methods())
+        assert set(rows) == set(force_space.methods()) | set(force_space.EXTRA_METHODS)
         assert info["after_measured"]
         for label, m in rows.items():
             assert m["tasks"] == res["tasks"]
-            if label.startswith("inverse-ls") or label == force_space.FORCE_K1:
+            if label.startswith("inverse-ls") or label in (force_space.FORCE_K1, force_space.LEARNED_K1):
                 assert "median_delay" not in m
             else:
                 assert 0.0 <= m["missed"] <= 1.0
