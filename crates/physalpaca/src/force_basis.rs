@@ -366,15 +366,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
 
     /// The pole, read as [`ForceSpaceEstimator::physical`] reads it.
     pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
-        let e = self.belief.physical_pair(3, 1)?;
-        Ok(PhysicalEstimate {
-            pole_mass: e.pole_length,
-            pole_length: e.pole_mass,
-            pole_mass_std: e.pole_length_std,
-            pole_length_std: e.pole_mass_std,
-            pole_mass_interval: e.pole_length_interval,
-            pole_length_interval: e.pole_mass_interval,
-        })
+        crate::force_space::pole_of(&self.belief)
     }
 
     /// The next state by the plant at the physical block's mean, with the
@@ -390,13 +382,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
 
     /// The friction, read as [`ForceSpaceEstimator::friction`] reads it.
     pub fn friction(&self) -> Result<FrictionParams<T>> {
-        let (mean, _) = self.belief.mixture();
-        let (cart_friction, pivot_damping) = (mean[2], mean[4] * mean[1]);
-        if cart_friction.finite() && pivot_damping.finite() {
-            Ok(FrictionParams { cart_friction, pivot_damping })
-        } else {
-            Err(Error::NumericalFailure { during: "friction read-out" })
-        }
+        crate::force_space::friction_of(&self.belief)
     }
 
     /// The belief over `[θ, w]` into `mean` (13) and `cov` (13 × 13, column-major).

@@ -353,16 +353,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// (delta method on the moment-matched mixture) and the mixture's own
     /// 90% intervals.
     pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
-        // [l, m_p·l] read as [m_p, m_p·l] gives (l, m_p): swap the outputs.
-        let e = self.belief.physical_pair(3, 1)?;
-        Ok(PhysicalEstimate {
-            pole_mass: e.pole_length,
-            pole_length: e.pole_mass,
-            pole_mass_std: e.pole_length_std,
-            pole_length_std: e.pole_mass_std,
-            pole_mass_interval: e.pole_length_interval,
-            pole_length_interval: e.pole_mass_interval,
-        })
+        pole_of(&self.belief)
     }
 
     /// The next state from `state` under `force`, by the plant at the
@@ -376,13 +367,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, from the
     /// mixture mean.
     pub fn friction(&self) -> Result<FrictionParams<T>> {
-        let (mean, _) = self.belief.mixture();
-        let (cart_friction, pivot_damping) = (mean[2], mean[4] * mean[1]);
-        if cart_friction.finite() && pivot_damping.finite() {
-            Ok(FrictionParams { cart_friction, pivot_damping })
-        } else {
-            Err(Error::NumericalFailure { during: "friction read-out" })
-        }
+        friction_of(&self.belief)
     }
 
     /// The belief over θ (the moment-matched mixture when K > 1; under an
@@ -434,6 +419,39 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     pub fn reset(&mut self) {
         self.belief.reset();
         self.held = 0;
+    }
+}
+
+/// The pole of a belief whose first five parameters are θ (the force-space
+/// estimators, with or without learned columns after them): `l = θ₃` and
+/// `m_p = θ₁/θ₃`, with their standard deviations and the mixture's own 90%
+/// intervals.
+pub(crate) fn pole_of<T: Real, const N: usize, const K: usize>(
+    belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
+) -> Result<PhysicalEstimate<T>> {
+    // [l, m_p·l] read as [m_p, m_p·l] gives (l, m_p): swap the outputs.
+    let e = belief.physical_pair(3, 1)?;
+    Ok(PhysicalEstimate {
+        pole_mass: e.pole_length,
+        pole_length: e.pole_mass,
+        pole_mass_std: e.pole_length_std,
+        pole_length_std: e.pole_mass_std,
+        pole_mass_interval: e.pole_length_interval,
+        pole_length_interval: e.pole_mass_interval,
+    })
+}
+
+/// The friction of such a belief: `b_c = θ₂` and `b_p = θ₄·θ₁`, from the
+/// mixture mean.
+pub(crate) fn friction_of<T: Real, const N: usize, const K: usize>(
+    belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
+) -> Result<FrictionParams<T>> {
+    let (mean, _) = belief.mixture();
+    let (cart_friction, pivot_damping) = (mean[2], mean[4] * mean[1]);
+    if cart_friction.finite() && pivot_damping.finite() {
+        Ok(FrictionParams { cart_friction, pivot_damping })
+    } else {
+        Err(Error::NumericalFailure { during: "friction read-out" })
     }
 }
 
