@@ -25,7 +25,7 @@ use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
 use physalpaca::weights::Variant;
 use physalpaca_benches::peer::{self, Peer};
-use physalpaca_benches::{model, trajectory};
+use physalpaca_benches::{Transition, model, trajectory};
 
 fn components(c: &mut Criterion) {
     let data = trajectory::<f64>(N, 1);
@@ -125,32 +125,30 @@ fn estimator(c: &mut Criterion) {
 /// and the same with the learned basis, plain and with change detection, on
 /// the fastest kernel path.
 fn force_space(c: &mut Criterion) {
-    fn run<const K: usize>(c: &mut Criterion, name: &str, data: &[physalpaca_benches::Transition<f64>]) {
-        let mut est = ForceSpaceEstimator::<f64, K>::standard().expect("defaults");
+    /// Times `update` over the trajectory's transitions, one per iteration.
+    fn bench<S>(
+        c: &mut Criterion,
+        name: &str,
+        data: &[Transition<f64>],
+        mut update: impl FnMut(&Transition<f64>) -> S,
+    ) {
         let mut k = 0;
         c.bench_function(name, |b| {
             b.iter(|| {
                 let t = &data[k % N];
                 k += 1;
-                black_box(
-                    est.update(black_box(&t.state), black_box(t.force), black_box(&t.next_state)).expect("update"),
-                )
+                black_box(update(black_box(t)))
             });
         });
     }
-    fn learned<const K: usize>(c: &mut Criterion, name: &str, data: &[physalpaca_benches::Transition<f64>]) {
+    fn run<const K: usize>(c: &mut Criterion, name: &str, data: &[Transition<f64>]) {
+        let mut est = ForceSpaceEstimator::<f64, K>::standard().expect("defaults");
+        bench(c, name, data, |t| est.update(&t.state, t.force, &t.next_state).expect("update"));
+    }
+    fn learned<const K: usize>(c: &mut Criterion, name: &str, data: &[Transition<f64>]) {
         let basis = ForceBasis::builtin("force-learned").expect("shipped");
         let mut est = LearnedForceEstimator::<f64, K>::standard(basis).expect("defaults");
-        let mut k = 0;
-        c.bench_function(name, |b| {
-            b.iter(|| {
-                let t = &data[k % N];
-                k += 1;
-                black_box(
-                    est.update(black_box(&t.state), black_box(t.force), black_box(&t.next_state)).expect("update"),
-                )
-            });
-        });
+        bench(c, name, data, |t| est.update(&t.state, t.force, &t.next_state).expect("update"));
     }
     let data = trajectory::<f64>(N, 1);
     run::<1>(c, "step/force-physics/f64", &data);
