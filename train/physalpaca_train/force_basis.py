@@ -223,6 +223,8 @@ class ForceBasis(torch.nn.Module):
         mean, cov = physical_prior()
         self.register_buffer("phys_mean", mean)
         self.register_buffer("phys_cov", cov)
+        # Set by :func:`load`: P_w read back verbatim from a file (empty: from the parameters).
+        self.register_buffer("frozen_cov_w", torch.zeros(0, 0, dtype=f64))
 
     def design(self, H: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """The filtered rows' regressors ``[H, Φ_net]`` (N, T, 2, 5 + n_f)."""
@@ -236,7 +238,9 @@ class ForceBasis(torch.nn.Module):
         n = 5 + self.features
         P = torch.zeros(n, n, dtype=torch.float64)
         P[:5, :5] = self.phys_cov
-        if self.features:
+        if self.frozen_cov_w.numel():
+            P[5:, 5:] = self.frozen_cov_w
+        elif self.features:
             L = torch.tril(self.chol_w, -1)
             P[5:, 5:] = L @ L.T + torch.diag(torch.exp(self.log_diag_w))
         return torch.cat([self.phys_mean, self.mu_w]), P
@@ -376,16 +380,8 @@ def load(path: Path) -> ForceBasis:
             layer.bias.copy_(t[f"layers.{i}.bias"].double())
         model.mu_w.copy_(t["prior_mean"].double())
         model.log_noise.copy_(torch.log(t["noise_var"].double()))
-    cov = t["prior_cov"].double()
-    model.prior = lambda: _with_block(model, cov)  # type: ignore[method-assign]
+    model.frozen_cov_w = t["prior_cov"].double()
     return model
-
-
-def _with_block(model: ForceBasis, cov_w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    n = 5 + model.features
-    P = torch.zeros(n, n, dtype=torch.float64)
-    P[:5, :5], P[5:, 5:] = model.phys_cov, cov_w
-    return torch.cat([model.phys_mean, model.mu_w]), P
 
 
 # --------------------------------------------------------------------------- evaluation
