@@ -97,6 +97,12 @@ def session(world: World, device: str) -> Iterator[None]:
                             rank=world.rank, world_size=world.size)
     try:
         yield
+        # Teardown is collective: without this barrier the first rank to finish
+        # closes its connections (rank 0 also its rendezvous store) while a
+        # peer may still be tearing down. One CI run saw rank 0 abort after
+        # training ("terminate called without an active exception"), which
+        # fits that race; 22 local runs since did not reproduce it.
+        dist.barrier()
     finally:
         dist.destroy_process_group()
 
