@@ -20,7 +20,7 @@ use nalgebra::{SMatrix, SVector, Vector4};
 use physalpaca::NetScalar;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::force_basis::{ForceBasis, LearnedForceEstimator};
-use physalpaca::force_space::ForceSpaceEstimator;
+use physalpaca::force_space::{ForceEstimator, ForceSpaceEstimator};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::Posterior;
 use physalpaca::weights::Variant;

@@ -7,11 +7,14 @@
 //!   uncertainty and without change detection;
 //! * [`Bayesian`]: any `physalpaca::OnlineEstimator` with a physical block
 //!   (the meta-learned `adaptive` models, `NominalEstimator`), with its
-//!   uncertainty and, for `K > 1`, its change-detection onsets.
+//!   uncertainty and, for `K > 1`, its change-detection onsets;
+//! * [`Force`]: any `physalpaca::ForceEstimator` (the force-space
+//!   estimators, `force-physics` and `force-learned`, e.g. from
+//!   `physalpaca::PretrainedForce::by_name`), likewise.
 
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::physical::PhysicalEstimate;
-use physalpaca::{OnlineEstimator, Real, Result, State};
+use physalpaca::{ForceEstimator, OnlineEstimator, Real, Result, State};
 
 /// A source of pole estimates that learns from observed transitions.
 ///
@@ -88,6 +91,44 @@ impl<T: Real, E: OnlineEstimator<T, State = State<T>, Input = T>> Identifier<T> 
     }
     fn estimate(&self) -> Option<PhysicalEstimate<T>> {
         plausible(self.0.physical()?.ok()?)
+    }
+    fn reset(&mut self) {
+        self.0.reset();
+    }
+}
+
+/// A force-space estimator as an identifier: its pole read-out
+/// (`m_p = (m_p·l)/l`) with uncertainty, and its change-detection onsets.
+///
+/// ```
+/// use physalpaca::{PretrainedForce, State, dynamics::{CartPole, CartPoleParams}};
+/// use physalpaca_control::{Config, Controller, identify::Force};
+///
+/// let plant = CartPole::new(CartPoleParams::new(0.2, 0.7)?.with_damping(0.3, 0.01)?, 0.05, 4)?;
+/// let estimator = PretrainedForce::<f64, 16>::by_name("force-physics")?;
+/// let mut controller = Controller::new(Force(estimator), Config::default())?;
+/// let mut s = State::new(0.0, 0.0, 0.05, 0.0);
+/// for _ in 0..300 {
+///     let force = controller.act(&s)?;
+///     let next = plant.step(&s, force)?;
+///     controller.observe(&s, force, &next)?;
+///     s = next;
+/// }
+/// assert!(physalpaca_control::upright_error(s[2]).abs() < 0.2, "not up after 15 s: θ = {}", s[2]);
+/// # Ok::<(), physalpaca::Error>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Force<E>(pub E);
+
+impl<T: Real, E: ForceEstimator<T>> Identifier<T> for Force<E> {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn observe(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<bool> {
+        Ok(self.0.update(state, force, next_state)?.change_detected)
+    }
+    fn estimate(&self) -> Option<PhysicalEstimate<T>> {
+        plausible(self.0.physical().ok()?)
     }
     fn reset(&mut self) {
         self.0.reset();

@@ -9,7 +9,8 @@
 //! * [`lqr`]: linearization about upright, exact discretization, Riccati.
 //! * [`identify`]: where the estimate comes from ([`identify::Fixed`],
 //!   `inverse-ls`, any [`physalpaca::OnlineEstimator`] via
-//!   [`identify::Bayesian`]).
+//!   [`identify::Bayesian`], any [`physalpaca::ForceEstimator`] via
+//!   [`identify::Force`]).
 //! * [`controller`]: the law, the mode switch and the gain refresh.
 //! * [`episode`]: one closed-loop run of the benchmark with its metrics.
 //!
@@ -45,7 +46,7 @@ pub mod lqr;
 #[cfg(feature = "serde")]
 pub use controller::ControllerState;
 pub use controller::{Config, Controller, Mode};
-pub use identify::{Bayesian, Fixed, Identifier};
+pub use identify::{Bayesian, Fixed, Force, Identifier};
 
 use physalpaca::{Error, Real, Result, State};
 

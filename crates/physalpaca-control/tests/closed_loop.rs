@@ -6,9 +6,9 @@ use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
-use physalpaca::{OnlineEstimator, State};
+use physalpaca::{OnlineEstimator, PretrainedForce, State};
 use physalpaca_control::episode::{self, Outcome, Scenario};
-use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier, Mode, upright_error};
+use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier, Mode, upright_error};
 
 /// Short poles (before → after a change at 10 s of ≥ 30% in both).
 const POLES: [((f64, f64), (f64, f64)); 3] =
@@ -40,12 +40,18 @@ fn adaptive_controllers_succeed_where_the_fixed_one_fails() {
         Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive").unwrap()), cfg).unwrap();
     let mut plain = Controller::new(Bayesian(Estimator::<f64, _, _>::pretrained("adaptive").unwrap()), cfg).unwrap();
     let mut ls = Controller::new(InverseLeastSquares::new(1.0, 9.81, 0.05).unwrap(), cfg).unwrap();
+    let force = |name| Controller::new(Force(PretrainedForce::<f64, 16>::by_name(name).unwrap()), cfg).unwrap();
+    let (mut physics, mut learned) = (force("force-physics"), force("force-learned"));
     for i in 0..POLES.len() {
         let f = run(&mut fixed, i);
         assert!(!f.success, "pole {i}: the fixed controller was expected to fail: {f:?}");
-        for (name, o) in
-            [("K = 16", run(&mut detecting, i)), ("K = 1", run(&mut plain, i)), ("inverse-ls", run(&mut ls, i))]
-        {
+        for (name, o) in [
+            ("K = 16", run(&mut detecting, i)),
+            ("K = 1", run(&mut plain, i)),
+            ("inverse-ls", run(&mut ls, i)),
+            ("force-physics K = 16", run(&mut physics, i)),
+            ("force-learned K = 16", run(&mut learned, i)),
+        ] {
             assert!(o.success, "pole {i}, {name}: {o:?}");
             let up = o.time_to_upright.expect("up before the change");
             assert!(up < 8.0, "pole {i}, {name}: upright only at {up} s");

@@ -10,8 +10,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::changepoint::Step;
-use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LEARNED_PARAMS, LearnedForceEstimator as Learned};
-use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, FORCE_PARAMS, ForceSpaceEstimator as Core, Smoothing};
+use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LearnedForceEstimator as Learned};
+use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{Result, State};
@@ -22,38 +22,20 @@ use crate::convert::{
 use crate::errors::{IntoPyResult, InvalidInputError};
 use crate::estimator::{MAX_HYPOTHESES, Options};
 
-/// A force-space estimator at any compiled bound K.
-trait Held: Send + Sync {
+/// A force-space estimator at any compiled bound K: the core's
+/// [`ForceEstimator`] plus what Python adds (cloning, the saved state).
+pub(crate) trait Held: ForceEstimator<f64> + Send + Sync {
     fn clone_box(&self) -> Box<dyn Held>;
-    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>>;
-    fn readout(&self) -> [[f64; 2]; 6];
-    fn observed(&self) -> [f64; 2];
-    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()>;
-    fn reset(&mut self);
-    fn count(&self) -> u64;
-    fn max_hypotheses(&self) -> usize;
-    fn smoothing(&self) -> Smoothing;
-    fn noise_model(&self) -> NoiseModel<f64>;
     fn state(&self) -> Result<Vec<u8>>;
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>>;
-    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)>;
-    /// Parameters of the belief: 5, or 13 with a learned basis.
-    fn params(&self) -> usize {
-        FORCE_PARAMS
-    }
-    fn variant(&self) -> &'static str {
-        "force-physics"
-    }
 }
 
-/// The `[m_p, l]` mean, std, interval ends and `[b_c, b_p]` of a read-out.
-fn readout_of(
-    p: Result<physalpaca::physical::PhysicalEstimate<f64>>,
-    fr: Result<physalpaca::physical::FrictionParams<f64>>,
-) -> [[f64; 2]; 6] {
+/// The `[m_p, l]` mean, std, interval ends and `[b_c, b_p]` of a read-out
+/// (NaN where there is none yet).
+fn readout(e: &dyn Held) -> [[f64; 2]; 6] {
     let nan = [f64::NAN; 2];
     let mut out = [nan; 6];
-    if let Ok(p) = p {
+    if let Ok(p) = e.physical() {
         let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
         out[..4].copy_from_slice(&[
             [p.pole_mass, p.pole_length],
@@ -62,7 +44,7 @@ fn readout_of(
             [m.1, l.1],
         ]);
     }
-    if let Ok(f) = fr {
+    if let Ok(f) = e.friction() {
         out[4] = [f.cart_friction, f.pivot_damping];
     }
     out
@@ -72,84 +54,17 @@ impl<const K: usize> Held for Learned<f64, K> {
     fn clone_box(&self) -> Box<dyn Held> {
         Box::new(self.clone())
     }
-    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>> {
-        Learned::update(self, s, f, n)
-    }
-    fn readout(&self) -> [[f64; 2]; 6] {
-        readout_of(self.physical(), self.friction())
-    }
-    fn observed(&self) -> [f64; 2] {
-        let y = Learned::observed(self);
-        [y[0], y[1]]
-    }
-    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
-        Learned::posterior_into(self, mean, cov)
-    }
-    fn reset(&mut self) {
-        Learned::reset(self);
-    }
-    fn count(&self) -> u64 {
-        Learned::count(self)
-    }
-    fn max_hypotheses(&self) -> usize {
-        K
-    }
-    fn smoothing(&self) -> Smoothing {
-        Learned::smoothing(self)
-    }
-    fn noise_model(&self) -> NoiseModel<f64> {
-        Learned::noise_model(self)
-    }
     fn state(&self) -> Result<Vec<u8>> {
         Err(physalpaca::Error::State(physalpaca::StateError::Unsupported))
     }
     fn restored(&self, _bytes: &[u8]) -> Result<Box<dyn Held>> {
         Err(physalpaca::Error::State(physalpaca::StateError::Unsupported))
     }
-    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)> {
-        Learned::predict(self, s, f)
-    }
-    fn params(&self) -> usize {
-        LEARNED_PARAMS
-    }
-    fn variant(&self) -> &'static str {
-        "force-learned"
-    }
 }
 
 impl<const K: usize> Held for Core<f64, K> {
     fn clone_box(&self) -> Box<dyn Held> {
         Box::new(self.clone())
-    }
-    fn update(&mut self, s: &State<f64>, f: f64, n: &State<f64>) -> Result<Step<f64, 2>> {
-        Core::update(self, s, f, n)
-    }
-    /// `[m_p, l]`: mean, std, 90% interval ends, and `[b_c, b_p]`; then
-    /// the noise scale is in the step. NaN where a read-out is undefined.
-    fn readout(&self) -> [[f64; 2]; 6] {
-        readout_of(self.physical(), self.friction())
-    }
-    fn observed(&self) -> [f64; 2] {
-        let y = Core::observed(self);
-        [y[0], y[1]]
-    }
-    fn posterior_into(&self, mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
-        Core::posterior_into(self, mean, cov)
-    }
-    fn reset(&mut self) {
-        Core::reset(self);
-    }
-    fn count(&self) -> u64 {
-        Core::count(self)
-    }
-    fn max_hypotheses(&self) -> usize {
-        K
-    }
-    fn smoothing(&self) -> Smoothing {
-        Core::smoothing(self)
-    }
-    fn noise_model(&self) -> NoiseModel<f64> {
-        Core::noise_model(self)
     }
     fn state(&self) -> Result<Vec<u8>> {
         let mut buf = vec![0u8; self.state_len()];
@@ -159,9 +74,6 @@ impl<const K: usize> Held for Core<f64, K> {
     }
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>> {
         Ok(Box::new(Core::<f64, K>::from_state(bytes)?))
-    }
-    fn predict(&self, s: &State<f64>, f: f64) -> Result<(State<f64>, nalgebra::Matrix4<f64>)> {
-        Core::predict(self, s, f)
     }
 }
 
@@ -273,7 +185,7 @@ fn run_task(
         let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
         let predicted = predicted(e, &a, f);
         let step = e.update(&a, f, &b).map_err(|err| (k, err))?;
-        out.push(&step, &e.readout(), e.observed(), &predicted);
+        out.push(&step, &readout(&*e), e.observed().into(), &predicted);
     }
     Ok(out)
 }
@@ -374,7 +286,7 @@ impl ForceSpaceEstimator {
         let mut out = ForceRunOut::with_capacity(1);
         let predicted = predicted(&*self.inner, &s, f);
         let step = self.inner.update(&s, f, &n).py()?;
-        out.push(&step, &self.inner.readout(), self.inner.observed(), &predicted);
+        out.push(&step, &readout(&*self.inner), self.inner.observed().into(), &predicted);
         let d = out.into_dict(py, &[1])?;
         // One step: drop the leading axis of length 1.
         let single = PyDict::new(py);
@@ -422,7 +334,7 @@ impl ForceSpaceEstimator {
     /// `w` with a learned basis (P = 13) (the moment-matched mixture over
     /// run lengths; under the unknown noise scale, `E[s]*P`).
     fn posterior<'py>(&self, py: Python<'py>) -> PyResult<VectorMatrix<'py>> {
-        let p = self.inner.params();
+        let p = self.inner.dim();
         let (mut mean, mut cov) = (vec![0.0; p], vec![0.0; p * p]);
         self.inner.posterior_into(&mut mean, &mut cov).py()?;
         Ok((to_py1(py, &mean), to_py2(py, &cov, p, p)))
@@ -440,12 +352,12 @@ impl ForceSpaceEstimator {
 
     /// `[m_p, l]` now (NaN before the read-out is defined).
     fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        to_py1(py, &self.inner.readout()[0])
+        to_py1(py, &readout(&*self.inner)[0])
     }
 
     /// `[b_c, b_p]` now: cart friction (N*s/m) and pivot damping (N*m*s/rad).
     fn friction_estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        to_py1(py, &self.inner.readout()[4])
+        to_py1(py, &readout(&*self.inner)[4])
     }
 
     /// Returns to the prior (the filter's history restarts).
@@ -479,8 +391,8 @@ impl ForceSpaceEstimator {
     }
     /// `"force-physics"`, or `"force-learned"` with a basis.
     #[getter]
-    fn variant(&self) -> &'static str {
-        self.inner.variant()
+    fn variant(&self) -> String {
+        self.inner.name().to_string()
     }
 
     /// The whole estimator as checksummed bytes (`physalpaca::state`).

@@ -12,7 +12,6 @@
 //! cargo run --release --example identify [-- m_p l [seed [m_p_after l_after]]]
 //! ```
 
-use physalpaca::OnlineEstimator;
 use physalpaca::State;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::estimator::Estimator;
@@ -23,6 +22,7 @@ use physalpaca::nominal::NominalModel;
 use physalpaca::nominal_estimator::NominalEstimator;
 use physalpaca::physical::{PhysicalEstimate, PoleParams};
 use physalpaca::posterior::NoiseModel;
+use physalpaca::{ForceEstimator, OnlineEstimator};
 
 /// Steps of the run; the pole changes after `CHANGE`.
 const CHANGE: u32 = 200;

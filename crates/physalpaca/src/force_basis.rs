@@ -21,7 +21,10 @@
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
-use crate::force_space::{DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceSpaceEstimator, Obs, Smoothing};
+use crate::force_space::{
+    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, Obs, Smoothing, absorb_rows,
+    force_estimator_common,
+};
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
 use crate::physical::{FrictionParams, PhysicalEstimate};
@@ -252,8 +255,13 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     /// [`DEFAULT_PROCESS_NOISE`], binomial smoothing, the default detector)
     /// with `basis`: its prior on `w` and its noise.
     pub fn standard(basis: ForceBasis) -> Result<Self> {
+        Self::standard_with(basis, ChangeConfig::default())
+    }
+
+    /// [`Self::standard`] with the change-detection settings `config`.
+    pub fn standard_with(basis: ForceBasis, config: ChangeConfig<T>) -> Result<Self> {
         let model = NominalModel::new(T::one(), T::lit(9.81), T::one(), T::lit(0.05))?;
-        let mut est = Self::new(model, basis, ChangeConfig::default())?;
+        let mut est = Self::new(model, basis, config)?;
         est.belief.set_noise_model(NoiseModel::scaled())?;
         est.belief.set_relative_process_noise(T::lit(DEFAULT_PROCESS_NOISE))?;
         Ok(est)
@@ -284,11 +292,6 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
         })
     }
 
-    /// `"force-learned"`.
-    pub fn name(&self) -> &'static str {
-        "force-learned"
-    }
-
     /// The basis in use.
     pub fn basis(&self) -> &ForceBasis {
         &self.basis
@@ -297,22 +300,6 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     /// The run-length belief over `[θ, w]`.
     pub fn belief(&self) -> &RunLengthPosterior<T, LEARNED_PARAMS, K, FORCE_ROWS> {
         &self.belief
-    }
-
-    /// Transitions absorbed since the prior.
-    pub fn count(&self) -> u64 {
-        self.belief.steps()
-    }
-
-    /// The errors-in-variables correction in use.
-    pub fn smoothing(&self) -> Smoothing {
-        self.smoothing
-    }
-
-    /// Uses `smoothing` from the next transition on (the filter restarts).
-    pub fn set_smoothing(&mut self, smoothing: Smoothing) {
-        self.smoothing = smoothing;
-        self.held = 0;
     }
 
     /// The network input of a transition given the forces before it.
@@ -344,88 +331,37 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
         phi.fixed_columns_mut::<BASIS_COLUMNS>(FORCE_PARAMS).copy_from(&net);
         Ok((phi, phys.y))
     }
+}
 
-    /// Absorbs the transition `state —force→ next_state` (as
-    /// [`ForceSpaceEstimator::update`]). On error nothing changes.
-    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
+impl<T: Real, const K: usize> ForceEstimator<T> for LearnedForceEstimator<T, K> {
+    /// `"force-learned"`.
+    fn name(&self) -> &'static str {
+        "force-learned"
+    }
+
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
-        let (obs, factor) = Obs::filtered(self.smoothing, self.held, &self.history, Obs { phi, y });
-        let noise = factor.map(|f| self.belief.prior().noise_cov() * f);
-        let step = self.belief.update_noise_on(self.path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
-        self.history = [self.history[1], Obs { phi, y }];
+        let raw = Obs { phi, y };
+        let step = absorb_rows(
+            &mut self.belief,
+            self.path,
+            self.smoothing,
+            self.held,
+            &self.history,
+            raw,
+            &mut self.observed,
+        )?;
+        self.history = [self.history[1], raw];
         self.held = (self.held + 1).min(2);
         self.forces = [force, self.forces[0], self.forces[1]];
-        self.observed = obs.y;
         Ok(step)
     }
 
-    /// The rows `y` (after the filter) that the last update absorbed.
-    pub fn observed(&self) -> Vector2<T> {
-        self.observed
-    }
-
-    /// The pole, read as [`ForceSpaceEstimator::physical`] reads it.
-    pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
-        crate::force_space::pole_of(&self.belief)
-    }
-
-    /// The next state by the plant at the physical block's mean, with the
-    /// covariance its uncertainty gives it
-    /// ([`predict_state`](crate::force_space::predict_state); the learned
-    /// residual force is not in it).
-    pub fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
-        let (mean, cov) = self.belief.mixture();
-        let head = mean.fixed_rows::<FORCE_PARAMS>(0).into_owned();
-        let block = cov.fixed_view::<FORCE_PARAMS, FORCE_PARAMS>(0, 0).into_owned();
-        crate::force_space::predict_state(&self.model, &head, &block, state, force, 4)
-    }
-
-    /// The friction, read as [`ForceSpaceEstimator::friction`] reads it.
-    pub fn friction(&self) -> Result<FrictionParams<T>> {
-        crate::force_space::friction_of(&self.belief)
-    }
-
-    /// The belief over `[θ, w]` into `mean` (13) and `cov` (13 × 13, column-major).
-    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
-        self.belief.posterior_into(mean, cov)
-    }
-
-    /// `P(run length ≤ window)` now.
-    pub fn change_prob(&self) -> T {
-        self.belief.change_prob()
-    }
-
-    /// The noise model.
-    pub fn noise_model(&self) -> NoiseModel<T> {
-        self.belief.prior().noise_model()
-    }
-
-    /// Sets the noise model of every hypothesis.
-    pub fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
-        self.belief.set_noise_model(noise_model)
-    }
-
-    /// Sets the forgetting factor λ ∈ (0, 1].
-    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
-        self.belief.set_forgetting(forgetting)
-    }
-
-    /// Sets the process noise `Q = q·diag(P₀)` (`q ≥ 0`).
-    pub fn set_process_noise(&mut self, q: T) -> Result<()> {
-        self.belief.set_relative_process_noise(q)
-    }
-
-    /// Runs the step on `path` (refused, with nothing changed, if this CPU
-    /// does not support it).
-    pub fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
-        self.path = path.checked("path")?;
-        Ok(())
-    }
-
-    /// Returns to the prior; the filter and the force history restart.
-    pub fn reset(&mut self) {
+    fn reset(&mut self) {
         self.belief.reset();
         self.held = 0;
         self.forces = [T::zero(); FORCE_LAGS];
     }
+
+    force_estimator_common!(LEARNED_PARAMS);
 }

@@ -38,7 +38,7 @@
 //!
 //! ```
 //! use physalpaca::dynamics::{CartPole, CartPoleParams};
-//! use physalpaca::force_space::ForceSpaceEstimator;
+//! use physalpaca::force_space::{ForceEstimator, ForceSpaceEstimator};
 //! use physalpaca::State;
 //! let plant = CartPole::new(CartPoleParams::new(0.3, 0.9)?.with_damping(0.5, 0.02)?, 0.05, 4)?;
 //! let mut est = ForceSpaceEstimator::<f64, 16>::standard()?;
@@ -101,6 +101,9 @@ pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 /// `python -m physalpaca_train.calibration`'s conditions, sines+steps,
 /// K = 16); the evaluation (`docs/calibration.md`) uses other tasks.
 pub const DEFAULT_PROCESS_NOISE: f64 = 1e-5;
+
+/// The name of the physics-only force-space estimator, `"force-physics"`.
+pub const PHYSICS_NAME: &str = "force-physics";
 
 /// The errors-in-variables correction of the rows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -234,13 +237,18 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// [`DEFAULT_PROCESS_NOISE`], [`Smoothing::Binomial`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
+        Self::standard_with(ChangeConfig::default())
+    }
+
+    /// [`Self::standard`] with the change-detection settings `config`.
+    pub fn standard_with(config: ChangeConfig<T>) -> Result<Self> {
         let (mean, cov) = Self::standard_prior()?;
         let mut est = Self::new(
             NominalModel::new(T::one(), T::lit(9.81), T::one(), T::lit(0.05))?,
             mean,
             cov,
             Matrix2::from_row_slice(&FORCE_NOISE_COV.map(T::lit)),
-            ChangeConfig::default(),
+            config,
         )?;
         est.set_noise_model(NoiseModel::scaled())?;
         est.set_process_noise(T::lit(DEFAULT_PROCESS_NOISE))?;
@@ -283,23 +291,6 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         })
     }
 
-    /// `"force-physics"`: the physics block alone, in force space.
-    pub fn name(&self) -> &'static str {
-        "force-physics"
-    }
-
-    /// The errors-in-variables correction in use.
-    pub fn smoothing(&self) -> Smoothing {
-        self.smoothing
-    }
-
-    /// Uses `smoothing` from the next transition on; the filter's history
-    /// restarts (the belief is kept).
-    pub fn set_smoothing(&mut self, smoothing: Smoothing) {
-        self.smoothing = smoothing;
-        self.held = 0;
-    }
-
     /// The cart's mass, gravity and time step (`l_est` unused).
     pub fn model(&self) -> &NominalModel<T> {
         &self.model
@@ -308,11 +299,6 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The run-length belief over θ.
     pub fn belief(&self) -> &RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS> {
         &self.belief
-    }
-
-    /// Transitions absorbed since the prior.
-    pub fn count(&self) -> u64 {
-        self.belief.steps()
     }
 
     /// The raw rows `(Φ, y)` of one transition, `y = Φθ + ε` (checked).
@@ -327,98 +313,203 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         let o = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state);
         Ok((o.phi, o.y))
     }
+}
 
-    /// Absorbs the transition `state —force→ next_state`: the prediction of
-    /// this step's (filtered) rows made before it, their log density and
-    /// the change-detection read-out. On error nothing changes.
-    pub fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
+impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
+    /// [`PHYSICS_NAME`]: the physics block alone, in force space.
+    fn name(&self) -> &'static str {
+        PHYSICS_NAME
+    }
+
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
         let raw = Obs { phi, y };
-        let (obs, factor) = Obs::filtered(self.smoothing, self.held, &self.history, raw);
-        let noise = factor.map(|f| self.belief.prior().noise_cov() * f);
-        let step = self.belief.update_noise_on(self.path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+        let step = self.absorb(raw)?;
         self.history = [self.history[1], raw];
         self.held = (self.held + 1).min(2);
-        self.observed = obs.y;
         Ok(step)
     }
 
-    /// The rows `y` (after the filter) that the last [`Self::update`]
-    /// absorbed, whose predictive its step reported; zero before the first.
-    pub fn observed(&self) -> Vector2<T> {
-        self.observed
+    fn reset(&mut self) {
+        self.belief.reset();
+        self.held = 0;
     }
 
+    force_estimator_common!(FORCE_PARAMS);
+}
+
+/// The contract of the force-space estimators (the physics block alone,
+/// [`ForceSpaceEstimator`], and with a learned residual-force basis,
+/// [`LearnedForceEstimator`](crate::force_basis::LearnedForceEstimator)):
+/// what an evaluation loop, a controller or the bindings use, written once.
+/// The observation is the two rows of the force space, so a [`Step`] here
+/// has `D = 2`; the next-state prediction is [`Self::predict`].
+///
+/// Object safe: `&mut dyn ForceEstimator<f64>` holds either. Every method
+/// that can refuse its input returns `Err` and leaves the estimator
+/// unchanged.
+///
+/// ```
+/// use physalpaca::force_space::{ForceEstimator, ForceSpaceEstimator};
+/// use physalpaca::force_basis::{ForceBasis, LearnedForceEstimator};
+/// use physalpaca::State;
+/// fn absorb(est: &mut dyn ForceEstimator<f64>) -> physalpaca::Result<f64> {
+///     let step = est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+///     Ok(step.log_likelihood)
+/// }
+/// let mut physics = ForceSpaceEstimator::<f64>::standard()?;
+/// let mut learned = LearnedForceEstimator::<f64>::standard(ForceBasis::builtin("force-learned")?)?;
+/// assert!(absorb(&mut physics)?.is_finite() && absorb(&mut learned)?.is_finite());
+/// assert_eq!((physics.dim(), learned.dim()), (5, 13));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub trait ForceEstimator<T: Real> {
+    /// `"force-physics"` or `"force-learned"`.
+    fn name(&self) -> &str;
+    /// The number of regression parameters: 5 (θ), plus the learned columns.
+    fn dim(&self) -> usize;
+    /// The bound `K` on run-length hypotheses (1: no change detection).
+    fn max_hypotheses(&self) -> usize;
+    /// Transitions absorbed since the prior.
+    fn count(&self) -> u64;
+    /// Absorbs the transition `state —force→ next_state`: the prediction of
+    /// this step's (filtered) rows made before it, their log density and
+    /// the change-detection read-out. On error nothing changes.
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>>;
+    /// The rows `y` (after the filter) that the last update absorbed, whose
+    /// predictive its step reported; zero before the first.
+    fn observed(&self) -> Vector2<T>;
     /// The pole: `l = θ₃` and `m_p = θ₁/θ₃` with their standard deviations
     /// (delta method on the moment-matched mixture) and the mixture's own
     /// 90% intervals.
-    pub fn physical(&self) -> Result<PhysicalEstimate<T>> {
-        pole_of(&self.belief)
-    }
-
-    /// The next state from `state` under `force`, by the plant at the
-    /// belief's mean integrated with 4 RK4 sub-steps, with the covariance
-    /// θ's uncertainty gives it ([`predict_state`]).
-    pub fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
-        let (mean, cov) = self.belief.mixture();
-        predict_state(&self.model, &mean, &cov, state, force, 4)
-    }
-
+    fn physical(&self) -> Result<PhysicalEstimate<T>>;
     /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, from the
     /// mixture mean.
-    pub fn friction(&self) -> Result<FrictionParams<T>> {
-        friction_of(&self.belief)
-    }
-
-    /// The belief over θ (the moment-matched mixture when K > 1; under an
-    /// unknown noise scale each hypothesis' `E[s]·P`) into `mean` (5) and
-    /// `cov` (5 × 5, column-major).
-    pub fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
-        self.belief.posterior_into(mean, cov)
-    }
-
+    fn friction(&self) -> Result<FrictionParams<T>>;
+    /// The next state from `state` under `force`, by the plant at the
+    /// physical block's mean integrated with 4 RK4 sub-steps, with the
+    /// covariance the block's uncertainty gives it ([`predict_state`]; a
+    /// learned residual force is not in it).
+    fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)>;
+    /// The belief over the parameters (the moment-matched mixture when
+    /// K > 1; under an unknown noise scale each hypothesis' `E[s]·P`) into
+    /// `mean` ([`Self::dim`]) and `cov` (dim × dim, column-major).
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()>;
     /// `P(run length ≤ window)` now.
-    pub fn change_prob(&self) -> T {
-        self.belief.change_prob()
-    }
-
+    fn change_prob(&self) -> T;
+    /// The errors-in-variables correction in use.
+    fn smoothing(&self) -> Smoothing;
+    /// Uses `smoothing` from the next transition on; the filter's history
+    /// restarts (the belief is kept).
+    fn set_smoothing(&mut self, smoothing: Smoothing);
     /// The noise model.
-    pub fn noise_model(&self) -> NoiseModel<T> {
-        self.belief.prior().noise_model()
-    }
-
+    fn noise_model(&self) -> NoiseModel<T>;
     /// Sets the noise model of every hypothesis (the scale statistics
-    /// restart, the belief over θ is kept).
-    pub fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
-        self.belief.set_noise_model(noise_model)
-    }
-
+    /// restart, the belief is kept).
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()>;
     /// Sets the forgetting factor λ ∈ (0, 1].
-    pub fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
-        self.belief.set_forgetting(forgetting)
-    }
-
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()>;
     /// Sets the process noise `Q = q·diag(P₀)` (`q ≥ 0`).
-    pub fn set_process_noise(&mut self, q: T) -> Result<()> {
-        self.belief.set_relative_process_noise(q)
-    }
-
+    fn set_process_noise(&mut self, q: T) -> Result<()>;
     /// The kernels the step runs on.
-    pub fn kernel_path(&self) -> KernelPath {
-        self.path
-    }
-
+    fn kernel_path(&self) -> KernelPath;
     /// Runs the step on `path` (refused, with nothing changed, if this CPU
     /// does not support it).
-    pub fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
-        self.path = path.checked("path")?;
-        Ok(())
-    }
+    fn set_kernel_path(&mut self, path: KernelPath) -> Result<()>;
+    /// Returns to the prior; the filter's history (and a learned basis'
+    /// force history) restarts.
+    fn reset(&mut self);
+}
 
-    /// Returns to the prior; the filter's history restarts.
-    pub fn reset(&mut self) {
-        self.belief.reset();
-        self.held = 0;
+/// The [`ForceEstimator`] methods both estimators share, for a type with
+/// the fields `model`, `smoothing`, `history`, `held`, `observed`, `belief`
+/// (over `$n` parameters) and `path`; and its inherent `absorb`.
+macro_rules! force_estimator_common {
+    ($n:expr) => {
+        fn dim(&self) -> usize {
+            $n
+        }
+        fn max_hypotheses(&self) -> usize {
+            K
+        }
+        fn count(&self) -> u64 {
+            self.belief.steps()
+        }
+        fn observed(&self) -> Vector2<T> {
+            self.observed
+        }
+        fn physical(&self) -> Result<PhysicalEstimate<T>> {
+            $crate::force_space::pole_of(&self.belief)
+        }
+        fn friction(&self) -> Result<FrictionParams<T>> {
+            $crate::force_space::friction_of(&self.belief)
+        }
+        fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, nalgebra::Matrix4<T>)> {
+            let (mean, cov) = self.belief.mixture();
+            let head = mean.fixed_rows::<{ $crate::force_space::FORCE_PARAMS }>(0).into_owned();
+            let block = cov
+                .fixed_view::<{ $crate::force_space::FORCE_PARAMS }, { $crate::force_space::FORCE_PARAMS }>(0, 0)
+                .into_owned();
+            $crate::force_space::predict_state(&self.model, &head, &block, state, force, 4)
+        }
+        fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+            self.belief.posterior_into(mean, cov)
+        }
+        fn change_prob(&self) -> T {
+            self.belief.change_prob()
+        }
+        fn smoothing(&self) -> Smoothing {
+            self.smoothing
+        }
+        fn set_smoothing(&mut self, smoothing: Smoothing) {
+            self.smoothing = smoothing;
+            self.held = 0;
+        }
+        fn noise_model(&self) -> NoiseModel<T> {
+            self.belief.prior().noise_model()
+        }
+        fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+            self.belief.set_noise_model(noise_model)
+        }
+        fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+            self.belief.set_forgetting(forgetting)
+        }
+        fn set_process_noise(&mut self, q: T) -> Result<()> {
+            self.belief.set_relative_process_noise(q)
+        }
+        fn kernel_path(&self) -> KernelPath {
+            self.path
+        }
+        fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
+            self.path = path.checked("path")?;
+            Ok(())
+        }
+    };
+}
+pub(crate) use force_estimator_common;
+
+/// The filtered rows of `raw` absorbed into `belief` on `path`: the step,
+/// and the rows `y` that it absorbed (written to `observed` only on
+/// success, so that a refused update changes nothing).
+pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
+    belief: &mut RunLengthPosterior<T, N, K, FORCE_ROWS>,
+    path: KernelPath,
+    smoothing: Smoothing,
+    held: u8,
+    history: &[Obs<T, N>; 2],
+    raw: Obs<T, N>,
+    observed: &mut Vector2<T>,
+) -> Result<Step<T, FORCE_ROWS>> {
+    let (obs, factor) = Obs::filtered(smoothing, held, history, raw);
+    let noise = factor.map(|f| belief.prior().noise_cov() * f);
+    let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+    *observed = obs.y;
+    Ok(step)
+}
+
+impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
+    fn absorb(&mut self, raw: Obs<T>) -> Result<Step<T, FORCE_ROWS>> {
+        absorb_rows(&mut self.belief, self.path, self.smoothing, self.held, &self.history, raw, &mut self.observed)
     }
 }
 

@@ -173,9 +173,10 @@ pub use error::{Error, ErrorKind, StateError};
 #[cfg(feature = "alloc")]
 pub use estimator::LoadedEstimator;
 pub use estimator::{ChangeDetectingEstimator, PretrainedEstimator};
+pub use force_space::ForceEstimator;
 pub use mlp::NetScalar;
 pub use online::{DynCartPoleEstimator, OnlineEstimator};
-pub use pretrained::Pretrained;
+pub use pretrained::{Pretrained, PretrainedForce};
 pub use scalar::Real;
 
 /// The cart-pole state `[x, v, θ, ω]` in SI units (θ = 0 hangs down).

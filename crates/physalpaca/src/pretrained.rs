@@ -15,20 +15,31 @@
 //! assert!(err.contains("\"adaptive\"") && err.contains("nominal-ls"), "{err}");
 //! # Ok::<(), physalpaca::Error>(())
 //! ```
+//!
+//! The force-space estimators (`crate::force_space`), whose observation is
+//! two rows of inverse dynamics rather than the state increment, come by
+//! name from [`PretrainedForce`]: `"force-physics"` and the shipped learned
+//! bases (`"force-learned"`).
 
 use core::fmt;
 
 use nalgebra::{Matrix4, Vector4};
 
+use nalgebra::Vector2;
+
 use crate::changepoint::{ChangeConfig, Step};
 use crate::estimator::PretrainedEstimator;
+use crate::force_basis::LearnedForceEstimator;
+use crate::force_space::{FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, PHYSICS_NAME, Smoothing};
 use crate::nominal::NominalModel;
 use crate::nominal_estimator::{NAME as NOMINAL_NAME, NominalEstimator};
 use crate::online::OnlineEstimator;
+use crate::physical::FrictionParams;
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Prediction};
+use crate::simd::KernelPath;
 use crate::weights::BUILTIN;
-use crate::{NetScalar, Result, State};
+use crate::{NetScalar, Real, Result, State};
 
 /// A shipped trained model or the nominal block, with at most `K`
 /// run-length hypotheses (1, the default: no change detection).
@@ -173,5 +184,146 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     #[cfg(feature = "serde")]
     fn restore_state(&mut self, bytes: &[u8]) -> Result<()> {
         forward!(self, e => e.restore_state(bytes))
+    }
+}
+
+/// The names [`PretrainedForce::by_name`] takes, as its error lists them.
+pub const FORCE_EXPECTED: &str = "\"force-physics\" or \"force-learned\"";
+
+/// A force-space estimator by name, with at most `K` run-length hypotheses:
+/// `"force-physics"` ([`ForceSpaceEstimator::standard`]) or a shipped
+/// learned basis ([`LearnedForceEstimator::standard`] with
+/// [`ForceBasis::builtin`](crate::force_basis::ForceBasis::builtin); the
+/// learned ones need the feature `alloc` to read their basis).
+///
+/// ```
+/// use physalpaca::{ForceEstimator, State};
+/// use physalpaca::pretrained::PretrainedForce;
+/// for name in PretrainedForce::<f64, 16>::names() {
+///     let mut est = PretrainedForce::<f64, 16>::by_name(name)?;
+///     est.update(&State::new(0.0, 0.0, 0.5, 0.0), 1.0, &State::new(0.0, 0.06, 0.49, -0.3))?;
+///     assert_eq!((est.name(), est.count(), est.max_hypotheses()), (name, 1, 16));
+/// }
+/// let err = PretrainedForce::<f64>::by_name("adaptive").unwrap_err().to_string();
+/// assert!(err.contains("force-physics") && err.contains("force-learned"), "{err}");
+/// # Ok::<(), physalpaca::Error>(())
+/// ```
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+pub enum PretrainedForce<T: Real, const K: usize = 1> {
+    /// The physics block alone, `"force-physics"`.
+    Physics(ForceSpaceEstimator<T, K>),
+    /// The physics block with a learned residual-force basis.
+    Learned(LearnedForceEstimator<T, K>),
+}
+
+impl<T: Real, const K: usize> PretrainedForce<T, K> {
+    /// Every name [`Self::by_name`] takes: `"force-physics"`, then the
+    /// shipped bases ([`crate::force_basis::BUILTIN_BASES`]).
+    pub fn names() -> impl Iterator<Item = &'static str> {
+        core::iter::once(PHYSICS_NAME).chain(crate::force_basis::BUILTIN_BASES.iter().map(|(n, _)| *n))
+    }
+
+    /// The estimator `name` with the default change-detection settings.
+    pub fn by_name(name: &str) -> Result<Self> {
+        Self::by_name_with(name, ChangeConfig::default())
+    }
+
+    /// The estimator `name` with the given change-detection settings; an
+    /// unknown name is refused with an error that lists the valid ones.
+    pub fn by_name_with(name: &str, config: ChangeConfig<T>) -> Result<Self> {
+        let unknown = crate::Error::InvalidArgument { argument: "name", expected: FORCE_EXPECTED };
+        if name == PHYSICS_NAME {
+            return ForceSpaceEstimator::standard_with(config).map(Self::Physics);
+        }
+        if !crate::force_basis::BUILTIN_BASES.iter().any(|(n, _)| *n == name) {
+            return Err(unknown);
+        }
+        #[cfg(feature = "alloc")]
+        {
+            let basis = crate::force_basis::ForceBasis::builtin(name).map_err(|_| crate::Error::InvalidArgument {
+                argument: "name",
+                expected: "a shipped basis that reads back (this build's copy is corrupt)",
+            })?;
+            LearnedForceEstimator::standard_with(basis, config).map(Self::Learned)
+        }
+        #[cfg(not(feature = "alloc"))]
+        Err(crate::Error::InvalidArgument {
+            argument: "name",
+            expected: "\"force-physics\": reading a learned basis needs the feature `alloc`",
+        })
+    }
+}
+
+/// Forwards a force-space method to whichever estimator is held.
+macro_rules! forward_force {
+    ($self:expr, $e:ident => $body:expr) => {
+        match $self {
+            PretrainedForce::Physics($e) => $body,
+            PretrainedForce::Learned($e) => $body,
+        }
+    };
+}
+
+impl<T: Real, const K: usize> ForceEstimator<T> for PretrainedForce<T, K> {
+    fn name(&self) -> &str {
+        forward_force!(self, e => e.name())
+    }
+    fn dim(&self) -> usize {
+        forward_force!(self, e => e.dim())
+    }
+    fn max_hypotheses(&self) -> usize {
+        K
+    }
+    fn count(&self) -> u64 {
+        forward_force!(self, e => e.count())
+    }
+    fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
+        forward_force!(self, e => e.update(state, force, next_state))
+    }
+    fn observed(&self) -> Vector2<T> {
+        forward_force!(self, e => e.observed())
+    }
+    fn physical(&self) -> Result<PhysicalEstimate<T>> {
+        forward_force!(self, e => e.physical())
+    }
+    fn friction(&self) -> Result<FrictionParams<T>> {
+        forward_force!(self, e => e.friction())
+    }
+    fn predict(&self, state: &State<T>, force: T) -> Result<(State<T>, Matrix4<T>)> {
+        forward_force!(self, e => e.predict(state, force))
+    }
+    fn posterior_into(&self, mean: &mut [T], cov: &mut [T]) -> Result<()> {
+        forward_force!(self, e => e.posterior_into(mean, cov))
+    }
+    fn change_prob(&self) -> T {
+        forward_force!(self, e => e.change_prob())
+    }
+    fn smoothing(&self) -> Smoothing {
+        forward_force!(self, e => e.smoothing())
+    }
+    fn set_smoothing(&mut self, smoothing: Smoothing) {
+        forward_force!(self, e => e.set_smoothing(smoothing));
+    }
+    fn noise_model(&self) -> NoiseModel<T> {
+        forward_force!(self, e => e.noise_model())
+    }
+    fn set_noise_model(&mut self, noise_model: NoiseModel<T>) -> Result<()> {
+        forward_force!(self, e => e.set_noise_model(noise_model))
+    }
+    fn set_forgetting(&mut self, forgetting: T) -> Result<()> {
+        forward_force!(self, e => e.set_forgetting(forgetting))
+    }
+    fn set_process_noise(&mut self, q: T) -> Result<()> {
+        forward_force!(self, e => e.set_process_noise(q))
+    }
+    fn kernel_path(&self) -> KernelPath {
+        forward_force!(self, e => e.kernel_path())
+    }
+    fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {
+        forward_force!(self, e => e.set_kernel_path(path))
+    }
+    fn reset(&mut self) {
+        forward_force!(self, e => e.reset());
     }
 }

@@ -4,13 +4,13 @@
 
 use std::collections::HashMap;
 
-use physalpaca::State;
 use physalpaca::changepoint::ChangeConfig;
 use physalpaca::dynamics::{CartPole, CartPoleParams, LaggedActuator};
 use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::force_basis::{BASIS_FORMAT, ForceBasis, LearnedForceEstimator};
 use physalpaca::force_space::ForceSpaceEstimator;
 use physalpaca::nominal::NominalModel;
+use physalpaca::{ForceEstimator, State};
 use safetensors::tensor::{Dtype, TensorView};
 
 /// A basis file from `(name, shape, values)` and the metadata `format`.
@@ -144,4 +144,41 @@ fn the_loader_refuses_what_is_off_the_contract() {
     let mut extra = good.clone();
     extra.push(("bonus", vec![1], vec![0.0]));
     assert!(ForceBasis::from_bytes(&file(&extra, BASIS_FORMAT)).unwrap_err().to_string().contains("bonus"));
+}
+
+#[test]
+fn by_name_is_the_standard_estimator_with_the_given_detector() {
+    use physalpaca::PretrainedForce;
+    let config = ChangeConfig { hazard: 0.05, threshold: 0.7, ..ChangeConfig::default() };
+    let mut physics = PretrainedForce::<f64, 4>::by_name_with("force-physics", config).unwrap();
+    let mut learned = PretrainedForce::<f64, 4>::by_name_with("force-learned", config).unwrap();
+    let mut physics_ref = ForceSpaceEstimator::<f64, 4>::standard_with(config).unwrap();
+    let mut learned_ref =
+        LearnedForceEstimator::<f64, 4>::standard_with(ForceBasis::builtin("force-learned").unwrap(), config).unwrap();
+    assert!(matches!(physics, PretrainedForce::Physics(_)) && matches!(learned, PretrainedForce::Learned(_)));
+    let mut rng = Rng::new(31);
+    for (s, f, n) in transitions(60, 0.1, &mut rng) {
+        let (a, b) = (physics.update(&s, f, &n).unwrap(), physics_ref.update(&s, f, &n).unwrap());
+        assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
+        assert_eq!(a.change_prob.to_bits(), b.change_prob.to_bits());
+        let (a, b) = (learned.update(&s, f, &n).unwrap(), learned_ref.update(&s, f, &n).unwrap());
+        assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
+    }
+    assert_eq!(physics.physical().unwrap(), physics_ref.physical().unwrap());
+    assert_eq!(learned.physical().unwrap(), learned_ref.physical().unwrap());
+    assert_eq!((physics.dim(), learned.dim(), learned.max_hypotheses()), (5, 13, 4));
+    // The detector settings reach the estimator: another hazard, another density.
+    let mut plain = PretrainedForce::<f64, 4>::by_name("force-physics").unwrap();
+    let (s, f, n) = transitions(3, 0.0, &mut Rng::new(2))[2];
+    let mut other = physics_ref.clone();
+    other.reset();
+    plain.update(&s, f, &n).unwrap();
+    other.update(&s, f, &n).unwrap();
+    plain.update(&s, f, &n).unwrap();
+    assert_ne!(plain.change_prob().to_bits(), other.update(&s, f, &n).unwrap().change_prob.to_bits());
+    for bad in ["adaptive", "force", ""] {
+        let err = PretrainedForce::<f64>::by_name(bad).unwrap_err().to_string();
+        assert!(err.contains("`name`") && err.contains("\"force-physics\" or \"force-learned\""), "{err}");
+    }
+    assert_eq!(PretrainedForce::<f64>::names().collect::<Vec<_>>(), ["force-physics", "force-learned"]);
 }

@@ -4,13 +4,13 @@
 //! detection, the read-out under mass on the cart, and refusals.
 
 use nalgebra::{Matrix2, SMatrix, SVector};
-use physalpaca::State;
 use physalpaca::changepoint::ChangeConfig;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::force_space::{FORCE_NOISE_COV, ForceSpaceEstimator, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
+use physalpaca::{ForceEstimator, State};
 
 /// Observed transitions `(seen_k, F_k, seen_{k+1})` of `steps` steps of
 /// `params` under a random multisine, each state observed with noise `sigma`.
