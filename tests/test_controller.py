@@ -110,3 +110,53 @@ def test_constructor_errors_name_the_argument():
         physalpaca.Controller.pretrained("adaptive", max_hypotheses=8)
     with pytest.raises(physalpaca.InvalidInputError, match="dt"):
         physalpaca.Controller.inverse_ls(dt=0.0)
+
+
+@pytest.mark.parametrize("max_hypotheses", [1, 16])
+def test_force_space_controllers_swing_up_and_balance_a_pole_with_friction(max_hypotheses):
+    # The force-space estimators name viscous friction; the forward models do not.
+    m_p, l = 0.28, 0.57
+    plant = physalpaca.CartPole(pole_mass=m_p, pole_length=l, cart_friction=0.4, pivot_damping=0.01,
+                                dt=0.05, substeps=4)
+    for name in physalpaca.ForceSpaceEstimator.pretrained_names():
+        ctl = physalpaca.Controller.pretrained(name, max_hypotheses=max_hypotheses)
+        assert ctl.source == name
+        rng = np.random.default_rng(3)
+        state = np.array([0.0, 0.0, 0.05, 0.0])
+        thetas = []
+        for _ in range(300):
+            measured = state + 1e-3 * rng.standard_normal(4)
+            force = ctl.act(measured)
+            nxt = plant.step(state, force)
+            ctl.observe(measured, force, nxt + 1e-3 * rng.standard_normal(4))
+            thetas.append(nxt[2])
+            state = nxt
+        assert all(abs(wrapped_upright_error(t)) < 0.2 for t in thetas[-100:]), name
+        assert ctl.mode == "balance"
+        est, std = ctl.estimate, ctl.estimate_std
+        if max_hypotheses == 1:
+            assert np.all(np.abs(est / [m_p, l] - 1) < 0.1), (name, est)
+        else:
+            # Balancing barely excites the pole: the run-length mixture moves
+            # weight to short runs and the estimate widens (docs/control.md),
+            # but its 90% interval still holds the pole.
+            assert np.all(np.abs(est - [m_p, l]) < 1.645 * std + 0.02), (name, est, std)
+
+
+def test_a_force_physics_controller_pickles_and_continues_bit_for_bit():
+    import pickle
+
+    ctl = physalpaca.Controller.pretrained("force-physics", max_hypotheses=4)
+    close_loop(ctl, 0.3, 0.8, steps=60)
+    again = pickle.loads(pickle.dumps(ctl))
+    assert again.source == "force-physics"
+    s, f = np.array([0.1, 0.2, 3.0, 0.1]), 1.0
+    n = np.array([0.11, 0.25, 3.01, 0.15])
+    for c in (ctl, again):
+        c.observe(s, f, n)
+    assert ctl.act(s) == again.act(s)
+    np.testing.assert_array_equal(ctl.estimate, again.estimate)
+    # The learned basis' state does not save: its controller says so.
+    learned = physalpaca.Controller.pretrained("force-learned")
+    with pytest.raises(physalpaca.StateError):
+        pickle.dumps(learned)

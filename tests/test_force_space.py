@@ -228,3 +228,34 @@ def test_next_state_prediction_residuals_and_the_learned_basis(data):
     lout = learned.run(states, forces)
     assert lout["pred_state"].shape == (120, 4) and lout["residual"].shape == (120, 2)
     assert np.abs(learned.predict(s, f)[0] - truth).max() < 1e-2
+
+
+def test_estimator_pretrained_gives_the_force_space_estimators_by_name():
+    states, forces = _plain_run()
+    assert physalpaca.ForceSpaceEstimator.pretrained_names() == ["force-physics", "force-learned"]
+    for name, basis in [("force-physics", None), ("force-learned", "force-learned")]:
+        by_name = physalpaca.Estimator.pretrained(name, max_hypotheses=16, hazard=0.05, forgetting=0.999)
+        direct = physalpaca.ForceSpaceEstimator(basis=basis, max_hypotheses=16, hazard=0.05, forgetting=0.999)
+        assert isinstance(by_name, physalpaca.ForceSpaceEstimator) and by_name.variant == name
+        a, b = by_name.run(states, forces), direct.run(states, forces)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}: {key}")
+        # The options reach it: another hazard gives other change probabilities.
+        other = physalpaca.Estimator.pretrained(name, max_hypotheses=16).run(states, forces)
+        assert not np.array_equal(other["change_prob"], a["change_prob"])
+    with pytest.raises(physalpaca.InvalidInputError, match="force-physics"):
+        physalpaca.Estimator.pretrained("force")
+    with pytest.raises(physalpaca.InvalidInputError, match="noise_shape"):
+        physalpaca.Estimator.pretrained("force-physics", noise_shape="none")
+    with pytest.raises(physalpaca.InvalidInputError, match="max_hypotheses"):
+        physalpaca.Estimator.pretrained("force-learned", max_hypotheses=3)
+
+
+def _plain_run(seed=12, steps=120):
+    """A noisy multisine run of one pole with friction."""
+    rng = np.random.default_rng(seed)
+    plant = physalpaca.CartPole(pole_mass=0.3, pole_length=0.8, cart_friction=0.3, dt=0.05, substeps=4)
+    t = 0.05 * np.arange(steps)
+    forces = 4.0 * np.sin(1.3 * t) + 3.0 * np.sin(3.1 * t + 1.0)
+    states = plant.rollout([0.0, 0.0, 2.0, 0.0], forces) + rng.normal(0.0, 3e-3, (steps + 1, 4))
+    return states, forces

@@ -1,7 +1,7 @@
 """Type stubs of the compiled extension (hand-written; checked by mypy.stubtest)."""
 
 from os import PathLike
-from typing import Any, Dict, List, Literal, Optional, Tuple, TypedDict, Union, final
+from typing import Any, Dict, List, Literal, Optional, Tuple, TypedDict, Union, final, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -219,6 +219,12 @@ class Update:
 
 @final
 class Estimator:
+    @overload
+    @staticmethod
+    def pretrained(  # type: ignore[overload-overlap]
+        name: Literal["force-physics", "force-learned"], **options: Unpack[_ForceSpaceOptions]
+    ) -> ForceSpaceEstimator: ...
+    @overload
     @staticmethod
     def pretrained(name: str, **options: Unpack[_EstimatorOptions]) -> Estimator: ...
     @staticmethod
@@ -313,6 +319,8 @@ class ForceSpaceEstimator:
     def reset(self) -> None: ...
     def state_bytes(self) -> bytes: ...
     def restore_state(self, state: bytes) -> None: ...
+    @staticmethod
+    def pretrained_names() -> List[str]: ...
     @staticmethod
     def _from_pickle(max_hypotheses: int, state: bytes) -> ForceSpaceEstimator: ...
     def __reduce__(self) -> Tuple[Any, ...]: ...

@@ -20,6 +20,7 @@ enum Source {
     Fixed(Fixed),
     InverseLs(InverseLeastSquares<f64>),
     Estimator(Box<dyn Held>),
+    Force(Box<dyn crate::force::Held>),
 }
 
 impl Identifier<f64> for Source {
@@ -28,6 +29,7 @@ impl Identifier<f64> for Source {
             Self::Fixed(f) => Identifier::<f64>::name(f),
             Self::InverseLs(ls) => Identifier::name(ls),
             Self::Estimator(e) => e.name(),
+            Self::Force(e) => e.name(),
         }
     }
     fn observe(&mut self, state: &State<f64>, force: f64, next_state: &State<f64>) -> physalpaca::Result<bool> {
@@ -35,6 +37,7 @@ impl Identifier<f64> for Source {
             Self::Fixed(f) => f.observe(state, force, next_state),
             Self::InverseLs(ls) => Identifier::observe(ls, state, force, next_state),
             Self::Estimator(e) => Ok(e.update(state, force, next_state)?.change_detected),
+            Self::Force(e) => Ok(e.update(state, force, next_state)?.change_detected),
         }
     }
     fn estimate(&self) -> Option<PhysicalEstimate<f64>> {
@@ -44,6 +47,7 @@ impl Identifier<f64> for Source {
             Self::Estimator(e) => {
                 e.physical().and_then(Result::ok).filter(|p| p.pole_mass > 0.0 && p.pole_length > 0.0)
             }
+            Self::Force(e) => e.physical().ok().filter(|p| p.pole_mass > 0.0 && p.pole_length > 0.0),
         }
     }
     fn reset(&mut self) {
@@ -51,6 +55,7 @@ impl Identifier<f64> for Source {
             Self::Fixed(_) => {}
             Self::InverseLs(ls) => ls.reset(),
             Self::Estimator(e) => e.reset(),
+            Self::Force(e) => e.reset(),
         }
     }
 }
@@ -87,12 +92,14 @@ impl Controller {
                 buf.truncate(n);
                 ("estimator", buf)
             }
+            Source::Force(e) => ("force", e.state().py()?),
         })
     }
 
     fn max_hypotheses(&self) -> usize {
         match self.inner.identifier() {
             Source::Estimator(e) => e.max_hypotheses(),
+            Source::Force(e) => e.max_hypotheses(),
             _ => 1,
         }
     }
@@ -110,16 +117,25 @@ fn wrap(source: Source, force_limit: f64) -> PyResult<Controller> {
 impl Controller {
     /// Adapted by the estimator `Estimator.pretrained(name, **estimator_options)`
     /// (e.g. `max_hypotheses=16` for change detection). The model must have a
-    /// physical block: `adaptive`, `adaptive-orth`, `adaptive-friction` or
-    /// `nominal-ls`.
+    /// physical block: `adaptive`, `adaptive-orth`, `adaptive-friction`,
+    /// `nominal-ls`, or a force-space estimator (`force-physics`,
+    /// `force-learned`; a controller with `force-learned` does not pickle,
+    /// as its estimator's state does not save).
     #[staticmethod]
     #[pyo3(signature = (name, *, force_limit = 10.0, **estimator_options))]
     fn pretrained(name: &str, force_limit: f64, estimator_options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let cfg = config(force_limit)?;
+        if crate::force::is_force_name(name) {
+            let held = crate::force::ForceSpaceEstimator::by_name(name, estimator_options)?.into_held();
+            return Ok(Self {
+                inner: CoreController::new(Source::Force(held), cfg).py()?,
+                model: Some(name.to_string()),
+            });
+        }
         let held = pretrained_held(name, estimator_options)?;
         if held.physical().is_none() {
             return Err(InvalidInputError::new_err(format!(
-                "`name` must be a model with a physical block (adaptive, adaptive-orth, adaptive-friction, nominal-ls), got {name:?}"
+                "`name` must be a model with a physical block (adaptive, adaptive-orth, adaptive-friction, nominal-ls, force-physics, force-learned), got {name:?}"
             )));
         }
         Ok(Self { inner: CoreController::new(Source::Estimator(held), cfg).py()?, model: Some(name.to_string()) })
@@ -168,6 +184,7 @@ impl Controller {
     /// then the controller's own state (settings, mode, gain, counters).
     #[staticmethod]
     fn _from_pickle(
+        py: Python<'_>,
         kind: &str,
         model: Option<&str>,
         max_hypotheses: usize,
@@ -181,6 +198,12 @@ impl Controller {
                 let mut held = pretrained_bound(name, max_hypotheses)?;
                 held.restore_state(identifier).py()?;
                 Source::Estimator(held)
+            }
+            ("force", Some(name)) => {
+                let kw = PyDict::new(py);
+                kw.set_item("max_hypotheses", max_hypotheses)?;
+                let fresh = crate::force::ForceSpaceEstimator::by_name(name, Some(&kw))?.into_held();
+                Source::Force(fresh.restored(identifier).py()?)
             }
             _ => return Err(StateError::new_err(format!("`kind` {kind:?} is not one a controller pickle writes"))),
         };

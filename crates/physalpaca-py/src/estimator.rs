@@ -475,7 +475,11 @@ fn pretrained_with(name: &str, options: &Options) -> PyResult<Box<dyn Held>> {
         return standard_nominal(nominal::NominalModel::standard(), options);
     }
     let model = weights::builtin(name).ok_or_else(|| {
-        InvalidInputError::new_err(format!("`name` must be one of {:?}, got {name:?}", Estimator::pretrained_names()))
+        InvalidInputError::new_err(format!(
+            "`name` must be one of {:?} or a force-space name {:?}, got {name:?}",
+            Estimator::pretrained_names(),
+            physalpaca::PretrainedForce::<f64>::names().collect::<Vec<_>>()
+        ))
     })?;
     with_bound(options.max_hypotheses, Trained { model: model.to_owned_model(), options })
 }
@@ -589,10 +593,19 @@ impl Estimator {
     /// like `Estimator.noise_shape`'s: that table) and
     /// `kernels` (`"auto"`, the fastest this CPU supports, or
     /// one of `physalpaca.kernel_paths()`; the paths differ by rounding).
+    ///
+    /// A force-space name (`ForceSpaceEstimator.pretrained_names()`:
+    /// `"force-physics"`, `"force-learned"`) gives a `ForceSpaceEstimator`
+    /// with the same options (but `noise_shape`): its observation is two
+    /// rows of inverse dynamics, not the state increment, so it is its own
+    /// class, with the same `update`, `run`, `predict` and read-outs.
     #[staticmethod]
     #[pyo3(signature = (name, **options))]
-    fn pretrained(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        Self::wrap(pretrained_held(name, options), Source::Builtin(name.to_string()))
+    fn pretrained(py: Python<'_>, name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Py<PyAny>> {
+        if crate::force::is_force_name(name) {
+            return Ok(Py::new(py, crate::force::ForceSpaceEstimator::by_name(name, options)?)?.into_any());
+        }
+        Ok(Py::new(py, Self::wrap(pretrained_held(name, options), Source::Builtin(name.to_string()))?)?.into_any())
     }
 
     /// A model from a weights file (docs/weights.md); anything that does not

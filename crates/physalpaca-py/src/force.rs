@@ -9,9 +9,12 @@ use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
+use physalpaca::PretrainedForce;
 use physalpaca::changepoint::Step;
 use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LearnedForceEstimator as Learned};
-use physalpaca::force_space::{DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, Smoothing};
+use physalpaca::force_space::{
+    DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, Smoothing,
+};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{Result, State};
@@ -222,6 +225,32 @@ pub struct ForceSpaceEstimator {
     inner: Box<dyn Held>,
 }
 
+/// Whether `Estimator.pretrained` / `Controller.pretrained` read `name` as
+/// a force-space estimator (`physalpaca::PretrainedForce::names`).
+pub(crate) fn is_force_name(name: &str) -> bool {
+    PretrainedForce::<f64>::names().any(|n| n == name)
+}
+
+impl ForceSpaceEstimator {
+    /// The force-space estimator `name` (`"force-physics"`, or a shipped
+    /// basis' name) with every default but the keyword `options`.
+    pub(crate) fn by_name(name: &str, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        if !is_force_name(name) {
+            return Err(InvalidInputError::new_err(format!(
+                "`name` must be one of {:?}, got {name:?}",
+                PretrainedForce::<f64>::names().collect::<Vec<_>>()
+            )));
+        }
+        let basis = (name != PHYSICS_NAME).then(|| std::path::PathBuf::from(name));
+        Self::new("binomial", 1.0, 9.81, 0.05, basis, options)
+    }
+
+    /// The boxed core estimator (what a controller adapts with).
+    pub(crate) fn into_held(self) -> Box<dyn Held> {
+        self.inner
+    }
+}
+
 #[pymethods]
 impl ForceSpaceEstimator {
     #[new]
@@ -406,6 +435,13 @@ impl ForceSpaceEstimator {
     fn restore_state(&mut self, state: &[u8]) -> PyResult<()> {
         self.inner = self.inner.restored(state).py()?;
         Ok(())
+    }
+
+    /// Names `Estimator.pretrained` (and `Controller.pretrained`) read as a
+    /// force-space estimator: `"force-physics"` and the shipped bases.
+    #[staticmethod]
+    fn pretrained_names() -> Vec<&'static str> {
+        PretrainedForce::<f64>::names().collect()
     }
 
     /// The estimator a pickle holds.
