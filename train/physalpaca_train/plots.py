@@ -31,6 +31,10 @@ COLORS = {
     "nominal-ls (Bayesian)": "slategray",
     "nominal-ls (Bayesian) + detection": "sienna",
     "inverse-ls": "tab:cyan",
+    "force-physics": "darkgreen",
+    "force-physics + detection": "darkorange",
+    "force-learned": "navy",
+    "force-learned + detection": "crimson",
     "truth": "black",
 }
 DPI = 80

@@ -92,11 +92,20 @@ def metrics(y, run: dict, truth, scale, start: int = 0) -> dict:
         err = (y - run["pred_mean"]) / scale
         for n in NLL_AT:
             if start + n < T:
-                out[f"nll@{n}"] = float(np.mean(run["nll"][:, start + n]))
-                out[f"rmse@{n}"] = float(np.sqrt(np.mean(err[:, start + n] ** 2)))
-        sl = slice(start + 1, None)
-        inside = np.abs(y - run["pred_mean"])[:, sl] <= Z90 * np.sqrt(run["pred_var"][:, sl])
-        out["coverage90"] = float(np.mean(inside))
+                if run.get("nll") is not None:
+                    out[f"nll@{n}"] = float(np.mean(run["nll"][:, start + n]))
+                # Over the tasks with a prediction (a force-space belief may
+                # name no plant yet: m_p·l or l ≤ 0); the share without one
+                # is reported where there is any.
+                e = err[:, start + n]
+                ok = np.all(np.isfinite(e), axis=1)
+                out[f"rmse@{n}"] = float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else math.nan
+                if not ok.all():
+                    out[f"no_prediction@{n}"] = float(np.mean(~ok))
+        if run.get("pred_var") is not None:
+            sl = slice(start + 1, None)
+            inside = np.abs(y - run["pred_mean"])[:, sl] <= Z90 * np.sqrt(run["pred_var"][:, sl])
+            out["coverage90"] = float(np.mean(inside))
     if run.get("params") is not None:
         for n in PARAM_AT:
             if start + n - 1 < T:
@@ -188,6 +197,30 @@ def evaluate_nominal_ls(batch: TaskBatch, scale: np.ndarray) -> dict:
     """``nominal-ls`` with a plug-in diagonal Gaussian predictive."""
     run = run_nominal_ls(batch.states, batch.forces)
     return metrics(batch.targets, run, batch.params[:, :2], scale)
+
+
+def run_force_estimator(est: physalpaca.ForceSpaceEstimator, states: np.ndarray, forces: np.ndarray) -> dict:
+    """A force-space estimator over every rollout from its prior, in the
+    keys of :func:`run_estimator`. Its next-state prediction (``pred_state``:
+    the plant at the posterior mean integrated over the step) gives
+    ``pred_mean`` as an increment; that prediction carries θ's uncertainty
+    but not the sensor noise, so it is no predictive density of the observed
+    increment: ``nll`` and ``pred_var`` are None (no NLL, no coverage; its
+    own predictive is of its force-space rows, ``docs/force_space.md``)."""
+    est.reset()
+    out = est.run_batch(states, forces)
+    return {
+        "pred_mean": out["pred_state"] - states[:, :-1],
+        "pred_var": None,
+        "nll": None,
+        "params": out["params_mean"],
+        "params_std": out["params_std"],
+        "params_lo": out["params_lo"],
+        "params_hi": out["params_hi"],
+        "change_prob": out["change_prob"],
+        "run_length": out["run_length"],
+        "detected": out["change_detected"],
+    }
 
 
 def run_inverse_ls(states: np.ndarray, forces: np.ndarray) -> dict:

@@ -109,7 +109,12 @@ def write_markdown(res: dict, figs: dict, out: Path) -> str:
            "residual); `nominal-ls (Bayesian)` is the wheel's `Estimator.pretrained('nominal-ls')` (the nominal block alone "
            "with a physical prior and a stated noise), with `+ detection` the same change detector; `inverse-ls` "
            f"predicts nothing. `adaptive + detection`: K = {DETECTION['max_hypotheses']} run-length hypotheses, "
-           f"hazard {DETECTION['hazard']:g}, window {DETECTION['window']}, threshold {DETECTION['threshold']:g}.", ""]
+           f"hazard {DETECTION['hazard']:g}, window {DETECTION['window']}, threshold {DETECTION['threshold']:g}. "
+           "`force-physics` and `force-learned` are the force-space estimators (`Estimator.pretrained(name)`, "
+           "docs/force_space.md; `+ detection` the same detector): their nRMSE is that of the next-state "
+           "prediction (the plant at the posterior mean, integrated over the step) over the tasks whose belief names "
+           "a plant; that prediction carries no sensor noise, so it has no NLL or cov90 here (their own predictive "
+           "is of the force-space rows).", ""]
     for name, sc in res["scenarios"].items():
         info = sc["info"]
         md += [f"### `{name}`: {SCENARIO_TEXT[name]}", "",

@@ -52,6 +52,9 @@ def methods(scenario: str) -> dict:
     rows["nominal-ls (Bayesian) + detection"] = ("est", "nominal-ls", DETECTION)
     rows["nominal-ls"] = ("nominal-ls", None, {})
     rows["inverse-ls"] = ("inverse-ls", None, {})
+    for name in physalpaca.ForceSpaceEstimator.pretrained_names():
+        rows[name] = ("force", name, {})
+        rows[f"{name} + detection"] = ("force", name, DETECTION)
     return rows
 
 
@@ -59,13 +62,15 @@ def run_method(spec, weights: Path, states, forces) -> dict:
     kind, name, kwargs = spec
     if kind == "est":
         return quality.run_estimator(estimator(name, weights, **kwargs), states, forces)
+    if kind == "force":
+        return quality.run_force_estimator(physalpaca.Estimator.pretrained(name, **kwargs), states, forces)
     if kind == "nominal-ls":
         return quality.run_nominal_ls(states, forces)
     return quality.run_inverse_ls(states, forces)
 
 
 def is_detector(spec) -> bool:
-    return spec[0] == "est" and spec[2].get("max_hypotheses", 1) > 1
+    return spec[0] in ("est", "force") and spec[2].get("max_hypotheses", 1) > 1
 
 
 # --------------------------------------------------------------------------- task sets

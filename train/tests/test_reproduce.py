@@ -51,6 +51,15 @@ def test_every_scenario_has_its_rows_and_the_metrics_that_fit_the_horizon(tiny):
             assert np.isfinite(a["nll@5"]) and 0.0 <= a["coverage90"] <= 1.0
             assert "mp@10" not in rows["alpaca"] and "nll@5" not in rows["inverse-ls"]
             assert rows["adaptive + detection"]["false_alarms_per_1000"] >= 0
+        # The force-space estimators: parameters, the next-state prediction's
+        # error, no predictive density in state space (so no NLL, no coverage).
+        for v in ("force-physics", "force-learned"):
+            f, det = rows[v], rows[f"{v} + detection"]
+            assert "nll@5" not in f and "coverage90" not in f and np.isfinite(f["rmse@5"]), (name, v)
+            assert np.isfinite(f["mp@10"]) and 0.0 <= f["mp_cover@10"] <= 1.0, (name, v)
+            assert det["false_alarms_per_1000"] >= 0 and "false_alarms_per_1000" not in f, (name, v)
+    # The friction-aware force-space rows read a pole under friction to a few percent.
+    assert sc["friction"]["rows"]["force-physics"]["l@20"] < 0.05
     # A learned model predicts a clean rollout far better than the nominal least squares.
     assert sc["clean"]["rows"]["adaptive"]["rmse@20"] < sc["clean"]["rows"]["nominal-ls"]["rmse@20"]
 
