@@ -33,10 +33,10 @@ use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
-use physalpaca::{OnlineEstimator, State};
+use physalpaca::{OnlineEstimator, PretrainedForce, State};
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
 use physalpaca_control::episode::{self, Outcome, Sample, Scenario};
-use physalpaca_control::{Bayesian, Config, Controller, Fixed, Identifier};
+use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier};
 
 /// A pole set: its ranges.
 struct PoleSet {
@@ -174,6 +174,21 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
         bench(
             &mut Controller::new(Bayesian(scaled_noise_detector()?), cfg)?,
             "meta-learned `adaptive`, K = 16, unknown noise scale (extra row)",
+            scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Force(PretrainedForce::<f64, 1>::by_name("force-physics")?), cfg)?,
+            "force space `force-physics`, K = 1 (extra row)",
+            scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Force(PretrainedForce::<f64, 16>::by_name("force-physics")?), cfg)?,
+            "force space `force-physics`, K = 16 (extra row)",
+            scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Force(PretrainedForce::<f64, 16>::by_name("force-learned")?), cfg)?,
+            "force space `force-learned`, K = 16 (extra row)",
             scenarios,
         )?,
     ])
