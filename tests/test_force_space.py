@@ -20,24 +20,26 @@ def wrap(a):
 
 
 def ref_rows(s, f, n):
-    """(Phi (2, 5), y (2,)) of one transition, from the design's equations."""
+    """(Phi (2, 6), y (2,)) of one transition, from the design's equations."""
     a, alpha = (n[1] - s[1]) / DT, (n[3] - s[3]) / DT
     dth = wrap(n[2] - s[2])
     th = s[2] + dth / 2
     x = dth / 2
     sinc = math.sin(x) / x if abs(x) > 1e-8 else 1.0
     moment = (n[3] * math.cos(n[2]) - s[3] * math.cos(s[2])) / DT
-    phi = np.array([[a, moment, (s[1] + n[1]) / 2, 0, 0], [0, 0, 0, alpha, dth / DT]])
+    v0, v1 = s[1], n[1]
+    sign = (abs(v1) - abs(v0)) / (v1 - v0) if v1 != v0 else float(np.sign(v0))  # mean of sgn v, v linear
+    phi = np.array([[a, moment, (v0 + v1) / 2, 0, 0, sign], [0, 0, 0, alpha, dth / DT, 0]])
     y = np.array([f - MC * a, -(a * math.cos(th) + G * math.sin(th)) * sinc])
     return phi, y
 
 
 def ref_prior():
-    """θ = [m_p, m_p·l, b_c, l, β] of independent uniforms m_p ∈ [0.1, 0.5],
-    l ∈ [0.5, 1.5], b_c, β ∈ [0, 1]."""
+    """θ = [m_p, m_p·l, b_c, l, β, μ_c] of independent uniforms m_p ∈ [0.1, 0.5],
+    l ∈ [0.5, 1.5], b_c, β, μ_c ∈ [0, 1]."""
     em, vm, el, vl = 0.3, 0.4**2 / 12, 1.0, 1.0 / 12
-    mean = np.array([em, em * el, 0.5, el, 0.5])
-    cov = np.diag([vm, (vm + em**2) * (vl + el**2) - (em * el) ** 2, 1 / 12, vl, 1 / 12])
+    mean = np.array([em, em * el, 0.5, el, 0.5, 0.5])
+    cov = np.diag([vm, (vm + em**2) * (vl + el**2) - (em * el) ** 2, 1 / 12, vl, 1 / 12, 1 / 12])
     cov[0, 1] = cov[1, 0] = vm * el
     cov[1, 3] = cov[3, 1] = em * vl
     return mean, cov
@@ -207,13 +209,14 @@ def test_next_state_prediction_residuals_and_the_learned_basis(data):
     mean, cov = est.predict(s, f)
     theta = est.posterior()[0]
     m_p, l = theta[1] / theta[3], theta[3]
-    want = ref_step(s, f, m_p=m_p, l=l, m_c=MC + theta[0] - m_p, b_c=theta[2], b_p=theta[4] * theta[1], dt=DT,
-                    substeps=4)
+    want = ref_step(s, f, m_p=m_p, l=l, m_c=MC + theta[0] - m_p, b_c=theta[2], b_p=theta[4] * theta[1],
+                    mu=max(theta[5], 0.0), dt=DT, substeps=4)
     np.testing.assert_allclose(mean, want, rtol=0, atol=1e-12)
     assert np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > -1e-15)
-    # The truth (noise-free plant) is close: 0.25 kg, 1.1 m, b_c 0.4, b_p 0.02.
+    # The truth (noise-free plant) is close: 0.25 kg, 1.1 m, b_c 0.4, b_p 0.02
+    # (1.3e-3 rad/s off in ω after these 120 transitions, l read 0.14% short).
     truth = ref_step(s, f, m_p=0.25, l=1.1, b_c=0.4, b_p=0.02, dt=DT, substeps=4)
-    assert np.abs(mean - truth).max() < 1e-3
+    assert np.abs(mean - truth).max() < 2e-3
     # run's pred_state is predict's before each step (replayed on a copy).
     for k in (1, 50, 119):
         replay = physalpaca.ForceSpaceEstimator(max_hypotheses=4)

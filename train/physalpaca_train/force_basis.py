@@ -5,7 +5,7 @@
 
 The force-space estimator (``physalpaca.ForceSpaceEstimator``,
 docs/design.md#force-space) regresses two rows per transition on the
-physical parameters ``θ = [m_p, m_p·l, b_c, l, β]``. Here a network adds
+physical parameters ``θ = [m_p, m_p·l, b_c, l, β, μ_c]``. Here a network adds
 ``n_f`` learned columns per row, a residual force ``Φ_net(z)·w`` whose
 weights ``w`` are adapted online like θ (Neural-Fly's formulation, stacked
 with the physics block as the adaptive variants stack Φ_nom and Φ_net):
@@ -68,6 +68,8 @@ FORCE_NOISE = (1.39e-3, 1.20e-3)
 #: Past forces in the network input, besides the current one.
 LAGS = 3
 INPUTS = 5 + LAGS
+#: Columns of the physics block, θ = [m_p, m_p·l, b_c, l, β, μ_c] (``FORCE_PARAMS`` in the core).
+PHYS = 6
 #: Weight of the physical term in the meta-loss.
 LAMBDA = 1.0
 #: The transitions after which the physical term is read.
@@ -98,7 +100,7 @@ def wrap(a: np.ndarray) -> np.ndarray:
 def raw_rows(states: np.ndarray, forces: np.ndarray, cart_mass: float = M_C, gravity: float = G,
              dt: float = DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The raw force-space rows of every transition, as the Rust core builds
-    them (``ForceSpaceEstimator.rows``): ``y (N, T, 2)``, ``H (N, T, 2, 5)``,
+    them (``ForceSpaceEstimator.rows``): ``y (N, T, 2)``, ``H (N, T, 2, PHYS)``,
     and the network input ``z (N, T, INPUTS)``."""
     s, s1 = states[:, :-1], states[:, 1:]
     a = (s1[..., 1] - s[..., 1]) / dt
@@ -112,7 +114,12 @@ def raw_rows(states: np.ndarray, forces: np.ndarray, cart_mass: float = M_C, gra
     small = np.abs(x) < 1e-4
     sinc = np.where(small, 1.0 - x * x / 6.0, np.sin(x) / np.where(small, 1.0, x))
     zero = np.zeros_like(a)
-    H = np.stack([np.stack([a, moment, v, zero, zero], -1), np.stack([zero, zero, zero, alpha, omega], -1)], -2)
+    # The step average of sgn v for a linear v (the Coulomb column).
+    v0, v1 = s[..., 1], s1[..., 1]
+    dv = v1 - v0
+    coulomb = np.where(dv == 0.0, np.sign(v0), (np.abs(v1) - np.abs(v0)) / np.where(dv == 0.0, 1.0, dv))
+    H = np.stack([np.stack([a, moment, v, zero, zero, coulomb], -1),
+                  np.stack([zero, zero, zero, alpha, omega, zero], -1)], -2)
     y = np.stack([forces - cart_mass * a, -(a * np.cos(theta) + gravity * np.sin(theta)) * sinc], -1)
     past = [np.concatenate([np.zeros((forces.shape[0], j)), forces[:, :-j]], axis=1) for j in range(1, LAGS + 1)]
     z = np.stack([v, np.sin(theta), np.cos(theta), omega, forces, *past], -1)
@@ -141,7 +148,7 @@ def noise_factors(T: int) -> np.ndarray:
 class Tasks(NamedTuple):
     truth: np.ndarray  # (N, 2): m_p, l
     y: torch.Tensor  # (N, T, 2), filtered
-    H: torch.Tensor  # (N, T, 2, 5), filtered
+    H: torch.Tensor  # (N, T, 2, PHYS), filtered
     z: torch.Tensor  # (N, T, INPUTS), raw
 
 
@@ -197,7 +204,7 @@ def sample_tasks(rng: np.random.Generator, n: int, T: int, effect: str = "mixed"
 
 
 def physical_prior() -> tuple[torch.Tensor, torch.Tensor]:
-    """``ForceSpaceEstimator``'s default prior of θ (mean (5,), covariance (5, 5)):
+    """``ForceSpaceEstimator``'s default prior of θ (mean (PHYS,), covariance (PHYS, PHYS)):
     read from a known-noise estimator, whose belief is in absolute units."""
     mean, cov = physalpaca.ForceSpaceEstimator(noise="known").posterior()
     return torch.tensor(mean), torch.tensor(cov)
@@ -227,7 +234,7 @@ class ForceBasis(torch.nn.Module):
         self.register_buffer("frozen_cov_w", torch.zeros(0, 0, dtype=f64))
 
     def design(self, H: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """The filtered rows' regressors ``[H, Φ_net]`` (N, T, 2, 5 + n_f)."""
+        """The filtered rows' regressors ``[H, Φ_net]`` (N, T, 2, PHYS + n_f)."""
         if self.features == 0:
             return H
         out = self.net((z - self.input_mean) / self.input_std)
@@ -235,14 +242,14 @@ class ForceBasis(torch.nn.Module):
 
     def prior(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and covariance of ``[θ, w]`` (in units of s)."""
-        n = 5 + self.features
+        n = PHYS + self.features
         P = torch.zeros(n, n, dtype=torch.float64)
-        P[:5, :5] = self.phys_cov
+        P[:PHYS, :PHYS] = self.phys_cov
         if self.frozen_cov_w.numel():
-            P[5:, 5:] = self.frozen_cov_w
+            P[PHYS:, PHYS:] = self.frozen_cov_w
         elif self.features:
             L = torch.tril(self.chol_w, -1)
-            P[5:, 5:] = L @ L.T + torch.diag(torch.exp(self.log_diag_w))
+            P[PHYS:, PHYS:] = L @ L.T + torch.diag(torch.exp(self.log_diag_w))
         return torch.cat([self.phys_mean, self.mu_w]), P
 
     def noise(self, T: int) -> torch.Tensor:
@@ -360,8 +367,8 @@ def export(model: ForceBasis, path: Path, command: str = "") -> None:
     mean, cov = model.prior()
     linear = [m for m in model.net if isinstance(m, torch.nn.Linear)]
     tensors = {f"layers.{i}.{k}": getattr(layer, k) for i, layer in enumerate(linear) for k in ("weight", "bias")}
-    tensors.update(input_mean=model.input_mean, input_std=model.input_std, prior_mean=mean[5:],
-                   prior_cov=cov[5:, 5:], noise_var=torch.exp(model.log_noise))
+    tensors.update(input_mean=model.input_mean, input_std=model.input_std, prior_mean=mean[PHYS:],
+                   prior_cov=cov[PHYS:, PHYS:], noise_var=torch.exp(model.log_noise))
     tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in tensors.items()}
     save_file(tensors, str(path), metadata={"format": BASIS_FORMAT, "command": command})
 

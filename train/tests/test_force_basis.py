@@ -183,7 +183,7 @@ def test_the_shipped_basis_loads_by_name_and_reads_a_lagged_plant():
     command; on a lagged plant it reads m_p closer than the physics-only block
     after 20 transitions (the trainer's headline, online: a median at least 20% lower)."""
     learned = physalpaca.ForceSpaceEstimator(basis="force-learned", max_hypotheses=1)
-    assert learned.variant == "force-learned" and learned.posterior()[0].shape == (13,)
+    assert learned.variant == "force-learned" and learned.posterior()[0].shape == (14,)
     rng = np.random.default_rng(11)
     n, T = 24, 20
     p = np.zeros((n, 6))

@@ -7,16 +7,19 @@
 //! `θ̄ = θ + wrap(Δθ)/2`, `ω̄ = (ω+ω')/2`, `v̄ = (v+v')/2`:
 //!
 //! ```text
-//! cart row:  F − m_c·a                  = m_p·a + (m_p·l)·Δ(ω cos θ)/dt + b_c·v̄
+//! cart row:  F − m_c·a                  = m_p·a + (m_p·l)·Δ(ω cos θ)/dt + b_c·v̄ + μ_c·σ_v
 //! pole row:  −(a cos θ̄ + g sin θ̄)·σ     = l·α + β·Δθ/dt,       β = b_p / (m_p·l)
-//! θ = [m_p, m_p·l, b_c, l, β],   σ = sinc(Δθ/2) = sin(Δθ/2)/(Δθ/2)
+//! θ = [m_p, m_p·l, b_c, l, β, μ_c],   σ = sinc(Δθ/2) = sin(Δθ/2)/(Δθ/2)
+//! σ_v = (|v'| − |v|)/(v' − v)   (sgn v when v' = v)
 //! ```
 //!
 //! Each row is its equation of motion averaged over the step
 //! (`docs/design.md#force-space`): `a`, `α` and `Δθ/dt` are the exact
 //! averages of `ẍ`, `θ̈` and `ω`; the cart row's moment term is exact
 //! (`θ̈ cos θ − ω² sin θ = d(ω cos θ)/dt`, the momentum balance); the
-//! averages of `cos θ` and `sin θ` are exact for a constant `ω`. The rows of
+//! averages of `cos θ` and `sin θ` are exact for a constant `ω`; `σ_v` is
+//! the average of `sgn v` over the step when `v` changes linearly (the
+//! Coulomb friction `μ_c·sgn v` of the cart, averaged across a reversal). The rows of
 //! `inverse-ls` (`crate::lsq`) evaluate the same equations at the midpoint
 //! instead, which is off by O((ω·dt)²): 1.5% in `l` on fast spins
 //! (|ω| > 8 rad/s) where these rows are within 0.35% (`tests/force_space.rs`).
@@ -69,7 +72,7 @@ use crate::simd::KernelPath;
 use crate::{Error, Real, Result, State};
 
 /// The number of parameters, `θ = [m_p, m_p·l, b_c, l, β]`.
-pub const FORCE_PARAMS: usize = 5;
+pub const FORCE_PARAMS: usize = 6;
 
 /// The observation dimension: the cart row and the pole row.
 pub const FORCE_ROWS: usize = 2;
@@ -177,13 +180,32 @@ impl<T: Real> Obs<T> {
         let (sin, cos) = (state[2] + half * dtheta).sin_cos();
         let x = half * dtheta;
         let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
+        let coulomb = mean_sign(state[1], next_state[1]);
         #[rustfmt::skip]
         let phi = SMatrix::<T, FORCE_ROWS, FORCE_PARAMS>::new(
-            a, moment, v, z, z,
-            z, z, z, alpha, omega,
+            a, moment, v, z, z, coulomb,
+            z, z, z, alpha, omega, z,
         );
         let y = Vector2::new(force - cart_mass * a, -(a * cos + gravity * sin) * sinc);
         Self { phi, y }
+    }
+}
+
+/// The average of `sgn v` over a step in which `v` goes linearly from `v0`
+/// to `v1`: `(|v1| − |v0|)/(v1 − v0)` (exactly ±1 without a reversal), and
+/// `sgn v0` when they are equal.
+fn mean_sign<T: Real>(v0: T, v1: T) -> T {
+    let dv = v1 - v0;
+    if dv == T::zero() {
+        if v0 > T::zero() {
+            T::one()
+        } else if v0 < T::zero() {
+            -T::one()
+        } else {
+            T::zero()
+        }
+    } else {
+        (v1.abs() - v0.abs()) / dv
     }
 }
 
@@ -255,14 +277,16 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         Ok(est)
     }
 
-    /// The prior of `θ = [m_p, m_p·l, b_c, l, β]` when `m_p ~ U[0.1, 0.5]`,
-    /// `l ~ U[0.5, 1.5]`, `b_c ~ U[0, 1]` and `β ~ U[0, 1]` are independent
-    /// (the friction scenario's ranges: `b_p ≤ 0.05` and `m_p·l ≥ 0.05` give
-    /// `β ≤ 1`): its mean and covariance.
+    /// The prior of `θ = [m_p, m_p·l, b_c, l, β, μ_c]` when `m_p ~ U[0.1, 0.5]`,
+    /// `l ~ U[0.5, 1.5]`, `b_c ~ U[0, 1]`, `β ~ U[0, 1]` and `μ_c ~ U[0, 1]`
+    /// are independent (the friction scenario's ranges: `b_p ≤ 0.05` and
+    /// `m_p·l ≥ 0.05` give `β ≤ 1`; Coulomb friction up to 1 N): its mean
+    /// and covariance.
     pub fn standard_prior() -> Result<(SVector<T, FORCE_PARAMS>, SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>)> {
         force_prior_from_ranges(
             (T::lit(0.1), T::lit(0.5)),
             (T::lit(0.5), T::lit(1.5)),
+            (T::zero(), T::one()),
             (T::zero(), T::one()),
             (T::zero(), T::one()),
         )
@@ -360,7 +384,7 @@ impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
 /// let mut physics = ForceSpaceEstimator::<f64>::standard()?;
 /// let mut learned = LearnedForceEstimator::<f64>::standard(ForceBasis::builtin("force-learned")?)?;
 /// assert!(absorb(&mut physics)?.is_finite() && absorb(&mut learned)?.is_finite());
-/// assert_eq!((physics.dim(), learned.dim()), (5, 13));
+/// assert_eq!((physics.dim(), learned.dim()), (6, 14));
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub trait ForceEstimator<T: Real> {
@@ -546,13 +570,14 @@ pub(crate) fn friction_of<T: Real, const N: usize, const K: usize>(
     }
 }
 
-/// The plant that `θ = [m_p, m_p·l, b_c, l, β]` names, on the cart of
-/// `model`: `m_p = θ₁/θ₃`, `l = θ₃`, `b_c = θ₂`, `b_p = θ₄·θ₁`, and the
+/// The plant that `θ = [m_p, m_p·l, b_c, l, β, μ_c]` names, on the cart of
+/// `model`: `m_p = θ₁/θ₃`, `l = θ₃`, `b_c = θ₂`, `b_p = θ₄·θ₁`, Coulomb
+/// friction `μ_c = θ₅` (clamped at 0, as `b_c` and `b_p` are), and the
 /// cart's mass `m_c + θ₀ − m_p` (the mass the cart row sees beyond the
 /// pole). Refused as [`Error::InsufficientExcitation`] where θ names no
 /// physical plant (a mass or length ≤ 0).
 fn plant_of<T: Real>(model: &NominalModel<T>, theta: &[T; FORCE_PARAMS], substeps: u32) -> Result<CartPole<T>> {
-    let [t0, t1, t2, t3, t4] = *theta;
+    let [t0, t1, t2, t3, t4, t5] = *theta;
     if !(t3 > T::zero() && t1 > T::zero()) {
         return Err(Error::InsufficientExcitation);
     }
@@ -561,6 +586,7 @@ fn plant_of<T: Real>(model: &NominalModel<T>, theta: &[T; FORCE_PARAMS], substep
         .and_then(|p| p.with_cart_mass(model.cart_mass() + t0 - pole_mass))
         .and_then(|p| p.with_gravity(model.gravity()))
         .and_then(|p| p.with_damping(t2.max(T::zero()), (t4 * t1).max(T::zero())))
+        .and_then(|p| p.with_coulomb_friction(t5.max(T::zero())))
         .map_err(|_| Error::InsufficientExcitation)?;
     CartPole::new(params, model.dt(), substeps)
 }
@@ -598,14 +624,15 @@ pub fn predict_state<T: Real>(
     Ok((next, (out + out.transpose()) * T::lit(0.5)))
 }
 
-/// Mean and covariance of `θ = [m_p, m_p·l, b_c, l, β]` when `m_p`, `l`,
-/// `b_c` and `β` are independent and uniform on the given `(low, high)`
-/// ranges (`b_c` and `β` may start at 0).
+/// Mean and covariance of `θ = [m_p, m_p·l, b_c, l, β, μ_c]` when `m_p`,
+/// `l`, `b_c`, `β` and `μ_c` are independent and uniform on the given
+/// `(low, high)` ranges (`b_c`, `β` and `μ_c` may start at 0).
 pub fn force_prior_from_ranges<T: Real>(
     mass: (T, T),
     length: (T, T),
     cart_friction: (T, T),
     beta: (T, T),
+    coulomb: (T, T),
 ) -> Result<(SVector<T, FORCE_PARAMS>, SMatrix<T, FORCE_PARAMS, FORCE_PARAMS>)> {
     let (head_mean, head_cov) = prior_from_ranges(mass.0, mass.1, length.0, length.1)?;
     let uniform = |(lo, hi): (T, T), argument: &'static str| {
@@ -617,6 +644,7 @@ pub fn force_prior_from_ranges<T: Real>(
     };
     let (eb, vb) = uniform(cart_friction, "cart friction range")?;
     let (e_beta, v_beta) = uniform(beta, "beta range")?;
+    let (e_mu, v_mu) = uniform(coulomb, "coulomb friction range")?;
     let (el, vl) = uniform(length, "pole length range")?;
     let em = head_mean[0];
     let mut mean = SVector::<T, FORCE_PARAMS>::zeros();
@@ -625,11 +653,13 @@ pub fn force_prior_from_ranges<T: Real>(
     mean[2] = eb;
     mean[3] = el;
     mean[4] = e_beta;
+    mean[5] = e_mu;
     let mut cov = SMatrix::<T, FORCE_PARAMS, FORCE_PARAMS>::zeros();
     cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&head_cov);
     cov[(2, 2)] = vb;
     cov[(3, 3)] = vl;
     cov[(4, 4)] = v_beta;
+    cov[(5, 5)] = v_mu;
     // Cov(m_p·l, l) = E[m_p]·Var(l); Cov(m_p, l) = 0.
     cov[(1, 3)] = em * vl;
     cov[(3, 1)] = em * vl;

@@ -166,7 +166,7 @@ fn by_name_is_the_standard_estimator_with_the_given_detector() {
     }
     assert_eq!(physics.physical().unwrap(), physics_ref.physical().unwrap());
     assert_eq!(learned.physical().unwrap(), learned_ref.physical().unwrap());
-    assert_eq!((physics.dim(), learned.dim(), learned.max_hypotheses()), (5, 13, 4));
+    assert_eq!((physics.dim(), learned.dim(), learned.max_hypotheses()), (6, 14, 4));
     // The detector settings reach the estimator: another hazard, another density.
     let mut plain = PretrainedForce::<f64, 4>::by_name("force-physics").unwrap();
     let (s, f, n) = transitions(3, 0.0, &mut Rng::new(2))[2];

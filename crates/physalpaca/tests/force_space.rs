@@ -67,7 +67,7 @@ fn default_noise_matches_the_rows_residuals_at_sigma_1e_3() {
     let mut n = 0.0;
     for _ in 0..200 {
         let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
-        let theta = SVector::<f64, 5>::from([m, m * l, 0.0, l, 0.0]);
+        let theta = SVector::<f64, 6>::from([m, m * l, 0.0, l, 0.0, 0.0]);
         for (s, f, nx) in rollout(CartPoleParams::new(m, l).unwrap(), 60, 1e-3, &mut rng) {
             let (phi, y) = est.rows(&s, f, &nx).unwrap();
             let r = y - phi * theta;
@@ -107,9 +107,9 @@ fn known_noise_posterior_is_the_batch_conjugate_formula() {
     }
     let cov = precision.try_inverse().unwrap();
     let mean = cov * info;
-    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    let (mut m, mut c) = ([0.0; 6], [0.0; 36]);
     est.posterior_into(&mut m, &mut c).unwrap();
-    let (m, c) = (SVector::<f64, 5>::from(m), SMatrix::<f64, 5, 5>::from_column_slice(&c));
+    let (m, c) = (SVector::<f64, 6>::from(m), SMatrix::<f64, 6, 6>::from_column_slice(&c));
     let dm = (m - mean).component_div(&cov.diagonal().map(f64::sqrt)).amax();
     let dc = (c - cov).amax() / cov.amax();
     assert!(dm < 1e-10 && dc < 1e-10, "mean {dm:e} (in posterior sds), cov {dc:e}");
@@ -200,7 +200,7 @@ fn mass_on_the_cart_does_not_bias_the_pole_read_out() {
     for (s, f, n) in rollout(params, 200, 1e-3, &mut rng) {
         est.update(&s, f, &n).unwrap();
     }
-    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    let (mut m, mut c) = ([0.0; 6], [0.0; 36]);
     est.posterior_into(&mut m, &mut c).unwrap();
     assert!((m[0] - 0.45).abs() < 0.03, "the coefficient of a: {}", m[0]);
     let pole = est.physical().unwrap();
@@ -361,11 +361,11 @@ fn plugged_in_scale_is_the_direct_recursion() {
         np_close(&step.prediction.cov, &(big_s * (a - 1.0) / (a - 2.0)), 1e-9);
         assert!((step.noise_scale - b / (a - 1.0)).abs() < 1e-9 * step.noise_scale);
     }
-    let (mut m, mut c) = ([0.0; 5], [0.0; 25]);
+    let (mut m, mut c) = ([0.0; 6], [0.0; 36]);
     est.posterior_into(&mut m, &mut c).unwrap();
-    np_close(&SMatrix::<f64, 5, 1>::from(m), &mean, 1e-9);
+    np_close(&SMatrix::<f64, 6, 1>::from(m), &mean, 1e-9);
     // θ's covariance is P itself: no factor E[s].
-    np_close(&SMatrix::<f64, 5, 5>::from_column_slice(&c), &cov, 1e-9);
+    np_close(&SMatrix::<f64, 6, 6>::from_column_slice(&c), &cov, 1e-9);
 }
 
 fn np_close<const R: usize, const C: usize>(got: &SMatrix<f64, R, C>, want: &SMatrix<f64, R, C>, tol: f64) {
@@ -398,7 +398,7 @@ fn predicts_the_next_state_and_its_linearized_spread() {
     let l = p.cholesky().unwrap().l();
     let draws: Vec<State<f64>> = (0..4000)
         .map(|_| {
-            let th = theta + l * SVector::<f64, 5>::from_fn(|_, _| rng.normal());
+            let th = theta + l * SVector::<f64, 6>::from_fn(|_, _| rng.normal());
             predict_state(&model, &th, &SMatrix::zeros(), &s, 4.0, 4).unwrap().0
         })
         .collect();
@@ -413,4 +413,33 @@ fn predicts_the_next_state_and_its_linearized_spread() {
     let mut bad = theta;
     bad[3] = -1.0;
     assert_eq!(predict_state(&model, &bad, &p, &s, 4.0, 4).unwrap_err(), physalpaca::Error::InsufficientExcitation);
+}
+
+#[test]
+fn coulomb_friction_has_its_column_and_does_not_bias_the_pole() {
+    // The cart row's last column is the step average of sgn v for a linear v:
+    // exactly ±1 without a reversal, (|v'| − |v|)/(v' − v) across one.
+    let est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+    let col =
+        |v0: f64, v1: f64| est.rows(&State::new(0.0, v0, 1.0, 0.0), 0.0, &State::new(0.0, v1, 1.0, 0.0)).unwrap().0;
+    assert_eq!((col(0.3, 0.5)[(0, 5)], col(-0.3, -0.1)[(0, 5)], col(0.2, 0.2)[(0, 5)]), (1.0, -1.0, 1.0));
+    assert!((col(-0.1, 0.3)[(0, 5)] - 0.5).abs() < 1e-15, "a quarter of the step below zero: mean sign 1/2");
+    assert_eq!(col(0.0, 0.0)[(0, 5)], 0.0);
+    assert_eq!(col(-0.1, 0.3)[(1, 5)], 0.0, "the pole row has no Coulomb term");
+    // On a cart with 0.6 N of Coulomb friction: μ_c is read, m_p and l stay unbiased.
+    let mut rng = Rng::new(44);
+    let (m, l) = (0.3, 0.9);
+    let params =
+        CartPoleParams::new(m, l).unwrap().with_damping(0.3, 0.01).unwrap().with_coulomb_friction(0.6).unwrap();
+    let mut est = ForceSpaceEstimator::<f64, 16>::standard().unwrap();
+    let mut alarms = 0;
+    for (s, f, n) in rollout(params, 400, 1e-3, &mut rng) {
+        alarms += usize::from(est.update(&s, f, &n).unwrap().change_detected);
+    }
+    let pole = est.physical().unwrap();
+    let (mut mean, mut cov) = ([0.0; 6], [0.0; 36]);
+    est.posterior_into(&mut mean, &mut cov).unwrap();
+    assert!(rel(pole.pole_mass, m) < 0.02 && rel(pole.pole_length, l) < 0.01, "{pole}");
+    assert!((mean[5] - 0.6).abs() < 0.05, "μ_c = {}", mean[5]);
+    assert!(alarms <= 2, "{alarms} alarm onsets in 400 steps");
 }
