@@ -153,7 +153,7 @@ fn force_space(c: &mut Criterion) {
     let data = trajectory::<f64>(N, 1);
     run::<1>(c, "step/force-physics/f64", &data);
     run::<16>(c, "step/force-physics/K16/f64", &data);
-    // With the shipped residual-force basis: N = 13, and the 8 → 32 → 32 → 16 network.
+    // With the shipped residual-force basis: N = 14, and the 8 → 32 → 32 → 16 network.
     learned::<1>(c, "step/force-learned/f64", &data);
     learned::<16>(c, "step/force-learned/K16/f64", &data);
 }

@@ -359,8 +359,9 @@ impl ForceSpaceEstimator {
     }
 
     /// The current belief `(mean (P,), cov (P, P))` of
-    /// `[m_p, m_p*l, b_c, l, beta]` (P = 5), followed by the basis weights
-    /// `w` with a learned basis (P = 13) (the moment-matched mixture over
+    /// `[m_p, m_p*l, b_c, l, beta, mu_c]` (P = 6; `mu_c` the cart's Coulomb
+    /// friction, N), followed by the basis weights
+    /// `w` with a learned basis (P = 14) (the moment-matched mixture over
     /// run lengths; under the unknown noise scale, `E[s]*P`).
     fn posterior<'py>(&self, py: Python<'py>) -> PyResult<VectorMatrix<'py>> {
         let p = self.inner.dim();

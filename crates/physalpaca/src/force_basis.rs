@@ -7,7 +7,7 @@
 //! ```
 //!
 //! adapted online together (`θ` and `w` in one posterior of
-//! [`LEARNED_PARAMS`] = 13 parameters). The network, the prior of `w` and
+//! [`LEARNED_PARAMS`] = 14 parameters). The network, the prior of `w` and
 //! the rows' noise come from a [`ForceBasis`] file written by
 //! `physalpaca-train force-basis --export FILE`; the physical prior is
 //! [`ForceSpaceEstimator::standard_prior`](crate::force_space::ForceSpaceEstimator::standard_prior).
@@ -41,7 +41,7 @@ pub const FORCE_LAGS: usize = 3;
 pub const BASIS_HIDDEN: usize = 32;
 /// Learned columns per row.
 pub const BASIS_COLUMNS: usize = 8;
-/// Parameters of the learned estimator: θ (5) and w (8).
+/// Parameters of the learned estimator: θ (6) and w (8).
 pub const LEARNED_PARAMS: usize = FORCE_PARAMS + BASIS_COLUMNS;
 /// The `format` the file's metadata must name.
 pub const BASIS_FORMAT: &str = "physalpaca-force-basis/1";
@@ -312,7 +312,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     }
 
     /// The raw rows `(Φ, y)` of one transition after the forces absorbed so
-    /// far (checked): the physical five columns, then `Φ_net`.
+    /// far (checked): the physical six columns, then `Φ_net`.
     pub fn rows(
         &self,
         state: &State<T>,

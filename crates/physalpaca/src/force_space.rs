@@ -71,7 +71,7 @@ use crate::scalar::wrap_angle;
 use crate::simd::KernelPath;
 use crate::{Error, Real, Result, State};
 
-/// The number of parameters, `θ = [m_p, m_p·l, b_c, l, β]`.
+/// The number of parameters, `θ = [m_p, m_p·l, b_c, l, β, μ_c]`.
 pub const FORCE_PARAMS: usize = 6;
 
 /// The observation dimension: the cart row and the pole row.
@@ -122,7 +122,7 @@ pub enum Smoothing {
 }
 
 /// One observation: the two rows `y = Φ θ + ε` over `N` columns (the
-/// physical five, then any learned ones, `crate::force_basis`).
+/// physical six, then any learned ones, `crate::force_basis`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 pub(crate) struct Obs<T: Real, const N: usize = FORCE_PARAMS> {
@@ -537,7 +537,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     }
 }
 
-/// The pole of a belief whose first five parameters are θ (the force-space
+/// The pole of a belief whose first six parameters are θ (the force-space
 /// estimators, with or without learned columns after them): `l = θ₃` and
 /// `m_p = θ₁/θ₃`, with their standard deviations and the mixture's own 90%
 /// intervals.

@@ -424,8 +424,8 @@ fn coulomb_friction_has_its_column_and_does_not_bias_the_pole() {
         |v0: f64, v1: f64| est.rows(&State::new(0.0, v0, 1.0, 0.0), 0.0, &State::new(0.0, v1, 1.0, 0.0)).unwrap().0;
     assert_eq!((col(0.3, 0.5)[(0, 5)], col(-0.3, -0.1)[(0, 5)], col(0.2, 0.2)[(0, 5)]), (1.0, -1.0, 1.0));
     assert!((col(-0.1, 0.3)[(0, 5)] - 0.5).abs() < 1e-15, "a quarter of the step below zero: mean sign 1/2");
-    assert_eq!(col(0.0, 0.0)[(0, 5)], 0.0);
-    assert_eq!(col(-0.1, 0.3)[(1, 5)], 0.0, "the pole row has no Coulomb term");
+    assert_eq!(col(0.0, 0.0)[(0, 5)].to_bits(), 0.0f64.to_bits());
+    assert_eq!(col(-0.1, 0.3)[(1, 5)].to_bits(), 0.0f64.to_bits(), "the pole row has no Coulomb term");
     // On a cart with 0.6 N of Coulomb friction: μ_c is read, m_p and l stay unbiased.
     let mut rng = Rng::new(44);
     let (m, l) = (0.3, 0.9);
