@@ -28,10 +28,11 @@ def test_rows_and_filter_are_the_rust_estimators():
         observed = physalpaca.ForceSpaceEstimator().run(states[i], forces[i])["observed"]
         np.testing.assert_allclose(fb.smooth(y)[i], observed, rtol=1e-12, atol=1e-9)
     # The rows hold at the truth on noise-free data (discretization only).
-    clean = physalpaca.simulate_batch(p[:1, :4], s0[:1], forces[:1], substeps=4)
+    clean = physalpaca.simulate_batch(p[:1], s0[:1], forces[:1], substeps=4)  # its Coulomb friction, no lag
     y, H, z = fb.raw_rows(clean, forces[:1])
-    theta = np.array([0.3, 0.27, 0.4, 0.9, 0.02 / 0.27])
-    assert np.abs(y - H @ theta).max() < 0.05 * np.abs(y).max()
+    theta = np.array([0.3, 0.27, 0.4, 0.9, 0.02 / 0.27, 0.5])  # μ_c = 0.5 N: task 0's Coulomb friction
+    # (0.6% of the largest row measured; without the Coulomb column 3.3%.)
+    assert np.abs(y - H @ theta).max() < 0.015 * np.abs(y).max()
     # The force history: z[..., 5 + j] is F_{k−1−j}, zero before the start.
     np.testing.assert_array_equal(z[0, 3:, 6], forces[0, 1:-2])
     assert np.all(z[0, :2, 6] == 0.0)
@@ -142,7 +143,7 @@ def test_the_core_runs_the_exported_basis_as_torch_does(tmp_path):
     # The learned columns matter: the physics-only block ends elsewhere.
     plain = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0)
     plain.run(states[0], forces[0])
-    assert np.abs(plain.posterior()[0] - mean[:5]).max() > 1e-4
+    assert np.abs(plain.posterior()[0] - mean[:fb.PHYS]).max() > 1e-4
     # It saves nothing, and says so.
     with pytest.raises(physalpaca.StateError):
         core.state_bytes()
