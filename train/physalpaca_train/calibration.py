@@ -1263,9 +1263,9 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, one-step coverage "
         f"{span(vals(Fp, 'cov90', lambda c: c.sigma == SIGMAS[-1]))} against {span(vals(F, 'cov90', lambda c: c.sigma == SIGMAS[-1]))}, "
         f"false alarms {span(vals(Fp, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} against "
-        f"{span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}; the conjugate form stays the default. Where it has no "
-        "column (actuator lag, Coulomb friction) it is not tested here; that is what the meta-learned residual "
-        "forces of issue #17 are for.",
+        f"{span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}; the conjugate form stays the default. Effects that "
+        "are not here (actuator lag, Coulomb friction, for which the block now has a column) are measured in "
+        "docs/force_space.md.",
         f"- **One-step 90% coverage in [0.85, 0.95]: met with the unknown noise scale, missed without it.** "
         f"`{sc}` meets it in {met(sc, 'cov90')} conditions (χ² coverage {span(vals(sc, 'cov90'))}), `{k1s}` in "
         f"{met(k1s, 'cov90')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90')}. The trained Gaussian does not: "

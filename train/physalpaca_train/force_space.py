@@ -496,8 +496,9 @@ def reading(res: dict, judged: dict) -> str:
         base = [(c, r) for c, r in conds if c.effect == "none" and c.sigma == SIGMAS[0]]
         clean_mp = [r[F][f"mp@{n1}"] for _, r in base]
         out.append(
-            f"- **{what.capitalize()}** ({'tau' if effect == 'lag' else 'mu'} ∈ [{rng[0]:g}, {rng[1]:g}] {unit}, no "
-            f"column for it in any estimator): m_p after {n1} transitions `{F}` {span(vals(F, f'mp@{n1}', w), pct)} "
+            f"- **{what.capitalize()}** ({'tau' if effect == 'lag' else 'mu'} ∈ [{rng[0]:g}, {rng[1]:g}] {unit}; "
+            f"{'no column for it in any estimator' if effect == 'lag' else 'the force-space blocks have a column for it, the others do not'}"
+            f"): m_p after {n1} transitions `{F}` {span(vals(F, f'mp@{n1}', w), pct)} "
             f"(signed median {span(vals(F, f'mp_bias@{n1}', w), signed)}; on the same tasks without the effect "
             f"{span(clean_mp, pct)}), `{ILS_F}` {span(vals(ILS_F, f'mp@{n1}', w), pct)}, `{ADAPTIVE}` "
             f"{span(vals(ADAPTIVE, f'mp@{n1}', w), pct)}, `adaptive-friction scaled` "
