@@ -193,8 +193,8 @@ pub const FORCE_EXPECTED: &str = "\"force-physics\" or \"force-learned\"";
 /// A force-space estimator by name, with at most `K` run-length hypotheses:
 /// `"force-physics"` ([`ForceSpaceEstimator::standard`]) or a shipped
 /// learned basis ([`LearnedForceEstimator::standard`] with
-/// [`ForceBasis::builtin`](crate::force_basis::ForceBasis::builtin); the
-/// learned ones need the feature `alloc` to read their basis).
+/// `ForceBasis::builtin`: the learned ones need the feature `alloc` to
+/// read their basis).
 ///
 /// ```
 /// use physalpaca::{ForceEstimator, State};
