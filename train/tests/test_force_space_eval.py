@@ -77,12 +77,15 @@ def test_physics_only_force_space_reads_the_clean_pole(quick):
         assert m["l@100"] <= 0.02 and m["mp@100"] <= 0.05, name
         # No change on these runs and no model error: the detector stays quiet.
         assert m["false_alarms_per_1000"] <= 5.0, name
-    # The unmodelled effects are in the data: they move the estimate by far more than the noise does.
+    # The effects are in the data. Lag, which no column names, moves the
+    # estimate by far more than the noise does; Coulomb friction has its
+    # column and does not (before the column it moved m_p by more than 2% here).
     for family in calibration.FAMILIES:
         clean = _rows(res, f"{family}, σ = 0.001")[force_space.FORCE_ROW]["mp@100"]
-        for effect in ("actuator lag", "Coulomb friction"):
-            hit = _rows(res, f"{family}, σ = 0.001, {effect}")[force_space.FORCE_ROW]["mp@100"]
-            assert hit > 3 * clean and hit > 0.02, (family, effect, hit, clean)
+        lag = _rows(res, f"{family}, σ = 0.001, actuator lag")[force_space.FORCE_ROW]["mp@100"]
+        coulomb = _rows(res, f"{family}, σ = 0.001, Coulomb friction")[force_space.FORCE_ROW]["mp@100"]
+        assert lag > 3 * clean and lag > 0.02, (family, lag, clean)
+        assert coulomb < 0.02 and coulomb < lag / 3, (family, coulomb, lag)
 
 
 def test_lag_and_coulomb_tasks_share_the_clean_draws_and_match_the_simulator():
