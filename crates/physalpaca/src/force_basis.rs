@@ -341,18 +341,15 @@ impl<T: Real, const K: usize> ForceEstimator<T> for LearnedForceEstimator<T, K> 
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
-        let raw = Obs { phi, y };
         let step = absorb_rows(
             &mut self.belief,
             self.path,
             self.smoothing,
-            self.held,
-            &self.history,
-            raw,
+            &mut self.held,
+            &mut self.history,
+            Obs { phi, y },
             &mut self.observed,
         )?;
-        self.history = [self.history[1], raw];
-        self.held = (self.held + 1).min(2);
         self.forces = [force, self.forces[0], self.forces[1]];
         Ok(step)
     }

@@ -347,11 +347,15 @@ impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
-        let raw = Obs { phi, y };
-        let step = self.absorb(raw)?;
-        self.history = [self.history[1], raw];
-        self.held = (self.held + 1).min(2);
-        Ok(step)
+        absorb_rows(
+            &mut self.belief,
+            self.path,
+            self.smoothing,
+            &mut self.held,
+            &mut self.history,
+            Obs { phi, y },
+            &mut self.observed,
+        )
     }
 
     fn reset(&mut self) {
@@ -447,7 +451,7 @@ pub trait ForceEstimator<T: Real> {
 
 /// The [`ForceEstimator`] methods both estimators share, for a type with
 /// the fields `model`, `smoothing`, `history`, `held`, `observed`, `belief`
-/// (over `$n` parameters) and `path`; and its inherent `absorb`.
+/// (over `$n` parameters) and `path`.
 macro_rules! force_estimator_common {
     ($n:expr) => {
         fn dim(&self) -> usize {
@@ -512,29 +516,26 @@ macro_rules! force_estimator_common {
 }
 pub(crate) use force_estimator_common;
 
-/// The filtered rows of `raw` absorbed into `belief` on `path`: the step,
-/// and the rows `y` that it absorbed (written to `observed` only on
-/// success, so that a refused update changes nothing).
+/// The filtered rows of `raw` absorbed into `belief` on `path`: the step.
+/// On success the filter moves on (`raw` joins the `held` valid rows of
+/// `history`) and `observed` holds the rows `y` absorbed; on error nothing
+/// changes.
 pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     belief: &mut RunLengthPosterior<T, N, K, FORCE_ROWS>,
     path: KernelPath,
     smoothing: Smoothing,
-    held: u8,
-    history: &[Obs<T, N>; 2],
+    held: &mut u8,
+    history: &mut [Obs<T, N>; 2],
     raw: Obs<T, N>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
-    let (obs, factor) = Obs::filtered(smoothing, held, history, raw);
+    let (obs, factor) = Obs::filtered(smoothing, *held, history, raw);
     let noise = factor.map(|f| belief.prior().noise_cov() * f);
     let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+    *history = [history[1], raw];
+    *held = (*held + 1).min(2);
     *observed = obs.y;
     Ok(step)
-}
-
-impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
-    fn absorb(&mut self, raw: Obs<T>) -> Result<Step<T, FORCE_ROWS>> {
-        absorb_rows(&mut self.belief, self.path, self.smoothing, self.held, &self.history, raw, &mut self.observed)
-    }
 }
 
 /// The pole of a belief whose first six parameters are θ (the force-space
