@@ -291,28 +291,43 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
 
     /// The mixture's estimate of the noise scale `E[s]`.
     pub fn noise_scale(&self) -> T {
+        self.noise_scale_with(&self.weights())
+    }
+
+    /// [`Self::noise_scale`] with the normalized weights `w` given.
+    fn noise_scale_with(&self, w: &[T; K]) -> T {
         if self.prior.noise_model() == NoiseModel::Known {
             return T::one();
         }
-        let w = self.weights();
         (0..self.active).fold(T::zero(), |acc, j| acc + w[j] * self.prior.noise_scale_of(self.hyps[j].scale))
     }
 
     /// Normalized weights of the live hypotheses.
     fn weights(&self) -> [T; K] {
+        self.weights_and_norm().0
+    }
+
+    /// Normalized weights of the live hypotheses and the log of the sum
+    /// of their unnormalized weights (one pass of `exp` for both; the
+    /// update needs both, and `exp` is a large share of a K = 16 step).
+    fn weights_and_norm(&self) -> ([T; K], T) {
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         let mut w = [T::zero(); K];
         for (wi, h) in w.iter_mut().zip(&self.hyps[..self.active]) {
             *wi = (h.log_weight - norm).exp();
         }
-        w
+        (w, norm)
     }
 
     /// `P(r ≤ window)`, the probability that a change happened within the
     /// last `window` steps (the hypothesis of no change since the start is
     /// not a change, however short the run so far).
     pub fn change_prob(&self) -> T {
-        let w = self.weights();
+        self.change_prob_with(&self.weights())
+    }
+
+    /// [`Self::change_prob`] with the normalized weights `w` given.
+    fn change_prob_with(&self, w: &[T; K]) -> T {
         (0..self.active)
             .filter(|&j| self.hyps[j].run_length <= self.config.window && self.hyps[j].run_length < self.steps)
             .fold(T::zero(), |acc, j| acc + w[j])
@@ -799,7 +814,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         if K == 1 {
             return self.update_single::<I>(&f, inflate, &noise, y);
         }
-        let w_before = self.weights();
+        let (w_before, old_norm) = self.weights_and_norm();
         // Phase 1, nothing written: every hypothesis' prediction and update.
         let Grown { preds, ll, z, scales, qs } = self.prepare_grown::<I>(&f, y, inflate, &noise)?;
         let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
@@ -807,7 +822,6 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
         let joint = |j: usize| ll[j] + log_w[j];
         let evidence = log_sum_exp((0..self.active).map(joint));
-        let old_norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         let log_likelihood = evidence - old_norm;
         if !(log_likelihood.finite() && scales[..self.active].iter().all(|s| s.rate.finite())) {
             return Err(Error::NumericalFailure { during: "run-length update" });
@@ -828,7 +842,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             );
             h.scale = scales[0];
             h.run_length = h.run_length.saturating_add(1);
-            let change_prob = self.change_prob();
+            let w = self.weights();
+            let change_prob = self.change_prob_with(&w);
             let change_detected = self.onset(change_prob);
             return Ok(Step {
                 prediction,
@@ -836,7 +851,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
                 change_prob,
                 run_length: self.hyps[0].run_length,
                 change_detected,
-                noise_scale: self.noise_scale(),
+                noise_scale: self.noise_scale_with(&w),
                 dof,
             });
         }
@@ -881,7 +896,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         for h in &mut self.hyps[..self.active] {
             h.log_weight -= norm;
         }
-        let change_prob = self.change_prob();
+        let w = self.weights();
+        let change_prob = self.change_prob_with(&w);
         let change_detected = self.onset(change_prob);
         Ok(Step {
             prediction,
@@ -889,7 +905,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             change_prob,
             run_length: self.map_run_length(),
             change_detected,
-            noise_scale: self.noise_scale(),
+            noise_scale: self.noise_scale_with(&w),
             dof,
         })
     }

@@ -143,12 +143,17 @@ pub(crate) fn predict<I: Isa, T: Real, const D: usize>(
         shared[k] = &col[..p];
     }
     let cols = shared;
+    // Φμ + b in its own loop: beside the D(D + 1)/2 sums below it does not
+    // fit the registers, and a spilled accumulator chains every step
+    // through memory.
     let mut pred = *f.b;
+    for (fj, &m) in phi_rows.iter().zip(&mean[..p]) {
+        for k in 0..D {
+            pred[k] = I::madd(fj[k], m, pred[k]);
+        }
+    }
     let mut s = [[T::zero(); D]; D];
     for (j, fj) in phi_rows.iter().enumerate() {
-        for k in 0..D {
-            pred[k] = I::madd(fj[k], mean[j], pred[k]);
-        }
         let mut cj = [T::zero(); D];
         for k in 0..D {
             cj[k] = cols[k][j];
