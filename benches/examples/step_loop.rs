@@ -13,6 +13,8 @@
 //! forces a kernel path; valgrind hides AVX-512 from the program, so
 //! under callgrind the default is the AVX2 path. `STEP_LOOP_SHAPE=none`
 //! turns the model's noise shape off (Σ_ε at every state).
+//! `STEP_LOOP_FORGETTING=0.99` and `STEP_LOOP_Q=1e-5` set a forgetting
+//! factor and a relative process noise.
 
 use physalpaca::NetScalar;
 use physalpaca::OnlineEstimator;
@@ -34,6 +36,12 @@ fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
     }
     if std::env::var("STEP_LOOP_SHAPE").is_ok_and(|v| v == "none") {
         est.set_noise_shape(None).expect("None is always accepted");
+    }
+    if let Ok(v) = std::env::var("STEP_LOOP_FORGETTING") {
+        est.set_forgetting(T::lit(v.parse().expect("STEP_LOOP_FORGETTING: a number"))).expect("valid forgetting");
+    }
+    if let Ok(v) = std::env::var("STEP_LOOP_Q") {
+        est.set_process_noise(T::lit(v.parse().expect("STEP_LOOP_Q: a number"))).expect("valid process noise");
     }
     let mut acc = 0.0;
     for k in 0..steps {
