@@ -34,18 +34,25 @@ const BLOCK: usize = 200;
 const STEP_MULTIPLY_ADDS: f64 = (320 + 4096 + 8192 + 4624 + 476 + 204 + 136 + 2380) as f64;
 
 /// The f64 fused multiply-add peak of one core on `path`, in multiply-adds
-/// per µs: the clock /proc/cpuinfo states, times 2 FMA units of the path's
-/// f64 lanes (8 on AVX-512, 4 on AVX2; an assumption: some Xeons have one
-/// AVX-512 unit, and the clock under AVX-512 load is lower).
-fn fma_peak_per_us(path: KernelPath) -> Option<(f64, f64, f64)> {
-    let lanes = match path {
-        KernelPath::Avx512 => 8.0,
-        KernelPath::Avx2 => 4.0,
+/// per µs, with the clock and the units × lanes it assumes: the clock
+/// /proc/cpuinfo states, times 2 FMA units of the path's f64 lanes (8 on
+/// AVX-512, 4 on AVX2), except AVX-512 on AMD's Zen 4 (family 25), which
+/// runs a 512-bit FMA as two 256-bit halves: 1 unit of 8 lanes. Still an
+/// assumption: some Xeons have one AVX-512 unit, and the clock under
+/// AVX-512 load is lower.
+fn fma_peak_per_us(path: KernelPath) -> Option<(f64, f64, f64, f64)> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let field =
+        |name: &str| info.lines().find(|l| l.starts_with(name)).and_then(|l| l.split(':').nth(1)).map(str::trim);
+    let zen4 = field("vendor_id") == Some("AuthenticAMD") && field("cpu family") == Some("25");
+    let (units, lanes) = match path {
+        KernelPath::Avx512 if zen4 => (1.0, 8.0),
+        KernelPath::Avx512 => (2.0, 8.0),
+        KernelPath::Avx2 => (2.0, 4.0),
         KernelPath::Portable => return None,
     };
-    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
-    let mhz: f64 = info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()?;
-    Some((mhz, lanes, mhz * 2.0 * lanes))
+    let mhz: f64 = field("cpu MHz")?.parse().ok()?;
+    Some((mhz, units, lanes, mhz * units * lanes))
 }
 
 /// Something that steps: an estimator on one path, or the peer.
@@ -161,12 +168,13 @@ fn main() {
         }
     }
     let (path, t) = fastest_k1;
-    if let Some((mhz, lanes, peak)) = fma_peak_per_us(path) {
+    if let Some((mhz, units, lanes, peak)) = fma_peak_per_us(path) {
         println!(
             "\nThe K = 1 f64 step on {path} does {STEP_MULTIPLY_ADDS:.0} multiply-adds in {t:.2} µs: {:.0} per µs, \
-             {:.1}% of one core's f64 FMA peak ({peak:.0} per µs: {mhz:.0} MHz × 2 units × {lanes:.0} lanes).",
+             {:.1}% of one core's f64 FMA peak ({peak:.0} per µs: {mhz:.0} MHz × {units:.0} unit{} × {lanes:.0} lanes).",
             STEP_MULTIPLY_ADDS / t,
-            100.0 * STEP_MULTIPLY_ADDS / t / peak
+            100.0 * STEP_MULTIPLY_ADDS / t / peak,
+            if units > 1.0 { "s" } else { "" }
         );
     }
     eprintln!("({rounds} rounds of {BLOCK} steps; checksum {sink:.3e})");
