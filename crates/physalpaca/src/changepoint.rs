@@ -291,6 +291,9 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
 
     /// The mixture's estimate of the noise scale `E[s]`.
     pub fn noise_scale(&self) -> T {
+        if self.prior.noise_model() == NoiseModel::Known {
+            return T::one();
+        }
         self.noise_scale_with(&self.weights())
     }
 
