@@ -156,3 +156,35 @@ def test_the_same_seed_draws_the_same_tasks_and_another_seed_does_not():
     np.testing.assert_array_equal(s1[2].states, s2[2].states)
     assert np.all((s1[1] >= 40) & (s1[1] <= 120))
     assert np.all(np.abs(s1[0][:, 1] / s1[0][:, 0] - 1) >= calibration.SWITCH_MOVE)
+
+
+def test_recipe_check_gives_the_pages_numbers_for_a_shipped_file(quick, tmp_path):
+    """``physalpaca-train recipe-check`` on the shipped ``adaptive-wide`` (whose
+    recorded noise model is the scaled one) reproduces, value for value, the
+    ``adaptive-wide scaled`` rows and the ``adaptive-wide`` switch rows of a
+    calibration run with the same tasks; and its clean tables are quality's."""
+    from physalpaca_train import recipe_check
+    from physalpaca_train.variants import weights_path
+
+    _, res, _ = quick
+    path = weights_path("adaptive-wide")
+    out = tmp_path / "check.md"
+    n, T = calibration.QUICK["tasks"], calibration.QUICK["steps"]
+    assert recipe_check.main(["--weights", str(path), "--tasks", str(n), "--steps", str(T), "--clean-tasks", "8",
+                              "--out", str(out)]) == 0
+    got = json.loads(out.with_suffix(".json").read_text())["results"]["adaptive-wide"]
+    for mine, page in zip(got["held_out"]["conditions"], res["conditions"]):
+        assert mine["condition"] == page["condition"]
+        row, want = mine["rows"]["adaptive-wide"], page["rows"]["adaptive-wide scaled"]
+        for key, value in row.items():
+            assert value == pytest.approx(want[key], rel=1e-12, abs=1e-12, nan_ok=True), (page["name"], key)
+    for sigma, page in (("0.001", res["switch"]), ("0.01", res["switch_noisy"])):
+        want = page["adaptive-wide K=16 scaled, plain"]
+        for key, value in got["held_out"]["switch"][sigma].items():
+            assert value == pytest.approx(want[key], rel=1e-12, abs=1e-12, nan_ok=True), (sigma, key)
+    batch = quality.in_range_tasks(8)
+    scale = batch.targets.reshape(-1, 4).std(axis=0)
+    want = quality.evaluate_variant(physalpaca.Estimator.from_file(path), batch, scale)
+    assert got["clean"]["in-range"] == pytest.approx(want, rel=1e-12, nan_ok=True)
+    text = out.read_text()
+    assert "| `adaptive-wide` |" in text and f"{n} tasks per held-out condition" in text
