@@ -14,8 +14,8 @@ model) this prints:
   metrics): NLL, m_p and l after 20 transitions, in range and out of range;
 - the 14 no-change conditions of ``docs/calibration.md`` with
   ``calibration.py``'s tasks, seed, metrics and targets, K = 16 and the
-  file's own defaults (its recorded noise model and noise shape): the
-  conditions where each target is met;
+  file's own defaults (its recorded noise model, unless ``--noise`` names
+  one, and its noise shape): the conditions where each target is met;
 - the switch runs at σ = 1e-3 and σ = 1e-2 (``calibration.switch_tasks``,
   the seeds of ``docs/calibration.md``): median delay, missed changes and
   the errors 50 transitions after the change.
@@ -48,19 +48,21 @@ CLEAN = (("nll@20", "NLL@20"), ("mp@20", "m_p@20"), ("l@20", "l@20"))
 GROUPS = ("false_alarms_per_1000", "cov90", "pcov", "hw", "err")
 
 
-def clean_tables(path: Path, n: int) -> dict:
-    """``docs/quality.md``'s metrics of one file: set → metric → value."""
+def clean_tables(path: Path, n: int, noise: dict) -> dict:
+    """``docs/quality.md``'s metrics of one file (``noise``: the estimator's
+    noise option, empty for the file's own): set → metric → value."""
     out = {}
     for name, batch in (("in-range", quality.in_range_tasks(n)), ("out-of-range", quality.out_of_range_tasks(n))):
         scale = batch.targets.reshape(-1, 4).std(axis=0)
-        out[name] = quality.evaluate_variant(physalpaca.Estimator.from_file(path), batch, scale)
+        out[name] = quality.evaluate_variant(physalpaca.Estimator.from_file(path, **noise), batch, scale)
     return out
 
 
-def held_out(path: Path, n: int, T: int, seed: int) -> dict:
-    """The no-change conditions and the switch runs of one file, K = 16, its own defaults."""
+def held_out(path: Path, n: int, T: int, seed: int, noise: dict) -> dict:
+    """The no-change conditions and the switch runs of one file, K = 16, its
+    own defaults but for ``noise``."""
     at = (20, 100, T)
-    options = {"max_hypotheses": cal.K}
+    options = {"max_hypotheses": cal.K, **noise}
     weights, model = path.parent, path.stem
     bases = {f: cal.base_draws(seed, f, n, T) for f in cal.FAMILIES}
     caches: dict = {f: {} for f in cal.FAMILIES}
@@ -109,8 +111,11 @@ def main(argv=None) -> int:
     ap.add_argument("--clean-tasks", type=int, default=200, help="tasks per clean test set (default 200)")
     ap.add_argument("--steps", type=int, default=1000, help="transitions per held-out run (default 1000)")
     ap.add_argument("--seed", type=int, default=16_016, help="the held-out tasks' seed (docs/calibration.md's)")
+    ap.add_argument("--noise", default="file", choices=("file", "known", "scaled", "plugin"),
+                    help="the estimator's noise model (default: the one each file records)")
     ap.add_argument("--out", type=Path, default=None, help="markdown file to write (and .json beside it)")
     args = ap.parse_args(argv)
+    noise = {} if args.noise == "file" else {"noise": args.noise}
     if args.tasks < 2 or args.clean_tasks < 2 or args.steps < 200:
         ap.error("need --tasks >= 2, --clean-tasks >= 2 and --steps >= 200")
     for path in args.weights:
@@ -121,15 +126,16 @@ def main(argv=None) -> int:
     results = {}
     for name, path in zip(names, args.weights):
         t = time.perf_counter()
-        results[name] = {"path": str(path), "clean": clean_tables(path, args.clean_tasks),
-                         "held_out": held_out(path, args.tasks, args.steps, args.seed)}
+        results[name] = {"path": str(path), "clean": clean_tables(path, args.clean_tasks, noise),
+                         "held_out": held_out(path, args.tasks, args.steps, args.seed, noise)}
         print(f"{PROG}: {name} checked in {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)
     command = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
     text = "\n".join([
         f"Measured by `{command}` (physalpaca {physalpaca.__version__}, commit {cal.git_commit()}, "
         f"{time.perf_counter() - t0:.0f} s): clean tables of {args.clean_tasks} tasks per set; "
         f"{args.tasks} tasks per held-out condition and switch set, {args.steps} transitions, seed {args.seed}, "
-        f"K = {cal.K}, each file's own noise model and noise shape. Counts: held-out conditions met / measured.",
+        f"K = {cal.K}, " + ("each file's own noise model" if not noise else f"noise {args.noise!r}")
+        + " and noise shape. Counts: held-out conditions met / measured.",
         "", summary_table(results)])
     print(text)
     if args.out is not None:
