@@ -115,12 +115,16 @@ def main(argv=None) -> int:
                     help="the estimator's noise model (default: the one each file records)")
     ap.add_argument("--out", type=Path, default=None, help="markdown file to write (and .json beside it)")
     args = ap.parse_args(argv)
-    noise = {} if args.noise == "file" else {"noise": args.noise}
     if args.tasks < 2 or args.clean_tasks < 2 or args.steps < 200:
         ap.error("need --tasks >= 2, --clean-tasks >= 2 and --steps >= 200")
+    noise = {} if args.noise == "file" else {"noise": args.noise}
     for path in args.weights:
         if not path.is_file():
             ap.error(f"--weights: {path} is not a file")
+        try:
+            physalpaca.Estimator.from_file(path, **noise)
+        except physalpaca.PhysalpacaError as e:
+            ap.error(f"--weights: {path}: {e}")
     names = [p.stem if [q.stem for q in args.weights].count(p.stem) == 1 else str(p) for p in args.weights]
     t0 = time.perf_counter()
     results = {}
