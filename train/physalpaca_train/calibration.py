@@ -466,16 +466,7 @@ def condition_rows(tasks: Tasks, at, q: float, weights: Path, keep=()) -> tuple[
     rows, kept = {}, {}
     n = len(tasks.states)
     for label, (model, options) in methods(q).items():
-        out = run(model, options, tasks.states, tasks.forces, weights)
-        m = {"tasks": n, **one_step(out, tasks.states)}
-        m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out)))
-        if options.get("max_hypotheses", 1) > 1:
-            m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
-            # Start-up: onsets in the first START transitions, while the noise scale is still being learned.
-            m["startup_alarm_share"] = float(np.sum(out["change_detected"][:, :START]) /
-                                             max(int(np.sum(out["change_detected"])), 1))
-            m["adjacent_onsets"] = int(np.sum(out["change_detected"][:, 1:] & out["change_detected"][:, :-1]))
-        rows[label] = m
+        rows[label], out = method_row(model, options, tasks, at, weights)
         if label in keep:
             kept[label] = out
     for label, options in inverse_ls_variants().items():
@@ -485,6 +476,29 @@ def condition_rows(tasks: Tasks, at, q: float, weights: Path, keep=()) -> tuple[
             rows[label] = {"tasks": n, **param_metrics(inverse_ls(tasks.states, tasks.forces, at, **options), None,
                                                         tasks.truth, at)}
     return rows, kept
+
+
+def method_row(model: str, options: dict, tasks: Tasks, at, weights: Path) -> tuple[dict, dict]:
+    """The metrics of one method on one no-change condition, and its raw run."""
+    out = run(model, options, tasks.states, tasks.forces, weights)
+    m = {"tasks": len(tasks.states), **one_step(out, tasks.states)}
+    m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out)))
+    if options.get("max_hypotheses", 1) > 1:
+        m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
+        # Start-up: onsets in the first START transitions, while the noise scale is still being learned.
+        m["startup_alarm_share"] = float(np.sum(out["change_detected"][:, :START]) /
+                                         max(int(np.sum(out["change_detected"])), 1))
+        m["adjacent_onsets"] = int(np.sum(out["change_detected"][:, 1:] & out["change_detected"][:, :-1]))
+    return m, out
+
+
+def switch_row(model: str, options: dict, switch: tuple, weights: Path) -> dict:
+    """Detection and the errors after the change of one method on the
+    switch runs ``switch`` (what :func:`switch_tasks` returns)."""
+    pairs, t_change, tasks = switch
+    out = run(model, options, tasks.states, tasks.forces, weights)
+    return {"tasks": len(tasks.states), **detection_metrics(out["change_detected"], t_change),
+            **after_change(out["params_mean"], t_change, pairs[:, 1])}
 
 
 def inverse_ls_variants() -> dict:
@@ -538,9 +552,7 @@ def switch_stage(seed: int, n: int, T: int, q: float, weights: Path, sigma: floa
     pairs, t_change, tasks = switch_tasks(seed, n, T, sigma)
     rows = {}
     for label, (model, options) in tracking_methods(q, K).items():
-        out = run(model, options, tasks.states, tasks.forces, weights)
-        rows[label] = {"tasks": n, **detection_metrics(out["change_detected"], t_change),
-                       **after_change(out["params_mean"], t_change, pairs[:, 1])}
+        rows[label] = switch_row(model, options, (pairs, t_change, tasks), weights)
     for label, options in inverse_ls_variants().items():
         if options is None:
             rows[label] = {"tasks": 0, "not_available": True}

@@ -34,7 +34,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import physalpaca
 
 from . import calibration as cal
@@ -69,26 +68,18 @@ def held_out(path: Path, n: int, T: int, seed: int, noise: dict) -> dict:
     conditions = []
     for cond in cal.conditions():
         tasks = cal.condition_tasks(cond, bases[cond.family], caches[cond.family])
-        out = cal.run(model, options, tasks.states, tasks.forces, weights)
-        m = {"tasks": n, **cal.one_step(out, tasks.states),
-             **cal.param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *cal.intervals(out)),
-             "false_alarms_per_1000": cal.alarms_per_1000(out["change_detected"])}
+        m, _ = cal.method_row(model, options, tasks, at, weights)
         conditions.append({"condition": cond._asdict(), "rows": {model: m}})
-    switch = {}
     # The seeds of calibration.main: σ = 1e-3 at `seed`, σ = 1e-2 at `seed + 1`.
-    for offset, sigma in ((0, cal.SIGMAS[0]), (1, cal.SIGMAS[-1])):
-        pairs, t_change, tasks = cal.switch_tasks(seed + offset, n, T, sigma)
-        out = cal.run(model, options, tasks.states, tasks.forces, weights)
-        switch[f"{sigma:g}"] = {"tasks": n, **cal.detection_metrics(out["change_detected"], t_change),
-                                **cal.after_change(out["params_mean"], t_change, pairs[:, 1])}
+    switch = {f"{sigma:g}": cal.switch_row(model, options, cal.switch_tasks(seed + offset, n, T, sigma), weights)
+              for offset, sigma in ((0, cal.SIGMAS[0]), (1, cal.SIGMAS[-1]))}
     _, counts = cal.target_summary({"conditions": conditions}, at)
     return {"conditions": conditions, "counts": counts[model], "switch": switch}
 
 
 def summary_table(results: dict) -> str:
     """One row per file: the clean tables, the targets met, the switch runs."""
-    texts = [cal.TARGET_TEXT[k] for k in ("false_alarms_per_1000", "cov90")] + [
-        cal.TARGET_TEXT[k] for k in ("pcov", "hw", "err")]
+    texts = [cal.TARGET_TEXT[k] for k in GROUPS]
     head = (["file"] + [f"{h} in range" for _, h in CLEAN] + [f"{h} out of range" for _, h in CLEAN] + texts
             + ["switch σ = 1e-3: delay, missed", "switch σ = 1e-2: delay, missed", "m_p / l err +50 (σ = 1e-2)"])
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
