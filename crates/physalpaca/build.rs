@@ -15,7 +15,7 @@ mod contract;
 mod format;
 
 #[allow(unused_imports)] // `format` reads them through `super`
-use contract::{Activation, Layer, Model, NoiseShape, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant};
+use contract::{Activation, FloorExpr, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant};
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -93,7 +93,7 @@ fn main() {
             "        {name:?} => Some(Model {{ variant: {}, activation: {}, \
              dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, layers: [{layers}], \
              input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-             noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, metadata: {:?} }}),",
+             noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, physical_floor: {}, metadata: {:?} }}),",
             variant_path(m.variant),
             activation_path(m.activation),
             m.dt,
@@ -106,6 +106,7 @@ fn main() {
             m.theta_guess,
             noise_path(m.noise),
             ShapeExpr(&m.noise_shape, "NoiseShape"),
+            FloorExpr(&m.physical_floor, "PhysicalFloor"),
             m.metadata
         )
         .unwrap();

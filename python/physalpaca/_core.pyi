@@ -48,6 +48,7 @@ class _EstimatorOptions(TypedDict, total=False):
     process_noise: float  # per-step variance growth, a fraction of the prior variance
     kernels: Literal["auto", "portable", "avx2", "avx512"]  # the step's kernels (default: the fastest supported)
     noise_shape: Union[Literal["fitted", "none"], Dict[str, Any]]  # the model's fitted shape (default), Σ_ε everywhere, or a table
+    physical_floor: Union[Literal["fitted", "none"], Tuple[float, float]]  # the model's systematic error of (m_p, l) (default), none, or (f_m, f_l)
 
 class PhysalpacaError(ValueError):
     """Base class of every error physalpaca raises."""
@@ -256,7 +257,12 @@ class Estimator:
     def restore_state(self, state: bytes) -> None: ...
     @staticmethod
     def _from_pickle(
-        tag: str, payload: Any, max_hypotheses: int, state: bytes, noise_shape: Optional[Any] = None
+        tag: str,
+        payload: Any,
+        max_hypotheses: int,
+        state: bytes,
+        noise_shape: Optional[Any] = None,
+        physical_floor: Optional[Any] = None,
     ) -> Estimator: ...
     def __reduce__(self) -> Tuple[Any, ...]: ...
     def __copy__(self) -> Estimator: ...
@@ -280,10 +286,12 @@ class Estimator:
     @property
     def noise_shape(self) -> Optional[Dict[str, Any]]: ...
     @property
+    def physical_floor(self) -> Optional[Tuple[float, float]]: ...
+    @property
     def metadata(self) -> Dict[str, Any]: ...
 
 class _ForceSpaceOptions(TypedDict, total=False):
-    """The keyword options of `ForceSpaceEstimator` (those of `Estimator.pretrained` without `noise_shape`)."""
+    """The keyword options of `ForceSpaceEstimator` (those of `Estimator.pretrained` without `noise_shape` and `physical_floor`)."""
 
     max_hypotheses: int
     hazard: float

@@ -38,6 +38,7 @@ DELEGATED = {
     "force-basis": ("physalpaca_train.force_basis", "meta-learn a residual-force basis for force space (#17)"),
     "force-space": ("physalpaca_train.force_space", "every estimator under lag and Coulomb friction: force_space.md"),
     "noise-shape": ("physalpaca_train.noise_shape", "fit a model's state-dependent noise into its file"),
+    "physical-floor": ("physalpaca_train.physical_floor", "fit a model's systematic m_p and l error into its file"),
     "recipe-check": ("physalpaca_train.recipe_check", "trained files side by side: clean tables and held-out targets"),
 }
 

@@ -40,9 +40,11 @@ OPTIONAL_COUNT_KEYS = ("world_size", "effective_batch_tasks")
 #: model) and ``task_options`` (the task-distribution fields of TASK_OPTIONS
 #: that differ from TrainConfig's defaults).
 OPTIONAL_RECIPE_KEYS = ("noise_model", "scale_prior", "task_options")
-#: Written by ``physalpaca-train noise-shape`` after training: the fitted
-#: state-dependent noise (docs/weights.md), the estimator's default.
-OPTIONAL_FITTED_KEYS = ("noise_shape",)
+#: Written after training, each the estimator's default (docs/weights.md):
+#: ``noise_shape`` by ``physalpaca-train noise-shape`` (the fitted
+#: state-dependent noise), ``physical_floor`` by ``physalpaca-train
+#: physical-floor`` (the fitted systematic error of the physical read-out).
+OPTIONAL_FITTED_KEYS = ("noise_shape", "physical_floor")
 OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS + OPTIONAL_FITTED_KEYS
 #: TrainConfig fields recorded under ``task_options`` when not the default.
 TASK_OPTIONS = ("horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed",
@@ -208,6 +210,19 @@ def restamp(path, out: str | None = None) -> None:
     # What was fitted after training is not part of the recipe: it stays.
     fresh.update({k: meta[k] for k in OPTIONAL_FITTED_KEYS if k in meta})
     write_file(tensors(model), fresh, path)
+
+
+def write_fitted(path, key: str, value: dict, out=None) -> None:
+    """Writes ``value`` as the fitted metadata key ``key`` (one of
+    ``OPTIONAL_FITTED_KEYS``) of ``path`` (or of a copy at ``out``), the
+    tensors and every other key unchanged."""
+    if key not in OPTIONAL_FITTED_KEYS:
+        raise WeightsError(f"key must be one of {OPTIONAL_FITTED_KEYS}, got {key!r}")
+    meta = read_metadata(path)
+    with safe_open(os.fspath(path), framework="np") as f:
+        arrays = {k: f.get_tensor(k) for k in f.keys()}
+    meta[key] = value
+    write_file(arrays, meta, path if out is None else out)
 
 
 def read_metadata(path) -> dict:

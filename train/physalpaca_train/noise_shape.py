@@ -185,15 +185,9 @@ def figure(path: Path, name: str, log_gain: np.ndarray, before: list, after: lis
 def write_shape(path: Path, shape: dict, out: Path | None = None) -> None:
     """Writes ``shape`` as the metadata key ``noise_shape`` of ``path`` (or of
     a copy at ``out``), the tensors and every other key unchanged."""
-    from safetensors import safe_open
+    from .export import write_fitted
 
-    from .export import read_metadata, write_file
-
-    meta = read_metadata(path)
-    with safe_open(str(path), framework="np") as f:
-        arrays = {k: f.get_tensor(k) for k in f.keys()}
-    meta["noise_shape"] = shape
-    write_file(arrays, meta, path if out is None else out)
+    write_fitted(path, "noise_shape", shape, out)
 
 
 def _fit_args(argv: list) -> list:

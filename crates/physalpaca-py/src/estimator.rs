@@ -111,6 +111,62 @@ pub(crate) struct Options {
     pub(crate) kernels: KernelPath,
     /// The noise shape the option asks for.
     noise_shape: ShapeChoice,
+    /// The physical floor the option asks for.
+    physical_floor: FloorChoice,
+}
+
+/// What the `physical_floor` option asks for.
+#[derive(Clone, Copy)]
+enum FloorChoice {
+    /// `"fitted"` (the default): the model's own floor, if it has one.
+    Fitted,
+    /// `"none"`: the belief's spread alone.
+    Off,
+    /// A pair `(f_m, f_l)` of relative standard deviations.
+    Given(weights::PhysicalFloor),
+}
+
+impl FloorChoice {
+    const EXPECTED: &'static str = "\"fitted\" (the model's systematic error of m_p and l, if it has one), \"none\" \
+        (the belief's spread alone) or a pair (f_m, f_l) of relative standard deviations in [0, 0.5]";
+
+    /// Reads the option (`None`: not given, the fitted floor).
+    fn from_py(v: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let Some(v) = v else { return Ok(Self::Fitted) };
+        if let Ok(name) = v.extract::<String>() {
+            return match name.as_str() {
+                "fitted" => Ok(Self::Fitted),
+                "none" => Ok(Self::Off),
+                other => Err(InvalidInputError::new_err(format!(
+                    "`physical_floor` must be {}, got {other:?}",
+                    Self::EXPECTED
+                ))),
+            };
+        }
+        let pair: Vec<f64> = v.extract().map_err(|_| {
+            let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
+            PyTypeError::new_err(format!("`physical_floor` must be {}, got {type_name}", Self::EXPECTED))
+        })?;
+        let [f_m, f_l] = pair[..] else {
+            return Err(InvalidInputError::new_err(format!(
+                "`physical_floor` must be {}, got {} numbers",
+                Self::EXPECTED,
+                pair.len()
+            )));
+        };
+        let floor = weights::PhysicalFloor { relative_std: [f_m, f_l] };
+        floor.check().map_err(|e| InvalidInputError::new_err(format!("`physical_floor`: {e}")))?;
+        Ok(Self::Given(floor))
+    }
+
+    /// Applies the choice to a built estimator.
+    fn apply(self, e: &mut DynCartPoleEstimator<f64>) -> PyResult<()> {
+        match self {
+            Self::Fitted => Ok(()),
+            Self::Off => e.set_physical_floor(None).py(),
+            Self::Given(floor) => e.set_physical_floor(Some(floor)).py(),
+        }
+    }
 }
 
 /// What the `noise_shape` option asks for (parsed once per constructor
@@ -192,7 +248,7 @@ fn shape_dict<'py>(py: Python<'py>, shape: &weights::NoiseShape) -> PyResult<Bou
 }
 
 /// The keyword options of `Estimator.pretrained`, `from_file` and `nominal`.
-const OPTIONS: [&str; 12] = [
+const OPTIONS: [&str; 13] = [
     "max_hypotheses",
     "hazard",
     "window",
@@ -205,6 +261,7 @@ const OPTIONS: [&str; 12] = [
     "process_noise",
     "kernels",
     "noise_shape",
+    "physical_floor",
 ];
 
 fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
@@ -299,9 +356,12 @@ impl Options {
         }
         let noise_shape =
             ShapeChoice::from_py(options.map(|o| o.get_item("noise_shape")).transpose()?.flatten().as_ref())?;
+        let physical_floor =
+            FloorChoice::from_py(options.map(|o| o.get_item("physical_floor")).transpose()?.flatten().as_ref())?;
         Ok(Self {
             kernels,
             noise_shape,
+            physical_floor,
             max_hypotheses: option(options, "max_hypotheses", 1)?,
             config,
             forgetting: option(options, "forgetting", 1.0)?,
@@ -315,6 +375,7 @@ impl Options {
         e.set_forgetting(self.forgetting).py()?;
         e.set_kernel_path(self.kernels).py()?;
         self.noise_shape.apply(e)?;
+        self.physical_floor.apply(e)?;
         if let Some(noise) = self.noise {
             e.set_noise_model(noise).py()?;
         }
@@ -590,13 +651,16 @@ impl Estimator {
     /// growth of each parameter's variance, as a fraction of its prior
     /// variance), `noise_shape` (`"fitted"`, the model's state-dependent
     /// noise when it records one, `"none"`: Σ_ε at every state, or a dict
-    /// like `Estimator.noise_shape`'s: that table) and
+    /// like `Estimator.noise_shape`'s: that table), `physical_floor`
+    /// (`"fitted"`, the model's systematic error of m_p and l when it
+    /// records one, `"none"`: the belief's spread alone, or a pair
+    /// `(f_m, f_l)`: see `Estimator.physical_floor`) and
     /// `kernels` (`"auto"`, the fastest this CPU supports, or
     /// one of `physalpaca.kernel_paths()`; the paths differ by rounding).
     ///
     /// A force-space name (`ForceSpaceEstimator.pretrained_names()`:
     /// `"force-physics"`, `"force-learned"`) gives a `ForceSpaceEstimator`
-    /// with the same options (but `noise_shape`): its observation is two
+    /// with the same options (but `noise_shape` and `physical_floor`): its observation is two
     /// rows of inverse dynamics, not the state increment, so it is its own
     /// class, with the same `update`, `run`, `predict` and read-outs.
     #[staticmethod]
@@ -794,18 +858,20 @@ impl Estimator {
     /// model's name, a weights file's bytes or the nominal model's
     /// constants), then restored from `state`.
     #[staticmethod]
-    #[pyo3(signature = (tag, payload, max_hypotheses, state, noise_shape = None))]
+    #[pyo3(signature = (tag, payload, max_hypotheses, state, noise_shape = None, physical_floor = None))]
     fn _from_pickle(
         tag: &str,
         payload: &Bound<'_, PyAny>,
         max_hypotheses: usize,
         state: &[u8],
         noise_shape: Option<&Bound<'_, PyAny>>,
+        physical_floor: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let source = Source::from_args(tag, payload)?;
         let mut est = Self::wrap(source.build(max_hypotheses), source)?;
         est.restore_state(state)?;
         ShapeChoice::from_py(noise_shape)?.apply(&mut *est.inner)?;
+        FloorChoice::from_py(physical_floor)?.apply(&mut *est.inner)?;
         Ok(est)
     }
 
@@ -818,7 +884,12 @@ impl Estimator {
             Some(s) => shape_dict(py, &s)?.into_any(),
             None => "none".into_pyobject(py)?.into_any(),
         };
-        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?, shape).into_pyobject(py)?;
+        // Likewise the floor: its pair, or "none".
+        let floor = match this.est().physical_floor() {
+            Some(f) => f.relative_std.to_vec().into_pyobject(py)?.into_any(),
+            None => "none".into_pyobject(py)?.into_any(),
+        };
+        let args = (tag, payload, this.max_hypotheses, this.state_bytes(py)?, shape, floor).into_pyobject(py)?;
         Ok((slf.get_type().getattr("_from_pickle")?, args))
     }
 
@@ -848,6 +919,17 @@ impl Estimator {
     #[getter]
     fn noise_shape<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         self.est().noise_shape().map(|s| shape_dict(py, &s)).transpose()
+    }
+
+    /// The systematic error the physical read-out adds to the belief's
+    /// spread (docs/design.md, "Physical read-out"): `(f_m, f_l)`, relative
+    /// standard deviations of m_p and l added in quadrature to `params_std`
+    /// and to each side of the 90% interval; `None` when the read-out is the
+    /// belief's alone (option `physical_floor="none"`, or a model without a
+    /// fitted floor).
+    #[getter]
+    fn physical_floor(&self) -> Option<(f64, f64)> {
+        self.est().physical_floor().map(|f| (f.relative_std[0], f.relative_std[1]))
     }
 
     /// Σ_ε (4, 4).

@@ -214,7 +214,8 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 ///
 /// Keywords: `smoothing` (`"binomial"`, the default: the causal (1,2,1)/4
 /// errors-in-variables filter, or `"none"`), `cart_mass`, `gravity`, `dt`,
-/// and the options of `Estimator.pretrained` except `noise_shape`:
+/// and the options of `Estimator.pretrained` except `noise_shape` and
+/// `physical_floor`:
 /// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
 /// `noise` (default `"scaled"`), `scale_shape`, `scale_rate`,
 /// `scale_discount`, `process_noise` (default 1e-5, the core's
@@ -263,10 +264,12 @@ impl ForceSpaceEstimator {
         basis: Option<std::path::PathBuf>,
         options: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        if options.is_some_and(|o| o.contains("noise_shape").unwrap_or(false)) {
-            return Err(InvalidInputError::new_err(
-                "`noise_shape` applies to trained models (Estimator.pretrained); the force-space rows have none",
-            ));
+        for key in ["noise_shape", "physical_floor"] {
+            if options.is_some_and(|o| o.contains(key).unwrap_or(false)) {
+                return Err(InvalidInputError::new_err(format!(
+                    "`{key}` applies to trained models (Estimator.pretrained); the force-space rows have none"
+                )));
+            }
         }
         let smoothing = match smoothing {
             "binomial" => Smoothing::Binomial,

@@ -34,7 +34,9 @@ use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
 use crate::simd::KernelPath;
-use crate::weights::{BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, SHAPE_KNOTS, TrainedNoise, Variant};
+use crate::weights::{
+    BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, Variant,
+};
 use crate::{Error, Real, Result, State};
 
 /// N of the stacked variants: `[m_p, m_p·l]` and the N_PHI network weights.
@@ -114,6 +116,9 @@ pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     path: KernelPath,
     /// The state-dependent noise (the model's unless set; `None`: Σ_ε).
     noise_shape: Option<NoiseShape>,
+    /// The systematic error of the physical read-out (the model's unless
+    /// set; `None`: the belief's spread alone).
+    physical_floor: Option<PhysicalFloor>,
     /// The model's fingerprint without its metadata, computed once
     /// (feature `serde`; [`Model::fingerprint`] adds the metadata).
     #[cfg(feature = "serde")]
@@ -233,6 +238,18 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         if !model.input_std.iter().all(|s| s.is_finite() && *s > 0.0) {
             return Err(Error::InvalidArgument { argument: "input_std", expected: "finite and > 0" });
         }
+        if let Some(shape) = &model.noise_shape {
+            shape.check().map_err(|expected| Error::InvalidArgument { argument: "noise_shape", expected })?;
+        }
+        if let Some(floor) = &model.physical_floor {
+            floor.check().map_err(|expected| Error::InvalidArgument { argument: "physical_floor", expected })?;
+            if !model.variant.is_adaptive() {
+                return Err(Error::InvalidArgument {
+                    argument: "physical_floor",
+                    expected: "None: this variant has no physical block",
+                });
+            }
+        }
         let nominal = NominalModel::new(T::lit(model.m_c), T::lit(model.g), T::lit(model.l_est), T::lit(model.dt))?;
         let noise = Matrix4::from_row_slice(&model.noise_cov.map(to_t::<T>));
         let mean = model.prior_mean.as_ref();
@@ -259,6 +276,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             belief,
             path: KernelPath::auto(),
             noise_shape: model.noise_shape,
+            physical_floor: model.physical_floor,
             model,
         })
     }
@@ -415,11 +433,15 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
 
     /// The pole's mass and length with delta-method uncertainty, for the
     /// adaptive variants (`None` for the others). With K > 1 it is read from
-    /// the moment-matched mixture over run lengths.
+    /// the moment-matched mixture over run lengths. The physical floor, if
+    /// any, is added to the belief's spread ([`PhysicalEstimate::widened`]).
     fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         match &self.belief {
             Belief::Net(_) => None,
-            Belief::Stacked(p) => Some(p.physical_head()),
+            Belief::Stacked(p) => Some(p.physical_head().map(|e| match &self.physical_floor {
+                Some(floor) => e.widened(floor),
+                None => e,
+            })),
         }
     }
     fn prior_mean(&self) -> &[T] {
@@ -473,6 +495,22 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
             s.check().map_err(|expected| Error::InvalidArgument { argument: "noise_shape", expected })?;
         }
         self.noise_shape = shape;
+        Ok(())
+    }
+    fn physical_floor(&self) -> Option<PhysicalFloor> {
+        self.physical_floor
+    }
+    fn set_physical_floor(&mut self, floor: Option<PhysicalFloor>) -> Result<()> {
+        if let Some(f) = &floor {
+            f.check().map_err(|expected| Error::InvalidArgument { argument: "physical_floor", expected })?;
+            if !self.model.variant.is_adaptive() {
+                return Err(Error::InvalidArgument {
+                    argument: "physical_floor",
+                    expected: "None: this variant has no physical block",
+                });
+            }
+        }
+        self.physical_floor = floor;
         Ok(())
     }
     fn set_kernel_path(&mut self, path: KernelPath) -> Result<()> {

@@ -40,7 +40,7 @@ use crate::changepoint::{ChangeConfig, Step};
 use crate::physical::PhysicalEstimate;
 use crate::posterior::{NoiseModel, Prediction};
 use crate::simd::KernelPath;
-use crate::weights::NoiseShape;
+use crate::weights::{NoiseShape, PhysicalFloor};
 use crate::{Error, Real, Result, State};
 
 /// An online estimator: one Bayesian update per observed transition of a
@@ -166,6 +166,27 @@ pub trait OnlineEstimator<T: Real> {
             Some(_) => Err(Error::InvalidArgument {
                 argument: "noise_shape",
                 expected: "None: this estimator has no trained model to fit a noise shape to",
+            }),
+        }
+    }
+
+    /// The systematic error the physical read-out adds to the belief's
+    /// spread (`docs/design.md#physical-read-out`): the model's fitted
+    /// floor unless [`set_physical_floor`](Self::set_physical_floor) chose
+    /// otherwise; `None` when the read-out is the belief's alone.
+    fn physical_floor(&self) -> Option<PhysicalFloor> {
+        None
+    }
+    /// Uses `floor` in [`physical`](Self::physical) from now on (`None`:
+    /// the belief's spread alone). A floor that fails
+    /// [`PhysicalFloor::check`] is refused, and then nothing changes; an
+    /// estimator without a trained physical block takes only `None`.
+    fn set_physical_floor(&mut self, floor: Option<PhysicalFloor>) -> Result<()> {
+        match floor {
+            None => Ok(()),
+            Some(_) => Err(Error::InvalidArgument {
+                argument: "physical_floor",
+                expected: "None: this estimator has no trained physical block to fit a floor to",
             }),
         }
     }

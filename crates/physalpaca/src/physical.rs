@@ -14,6 +14,7 @@
 use nalgebra::{Matrix2, Vector2};
 
 use crate::scalar::check_all_finite;
+use crate::weights::PhysicalFloor;
 use crate::{Error, Real, Result};
 
 /// The standard normal quantile for a two-sided 90% interval.
@@ -207,6 +208,44 @@ impl<T: Real> PhysicalEstimate<T> {
             pole_length_interval: (pole_length - hl, pole_length + hl),
         }
         .checked()
+    }
+
+    /// The read-out with a model's systematic error added
+    /// (`docs/design.md#physical-read-out`): with `f = floor.relative_std`,
+    /// each standard deviation becomes `√(std² + (f·|x|)²)` and each side
+    /// of each 90% interval `√(side² + (1.645·f·|x|)²)`, `x` the point
+    /// estimate. A zero floor returns the read-out unchanged, bit for bit;
+    /// the widened interval always contains the original one.
+    ///
+    /// ```
+    /// use nalgebra::{Matrix2, Vector2};
+    /// use physalpaca::physical::PhysicalEstimate;
+    /// use physalpaca::weights::PhysicalFloor;
+    /// let est = PhysicalEstimate::from_nominal(&Vector2::new(0.2f64, 0.16), &Matrix2::new(9e-6, 0.0, 0.0, 1e-6))?;
+    /// let wide = est.widened(&PhysicalFloor { relative_std: [0.02, 0.0] });
+    /// // σ_m = 0.003 and 2% of 0.2 kg = 0.004 add in quadrature to 0.005.
+    /// assert!((wide.pole_mass_std - 0.005).abs() < 1e-12);
+    /// assert!(wide.pole_mass_interval.0 < est.pole_mass_interval.0);
+    /// assert_eq!(wide.pole_length_interval, est.pole_length_interval);
+    /// # Ok::<(), physalpaca::Error>(())
+    /// ```
+    #[must_use]
+    pub fn widened(&self, floor: &PhysicalFloor) -> Self {
+        let [fm, fl] = floor.relative_std.map(T::lit);
+        // `x ± √(side² + h²)`, with h = 0 exactly the old side.
+        let widen = |x: T, std: T, (lo, hi): (T, T), f: T| {
+            if f == T::zero() {
+                return (std, (lo, hi));
+            }
+            let s = f * x.abs();
+            let h = T::lit(Z90) * s;
+            let side = |d: T| (d * d + h * h).sqrt();
+            ((std * std + s * s).sqrt(), (x - side(x - lo), x + side(hi - x)))
+        };
+        let (pole_mass_std, pole_mass_interval) = widen(self.pole_mass, self.pole_mass_std, self.pole_mass_interval, fm);
+        let (pole_length_std, pole_length_interval) =
+            widen(self.pole_length, self.pole_length_std, self.pole_length_interval, fl);
+        Self { pole_mass_std, pole_mass_interval, pole_length_std, pole_length_interval, ..*self }
     }
 
     /// Refuses a read-out with a non-finite number in it.

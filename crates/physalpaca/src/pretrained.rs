@@ -173,6 +173,12 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     fn set_noise_shape(&mut self, shape: Option<crate::weights::NoiseShape>) -> Result<()> {
         forward!(self, e => e.set_noise_shape(shape))
     }
+    fn physical_floor(&self) -> Option<crate::weights::PhysicalFloor> {
+        forward!(self, e => e.physical_floor())
+    }
+    fn set_physical_floor(&mut self, floor: Option<crate::weights::PhysicalFloor>) -> Result<()> {
+        forward!(self, e => e.set_physical_floor(floor))
+    }
     #[cfg(feature = "serde")]
     fn state_len(&self) -> usize {
         forward!(self, e => e.state_len())

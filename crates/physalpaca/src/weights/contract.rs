@@ -186,6 +186,48 @@ impl fmt::Display for ShapeExpr<'_> {
     }
 }
 
+/// The systematic error of a model's physical read-out, the metadata's
+/// optional `physical_floor` key (`docs/design.md#physical-read-out`): a
+/// relative standard deviation of `m_p` and of `l` that no amount of data
+/// averages away (the model's bias at the true parameters), fitted offline
+/// on long runs of the model's own training tasks (`physalpaca-train
+/// physical-floor`). The read-out adds it in quadrature to the belief's
+/// spread: `std² + (f·|estimate|)²`, and each side of the 90% interval
+/// likewise with `1.645·f·|estimate|`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicalFloor {
+    /// `[f_m, f_l]`: the relative standard deviations of `m_p` and `l`.
+    pub relative_std: [f64; 2],
+}
+
+impl PhysicalFloor {
+    /// The largest relative standard deviation a floor may state (50%).
+    pub const MAX: f64 = 0.5;
+
+    /// Checks that both entries are finite and in `[0, MAX]`.
+    pub fn check(&self) -> Result<(), &'static str> {
+        if self.relative_std.iter().all(|f| f.is_finite() && (0.0..=Self::MAX).contains(f)) {
+            Ok(())
+        } else {
+            Err("physical_floor relative_std: two finite numbers in [0, 0.5]")
+        }
+    }
+}
+
+/// The Rust expression of an optional [`PhysicalFloor`], with the type
+/// named by `path` (code generation of the shipped and the firmware models).
+#[doc(hidden)]
+pub struct FloorExpr<'a>(pub &'a Option<PhysicalFloor>, pub &'a str);
+
+impl fmt::Display for FloorExpr<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            None => f.write_str("None"),
+            Some(x) => write!(f, "Some({} {{ relative_std: {:?} }})", self.1, x.relative_std),
+        }
+    }
+}
+
 /// One dense layer, `y = W x + b`, `W` row-major (outputs × inputs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layer<S> {
@@ -230,6 +272,9 @@ pub struct Model<S, M> {
     /// The state-dependent noise fitted to the model, if any (the
     /// estimator's default: [`NoiseShape`]).
     pub noise_shape: Option<NoiseShape>,
+    /// The systematic error of the physical read-out fitted to the model,
+    /// if any (the estimator's default: [`PhysicalFloor`]).
+    pub physical_floor: Option<PhysicalFloor>,
     /// The metadata JSON object as stored in the file.
     pub metadata: M,
 }

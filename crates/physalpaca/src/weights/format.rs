@@ -19,7 +19,7 @@ use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
 use super::{
-    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, SHAPE_KNOTS, TrainedNoise, Variant,
+    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, Variant,
 };
 
 /// Largest header accepted (bytes).
@@ -51,8 +51,15 @@ const META_KEYS: [&str; 19] = [
 /// Metadata keys a file may have: the first two recorded by distributed
 /// training, the others by a recipe that leaves the defaults
 /// (`docs/weights.md`).
-const OPTIONAL_META_KEYS: [&str; 6] =
-    ["world_size", "effective_batch_tasks", "noise_model", "scale_prior", "task_options", "noise_shape"];
+const OPTIONAL_META_KEYS: [&str; 7] = [
+    "world_size",
+    "effective_batch_tasks",
+    "noise_model",
+    "scale_prior",
+    "task_options",
+    "noise_shape",
+    "physical_floor",
+];
 
 /// The integer-valued optional keys.
 const OPTIONAL_COUNTS: [&str; 2] = ["world_size", "effective_batch_tasks"];
@@ -75,6 +82,7 @@ struct Meta {
     l_est: f64,
     noise: TrainedNoise,
     noise_shape: Option<NoiseShape>,
+    physical_floor: Option<PhysicalFloor>,
 }
 
 /// The exact tensor set of a variant with shapes.
@@ -215,9 +223,11 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
         }
     }
     let noise_shape = check_shape(m)?;
+    let physical_floor = check_floor(m, variant)?;
     Ok(Meta {
         noise,
         noise_shape,
+        physical_floor,
         variant,
         activation,
         dt: positive(m, "dt")?,
@@ -260,6 +270,33 @@ fn check_shape(m: &Map<String, Value>) -> Result<Option<NoiseShape>, String> {
     let shape = NoiseShape { knots, log_gain };
     shape.check().map_err(|e| format!("metadata {e}"))?;
     Ok(Some(shape))
+}
+
+/// The fitted systematic error of the physical read-out: `physical_floor`
+/// {`relative_std`: 2 numbers, and optionally `command`}, checked by
+/// [`PhysicalFloor::check`]; only a variant with a physical block has one.
+fn check_floor(m: &Map<String, Value>, variant: Variant) -> Result<Option<PhysicalFloor>, String> {
+    let Some(v) = m.get("physical_floor") else { return Ok(None) };
+    if !variant.is_adaptive() {
+        return Err(format!("metadata `physical_floor`: variant `{}` has no physical block", variant.name()));
+    }
+    let o = v.as_object().ok_or("metadata `physical_floor` must be an object {relative_std, command}")?;
+    for key in o.keys() {
+        if !["relative_std", "command"].contains(&key.as_str()) {
+            return Err(format!("unknown key `{key}` in metadata `physical_floor` (expected relative_std, command)"));
+        }
+    }
+    if o.get("command").is_some_and(|c| !c.is_string()) {
+        return Err("metadata `physical_floor.command` must be a string".into());
+    }
+    let x = finite_list(
+        o.get("relative_std").ok_or("metadata `physical_floor` needs `relative_std`")?,
+        2,
+        "physical_floor.relative_std",
+    )?;
+    let floor = PhysicalFloor { relative_std: [x[0], x[1]] };
+    floor.check().map_err(|e| format!("metadata {e}"))?;
+    Ok(Some(floor))
 }
 
 /// The recorded likelihood: `noise_model` (`known`, `scaled`) and, for
@@ -396,6 +433,7 @@ pub fn parse(bytes: &[u8]) -> Result<Model<Vec<f32>, String>, String> {
         theta_guess,
         noise: meta.noise,
         noise_shape: meta.noise_shape,
+        physical_floor: meta.physical_floor,
         metadata: meta_json.to_string(),
     })
 }

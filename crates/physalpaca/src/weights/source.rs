@@ -25,7 +25,10 @@
 
 use core::fmt::{self, Write};
 
-use super::{Activation, Layer, Model, TrainedNoise, Variant, contract::ShapeExpr};
+use super::{
+    Activation, Layer, Model, TrainedNoise, Variant,
+    contract::{FloorExpr, ShapeExpr},
+};
 
 fn array(out: &mut dyn Write, ident: &str, values: &[f32]) -> fmt::Result {
     write!(out, "static {ident}: [f32; {}] = [", values.len())?;
@@ -109,13 +112,14 @@ pub fn write_static_model<S: AsRef<[f32]>, M: AsRef<str>>(
     writeln!(
         out,
         "], input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-         noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, metadata: {:?} }}\n}}",
+         noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, physical_floor: {}, metadata: {:?} }}\n}}",
         model.input_mean,
         model.input_std,
         model.noise_cov,
         model.theta_guess,
         NoisePath(model.noise),
         ShapeExpr(&model.noise_shape, "::physalpaca::weights::NoiseShape"),
+        FloorExpr(&model.physical_floor, "::physalpaca::weights::PhysicalFloor"),
         model.metadata.as_ref()
     )
 }
