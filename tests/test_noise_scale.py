@@ -72,7 +72,8 @@ def test_process_noise_keeps_the_parameter_intervals_open():
     states, forces = rollout(T=300, seed=3)
     std = {}
     for q in (0.0, 1e-3):
-        out = physalpaca.Estimator.pretrained("adaptive", process_noise=q).run(states, forces)
+        # The belief's own spread: the physical floor would add a constant to both.
+        out = physalpaca.Estimator.pretrained("adaptive", process_noise=q, physical_floor="none").run(states, forces)
         std[q] = out["params_std"][-1]
     assert np.all(std[1e-3] > 2 * std[0.0]), std
 

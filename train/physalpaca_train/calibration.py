@@ -309,19 +309,26 @@ FORCE_ROW = "force-physics scaled"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
 NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
+#: Rows without the fitted physical floor (docs/design.md#physical-read-out):
+#: the belief's spread alone; every other adaptive row has the model's floor.
+NO_FLOOR = "adaptive scaled, no floor"
+NO_FLOOR_K1 = "adaptive K=1 known, no floor"
+#: The models whose fitted floor the page states.
+FLOOR_MODELS = ("adaptive", "adaptive-friction", "adaptive-wide")
 
 
 def methods(q: float) -> dict:
     """Label → (model, ``Estimator`` options) of the rows of each no-change condition."""
     # The noise model is always named: a model's default is the one it records.
     det, sc, kn = {"max_hypotheses": K}, {"noise": "scaled"}, {"noise": "known"}
-    flat = {"noise_shape": "none"}
+    flat, bare = {"noise_shape": "none"}, {"physical_floor": "none"}
     return {
         "adaptive known": ("adaptive", {**det, **kn}),
         "adaptive scaled": ("adaptive", {**det, **sc}),
         NO_SHAPE_KNOWN: ("adaptive", {**det, **kn, **flat}),
         NO_SHAPE: ("adaptive", {**det, **sc, **flat}),
         NO_SHAPE_WIDE: ("adaptive-wide", {**det, **sc, **flat}),
+        NO_FLOOR: ("adaptive", {**det, **sc, **bare}),
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
         "adaptive-wide scaled": ("adaptive-wide", {**det, **sc}),
         "adaptive-wide K=1 scaled": ("adaptive-wide", sc),
@@ -330,6 +337,7 @@ def methods(q: float) -> dict:
         "nominal-ls known": ("nominal-ls", {**det, **kn}),
         "nominal-ls scaled": ("nominal-ls", {**det, **sc}),
         "adaptive K=1 known": ("adaptive", kn),
+        NO_FLOOR_K1: ("adaptive", {**kn, **bare}),
         "adaptive K=1 scaled": ("adaptive", sc),
         f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
@@ -995,7 +1003,8 @@ def main(argv=None) -> int:
 
     res: dict = {"command": command, "machine": machine(), "physalpaca": physalpaca.__version__, "commit": git_commit(),
                  "seed": args.seed, "tasks": n, "steps": T, "at": list(at), "start": START, "targets": TARGETS,
-                 "inverse_ls_friction_available": inverse_ls_friction_available()}
+                 "inverse_ls_friction_available": inverse_ls_friction_available(),
+                 "floors": {m: estimator(m, args.weights).physical_floor for m in FLOOR_MODELS}}
     with stage("q sweep"):
         q, res["q_sweep"] = choose_q(args.seed, max(4, n // 2), T, at, args.weights)
         res["q"] = q
@@ -1218,8 +1227,7 @@ def reading(res: dict, at, counts: dict) -> str:
     grid = res["sweep"]
     default = next(g for g in grid if all(g[k] == DEFAULTS[k] for k in DEFAULTS))
     best = res["sweep_best"]
-    hw_by_h = {h: float(np.median([g["mp_hw@end"] for g in grid if g["hazard"] == h])) for h in SWEEP["hazard"]}
-    cover_by_h = {h: float(np.median([g["mp_cover@end"] for g in grid if g["hazard"] == h])) for h in SWEEP["hazard"]}
+    floors = "; ".join(f"`{m}` {fl[0]:.1%} / {fl[1]:.1%}" for m, fl in res["floors"].items() if fl is not None) or "none"
     sw, dr = res["switch"], res["drift"]
     tracking = {k: m for k, m in sw.items() if not k.startswith("inverse-ls")}
     noisy_sw = {k: m for k, m in res["switch_noisy"].items() if not k.startswith("inverse-ls")}
@@ -1353,27 +1361,32 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{span([m['alarms_per_1000_ramp'] for k, m in dr.items() if f'K={K} known' in k], f1)} "
         f"(known) and {span([m['alarms_per_1000_ramp'] for k, m in dr.items() if f'K={K} scaled' in k], f1)} "
         "(scaled) times per 1000 steps.",
-        f"- **Parameter 90% coverage in [0.80, 0.95] at {', '.join(map(str, at))}: missed.** No method meets all six "
-        f"cells in more than {pcov_best} of {N} conditions. With K = 16 the intervals are the mixture's own 5% and "
-        "95% quantiles (design §4, `PhysicalEstimate::from_mixture`), so they are set by the dominant hypothesis "
-        "and no longer widened by improbable young ones; they are "
-        f"{'too wide' if np.median(k16_cover) > TARGETS['pcov'][1] else 'too narrow late'} (`{sc}` m_p coverage "
-        f"{span(k16_cover)} at {T} and {span(vals(sc, 'mp_cover@20', plain))} at 20 on the point-mass conditions "
-        f"without friction; the sweep's (`{SWEEP_MODEL} scaled`) median m_p half-width at the end is "
-        f"{', '.join(f'{pct(hw_by_h[h])} at hazard {h:g}' for h in SWEEP['hazard'])}, with m_p coverage "
-        f"{', '.join(f'{frac(cover_by_h[h])}' for h in SWEEP['hazard'])}): the dominant hypothesis shrinks like "
-        "one posterior while the model's error does not. With K = 1 the intervals collapse the same way: "
-        f"`{k1k}` covers {span(vals(k1k, f'mp_cover@{T}', plain))} of m_p at {T} while its error stays "
-        f"{span(vals(k1k, f'mp@{T}', plain), pct)}: a floor set by the model's bias, which no amount of data averages "
-        f"away. Process noise q = {q:g} lifts `{k1q}` to {span(vals(k1q, f'mp_cover@{T}', plain))} at {T} "
-        f"({span(vals(k1q, f'mp_cover@{T}', low))} at σ = 1e-3), but early it over-covers "
-        f"({span(vals(k1q, 'mp_cover@20', plain))} at 20), and with friction or the rod it stays low "
-        f"({span(vals(k1q, f'mp_cover@{T}', lambda c: c.friction or c.rod))} at {T}): there the bias is larger "
-        f"than any interval that a random walk of that size allows. With K = 16, q moves `{sc}`'s m_p coverage at "
-        f"{T} by at most {q_moves:.2f}.",
+        f"- **Parameter 90% coverage in [0.80, 0.95] at {', '.join(map(str, at))}: met in {met(sc, 'pcov')} "
+        f"conditions by `{sc}`, at most {pcov_best} by any method.** Each adaptive model's read-out adds its physical "
+        "floor (design §4, \"Physical read-out\"): the model's systematic error of m_p and l, fitted by "
+        "`physalpaca-train physical-floor` on 1000-step runs of the model's own training tasks (training "
+        f"excitation, σ of training; relative standard deviations {floors}). Without it the intervals are too narrow "
+        f"late: on the point-mass conditions without friction `{NO_FLOOR}` covers m_p in "
+        f"{span(vals(NO_FLOOR, f'mp_cover@{T}', plain))} of the runs at {T}, `{sc}` in {span(k16_cover)}; with K = 1, "
+        f"`{NO_FLOOR_K1}` {span(vals(NO_FLOOR_K1, f'mp_cover@{T}', plain))} against `{k1k}`'s "
+        f"{span(vals(k1k, f'mp_cover@{T}', plain))}, while the error stays {span(vals(k1k, f'mp@{T}', plain), pct)}: "
+        "the model's bias, which no amount of data averages away and of which the belief alone knows nothing. "
+        f"Early the floor changes little (m_p at 20: `{sc}` {span(vals(sc, 'mp_cover@20', plain))}, `{NO_FLOOR}` "
+        f"{span(vals(NO_FLOOR, 'mp_cover@20', plain))}). What it does not fix: at σ ≥ 3e-3 the intervals are too "
+        f"wide early (`{sc}` m_p at {n1}: {span(vals(sc, f'mp_cover@{n1}', lambda c: plain(c) and c.sigma >= 3e-3))}; "
+        "under the conjugate form the prior of θ scales with the noise scale, estimated at "
+        f"{span(vals(sc, 'noise_scale', noisy), f0)}× Σ_ε's at σ = 1e-2), and with unmodelled friction or the rod the "
+        f"bias is larger than the floor of the training tasks (`{sc}` m_p at {T}: "
+        f"{span(vals(sc, f'mp_cover@{T}', fr))} with friction, {span(vals(sc, f'mp_cover@{T}', rod))} for the rod; "
+        f"`adaptive-friction scaled`, trained with friction, {span(vals('adaptive-friction scaled', f'mp_cover@{T}', fr))}"
+        f" with friction). Process noise q = {q:g}, the other remedy, lifts `{k1q}` to "
+        f"{span(vals(k1q, f'mp_cover@{T}', plain))} at {T}, but early it over-covers "
+        f"({span(vals(k1q, 'mp_cover@20', plain))} at 20), and it widens the belief itself (predictions and alarms "
+        f"included), where the floor widens only the read-out. With K = 16, q moves `{sc}`'s m_p coverage at {T} by "
+        f"at most {q_moves:.2f}.",
         f"- **Half-widths ≤ 5% after {n1} at σ ≤ 3e-3:** K = 1 `{k1k}` {met(k1k, 'hw')}, `{k1s}` {met(k1s, 'hw')}; "
         f"K = 16 {met(sc, 'hw')} (`{sc}` m_p {span(vals(sc, f'mp_hw@{n1}', lambda c: c.sigma <= 3e-3), pct)}); "
-        "narrow intervals that do not cover, for the reason above.",
+        "the floor included.",
         f"- **`{ws}` (trained on wide tasks, scaled likelihood) against `{sc}`:** false alarms met in "
         f"{met(ws, 'false_alarms_per_1000')} against {met(sc, 'false_alarms_per_1000')}, errors after {n1} in "
         f"{met(ws, 'err')} against {met(sc, 'err')}; with unmodelled friction at σ = 1e-3 it raises "

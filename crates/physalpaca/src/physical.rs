@@ -589,4 +589,32 @@ mod tests {
         assert!(PhysicalEstimate::from_nominal(&Vector2::new(f64::NAN, 0.1), &Matrix2::identity()).is_err());
         assert!(PhysicalEstimate::from_nominal(&Vector2::new(0.0, 0.1), &Matrix2::identity()).is_err());
     }
+
+    #[test]
+    fn a_floor_adds_in_quadrature_and_only_widens() {
+        use crate::weights::PhysicalFloor;
+        // A skewed mixture, whose interval is not symmetric about the mean.
+        let tight = Component { weight: 0.8, mean: Vector2::new(0.3, 0.27), cov: Matrix2::new(4e-6, 0.0, 0.0, 4e-6), dof: 6.0 };
+        let stray = Component { weight: 0.2, mean: Vector2::new(0.36, 0.3), cov: Matrix2::new(1e-4, 0.0, 0.0, 1e-4), dof: f64::INFINITY };
+        let e = PhysicalEstimate::from_mixture(&[tight, stray]).unwrap();
+        assert_eq!(e.widened(&PhysicalFloor { relative_std: [0.0, 0.0] }), e);
+        let (fm, fl) = (0.02, 0.05);
+        let w = e.widened(&PhysicalFloor { relative_std: [fm, fl] });
+        assert_eq!((w.pole_mass, w.pole_length), (e.pole_mass, e.pole_length));
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs();
+        assert!(close(w.pole_mass_std.powi(2), e.pole_mass_std.powi(2) + (fm * e.pole_mass).powi(2)));
+        assert!(close(w.pole_length_std.powi(2), e.pole_length_std.powi(2) + (fl * e.pole_length).powi(2)));
+        for ((x, (lo, hi)), ((_, (wlo, whi)), f)) in [(e.pole_mass, e.pole_mass_interval), (e.pole_length, e.pole_length_interval)]
+            .into_iter()
+            .zip([(w.pole_mass, w.pole_mass_interval), (w.pole_length, w.pole_length_interval)].into_iter().zip([fm, fl]))
+        {
+            let h = Z90 * f * x;
+            assert!(wlo < lo && whi > hi);
+            assert!(close((x - wlo).powi(2), (x - lo).powi(2) + h * h));
+            assert!(close((whi - x).powi(2), (hi - x).powi(2) + h * h));
+        }
+        // One parameter's floor leaves the other's read-out as it was.
+        let only_m = e.widened(&PhysicalFloor { relative_std: [fm, 0.0] });
+        assert_eq!((only_m.pole_length_std, only_m.pole_length_interval), (e.pole_length_std, e.pole_length_interval));
+    }
 }

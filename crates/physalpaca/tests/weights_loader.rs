@@ -357,3 +357,60 @@ fn the_fitted_noise_shape_is_the_estimators_default() {
         refused(&encode(&t, &bad, "F32"), needle);
     }
 }
+
+#[test]
+fn the_fitted_physical_floor_widens_the_read_out_and_bad_floors_are_refused() {
+    use physalpaca::weights::PhysicalFloor;
+    let v = "adaptive";
+    let t = tensors(v, 5);
+    let plain = weights::from_bytes(&encode(&t, &metadata(v), "F32")).unwrap();
+    assert_eq!(plain.physical_floor, None);
+    let mut m = metadata(v);
+    m["physical_floor"] = json!({"relative_std": [0.02, 0.0125], "command": "physalpaca-train physical-floor"});
+    let floored = weights::from_bytes(&encode(&t, &m, "F32")).unwrap();
+    let floor = PhysicalFloor { relative_std: [0.02, 0.0125] };
+    assert_eq!(floored.physical_floor, Some(floor));
+    // The same belief read with and without the floor: widened exactly as
+    // `PhysicalEstimate::widened` says, every interval containing the plain one.
+    let mut with = Estimator::<f64, _, _>::new(floored).unwrap();
+    let mut without = Estimator::<f64, _, _>::new(plain).unwrap();
+    assert_eq!(with.physical_floor(), Some(floor));
+    let s = State::new(0.0, 0.1, 0.5, -0.2);
+    let next = State::new(0.005, 0.15, 0.49, -0.4);
+    for _ in 0..3 {
+        with.update(&s, 1.0, &next).unwrap();
+        without.update(&s, 1.0, &next).unwrap();
+    }
+    let (a, b) = (with.physical_estimate().unwrap(), without.physical_estimate().unwrap());
+    assert_eq!(a, b.widened(&floor));
+    assert_eq!((a.pole_mass, a.pole_length), (b.pole_mass, b.pole_length));
+    let expected = (b.pole_mass_std.powi(2) + (0.02 * b.pole_mass.abs()).powi(2)).sqrt();
+    assert!((a.pole_mass_std - expected).abs() <= 1e-15 * expected);
+    assert!(a.pole_mass_interval.0 < b.pole_mass_interval.0 && a.pole_mass_interval.1 > b.pole_mass_interval.1);
+    // Turning it off reads the belief alone, bit for bit; a bad one is refused and changes nothing.
+    assert!(with.set_physical_floor(Some(PhysicalFloor { relative_std: [0.6, 0.0] })).is_err());
+    assert!(with.set_physical_floor(Some(PhysicalFloor { relative_std: [f64::NAN, 0.0] })).is_err());
+    assert_eq!(with.physical_floor(), Some(floor));
+    with.set_physical_floor(None).unwrap();
+    assert_eq!(with.physical_estimate().unwrap(), b);
+    // A network-only variant has no physical block to floor.
+    let mut alpaca = Estimator::<f64, _, _>::new(weights::from_bytes(&valid("alpaca")).unwrap()).unwrap();
+    assert!(alpaca.set_physical_floor(Some(floor)).is_err());
+    let mut am = metadata("alpaca");
+    am["physical_floor"] = json!({"relative_std": [0.02, 0.01]});
+    refused(&encode(&tensors("alpaca", 5), &am, "F32"), "has no physical block");
+    for (value, needle) in [
+        (json!([0.02, 0.01]), "`physical_floor` must be an object"),
+        (json!({"command": "x"}), "needs `relative_std`"),
+        (json!({"relative_std": [0.02]}), "list of 2 numbers"),
+        (json!({"relative_std": [-0.01, 0.01]}), "in [0, 0.5]"),
+        (json!({"relative_std": [0.02, 0.7]}), "in [0, 0.5]"),
+        (json!({"relative_std": [0.02, "a"]}), "finite numbers"),
+        (json!({"relative_std": [0.02, 0.01], "scale": 1}), "unknown key `scale`"),
+        (json!({"relative_std": [0.02, 0.01], "command": 3}), "`physical_floor.command` must be a string"),
+    ] {
+        let mut bad = metadata(v);
+        bad["physical_floor"] = value;
+        refused(&encode(&t, &bad, "F32"), needle);
+    }
+}
