@@ -1227,6 +1227,12 @@ def reading(res: dict, at, counts: dict) -> str:
     grid = res["sweep"]
     default = next(g for g in grid if all(g[k] == DEFAULTS[k] for k in DEFAULTS))
     best = res["sweep_best"]
+    def cells(label, ns=tuple(at)):
+        """(in the band, below, above, all) over every condition's m_p and l coverage after n ∈ ``ns``."""
+        xs = [r[label][f"{p}_cover@{n}"] for c, r in conds for p in ("mp", "l") for n in ns]
+        lo, hi = TARGETS["pcov"]
+        return sum(lo <= x <= hi for x in xs), sum(x < lo for x in xs), sum(x > hi for x in xs), len(xs)
+
     floors = "; ".join(f"`{m}` {fl[0]:.1%} / {fl[1]:.1%}" for m, fl in res["floors"].items() if fl is not None) or "none"
     sw, dr = res["switch"], res["drift"]
     tracking = {k: m for k, m in sw.items() if not k.startswith("inverse-ls")}
@@ -1371,6 +1377,11 @@ def reading(res: dict, at, counts: dict) -> str:
         f"`{NO_FLOOR_K1}` {span(vals(NO_FLOOR_K1, f'mp_cover@{T}', plain))} against `{k1k}`'s "
         f"{span(vals(k1k, f'mp_cover@{T}', plain))}, while the error stays {span(vals(k1k, f'mp@{T}', plain), pct)}: "
         "the model's bias, which no amount of data averages away and of which the belief alone knows nothing. "
+        f"Over all {N} conditions the floor trades under-coverage for over-coverage: of the {cells(sc)[3]} cells "
+        f"(conditions × m_p, l × n), `{sc}` has {cells(sc)[0]} in the band, {cells(sc)[1]} below and {cells(sc)[2]} "
+        f"above, `{NO_FLOOR}` {cells(NO_FLOOR)[0]}, {cells(NO_FLOOR)[1]} and {cells(NO_FLOOR)[2]}; at {T} alone "
+        f"{cells(sc, (T,))[0]}, {cells(sc, (T,))[1]} and {cells(sc, (T,))[2]} of {cells(sc, (T,))[3]} against "
+        f"{cells(NO_FLOOR, (T,))[0]}, {cells(NO_FLOOR, (T,))[1]} and {cells(NO_FLOOR, (T,))[2]}. "
         f"Early the floor changes little (m_p at 20: `{sc}` {span(vals(sc, 'mp_cover@20', plain))}, `{NO_FLOOR}` "
         f"{span(vals(NO_FLOOR, 'mp_cover@20', plain))}). What it does not fix: at σ ≥ 3e-3 the intervals are too "
         f"wide early (`{sc}` m_p at {n1}: {span(vals(sc, f'mp_cover@{n1}', lambda c: plain(c) and c.sigma >= 3e-3))}; "
