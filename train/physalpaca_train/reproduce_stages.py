@@ -276,7 +276,8 @@ def named_switch(weights: Path, long_horizon: int):
 
 #: λ_param → weights of the ablation fits (``adaptive``, 12 000 iterations,
 #: seed 0, only λ_param differs; the default λ = 0.1 is the shipped
-#: ``adaptive``, whose outputs equal those of its ablation refit).
+#: ``adaptive``, whose outputs equal those of its ablation refit, read
+#: without its physical floor as the refits are).
 ABLATION_LAMBDAS = {lam: None if lam == DEFAULT_LAMBDA_PARAM else
                     weights_path(f"adaptive-lambda{lam:g}", ABLATION_DIR) for lam in (0.0, DEFAULT_LAMBDA_PARAM, 0.3, 1.0)}
 
@@ -295,7 +296,9 @@ def ablation_lambda(weights: Path, n: int, horizon: int) -> dict:
             tqdm.write(f"{PROG}: {path} not found (install train/ editable from a checkout); λ_param = {lam:g} skipped",
                        file=sys.stderr)
             continue
-        est = estimator("adaptive", weights) if path is None else physalpaca.Estimator.from_file(path)
+        # The refits carry no physical floor: the shipped file is read without its own, like with like.
+        est = (estimator("adaptive", weights, physical_floor="none") if path is None
+               else physalpaca.Estimator.from_file(path))
         run = quality.run_estimator(est, batch.states, batch.forces)
         m = quality.metrics(y, run, truth, scale)
         m.update(param_coverage(run, truth, PARAM_AT))
