@@ -15,7 +15,9 @@ mod contract;
 mod format;
 
 #[allow(unused_imports)] // `format` reads them through `super`
-use contract::{Activation, FloorExpr, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant};
+use contract::{
+    Activation, FloorExpr, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant,
+};
 
 use std::fmt::Write as _;
 use std::path::Path;

@@ -242,10 +242,11 @@ impl<T: Real> PhysicalEstimate<T> {
             let side = |d: T| (d * d + h * h).sqrt();
             ((std * std + s * s).sqrt(), (x - side(x - lo), x + side(hi - x)))
         };
-        let (pole_mass_std, pole_mass_interval) = widen(self.pole_mass, self.pole_mass_std, self.pole_mass_interval, fm);
+        let (pole_mass_std, pole_mass_interval) =
+            widen(self.pole_mass, self.pole_mass_std, self.pole_mass_interval, fm);
         let (pole_length_std, pole_length_interval) =
             widen(self.pole_length, self.pole_length_std, self.pole_length_interval, fl);
-        Self { pole_mass_std, pole_mass_interval, pole_length_std, pole_length_interval, ..*self }
+        Self { pole_mass_std, pole_length_std, pole_mass_interval, pole_length_interval, ..*self }
     }
 
     /// Refuses a read-out with a non-finite number in it.
@@ -594,8 +595,14 @@ mod tests {
     fn a_floor_adds_in_quadrature_and_only_widens() {
         use crate::weights::PhysicalFloor;
         // A skewed mixture, whose interval is not symmetric about the mean.
-        let tight = Component { weight: 0.8, mean: Vector2::new(0.3, 0.27), cov: Matrix2::new(4e-6, 0.0, 0.0, 4e-6), dof: 6.0 };
-        let stray = Component { weight: 0.2, mean: Vector2::new(0.36, 0.3), cov: Matrix2::new(1e-4, 0.0, 0.0, 1e-4), dof: f64::INFINITY };
+        let tight =
+            Component { weight: 0.8, mean: Vector2::new(0.3, 0.27), cov: Matrix2::new(4e-6, 0.0, 0.0, 4e-6), dof: 6.0 };
+        let stray = Component {
+            weight: 0.2,
+            mean: Vector2::new(0.36, 0.3),
+            cov: Matrix2::new(1e-4, 0.0, 0.0, 1e-4),
+            dof: f64::INFINITY,
+        };
         let e = PhysicalEstimate::from_mixture(&[tight, stray]).unwrap();
         assert_eq!(e.widened(&PhysicalFloor { relative_std: [0.0, 0.0] }), e);
         let (fm, fl) = (0.02, 0.05);
@@ -604,9 +611,12 @@ mod tests {
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs();
         assert!(close(w.pole_mass_std.powi(2), e.pole_mass_std.powi(2) + (fm * e.pole_mass).powi(2)));
         assert!(close(w.pole_length_std.powi(2), e.pole_length_std.powi(2) + (fl * e.pole_length).powi(2)));
-        for ((x, (lo, hi)), ((_, (wlo, whi)), f)) in [(e.pole_mass, e.pole_mass_interval), (e.pole_length, e.pole_length_interval)]
-            .into_iter()
-            .zip([(w.pole_mass, w.pole_mass_interval), (w.pole_length, w.pole_length_interval)].into_iter().zip([fm, fl]))
+        for ((x, (lo, hi)), ((_, (wlo, whi)), f)) in
+            [(e.pole_mass, e.pole_mass_interval), (e.pole_length, e.pole_length_interval)].into_iter().zip(
+                [(w.pole_mass, w.pole_mass_interval), (w.pole_length, w.pole_length_interval)]
+                    .into_iter()
+                    .zip([fm, fl]),
+            )
         {
             let h = Z90 * f * x;
             assert!(wlo < lo && whi > hi);

@@ -19,7 +19,8 @@ use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
 use super::{
-    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, Variant,
+    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS,
+    TrainedNoise, Variant,
 };
 
 /// Largest header accepted (bytes).

@@ -22,7 +22,9 @@ mod contract;
 pub(crate) mod format;
 mod source;
 
-pub use contract::{Activation, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, UnknownName, Variant};
+pub use contract::{
+    Activation, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, UnknownName, Variant,
+};
 pub use source::write_static_model;
 
 impl<S: AsRef<[f32]>, M: AsRef<str>> Model<S, M> {
