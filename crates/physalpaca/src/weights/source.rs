@@ -68,6 +68,9 @@ fn activation_path(a: Activation) -> &'static str {
 /// assert!(src.contains("static MY_POLE_W0: [f32; 320] = ["));
 /// // The fitted noise shape travels with it (docs/design.md#noise-shape).
 /// assert!(src.contains("noise_shape: Some(::physalpaca::weights::NoiseShape { knots: [0.0, 2.0, 4.0,"));
+/// // So does its physical floor (docs/design.md#physical-read-out).
+/// let floor = model.physical_floor.unwrap().relative_std;
+/// assert!(src.contains(&format!("physical_floor: Some(::physalpaca::weights::PhysicalFloor {{ relative_std: {floor:?} }})")));
 /// ```
 pub fn write_static_model<S: AsRef<[f32]>, M: AsRef<str>>(
     model: &Model<S, M>,
