@@ -190,8 +190,8 @@ def write_shape(path: Path, shape: dict, out: Path | None = None) -> None:
     write_fitted(path, "noise_shape", shape, out)
 
 
-def _fit_args(argv: list) -> list:
-    """The arguments that determine the fit (not ``--dry-run``, ``--plot``)."""
+def fit_args(argv: list) -> list:
+    """The arguments that determine a fit (not ``--dry-run``, ``--plot``)."""
     out, skip = [], False
     for a in argv:
         if skip:
@@ -203,25 +203,41 @@ def _fit_args(argv: list) -> list:
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="physalpaca-train noise-shape", description=__doc__.split("\n\n")[0])
+def fit_parser(command: str, doc: str, steps: int, seed: int) -> argparse.ArgumentParser:
+    """The arguments of a ``physalpaca-train`` command that fits a key into a
+    weights file (``noise-shape``, ``physical-floor``): the file, the fit's
+    rollouts and seed, ``--dry-run`` and ``--plot``."""
+    p = argparse.ArgumentParser(prog=f"physalpaca-train {command}", description=doc.split("\n\n")[0])
     p.add_argument("--weights", type=Path, required=True, help="the .safetensors file to fit (and write)")
     p.add_argument("--tasks", type=int, default=128, help="rollouts of the fit (default 128)")
-    p.add_argument("--steps", type=int, default=300, help="transitions per rollout (default 300)")
-    p.add_argument("--seed", type=int, default=17)
+    p.add_argument("--steps", type=int, default=steps, help=f"transitions per rollout (default {steps})")
+    p.add_argument("--seed", type=int, default=seed)
     p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing to the file")
     p.add_argument("--plot", type=Path, default=None, help="also draw the fit into this .png")
+    return p
+
+
+def record_fit(command: str, key: str, value: dict, args: argparse.Namespace, argv) -> None:
+    """Records the fit's own command line in ``value`` and, unless
+    ``--dry-run``, writes it as the fitted key ``key`` of ``--weights``."""
+    from .export import write_fitted
+
+    argv = sys.argv[1:] if argv is None else argv
+    value["command"] = shlex.join(["physalpaca-train", command, *fit_args(argv)])
+    if not args.dry_run:
+        write_fitted(args.weights, key, value)
+        print(f"wrote {key} into {args.weights}")
+
+
+def main(argv=None) -> int:
+    p = fit_parser("noise-shape", __doc__, steps=300, seed=17)
     args = p.parse_args(argv)
     if args.tasks < 1 or args.steps <= START:
         p.error(f"need --tasks >= 1 and --steps > {START}")
     if not args.weights.is_file():
         p.error(f"--weights {args.weights}: no such file")
     shape = fit(args.weights, args.tasks, args.steps, args.seed, plot=args.plot)
-    argv = sys.argv[1:] if argv is None else argv
-    shape["command"] = shlex.join(["physalpaca-train", "noise-shape", *_fit_args(argv)])
-    if not args.dry_run:
-        write_shape(args.weights, shape)
-        print(f"wrote noise_shape into {args.weights}")
+    record_fit("noise-shape", "noise_shape", shape, args, argv)
     return 0
 
 

@@ -32,14 +32,12 @@ draws the coverage over n with and without the floor.
 
 from __future__ import annotations
 
-import argparse
-import shlex
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from .noise_shape import _fit_args as fit_args
+from .noise_shape import fit_parser, record_fit
 from .plots import Z90
 
 #: Run-length hypotheses of the fit (the change-detecting estimator's).
@@ -158,13 +156,7 @@ def figure(path: Path, name: str, out: dict, truth: np.ndarray, floor: list, siz
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="physalpaca-train physical-floor", description=__doc__.split("\n\n")[0])
-    p.add_argument("--weights", type=Path, required=True, help="the .safetensors file to fit (and write)")
-    p.add_argument("--tasks", type=int, default=128, help="rollouts of the fit (default 128)")
-    p.add_argument("--steps", type=int, default=1000, help="transitions per rollout (default 1000)")
-    p.add_argument("--seed", type=int, default=29)
-    p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing to the file")
-    p.add_argument("--plot", type=Path, default=None, help="also draw the fit into this .png")
+    p = fit_parser("physical-floor", __doc__, steps=1000, seed=29)
     args = p.parse_args(argv)
     if args.tasks < 1:
         p.error(f"--tasks must be >= 1, got {args.tasks}")
@@ -181,13 +173,7 @@ def main(argv=None) -> int:
     if not variant.startswith("adaptive"):
         p.error(f"--weights {args.weights}: variant {variant!r} has no physical block")
     floor = fit(args.weights, args.tasks, args.steps, args.seed, plot=args.plot)
-    argv = sys.argv[1:] if argv is None else argv
-    floor["command"] = shlex.join(["physalpaca-train", "physical-floor", *fit_args(argv)])
-    if not args.dry_run:
-        from .export import write_fitted
-
-        write_fitted(args.weights, "physical_floor", floor)
-        print(f"wrote physical_floor into {args.weights}")
+    record_fit("physical-floor", "physical_floor", floor, args, argv)
     return 0
 
 

@@ -99,6 +99,11 @@ pub fn kernel_paths() -> Vec<&'static str> {
     KernelPath::supported().map(KernelPath::name).collect()
 }
 
+/// The Python type name of `v`, for an error message ("?" if it has none).
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string())
+}
+
 /// The options every constructor takes as keywords, parsed in one place.
 pub(crate) struct Options {
     pub(crate) max_hypotheses: usize,
@@ -144,8 +149,7 @@ impl FloorChoice {
             };
         }
         let pair: Vec<f64> = v.extract().map_err(|_| {
-            let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
-            PyTypeError::new_err(format!("`physical_floor` must be {}, got {type_name}", Self::EXPECTED))
+            PyTypeError::new_err(format!("`physical_floor` must be {}, got {}", Self::EXPECTED, type_name(v)))
         })?;
         let [f_m, f_l] = pair[..] else {
             return Err(InvalidInputError::new_err(format!(
@@ -199,8 +203,7 @@ impl ShapeChoice {
                 Err(InvalidInputError::new_err(format!("`noise_shape` must be {}, got {other:?}", Self::EXPECTED)))
             }
             None => {
-                let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
-                Err(PyTypeError::new_err(format!("`noise_shape` must be {}, got {type_name}", Self::EXPECTED)))
+                Err(PyTypeError::new_err(format!("`noise_shape` must be {}, got {}", Self::EXPECTED, type_name(v))))
             }
         }
     }
@@ -272,8 +275,7 @@ fn option<T: for<'a, 'py> FromPyObject<'a, 'py>>(
     match options.map(|o| o.get_item(key)).transpose()?.flatten() {
         None => Ok(default),
         Some(v) => v.extract().map_err(|_| {
-            let type_name = v.get_type().name().map_or_else(|_| "?".to_string(), |n| n.to_string());
-            PyTypeError::new_err(format!("`{key}` must be a {}, got {type_name}", std::any::type_name::<T>()))
+            PyTypeError::new_err(format!("`{key}` must be a {}, got {}", std::any::type_name::<T>(), type_name(&v)))
         }),
     }
 }

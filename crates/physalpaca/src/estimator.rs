@@ -125,6 +125,19 @@ pub struct Estimator<T: NetScalar, S, M, const K: usize = 1> {
     tensor_fingerprint: u64,
 }
 
+/// Refuses a physical floor out of range, or on a variant without a
+/// physical block.
+fn check_floor(variant: Variant, floor: &PhysicalFloor) -> Result<()> {
+    floor.check().map_err(|expected| Error::InvalidArgument { argument: "physical_floor", expected })?;
+    if !variant.is_adaptive() {
+        return Err(Error::InvalidArgument {
+            argument: "physical_floor",
+            expected: "None: this variant has no physical block",
+        });
+    }
+    Ok(())
+}
+
 fn check_len(s: &[f32], expected: usize, argument: &'static str, shape: &'static str) -> Result<()> {
     if s.len() != expected {
         return Err(Error::InvalidArgument { argument, expected: shape });
@@ -242,13 +255,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
             shape.check().map_err(|expected| Error::InvalidArgument { argument: "noise_shape", expected })?;
         }
         if let Some(floor) = &model.physical_floor {
-            floor.check().map_err(|expected| Error::InvalidArgument { argument: "physical_floor", expected })?;
-            if !model.variant.is_adaptive() {
-                return Err(Error::InvalidArgument {
-                    argument: "physical_floor",
-                    expected: "None: this variant has no physical block",
-                });
-            }
+            check_floor(model.variant, floor)?;
         }
         let nominal = NominalModel::new(T::lit(model.m_c), T::lit(model.g), T::lit(model.l_est), T::lit(model.dt))?;
         let noise = Matrix4::from_row_slice(&model.noise_cov.map(to_t::<T>));
@@ -502,13 +509,7 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
     }
     fn set_physical_floor(&mut self, floor: Option<PhysicalFloor>) -> Result<()> {
         if let Some(f) = &floor {
-            f.check().map_err(|expected| Error::InvalidArgument { argument: "physical_floor", expected })?;
-            if !self.model.variant.is_adaptive() {
-                return Err(Error::InvalidArgument {
-                    argument: "physical_floor",
-                    expected: "None: this variant has no physical block",
-                });
-            }
+            check_floor(self.model.variant, f)?;
         }
         self.physical_floor = floor;
         Ok(())
