@@ -28,6 +28,7 @@ use nalgebra::{RealField, SMatrix, SVector};
 
 use crate::physical::{Component, PhysicalEstimate};
 use crate::posterior::kernel::{self, Features, Moments};
+use crate::posterior::lanes::{self, LaneMoments, Lanes};
 use crate::posterior::{NoiseModel, Posterior, Prediction, Scale, q_slice};
 use crate::scalar::check_all_finite;
 use crate::simd::{self, Isa, Kernel, KernelPath};
@@ -68,12 +69,22 @@ impl<T: Real> ChangeConfig<T> {
     }
 }
 
-/// One run-length hypothesis.
+/// One run-length hypothesis as a saved state holds it (the belief keeps
+/// the means and covariances of all K as a structure of arrays).
 #[derive(Debug, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 struct Hypothesis<T: Real, const N: usize> {
     mean: SVector<T, N>,
     cov: SMatrix<T, N, N>,
+    /// Its own noise-scale statistics (unused when the noise is known).
+    scale: Scale<T>,
+    run_length: u64,
+    log_weight: T,
+}
+
+/// What a hypothesis carries besides its belief over θ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Meta<T> {
     /// Its own noise-scale statistics (unused when the noise is known).
     scale: Scale<T>,
     run_length: u64,
@@ -112,22 +123,29 @@ pub struct Step<T: Real, const D: usize = 4> {
 /// `Copy`, and cloned by `memcpy` (a field-wise clone of K fixed-size
 /// covariances is thousands of unrolled element copies for the compiler).
 ///
+/// The K hypotheses' means and covariances are stored as a structure of
+/// arrays (entry `(i, j)` of all K side by side), so that one step updates
+/// them together in full vector registers (`crate::posterior::lanes`),
+/// with the same numbers as K separate [`Posterior`]s.
+///
 /// With the feature `serde` it is `Serialize` and `Deserialize`; the latter
 /// refuses a belief that breaks the rules an update keeps (`crate::state`).
 #[derive(Debug, Copy)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize), serde(remote = "Self", bound = ""))]
 pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize, const D: usize = 4> {
     prior: Posterior<T, N, D>,
     config: ChangeConfig<T>,
-    /// All K slots, so that the encoded size is fixed by K; slots at and
-    /// after `active` are not part of the belief.
-    #[cfg_attr(feature = "serde", serde(with = "crate::state::array"))]
-    hyps: [Hypothesis<T, N>; K],
+    /// All K slots; slots at and after `active` are not part of the belief
+    /// (their numbers are meaningless).
+    hyps: [Meta<T>; K],
+    /// `means[i][h]`: entry i of hypothesis h's mean.
+    means: [Lanes<T, K>; N],
+    /// `covs[j][i][h]` = `P_h(i, j)`: for K = 1 the whole column-major P
+    /// (the plain posterior's layout), for K > 1 its lower triangle
+    /// (`i ≥ j`) only.
+    covs: [[Lanes<T, K>; N]; N],
     active: usize,
-    /// One `W` (N × 4) per hypothesis plus one for the fresh one.
-    #[cfg_attr(feature = "serde", serde(skip))]
-    scratch: [SMatrix<T, N, D>; K],
-    #[cfg_attr(feature = "serde", serde(skip))]
+    /// `W` (N × D) of every hypothesis, `scratch[k][i][h]`.
+    scratch: [[Lanes<T, K>; N]; D],
     fresh_scratch: SMatrix<T, N, D>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
@@ -163,13 +181,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> PartialEq for RunL
             && self.since_onset == other.since_onset
             && self.armed == other.armed
             && self.hyps[..self.active] == other.hyps[..other.active]
-    }
-}
-
-#[cfg(feature = "serde")]
-impl<T: Real, const N: usize, const K: usize, const D: usize> serde::Serialize for RunLengthPosterior<T, N, K, D> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> core::result::Result<S::Ok, S::Error> {
-        Self::serialize(self, s)
+            && (0..self.active)
+                .all(|h| self.lane_mean(h) == other.lane_mean(h) && self.lane_cov(h) == other.lane_cov(h))
     }
 }
 
@@ -189,17 +202,14 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return Err(Error::InvalidArgument { argument: "K", expected: ">= 1" });
         }
         config.check()?;
-        let first = Hypothesis {
-            mean: *prior.prior_mean(),
-            cov: *prior.prior_cov(),
-            scale: prior.noise_model().prior_scale(),
-            run_length: 0,
-            log_weight: T::zero(),
-        };
+        let first = Meta { scale: prior.noise_model().prior_scale(), run_length: 0, log_weight: T::zero() };
+        let (m0, p0) = (prior.prior_mean(), prior.prior_cov());
         Ok(Self {
             hyps: [first; K],
+            means: core::array::from_fn(|i| [m0[i]; K]),
+            covs: core::array::from_fn(|j| core::array::from_fn(|i| [p0[(i, j)]; K])),
             active: 1,
-            scratch: [SMatrix::zeros(); K],
+            scratch: [[[T::zero(); K]; N]; D],
             fresh_scratch: SMatrix::zeros(),
             steps: 0,
             since_onset: u64::MAX,
@@ -218,8 +228,9 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         if !(1..=K).contains(&self.active) {
             return Err(invalid("the number of live hypotheses: in 1..=K"));
         }
-        for h in &self.hyps[..self.active] {
-            crate::posterior::check_belief(h.mean.as_slice(), h.cov.as_slice(), "a hypothesis' mean and covariance")?;
+        for (j, h) in self.hyps[..self.active].iter().enumerate() {
+            let (mean, cov) = (self.lane_mean(j), self.lane_cov(j));
+            crate::posterior::check_belief(mean.as_slice(), cov.as_slice(), "a hypothesis' mean and covariance")?;
             h.scale.check_state()?;
             if h.run_length > self.steps {
                 return Err(invalid("a run length longer than the run"));
@@ -228,11 +239,49 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
                 return Err(invalid("a hypothesis' log weight"));
             }
         }
-        let first = self.hyps[0];
-        for h in &mut self.hyps[self.active..] {
-            *h = first;
+        let first = self.hypothesis(0);
+        for j in self.active..K {
+            self.set_hypothesis(j, &first);
         }
         Ok(())
+    }
+
+    /// Hypothesis `h`'s mean.
+    fn lane_mean(&self, h: usize) -> SVector<T, N> {
+        SVector::from_fn(|i, _| self.means[i][h])
+    }
+
+    /// Entry `(i, j)` of hypothesis `h`'s `P`.
+    fn cov_at(&self, i: usize, j: usize, h: usize) -> T {
+        if i >= j { self.covs[j][i][h] } else { self.covs[i][j][h] }
+    }
+
+    /// Hypothesis `h`'s `P`.
+    fn lane_cov(&self, h: usize) -> SMatrix<T, N, N> {
+        SMatrix::from_fn(|i, j| self.cov_at(i, j, h))
+    }
+
+    /// Slot `h` as one hypothesis.
+    #[cfg(feature = "serde")]
+    fn hypothesis(&self, h: usize) -> Hypothesis<T, N> {
+        let Meta { scale, run_length, log_weight } = self.hyps[h];
+        Hypothesis { mean: self.lane_mean(h), cov: self.lane_cov(h), scale, run_length, log_weight }
+    }
+
+    /// Writes the belief of slot `h` (its whole `P`, both triangles).
+    fn set_lane(&mut self, h: usize, mean: &SVector<T, N>, cov: &SMatrix<T, N, N>) {
+        for i in 0..N {
+            self.means[i][h] = mean[i];
+            for j in 0..N {
+                self.covs[j][i][h] = cov[(i, j)];
+            }
+        }
+    }
+
+    /// Writes slot `h`.
+    fn set_hypothesis(&mut self, h: usize, hyp: &Hypothesis<T, N>) {
+        self.set_lane(h, &hyp.mean, &hyp.cov);
+        self.hyps[h] = Meta { scale: hyp.scale, run_length: hyp.run_length, log_weight: hyp.log_weight };
     }
 
     /// The settings.
@@ -351,12 +400,12 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let w = self.weights();
         let mut mean = SVector::<T, N>::zeros();
         for j in 0..self.active {
-            mean += self.hyps[j].mean * w[j];
+            mean += self.lane_mean(j) * w[j];
         }
         let mut cov = SMatrix::<T, N, N>::zeros();
         for j in 0..self.active {
-            let d = self.hyps[j].mean - mean;
-            cov += (self.hyps[j].cov * self.cov_factor(j) + d * d.transpose()) * w[j];
+            let d = self.lane_mean(j) - mean;
+            cov += (self.lane_cov(j) * self.cov_factor(j) + d * d.transpose()) * w[j];
         }
         (mean, cov)
     }
@@ -368,13 +417,17 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let w = self.weights();
         let mut mean = nalgebra::Vector2::zeros();
         for j in 0..self.active {
-            mean += nalgebra::Vector2::new(self.hyps[j].mean[0], self.hyps[j].mean[1]) * w[j];
+            mean += nalgebra::Vector2::new(self.means[0][j], self.means[1][j]) * w[j];
         }
         let mut cov = nalgebra::Matrix2::zeros();
         for j in 0..self.active {
-            let h = &self.hyps[j];
-            let d = nalgebra::Vector2::new(h.mean[0], h.mean[1]) - mean;
-            let c = nalgebra::Matrix2::new(h.cov[(0, 0)], h.cov[(0, 1)], h.cov[(1, 0)], h.cov[(1, 1)]);
+            let d = nalgebra::Vector2::new(self.means[0][j], self.means[1][j]) - mean;
+            let c = nalgebra::Matrix2::new(
+                self.cov_at(0, 0, j),
+                self.cov_at(0, 1, j),
+                self.cov_at(1, 0, j),
+                self.cov_at(1, 1, j),
+            );
             cov += (c * self.cov_factor(j) + d * d.transpose()) * w[j];
         }
         (mean, cov)
@@ -402,28 +455,33 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             dof: T::lit(f64::INFINITY),
         }; K];
         for (j, c) in comps.iter_mut().enumerate().take(self.active) {
-            let h = &self.hyps[j];
             let f = self.cov_factor(j);
             c.weight = w[j];
-            c.mean = nalgebra::Vector2::new(h.mean[i], h.mean[k]);
-            c.cov = nalgebra::Matrix2::new(h.cov[(i, i)], h.cov[(i, k)], h.cov[(k, i)], h.cov[(k, k)]) * f;
-            c.dof = self.dof(h.scale);
+            c.mean = nalgebra::Vector2::new(self.means[i][j], self.means[k][j]);
+            c.cov = nalgebra::Matrix2::new(
+                self.cov_at(i, i, j),
+                self.cov_at(i, k, j),
+                self.cov_at(k, i, j),
+                self.cov_at(k, k, j),
+            ) * f;
+            c.dof = self.dof(self.hyps[j].scale);
         }
         PhysicalEstimate::from_mixture(&comps[..self.active])
     }
 
     /// The live hypotheses: each one's run length, mean and `P` (under an
     /// unknown noise scale the covariance of θ is `E[s]·P`), in slot order.
-    pub fn hypotheses(&self) -> impl Iterator<Item = (u64, &SVector<T, N>, &SMatrix<T, N, N>)> {
-        self.hyps[..self.active].iter().map(|h| (h.run_length, &h.mean, &h.cov))
+    /// Each is copied out of the belief's interleaved storage.
+    pub fn hypotheses(&self) -> impl Iterator<Item = (u64, SVector<T, N>, SMatrix<T, N, N>)> + '_ {
+        (0..self.active).map(|j| (self.hyps[j].run_length, self.lane_mean(j), self.lane_cov(j)))
     }
 
     /// The mean and `P` of the most probable hypothesis (for K = 1, the
     /// plain posterior's; under an unknown noise scale the covariance of θ
     /// is `E[s]·P`).
-    pub fn map_hypothesis(&self) -> (&SVector<T, N>, &SMatrix<T, N, N>) {
-        let h = &self.hyps[self.map_index()];
-        (&h.mean, &h.cov)
+    pub fn map_hypothesis(&self) -> (SVector<T, N>, SMatrix<T, N, N>) {
+        let j = self.map_index();
+        (self.lane_mean(j), self.lane_cov(j))
     }
 
     /// Writes the belief over θ into `mean` (N) and `cov` (N × N,
@@ -473,26 +531,28 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let mut scratch = cov;
         crate::posterior::check_spd(cov.as_mut_slice(), N, scratch.as_mut_slice(), "cov")?;
         let scale = self.prior.noise_model().prior_scale();
-        self.hyps[0] = Hypothesis {
+        let hyp = Hypothesis {
             mean,
             cov: cov / self.prior.cov_factor(scale),
             scale,
             run_length: self.steps,
             log_weight: T::zero(),
         };
+        self.set_hypothesis(0, &hyp);
         self.active = 1;
         Ok(())
     }
 
     /// Returns to a single hypothesis at the prior.
     pub fn reset(&mut self) {
-        self.hyps[0] = Hypothesis {
+        let hyp = Hypothesis {
             mean: *self.prior.prior_mean(),
             cov: *self.prior.prior_cov(),
             scale: self.prior.noise_model().prior_scale(),
             run_length: 0,
             log_weight: T::zero(),
         };
+        self.set_hypothesis(0, &hyp);
         self.active = 1;
         self.steps = 0;
         self.since_onset = u64::MAX;
@@ -555,23 +615,67 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         kernel::check(&f)?;
         let noise = noise.unwrap_or(self.prior.noise_cov());
         let w = self.weights();
-        let mut c = SMatrix::<T, N, D>::zeros();
-        let mut preds = [Prediction::zeros(); K];
-        for j in 0..self.active {
-            let h = &self.hyps[j];
-            let (scale, q) = self.prior.time_update(h.scale);
+        if K == 1 {
+            let (scale, q) = self.prior.time_update(self.hyps[0].scale);
             let plugged = self.prior.step_noise(scale, noise);
             let m = Moments {
-                mean: h.mean.as_slice(),
-                cov: h.cov.as_slice(),
+                mean: self.means.as_flattened(),
+                cov: self.covs.as_flattened().as_flattened(),
                 inflate: self.inflate(),
                 q: q_slice(q.as_ref()),
                 noise: plugged.as_ref().unwrap_or(noise),
             };
-            preds[j] = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?.0;
-            preds[j].cov *= self.prior.pred_factor(scale);
+            let mut c = SMatrix::<T, N, D>::zeros();
+            let mut pred = kernel::predict::<I, T, D>(m, &f, c.as_mut_slice())?.0;
+            pred.cov *= self.prior.pred_factor(scale);
+            return Ok(pred);
+        }
+        let step = self.time_updated(noise);
+        let m = self.lane_moments(&step);
+        let mut c = [[[T::zero(); K]; N]; D];
+        let (mut preds, _, fail) = lanes::predict::<I, T, N, K, D>(&m, &f, &mut c, self.active);
+        if fail[..self.active].iter().any(|&f| f != lanes::Failure::None) {
+            return Err(Error::NumericalFailure { during: "predict" });
+        }
+        for (p, scale) in preds.iter_mut().zip(&step.scales).take(self.active) {
+            p.cov *= self.prior.pred_factor(*scale);
         }
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
+    }
+
+    /// The time update of every live hypothesis: its statistics, its
+    /// process noise in the belief's units and its noise covariance, as
+    /// lanes (the lanes after `active` hold the prior's, so that they stay
+    /// well conditioned).
+    fn time_updated(&self, noise: &SMatrix<T, D, D>) -> TimeUpdated<T, N, K, D> {
+        let mut t = TimeUpdated {
+            scales: [self.hyps[0].scale; K],
+            q: None,
+            noise: core::array::from_fn(|k| core::array::from_fn(|l| [noise[(k, l)]; K])),
+        };
+        for j in 0..self.active {
+            let (scale, q) = self.prior.time_update(self.hyps[j].scale);
+            t.scales[j] = scale;
+            if let Some(q) = q {
+                let lanes = t.q.get_or_insert([[T::zero(); K]; N]);
+                for i in 0..N {
+                    lanes[i][j] = q[i];
+                }
+            }
+            if let Some(plugged) = self.prior.step_noise(scale, noise) {
+                for k in 0..D {
+                    for l in 0..D {
+                        t.noise[k][l][j] = plugged[(k, l)];
+                    }
+                }
+            }
+        }
+        t
+    }
+
+    /// The lanes' moments for the kernels, after the time update `t`.
+    fn lane_moments<'a>(&'a self, t: &'a TimeUpdated<T, N, K, D>) -> LaneMoments<'a, T, N, K, D> {
+        LaneMoments { mean: &self.means, cov: &self.covs, inflate: self.inflate(), q: t.q.as_ref(), noise: &t.noise }
     }
 
     fn moment_match(preds: &[Prediction<T, D>], w: &[T]) -> Prediction<T, D> {
@@ -618,7 +722,9 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
 
     /// [`Self::update`] for K = 1: one hypothesis of weight 1, so the
     /// mixture is the hypothesis, its log weight stays 0 and the evidence is
-    /// its log likelihood (the general path computes the same numbers).
+    /// its log likelihood (the general path computes the same numbers). It
+    /// runs the plain posterior's kernels on the one slot, whose storage is
+    /// the plain posterior's column-major layout.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn update_single<I: Isa>(
@@ -630,17 +736,18 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     ) -> Result<Step<T, D>> {
         let (scale, q) = self.prior.time_update(self.hyps[0].scale);
         let qs = q_slice(q.as_ref());
-        let h = &mut self.hyps[0];
-        let scratch = self.scratch[0].as_mut_slice();
+        let scratch = self.scratch.as_flattened_mut().as_flattened_mut();
         let plugged = self.prior.step_noise(scale, noise);
         let noise = plugged.as_ref().unwrap_or(noise);
-        let m = Moments { mean: h.mean.as_slice(), cov: h.cov.as_slice(), inflate, q: qs, noise };
+        let (mean, cov) = (self.means.as_flattened_mut(), self.covs.as_flattened_mut().as_flattened_mut());
+        let m = Moments { mean, cov, inflate, q: qs, noise };
         let prepared = kernel::prepare::<I, T, D>(m, f, y, scratch)?;
         let (upd, new_scale) = self.prior.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
             return Err(Error::NumericalFailure { during: "posterior update" });
         }
-        kernel::commit::<I, T, D>(h.mean.as_mut_slice(), h.cov.as_mut_slice(), inflate, qs, scratch, &prepared.z);
+        kernel::commit::<I, T, D>(mean, cov, inflate, qs, scratch, &prepared.z);
+        let h = &mut self.hyps[0];
         h.scale = new_scale;
         h.run_length = h.run_length.saturating_add(1);
         self.steps += 1;
@@ -655,26 +762,38 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         })
     }
 
-    /// The fresh hypothesis: the prior with statistics `scale`, updated in
-    /// its slot (in place, so no N × N copy beyond the prior's).
-    #[allow(clippy::inline_always)]
-    #[inline(always)]
-    fn place_fresh<I: Isa>(&mut self, slot: usize, log_weight: T, inflate: T, fresh: &Fresh<T, N, D>) {
-        let qs = q_slice(fresh.q.as_ref());
-        let new = &mut self.hyps[slot];
-        new.mean = *self.prior.prior_mean();
-        new.cov = *self.prior.prior_cov();
-        new.scale = fresh.scale;
-        new.run_length = 0;
-        new.log_weight = log_weight;
-        kernel::commit::<I, T, D>(
-            new.mean.as_mut_slice(),
-            new.cov.as_mut_slice(),
-            inflate,
-            qs,
-            self.fresh_scratch.as_slice(),
-            &fresh.z,
-        );
+    /// Puts the fresh hypothesis into slot `slot` for the commit: the
+    /// prior's belief, its `W`, whitened innovation and process noise in
+    /// the slot's lanes, so that the commit of all lanes turns it into the
+    /// prior updated with this observation (the bits of `kernel::commit`
+    /// on the prior).
+    fn place_fresh(
+        &mut self,
+        slot: usize,
+        log_weight: T,
+        fresh: &Fresh<T, N, D>,
+        z: &mut [Lanes<T, K>; D],
+        q: Option<&mut [Lanes<T, K>; N]>,
+    ) {
+        let (m0, p0) = (*self.prior.prior_mean(), *self.prior.prior_cov());
+        for j in 0..N {
+            self.means[j][slot] = m0[j];
+            for i in j..N {
+                self.covs[j][i][slot] = p0[(i, j)];
+            }
+            for k in 0..D {
+                self.scratch[k][j][slot] = self.fresh_scratch[(j, k)];
+            }
+        }
+        for k in 0..D {
+            z[k][slot] = fresh.z[k];
+        }
+        if let (Some(q), Some(fq)) = (q, fresh.q.as_ref()) {
+            for i in 0..N {
+                q[i][slot] = fq[i];
+            }
+        }
+        self.hyps[slot] = Meta { scale: fresh.scale, run_length: 0, log_weight };
     }
 
     /// Phase 1 of [`Self::update`] for the live hypotheses: predictions,
@@ -685,33 +804,34 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         &mut self,
         f: &Features<'_, T, D>,
         y: &SVector<T, D>,
-        inflate: T,
         noise: &SMatrix<T, D, D>,
     ) -> Result<Grown<T, N, K, D>> {
+        let step = self.time_updated(noise);
+        let m = LaneMoments {
+            mean: &self.means,
+            cov: &self.covs,
+            inflate: self.inflate(),
+            q: step.q.as_ref(),
+            noise: &step.noise,
+        };
+        let (prepared, fail) = lanes::prepare::<I, T, N, K, D>(&m, f, y, &mut self.scratch, self.active);
+        if let Some(e) = lanes::first_error(&fail, self.active) {
+            return Err(e);
+        }
         let mut g = Grown {
             preds: [Prediction::zeros(); K],
             ll: [T::zero(); K],
-            z: [SVector::zeros(); K],
-            scales: [self.hyps[0].scale; K],
-            qs: [None; K],
+            z: [[T::zero(); K]; D],
+            scales: step.scales,
+            q: step.q,
         };
         for j in 0..self.active {
-            let h = &self.hyps[j];
-            let (scale, q) = self.prior.time_update(h.scale);
-            g.qs[j] = q;
-            let plugged = self.prior.step_noise(scale, noise);
-            let m = Moments {
-                mean: h.mean.as_slice(),
-                cov: h.cov.as_slice(),
-                inflate,
-                q: q_slice(g.qs[j].as_ref()),
-                noise: plugged.as_ref().unwrap_or(noise),
-            };
-            let prepared = kernel::prepare::<I, T, D>(m, f, y, self.scratch[j].as_mut_slice())?;
-            let (upd, new_scale) = self.prior.observe(&prepared, scale);
+            let (upd, new_scale) = self.prior.observe(&prepared[j], step.scales[j]);
             g.preds[j] = upd.prediction;
             g.ll[j] = upd.log_likelihood;
-            g.z[j] = prepared.z;
+            for k in 0..D {
+                g.z[k][j] = prepared[j].z[k];
+            }
             g.scales[j] = new_scale;
         }
         Ok(g)
@@ -818,8 +938,9 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return self.update_single::<I>(&f, inflate, &noise, y);
         }
         let (w_before, old_norm) = self.weights_and_norm();
-        // Phase 1, nothing written: every hypothesis' prediction and update.
-        let Grown { preds, ll, z, scales, qs } = self.prepare_grown::<I>(&f, y, inflate, &noise)?;
+        // Phase 1, nothing written but the scratch: every hypothesis'
+        // prediction and update.
+        let Grown { preds, ll, mut z, scales, mut q } = self.prepare_grown::<I>(&f, y, &noise)?;
         let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
@@ -833,16 +954,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         // hypothesis as no change, so no second one is spawned.
         if self.steps == 0 {
             self.steps += 1;
-            let q = q_slice(qs[0].as_ref());
+            lanes::commit::<I, T, N, K, D>(&mut self.means, &mut self.covs, inflate, q.as_ref(), &self.scratch, &z, 1);
             let h = &mut self.hyps[0];
-            kernel::commit::<I, T, D>(
-                h.mean.as_mut_slice(),
-                h.cov.as_mut_slice(),
-                inflate,
-                q,
-                self.scratch[0].as_slice(),
-                &z[0],
-            );
             h.scale = scales[0];
             h.run_length = h.run_length.saturating_add(1);
             let w = self.weights();
@@ -870,19 +983,10 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return Err(Error::NumericalFailure { during: "run-length update" });
         }
         // Phase 2: commit. The fresh hypothesis takes a free slot, or the
-        // slot of the least probable grown one.
+        // slot of the least probable grown one (which is then not updated).
         self.steps += 1;
         for j in 0..self.active {
-            let q = q_slice(qs[j].as_ref());
             let h = &mut self.hyps[j];
-            kernel::commit::<I, T, D>(
-                h.mean.as_mut_slice(),
-                h.cov.as_mut_slice(),
-                inflate,
-                q,
-                self.scratch[j].as_slice(),
-                &z[j],
-            );
             h.scale = scales[j];
             h.run_length = h.run_length.saturating_add(1);
             h.log_weight = grown[j];
@@ -893,7 +997,16 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         } else {
             (1..K).fold(0, |best, j| if grown[j] < grown[best] { j } else { best })
         };
-        self.place_fresh::<I>(slot, fresh_weight, inflate, &fresh);
+        self.place_fresh(slot, fresh_weight, &fresh, &mut z, q.as_mut());
+        lanes::commit::<I, T, N, K, D>(
+            &mut self.means,
+            &mut self.covs,
+            inflate,
+            q.as_ref(),
+            &self.scratch,
+            &z,
+            self.active,
+        );
         // Renormalize in log space so the weights cannot drift to ±∞.
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         for h in &mut self.hyps[..self.active] {
@@ -957,13 +1070,25 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for Predict
     }
 }
 
-/// Phase 1 of an update for the live hypotheses.
+/// Phase 1 of an update for the live hypotheses (lanes: `z[k][h]`,
+/// `q[i][h]`).
 struct Grown<T: Real, const N: usize, const K: usize, const D: usize> {
     preds: [Prediction<T, D>; K],
     ll: [T; K],
-    z: [SVector<T, D>; K],
+    z: [Lanes<T, K>; D],
     scales: [Scale<T>; K],
-    qs: [Option<SVector<T, N>>; K],
+    q: Option<[Lanes<T, K>; N]>,
+}
+
+/// The time update of the hypotheses, as lanes.
+struct TimeUpdated<T: Real, const N: usize, const K: usize, const D: usize> {
+    /// Each hypothesis' time-updated statistics.
+    scales: [Scale<T>; K],
+    /// The diagonal of Q in the belief's units, `q[i][h]`; `None`: no
+    /// process noise.
+    q: Option<[Lanes<T, K>; N]>,
+    /// Each hypothesis' noise covariance, `noise[k][l][h]`.
+    noise: [[Lanes<T, K>; D]; D],
 }
 
 /// The fresh hypothesis of a step, decided before anything is written.
@@ -1033,8 +1158,90 @@ mod tests {
                 assert!(!c.change_detected);
             }
             let (m, c) = rl.map_hypothesis();
-            assert_eq!(m, plain.mean(), "{path}");
-            assert_eq!(c, plain.cov(), "{path}");
+            assert_eq!(m, *plain.mean(), "{path}");
+            assert_eq!(c, *plain.cov(), "{path}");
+        }
+    }
+
+    /// Every live hypothesis of a K-slot belief (stored interleaved, updated
+    /// by `posterior::lanes`) against the plain posterior updated with the
+    /// observations since its changepoint, bit for bit: mean, `P`, and the
+    /// prediction each makes of the next observation.
+    fn hypotheses_are_plain_posteriors<const M: usize, const K: usize>(
+        path: KernelPath,
+        noise_model: NoiseModel<f64>,
+        q: f64,
+        forgetting: f64,
+    ) {
+        let mut rng = Rng::new(11 + M as u64);
+        let mut prior_cov = SMatrix::<f64, M, M>::from_fn(|_, _| 0.3 * rng.normal());
+        prior_cov = prior_cov * prior_cov.transpose() + SMatrix::identity();
+        let noise = SMatrix::<f64, 4, 4>::from_fn(|i, j| if i == j { 0.01 } else { 0.002 });
+        let mut plain = Posterior::new(SVector::from_fn(|_, _| rng.normal()), prior_cov, noise)
+            .unwrap()
+            .with_forgetting(forgetting)
+            .unwrap()
+            .with_noise_model(noise_model)
+            .unwrap();
+        plain.set_process_noise(SVector::repeat(q)).unwrap();
+        let mut rl = RunLengthPosterior::<f64, M, K>::new(plain, ChangeConfig::default()).unwrap();
+        let mut theta = SVector::<f64, M>::from_fn(|_, _| rng.normal());
+        let mut data = Vec::new();
+        for t in 0..3 * K + 5 {
+            if t % 7 == 6 {
+                theta += SVector::from_fn(|_, _| 2.0 * rng.normal());
+            }
+            let phi = SMatrix::<f64, 4, M>::from_fn(|_, _| rng.normal());
+            let b = Vector4::from_fn(|_, _| rng.normal());
+            let y = phi * theta + b + Vector4::from_fn(|_, _| 0.1 * rng.normal());
+            data.push((phi, b, y));
+            rl.update_on(path, &phi, &b, &y).unwrap();
+            let next = SMatrix::<f64, 4, M>::from_fn(|_, _| rng.normal());
+            let mut seen = 0;
+            for (j, (run_length, mean, cov)) in rl.hypotheses().enumerate() {
+                // The hypothesis of no change has seen every observation;
+                // one started at a change has seen run_length + 1.
+                let n = if run_length == rl.steps() { data.len() } else { run_length as usize + 1 };
+                // Under an unknown scale a fresh hypothesis' statistics start
+                // from the mixture's estimate; they reach μ and P only
+                // through Q/ŝ, so that case runs without Q.
+                assert!(noise_model == NoiseModel::Known || q == 0.0);
+                let mut reference = plain;
+                for (phi, b, y) in &data[data.len() - n..] {
+                    reference.update_on(path, phi, b, y).unwrap();
+                }
+                let what = format!("{path}, K = {K}, M = {M}, step {t}, slot {j}, run length {run_length}");
+                assert_eq!(mean, *reference.mean(), "{what}");
+                assert_eq!(cov, *reference.cov(), "{what}");
+                if noise_model == NoiseModel::Known {
+                    let a = reference.predict_on(path, &next, &b).unwrap();
+                    let single = {
+                        let mut one = RunLengthPosterior::<f64, M, 1>::new(plain, ChangeConfig::default()).unwrap();
+                        one.set_belief(mean.as_slice(), cov.as_slice()).unwrap();
+                        one.predict_on(path, &next, &b).unwrap()
+                    };
+                    assert_eq!(a, single, "{what}");
+                }
+                seen += 1;
+            }
+            assert_eq!(seen, rl.active());
+        }
+        // The K-slot prediction is the moment-matched mixture of the
+        // hypotheses' own predictions.
+        assert!(rl.predict_on(path, &data[0].0, &data[0].1).unwrap().cov.iter().all(|x| x.is_finite()));
+    }
+
+    /// On every kernel path, at block sizes that divide K differently (K = 4,
+    /// 6, 16, 32 against blocks of 2 to 16 lanes), with forgetting, process
+    /// noise and a non-diagonal Σ_ε, and under an unknown noise scale.
+    #[test]
+    fn interleaved_hypotheses_are_the_plain_posterior_bit_for_bit() {
+        for path in KernelPath::supported() {
+            hypotheses_are_plain_posteriors::<3, 4>(path, NoiseModel::Known, 0.0, 1.0);
+            hypotheses_are_plain_posteriors::<7, 6>(path, NoiseModel::Known, 1e-3, 0.98);
+            hypotheses_are_plain_posteriors::<9, 16>(path, NoiseModel::Known, 1e-3, 0.99);
+            hypotheses_are_plain_posteriors::<5, 32>(path, NoiseModel::Known, 0.0, 0.97);
+            hypotheses_are_plain_posteriors::<6, 16>(path, NoiseModel::scaled(), 0.0, 1.0);
         }
     }
 
@@ -1111,7 +1318,7 @@ mod tests {
             assert_eq!(c.noise_scale, plain.scale().mean());
             assert!((c.dof - 2.0 * (plain.scale().shape - 2.0)).abs() < 1e-12, "dof {}", c.dof);
         }
-        assert_eq!(rl.map_hypothesis().0, plain.mean());
+        assert_eq!(rl.map_hypothesis().0, *plain.mean());
     }
 
     /// Alarm onsets per 1000 steps on stationary streams whose noise is 25×
@@ -1223,6 +1430,7 @@ mod persist {
     use core::marker::PhantomData;
 
     use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
+    use serde::ser::{Serialize, SerializeStruct, SerializeTuple, Serializer};
 
     use super::{Hypothesis, RunLengthPosterior};
     use crate::Real;
@@ -1242,24 +1450,38 @@ mod persist {
         Armed,
     }
 
-    /// Writes the K slots into the belief in place.
-    struct Slots<'a, T: Real, const N: usize, const K: usize>(&'a mut [Hypothesis<T, N>; K]);
+    /// Writes the K slots into the belief in place, one hypothesis at a
+    /// time.
+    struct Slots<'a, T: Real, const N: usize, const K: usize, const D: usize>(&'a mut RunLengthPosterior<T, N, K, D>);
 
-    impl<'de, T: Real, const N: usize, const K: usize> DeserializeSeed<'de> for Slots<'_, T, N, K> {
+    impl<'de, T: Real, const N: usize, const K: usize, const D: usize> DeserializeSeed<'de> for Slots<'_, T, N, K, D> {
         type Value = ();
-        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        fn deserialize<De: Deserializer<'de>>(self, d: De) -> Result<(), De::Error> {
             d.deserialize_tuple(K, self)
         }
     }
 
-    impl<'de, T: Real, const N: usize, const K: usize> Visitor<'de> for Slots<'_, T, N, K> {
+    impl<'de, T: Real, const N: usize, const K: usize, const D: usize> Visitor<'de> for Slots<'_, T, N, K, D> {
         type Value = ();
         fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
             write!(f, "{K} hypotheses")
         }
         fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
-            for (i, slot) in self.0.iter_mut().enumerate() {
-                *slot = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &"K hypotheses"))?;
+            for i in 0..K {
+                let h: Hypothesis<T, N> =
+                    seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &"K hypotheses"))?;
+                // Every slot as it was encoded, live or not (an update never
+                // leaves a slot that breaks these rules): the storage keeps
+                // only the lower triangle for K > 1, so the check of the
+                // live slots after `active` is known would not see the
+                // upper one.
+                crate::posterior::check_belief(
+                    h.mean.as_slice(),
+                    h.cov.as_slice(),
+                    "a hypothesis' mean and covariance",
+                )
+                .map_err(de::Error::custom)?;
+                self.0.set_hypothesis(i, &h);
             }
             if seq.next_element::<de::IgnoredAny>()?.is_some() {
                 return Err(de::Error::invalid_length(K + 1, &"K hypotheses"));
@@ -1298,7 +1520,7 @@ mod persist {
             let prior = field(&mut seq, 0)?;
             let config = field(&mut seq, 1)?;
             let mut out = start(prior, config)?;
-            seq.next_element_seed(Slots(&mut out.hyps))?
+            seq.next_element_seed(Slots(&mut out))?
                 .ok_or_else(|| de::Error::invalid_length(2, &"a run-length belief"))?;
             out.active = field(&mut seq, 3)?;
             out.steps = field(&mut seq, 4)?;
@@ -1330,7 +1552,7 @@ mod persist {
                 match key {
                     Field::Prior => out.prior = map.next_value()?,
                     Field::Config => out.config = map.next_value()?,
-                    Field::Hyps => map.next_value_seed(Slots(&mut out.hyps))?,
+                    Field::Hyps => map.next_value_seed(Slots(&mut out))?,
                     Field::Active => out.active = map.next_value()?,
                     Field::Steps => out.steps = map.next_value()?,
                     Field::SinceOnset => out.since_onset = map.next_value()?,
@@ -1341,6 +1563,34 @@ mod persist {
                 return Err(de::Error::missing_field(FIELDS[i]));
             }
             finish(out)
+        }
+    }
+
+    /// The K slots, one hypothesis at a time out of the interleaved
+    /// storage (the slots after the live ones as copies of the first).
+    struct Hyps<'a, T: Real, const N: usize, const K: usize, const D: usize>(&'a RunLengthPosterior<T, N, K, D>);
+
+    impl<T: Real, const N: usize, const K: usize, const D: usize> Serialize for Hyps<'_, T, N, K, D> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let mut t = s.serialize_tuple(K)?;
+            for h in 0..K {
+                t.serialize_element(&self.0.hypothesis(if h < self.0.active { h } else { 0 }))?;
+            }
+            t.end()
+        }
+    }
+
+    impl<T: Real, const N: usize, const K: usize, const D: usize> Serialize for RunLengthPosterior<T, N, K, D> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let mut st = s.serialize_struct("RunLengthPosterior", FIELDS.len())?;
+            st.serialize_field(FIELDS[0], &self.prior)?;
+            st.serialize_field(FIELDS[1], &self.config)?;
+            st.serialize_field(FIELDS[2], &Hyps(self))?;
+            st.serialize_field(FIELDS[3], &self.active)?;
+            st.serialize_field(FIELDS[4], &self.steps)?;
+            st.serialize_field(FIELDS[5], &self.since_onset)?;
+            st.serialize_field(FIELDS[6], &self.armed)?;
+            st.end()
         }
     }
 

@@ -43,8 +43,7 @@
 //! ```
 
 use serde::de::DeserializeOwned;
-use serde::ser::SerializeTuple;
-use serde::{Deserialize, Serialize, Serializer};
+use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result, StateError};
 
@@ -244,22 +243,4 @@ pub(crate) fn decode<B: DeserializeOwned>(bytes: &[u8], expected: &Header) -> Re
 /// The error a `Deserialize` impl reports for a belief that breaks a rule.
 pub(crate) fn invalid(what: &'static str) -> Error {
     Error::State(StateError::Invalid { what })
-}
-
-/// `Serialize` for `[X; K]` at any `K` (serde itself stops at 32): a tuple
-/// of `K` elements, so its encoded size is fixed by `K`. (Reading it back is
-/// done in place, by the type that holds the array.)
-pub(crate) mod array {
-    use super::{SerializeTuple, Serializer};
-
-    pub(crate) fn serialize<S: Serializer, X: serde::Serialize, const K: usize>(
-        a: &[X; K],
-        s: S,
-    ) -> core::result::Result<S::Ok, S::Error> {
-        let mut t = s.serialize_tuple(K)?;
-        for x in a {
-            t.serialize_element(x)?;
-        }
-        t.end()
-    }
 }

@@ -210,7 +210,7 @@ pub(crate) fn cholesky<T: Real, const D: usize>(s: &SMatrix<T, D, D>) -> Option<
 
 /// `L⁻¹ r` for a lower triangular D × D `L` with the reciprocals of
 /// its diagonal `inv`.
-fn forward<T: Real, const D: usize>(l: &SMatrix<T, D, D>, inv: &[T; D], r: &SVector<T, D>) -> SVector<T, D> {
+pub(super) fn forward<T: Real, const D: usize>(l: &SMatrix<T, D, D>, inv: &[T; D], r: &SVector<T, D>) -> SVector<T, D> {
     let mut z = SVector::<T, D>::zeros();
     for k in 0..D {
         let mut x = r[k];

@@ -36,6 +36,7 @@
 mod dynamic;
 mod fixed;
 pub(crate) mod kernel;
+pub(crate) mod lanes;
 #[cfg(test)]
 mod tests;
 
