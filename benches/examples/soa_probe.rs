@@ -2,7 +2,7 @@
 //! structure-of-arrays layout, if it pays)": the posterior half of a
 //! K = 16 change-detection step, done two ways on the same 16 beliefs.
 //!
-//! - **per hypothesis** (what `RunLengthPosterior` does today): 16 calls
+//! - **per hypothesis** (what `RunLengthPosterior` did before cf70c59): 16 calls
 //!   of `Posterior::update_on`, each over its own column-major 34 × 34 `P`;
 //! - **structure of arrays**: the 16 beliefs interleaved, entry `(i, j)`
 //!   of every `P` side by side (`[f64; 16]`), so that every operation of
@@ -21,9 +21,11 @@
 //! cargo run --release -p physalpaca-benches --example soa_probe [ROUNDS]
 //! ```
 //!
-//! It is a probe, not the product: the structure-of-arrays update here is
-//! the core of a rewrite of `RunLengthPosterior`'s storage, not a part of
-//! the crate.
+//! It is a probe, not the product. The product's interleaved update is
+//! `physalpaca::posterior::lanes` (since cf70c59): plain loops over the
+//! lanes that the compiler vectorizes, and the same bits as the plain
+//! posterior on every path, where this probe agrees only to rounding. The
+//! probe stays as the hand-written AVX-512 version to compare it with.
 
 // Everything under the target_feature entry point must inline into it.
 #![allow(clippy::inline_always)]
