@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
-from .config import DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, NOISE_MODELS, TrainConfig
+from .config import DEFAULT_INITIAL_SPEED, DEFAULT_LAMBDA_ORTH, DEFAULT_LAMBDA_PARAM, NOISE_MODELS, TrainConfig
 from .variants import SCENARIOS, VARIANTS
 
 PROG = "physalpaca-train"
@@ -81,6 +81,10 @@ def parser() -> argparse.ArgumentParser:
                             f"(default {d.friction_zero_prob:g})")
     tasks.add_argument("--initial-speed", type=float, nargs=2, metavar=("V", "OMEGA"), default=d.initial_speed,
                        help="initial v uniform in [−V, V] and ω in [−OMEGA, OMEGA] (default %(default)s)")
+    tasks.add_argument("--initial-speed-share", type=float, default=d.initial_speed_share, metavar="P",
+                       help="share of the tasks whose initial speeds follow --initial-speed; the others keep "
+                            f"±{DEFAULT_INITIAL_SPEED[0]:g} m/s, ±{DEFAULT_INITIAL_SPEED[1]:g} rad/s "
+                            "(default %(default)s)")
     tasks.add_argument("--force-amplitude-range", type=float, nargs=2, metavar=("LO", "HI"), default=None,
                        help=f"force bound of each task uniform in [LO, HI] (default {d.force_amplitude:g} N)")
     noise = fit.add_argument_group("noise model of the meta-loss (docs/design.md#unknown-noise-scale)")
@@ -114,6 +118,7 @@ def fit_config(args: argparse.Namespace, world_size: int = 1, device: str = "cpu
                        cart_friction_range=None if args.cart_friction is None else tuple(args.cart_friction),
                        pivot_damping_range=None if args.pivot_damping is None else tuple(args.pivot_damping),
                        friction_zero_prob=args.friction_zero_prob, initial_speed=tuple(args.initial_speed),
+                       initial_speed_share=args.initial_speed_share,
                        force_amplitude_range=(None if args.force_amplitude_range is None
                                               else tuple(args.force_amplitude_range)),
                        noise_model=args.noise_model, scale_shape=args.scale_shape, scale_rate=args.scale_rate,

@@ -41,6 +41,9 @@ DEFAULT_LAMBDA_ORTH = 0.1
 #: σ log-uniform in [1e-3, 1e-2]; b_c ∈ [0, 1], b_p ∈ [0, 0.05], each exactly 0
 #: with probability 1/4; initial |v| ≤ 3, |ω| ≤ 10 so that 60-step tasks
 #: reach the speeds of 1000-step runs (``python -m physalpaca_train.coverage``).
+#: The initial-speed half-widths (v, ω) of the default tasks, which the
+#: tasks outside ``initial_speed_share`` keep.
+DEFAULT_INITIAL_SPEED = (1.0, 2.0)
 WIDE_TASKS = dict(noise_std_range=(1e-3, 1e-2), friction_zero_prob=0.25, initial_speed=(3.0, 10.0))
 
 
@@ -87,11 +90,14 @@ class TrainConfig:
     # Wider tasks (issue #16); the defaults are today's tasks, byte for byte.
     # σ of each task log-uniform in this range (None: every task noise_std);
     # each of b_c, b_p exactly 0 with this probability, independently per task
-    # (else uniform in its range); half-widths of the initial v and ω;
+    # (else uniform in its range); half-widths of the initial v and ω, and
+    # the share of tasks that draw within them (the others within the
+    # default half-widths, DEFAULT_INITIAL_SPEED);
     # per-task force bound uniform in this range (None: force_amplitude).
     noise_std_range: Optional[Tuple[float, float]] = None
     friction_zero_prob: float = 0.0
-    initial_speed: Tuple[float, float] = (1.0, 2.0)
+    initial_speed: Tuple[float, float] = DEFAULT_INITIAL_SPEED
+    initial_speed_share: float = 1.0
     force_amplitude_range: Optional[Tuple[float, float]] = None
 
     # The meta-loss's noise model and, for "scaled", the estimator's
@@ -177,6 +183,8 @@ class TrainConfig:
         self.initial_speed = tuple(float(x) for x in self.initial_speed)
         if len(self.initial_speed) != 2 or not all(0 <= x < math.inf for x in self.initial_speed):
             raise ValueError(f"initial_speed must be two half-widths >= 0 (v, ω), got {self.initial_speed}")
+        if not 0.0 <= self.initial_speed_share <= 1.0:
+            raise ValueError(f"initial_speed_share must be in [0, 1], got {self.initial_speed_share}")
         if self.force_amplitude_range is not None:
             self.force_amplitude_range = tuple(float(x) for x in self.force_amplitude_range)
             lo, hi = self.force_amplitude_range

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 import physalpaca
 
-from .config import TrainConfig
+from .config import DEFAULT_INITIAL_SPEED, TrainConfig
 
 #: Sinusoids in one random force (as the Rust core's ``MultiSine``).
 FORCE_COMPONENTS = 6
@@ -130,6 +130,13 @@ def sample_tasks(cfg: TrainConfig, rng: np.random.Generator, n: int, horizon: in
     horizon = cfg.horizon if horizon is None else horizon
     params = sample_params(cfg, rng, n)
     states0 = random_states(rng, n, cfg.initial_speed)
+    if cfg.initial_speed_share < 1.0:
+        # The tasks outside the share: the same uniform draws, scaled into
+        # the default half-widths (uniform there too).
+        default = rng.random(n) >= cfg.initial_speed_share
+        for col, (wide, narrow) in zip((1, 3), zip(cfg.initial_speed, DEFAULT_INITIAL_SPEED)):
+            if wide > 0:
+                states0[default, col] *= narrow / wide
     amplitude = cfg.force_amplitude
     if cfg.force_amplitude_range is not None:
         amplitude = rng.uniform(*cfg.force_amplitude_range, size=n)

@@ -48,7 +48,7 @@ OPTIONAL_FITTED_KEYS = ("noise_shape", "physical_floor")
 OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS + OPTIONAL_FITTED_KEYS
 #: TrainConfig fields recorded under ``task_options`` when not the default.
 TASK_OPTIONS = ("horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed",
-                "force_amplitude_range")
+                "initial_speed_share", "force_amplitude_range")
 
 
 class WeightsError(ValueError):

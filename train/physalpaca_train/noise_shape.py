@@ -98,7 +98,9 @@ def fit_tasks(meta: dict, tasks: int, steps: int, seed: int):
 
     cfg = config_from_metadata(meta)
     speed = tuple(max(a, b) for a, b in zip(cfg.initial_speed, FIT_SPEED))
-    cfg = dataclasses.replace(cfg, horizon=steps, initial_speed=speed)
+    # Every fit task at the widened speeds, whatever share of the training
+    # tasks had them.
+    cfg = dataclasses.replace(cfg, horizon=steps, initial_speed=speed, initial_speed_share=1.0)
     return sample_tasks(cfg, np.random.default_rng([seed, 0x5A9E]), tasks)
 
 

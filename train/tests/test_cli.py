@@ -57,7 +57,7 @@ def test_fit_with_the_wider_tasks_and_the_scaled_loss_loads_in_rust(tmp_path):
     path = tmp_path / "wide.safetensors"
     options = ["--scenario", "friction", "--noise-model", "scaled", "--scale-discount", "0.9",
                "--noise-std-range", "1e-3", "1e-2", "--friction-zero-prob", "0.25", "--initial-speed", "3", "10",
-               "--force-amplitude-range", "8", "12", "--horizon", "40", "--max-context", "30"]
+               "--initial-speed-share", "0.5", "--force-amplitude-range", "8", "12", "--horizon", "40", "--max-context", "30"]
     argv = ["fit", "--variant", "adaptive", "--out", str(path), "--iters", "3", "--quiet", *options]
     assert cli.main(argv) == 0
     est = physalpaca.Estimator.from_file(str(path), noise="scaled", scale_discount=0.9)

@@ -139,8 +139,27 @@ def test_initial_speeds_and_force_bounds_widen():
     assert peak.max() <= 20.0 and peak.max() > 15.0 and peak.min() < 8.0
 
 
+def test_initial_speed_share_keeps_the_other_tasks_at_the_default_speeds():
+    cfg = TrainConfig(initial_speed=(3.0, 10.0), initial_speed_share=0.25)
+    s0 = sample_tasks(cfg, np.random.default_rng(5), 4000, 2).states[:, 0]
+    fast = (np.abs(s0[:, 1]) > 1.0 + 5e-3) | (np.abs(s0[:, 3]) > 2.0 + 5e-3)
+    # A wide task lands outside the default box with probability
+    # 1 − (1/3)(1/5) = 14/15, so about 0.25 · 14/15 of the tasks are fast.
+    assert abs(fast.mean() - 0.25 * 14 / 15) < 0.03
+    assert np.abs(s0[:, 3]).max() > 9.9 and np.abs(s0[:, 3]).max() <= 10 + 5e-3
+    # The others are uniform over the default box: their |ω| reaches 2.
+    slow = s0[~fast]
+    assert np.abs(slow[:, 3]).max() > 1.95 and abs(np.mean(np.abs(slow[:, 3]) < 1.0) - 0.5) < 0.05
+    # Share 1 (the default) draws the same tasks as before the option existed.
+    a = sample_tasks(TrainConfig(initial_speed=(3.0, 10.0)), np.random.default_rng(6), 50, 3).states
+    b = sample_tasks(TrainConfig(initial_speed=(3.0, 10.0), initial_speed_share=1.0), np.random.default_rng(6), 50,
+                     3).states
+    assert np.array_equal(a, b)
+
+
 @pytest.mark.parametrize("bad", [dict(noise_std_range=(0.0, 1e-2)), dict(noise_std_range=(1e-2, 1e-3)),
                                  dict(friction_zero_prob=1.5), dict(initial_speed=(-1.0, 2.0)),
+                                 dict(initial_speed_share=1.5), dict(initial_speed_share=-0.1),
                                  dict(force_amplitude_range=(5.0, 1.0))])
 def test_config_refuses_bad_task_options(bad):
     with pytest.raises(ValueError):

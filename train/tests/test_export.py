@@ -135,16 +135,17 @@ def test_recipe_keys_round_trip_and_set_the_estimators_noise_model(tmp_path):
 
     base = make_model("adaptive")
     cfg = dataclasses.replace(base.cfg, noise_model="scaled", scale_shape=3.0, scale_rate=2.5, scale_discount=0.9,
-                              noise_std_range=(1e-3, 1e-2), friction_zero_prob=0.25, initial_speed=(3.0, 10.0))
+                              noise_std_range=(1e-3, 1e-2), friction_zero_prob=0.25, initial_speed=(3.0, 10.0),
+                              initial_speed_share=0.5)
     base.cfg = cfg
     meta = export.metadata(base)
     assert meta["noise_model"] == "scaled"
     assert meta["scale_prior"] == {"shape": 3.0, "rate": 2.5, "discount": 0.9}
     assert meta["task_options"] == {"noise_std_range": [1e-3, 1e-2], "friction_zero_prob": 0.25,
-                                    "initial_speed": [3.0, 10.0]}
+                                    "initial_speed": [3.0, 10.0], "initial_speed_share": 0.5}
     rebuilt = export.config_from_metadata(meta)
     for key in ("noise_model", "scale_shape", "scale_rate", "scale_discount", "noise_std_range",
-                "friction_zero_prob", "initial_speed", "horizon"):
+                "friction_zero_prob", "initial_speed", "initial_speed_share", "horizon"):
         assert getattr(rebuilt, key) == getattr(cfg, key), key
     path = tmp_path / "scaled.safetensors"
     export.save(base, path)

@@ -66,8 +66,15 @@ const OPTIONAL_META_KEYS: [&str; 7] = [
 const OPTIONAL_COUNTS: [&str; 2] = ["world_size", "effective_batch_tasks"];
 
 /// The keys `task_options` may hold, each a number or a pair of numbers.
-const TASK_OPTIONS: [&str; 6] =
-    ["horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed", "force_amplitude_range"];
+const TASK_OPTIONS: [&str; 7] = [
+    "horizon",
+    "max_context",
+    "noise_std_range",
+    "friction_zero_prob",
+    "initial_speed",
+    "initial_speed_share",
+    "force_amplitude_range",
+];
 
 /// The scenarios a model may have been trained on.
 const SCENARIOS: [&str; 3] = ["clean", "noisy", "friction"];
