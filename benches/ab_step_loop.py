@@ -78,8 +78,8 @@ def main() -> int:
     a = p.parse_args()
     if a.steps < 1 or a.rounds < 1:
         p.error("--steps and --rounds must be >= 1")
-    if a.scalar == "f32" and a.k != [1]:
-        p.error("step_loop runs f32 with --k 1 only")
+    if a.scalar == "f32" and not set(a.k) <= {1, 16}:
+        p.error("step_loop runs f32 with --k 1 or 16 only")
     rev = subprocess.run(
         ["git", "rev-parse", "--verify", "--quiet", a.base + "^{commit}"], cwd=ROOT, capture_output=True, text=True
     )

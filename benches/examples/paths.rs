@@ -114,11 +114,12 @@ fn main() {
     let rounds: usize = std::env::args().nth(1).map_or(30, |a| a.parse().expect("ROUNDS, a number"));
     let m = model(Variant::Adaptive).0;
     let paths: Vec<KernelPath> = KernelPath::supported().collect();
-    let configs: [(&str, Make); 5] = [
+    let configs: [(&str, Make); 6] = [
         ("adaptive, K = 1, f64", Est::<f64, 1>::boxed),
         ("adaptive, K = 1, f32", Est::<f32, 1>::boxed),
         ("adaptive, K = 4, f64", Est::<f64, 4>::boxed),
         ("adaptive, K = 16, f64", Est::<f64, 16>::boxed),
+        ("adaptive, K = 16, f32", Est::<f32, 16>::boxed),
         ("adaptive, K = 32, f64", Est::<f64, 32>::boxed),
     ];
     let mut peer = PeerStep { peer: Peer::new(&m), data: trajectory::<f64>(1000, 1) };

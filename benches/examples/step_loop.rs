@@ -6,7 +6,7 @@
 //! valgrind --tool=callgrind target/release/examples/step_loop adaptive 1 f64 2000
 //! ```
 //!
-//! Arguments: variant, K (1, 4, 16, 32), scalar (f32, f64), steps. With
+//! Arguments: variant, K (1, 4, 16, 32), scalar (f32 with K = 1 or 16, f64), steps. With
 //! `STEP_LOOP_NOISE=scaled` in the environment the estimator runs with an
 //! unknown noise scale (`NoiseModel::scaled()`), otherwise with the known
 //! noise of the model. `STEP_LOOP_KERNELS=portable` (or `avx2`, `avx512`)
@@ -77,8 +77,9 @@ fn main() {
         (1, "f32") => run::<f32, 1>(m, steps),
         (4, "f64") => run::<f64, 4>(m, steps),
         (16, "f64") => run::<f64, 16>(m, steps),
+        (16, "f32") => run::<f32, 16>(m, steps),
         (32, "f64") => run::<f64, 32>(m, steps),
-        _ => panic!("K in 1, 4, 16, 32 (f64), or K = 1 with f32"),
+        _ => panic!("K in 1, 4, 16, 32 (f64), or K = 1, 16 with f32"),
     };
     println!("{name} K={k} {scalar}: {steps} steps, sum of log likelihoods {acc}");
 }
