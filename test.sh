@@ -145,7 +145,15 @@ EOF
 )
 
 step "training package: torch (from PyPI, about 5 GB with its CUDA libraries), physalpaca-train"
-.venv/bin/python -m pip install --quiet torch safetensors tqdm matplotlib
+# The download is large: resume interrupted files, and retry the whole
+# install twice (a clean-clone run at 348c9f1 failed on a cut connection).
+for attempt in 1 2 3; do
+  if .venv/bin/python -m pip install --quiet --resume-retries 10 torch safetensors tqdm matplotlib; then
+    break
+  fi
+  [ "$attempt" -lt 3 ] || { echo "pip could not install torch after 3 attempts" >&2; exit 1; }
+  echo "pip install failed (attempt $attempt of 3); retrying" >&2
+done
 .venv/bin/python -m pip install --quiet --no-deps -e train
 
 step "pytest: bindings, shipped models, Rust-torch parity"
