@@ -146,7 +146,8 @@ EOF
 
 step "training package: torch (from PyPI, about 5 GB with its CUDA libraries), physalpaca-train"
 # The download is large: resume interrupted files, and retry the whole
-# install twice (a clean-clone run at 348c9f1 failed on a cut connection).
+# install twice (a clean-clone run at 348c9f1 stopped here with pip
+# reporting an interrupted download, on a machine whose disk was filling).
 for attempt in 1 2 3; do
   if .venv/bin/python -m pip install --quiet --resume-retries 10 torch safetensors tqdm matplotlib; then
     break
