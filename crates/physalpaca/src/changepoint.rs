@@ -228,9 +228,10 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         if !(1..=K).contains(&self.active) {
             return Err(invalid("the number of live hypotheses: in 1..=K"));
         }
-        for (j, h) in self.hyps[..self.active].iter().enumerate() {
-            let (mean, cov) = (self.lane_mean(j), self.lane_cov(j));
-            crate::posterior::check_belief(mean.as_slice(), cov.as_slice(), "a hypothesis' mean and covariance")?;
+        // Each slot's mean and covariance were checked as they were decoded
+        // (`persist::Slots`), before the interleaved storage dropped the
+        // upper triangle.
+        for h in &self.hyps[..self.active] {
             h.scale.check_state()?;
             if h.run_length > self.steps {
                 return Err(invalid("a run length longer than the run"));
@@ -631,11 +632,11 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return Ok(pred);
         }
         let step = self.time_updated(noise);
-        let m = self.lane_moments(&step);
+        let m = step.moments(&self.means, &self.covs, self.inflate());
         let mut c = [[[T::zero(); K]; N]; D];
         let (mut preds, _, fail) = lanes::predict::<I, T, N, K, D>(&m, &f, &mut c, self.active);
-        if fail[..self.active].iter().any(|&f| f != lanes::Failure::None) {
-            return Err(Error::NumericalFailure { during: "predict" });
+        if let Some(e) = lanes::first_error(&fail, self.active) {
+            return Err(e);
         }
         for (p, scale) in preds.iter_mut().zip(&step.scales).take(self.active) {
             p.cov *= self.prior.pred_factor(*scale);
@@ -671,11 +672,6 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             }
         }
         t
-    }
-
-    /// The lanes' moments for the kernels, after the time update `t`.
-    fn lane_moments<'a>(&'a self, t: &'a TimeUpdated<T, N, K, D>) -> LaneMoments<'a, T, N, K, D> {
-        LaneMoments { mean: &self.means, cov: &self.covs, inflate: self.inflate(), q: t.q.as_ref(), noise: &t.noise }
     }
 
     fn moment_match(preds: &[Prediction<T, D>], w: &[T]) -> Prediction<T, D> {
@@ -744,7 +740,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let prepared = kernel::prepare::<I, T, D>(m, f, y, scratch)?;
         let (upd, new_scale) = self.prior.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
-            return Err(Error::NumericalFailure { during: "posterior update" });
+            return Err(kernel::UPDATE_FAILED);
         }
         kernel::commit::<I, T, D>(mean, cov, inflate, qs, scratch, &prepared.z);
         let h = &mut self.hyps[0];
@@ -807,13 +803,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         noise: &SMatrix<T, D, D>,
     ) -> Result<Grown<T, N, K, D>> {
         let step = self.time_updated(noise);
-        let m = LaneMoments {
-            mean: &self.means,
-            cov: &self.covs,
-            inflate: self.inflate(),
-            q: step.q.as_ref(),
-            noise: &step.noise,
-        };
+        let m = step.moments(&self.means, &self.covs, self.inflate());
         let (prepared, fail) = lanes::prepare::<I, T, N, K, D>(&m, f, y, &mut self.scratch, self.active);
         if let Some(e) = lanes::first_error(&fail, self.active) {
             return Err(e);
@@ -1091,6 +1081,19 @@ struct TimeUpdated<T: Real, const N: usize, const K: usize, const D: usize> {
     noise: [[Lanes<T, K>; D]; D],
 }
 
+impl<T: Real, const N: usize, const K: usize, const D: usize> TimeUpdated<T, N, K, D> {
+    /// The lanes' moments for the kernels: the beliefs `mean`, `cov` after
+    /// this time update and the inflation `1/λ`.
+    fn moments<'a>(
+        &'a self,
+        mean: &'a [Lanes<T, K>; N],
+        cov: &'a [[Lanes<T, K>; N]; N],
+        inflate: T,
+    ) -> LaneMoments<'a, T, N, K, D> {
+        LaneMoments { mean, cov, inflate, q: self.q.as_ref(), noise: &self.noise }
+    }
+}
+
 /// The fresh hypothesis of a step, decided before anything is written.
 struct Fresh<T: Real, const N: usize, const D: usize> {
     scale: Scale<T>,
@@ -1186,6 +1189,10 @@ mod tests {
         plain.set_process_noise(SVector::repeat(q)).unwrap();
         let mut rl = RunLengthPosterior::<f64, M, K>::new(plain, ChangeConfig::default()).unwrap();
         let mut theta = SVector::<f64, M>::from_fn(|_, _| rng.normal());
+        // Under an unknown scale a fresh hypothesis' statistics start from
+        // the mixture's estimate; they reach μ and P only through Q/ŝ, so
+        // that case runs without Q.
+        assert!(noise_model == NoiseModel::Known || q == 0.0);
         let mut data = Vec::new();
         for t in 0..3 * K + 5 {
             if t % 7 == 6 {
@@ -1202,10 +1209,6 @@ mod tests {
                 // The hypothesis of no change has seen every observation;
                 // one started at a change has seen run_length + 1.
                 let n = if run_length == rl.steps() { data.len() } else { run_length as usize + 1 };
-                // Under an unknown scale a fresh hypothesis' statistics start
-                // from the mixture's estimate; they reach μ and P only
-                // through Q/ŝ, so that case runs without Q.
-                assert!(noise_model == NoiseModel::Known || q == 0.0);
                 let mut reference = plain;
                 for (phi, b, y) in &data[data.len() - n..] {
                     reference.update_on(path, phi, b, y).unwrap();
@@ -1226,8 +1229,7 @@ mod tests {
             }
             assert_eq!(seen, rl.active());
         }
-        // The K-slot prediction is the moment-matched mixture of the
-        // hypotheses' own predictions.
+        // The K-slot prediction (the lanes' `predict`) stays finite.
         assert!(rl.predict_on(path, &data[0].0, &data[0].1).unwrap().cov.iter().all(|x| x.is_finite()));
     }
 

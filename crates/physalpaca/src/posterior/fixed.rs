@@ -390,7 +390,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         let prepared = kernel::prepare::<I, T, D>(m, &f, y, c.as_mut_slice())?;
         let (upd, scale) = self.observe(&prepared, scale);
         if !(upd.log_likelihood.finite() && scale.rate.finite()) {
-            return Err(Error::NumericalFailure { during: "posterior update" });
+            return Err(kernel::UPDATE_FAILED);
         }
         kernel::commit::<I, T, D>(
             self.mean.as_mut_slice(),

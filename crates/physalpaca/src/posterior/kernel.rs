@@ -40,6 +40,12 @@ pub(crate) struct Prepared<T: Real, const D: usize> {
     pub(crate) half_log_det: T,
 }
 
+/// The errors of [`predict`] and [`prepare`], in the order they are
+/// checked; `posterior::lanes` reports the same ones for each lane.
+pub(crate) const PREDICT_FAILED: Error = Error::NumericalFailure { during: "predict" };
+pub(crate) const INDEFINITE: Error = Error::Indefinite { matrix: "innovation covariance" };
+pub(crate) const UPDATE_FAILED: Error = Error::NumericalFailure { during: "posterior update" };
+
 pub(crate) fn check<T: Real, const D: usize>(f: &Features<'_, T, D>) -> Result<()> {
     if !f.phi.iter().all(|x| x.finite()) {
         return Err(Error::NonFinite { argument: "Phi" });
@@ -177,7 +183,7 @@ pub(crate) fn predict<I: Isa, T: Real, const D: usize>(
         }
     }
     if !(pred.iter().all(|x| x.finite()) && cov_y.iter().all(|x| x.finite())) {
-        return Err(Error::NumericalFailure { during: "predict" });
+        return Err(PREDICT_FAILED);
     }
     Ok((Prediction { mean: pred, cov: cov_y }, cov_max))
 }
@@ -260,9 +266,9 @@ pub(crate) fn prepare<I: Isa, T: Real, const D: usize>(
 ) -> Result<Prepared<T, D>> {
     let Moments { mean, cov, inflate, q, .. } = m;
     let p = mean.len();
-    let fail = Error::NumericalFailure { during: "posterior update" };
+    let fail = UPDATE_FAILED;
     let (prediction, cov_max) = predict::<I, T, D>(m, f, c)?;
-    let l = cholesky(&prediction.cov).ok_or(Error::Indefinite { matrix: "innovation covariance" })?;
+    let l = cholesky(&prediction.cov).ok_or(INDEFINITE)?;
     let mut inv = [T::zero(); D];
     for (k, inv) in inv.iter_mut().enumerate() {
         *inv = l[(k, k)].recip();

@@ -71,9 +71,9 @@ impl Failure {
     pub(crate) fn error(self) -> Option<Error> {
         match self {
             Self::None => None,
-            Self::Predict => Some(Error::NumericalFailure { during: "predict" }),
-            Self::Indefinite => Some(Error::Indefinite { matrix: "innovation covariance" }),
-            Self::Update => Some(Error::NumericalFailure { during: "posterior update" }),
+            Self::Predict => Some(kernel::PREDICT_FAILED),
+            Self::Indefinite => Some(kernel::INDEFINITE),
+            Self::Update => Some(kernel::UPDATE_FAILED),
         }
     }
 }
