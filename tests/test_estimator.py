@@ -101,6 +101,38 @@ def test_parameter_intervals_are_the_beliefs_quantiles():
     assert np.isnan(r["params_lo"]).all() and np.isnan(r["params_hi"]).all()
 
 
+def test_prediction_intervals_are_the_predictives_quantiles():
+    """One Student-t (K = 1, scaled noise): its own 5%/95% quantiles, scipy's t.ppf
+    (to the Cornish-Fisher expansion's 3e-4 at ν ≥ 4). One Gaussian: mean ± 1.645 sd.
+    A mixture (K = 16): inside the moment-matched ± 1.645 sd wherever young
+    hypotheses widen pred_cov, and the update reports the run's last row."""
+    stats = pytest.importorskip("scipy.stats")
+    states, forces = rollout(T=60)
+    z90 = 1.6448536269514722
+    r = physalpaca.Estimator.pretrained("adaptive", noise="known").run(states, forces)
+    sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2))
+    np.testing.assert_allclose(r["pred_lo"], r["pred_mean"] - z90 * sd, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r["pred_hi"], r["pred_mean"] + z90 * sd, rtol=1e-12, atol=1e-15)
+    r = physalpaca.Estimator.pretrained("adaptive", noise="scaled").run(states, forces)
+    nu = r["dof"][:, None]
+    scale_sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2) * (nu - 2) / nu)
+    t95 = stats.t.ppf(0.95, nu)
+    # The first step's ν = 2·0.95·a₀ = 3.8 is below the expansion's ν ≥ 4.
+    tol = np.where(nu >= 4, 2e-4, 2e-3)
+    assert np.all(np.abs((r["pred_hi"] - r["pred_mean"]) / scale_sd / t95 - 1) < tol)
+    assert np.all(np.abs((r["pred_mean"] - r["pred_lo"]) / scale_sd / t95 - 1) < tol)
+    est = physalpaca.Estimator.pretrained("adaptive", noise="scaled", max_hypotheses=16)
+    r = est.run(states, forces)
+    lo, hi, mean = r["pred_lo"], r["pred_hi"], r["pred_mean"]
+    assert np.isfinite(lo).all() and (lo < mean).all() and (mean < hi).all()
+    gauss = 2 * z90 * np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2))
+    assert ((hi - lo) < gauss).mean() > 0.5
+    est.reset()
+    u = [est.update(states[k], forces[k], states[k + 1]) for k in range(60)][-1]
+    np.testing.assert_array_equal(u.pred_lo, lo[-1])
+    np.testing.assert_array_equal(u.pred_hi, hi[-1])
+
+
 def test_first_prediction_is_the_prior_predictive():
     states, forces = rollout(T=3)
     est = physalpaca.Estimator.pretrained("adaptive")

@@ -107,6 +107,26 @@ def test_scaled_first_step_is_the_bivariate_student_t(data):
     np.testing.assert_allclose(u["pred_cov"], scale * (2 * a0) / (2 * a0 - 2), rtol=1e-12)
 
 
+def test_row_intervals_are_the_predictives_quantiles(data):
+    """K = 1: each row's Student-t 5%/95% quantiles (scipy's t.ppf, to the
+    Cornish-Fisher expansion's 3e-4). K = 16: narrower than the moment-matched
+    ± 1.645 sd in most steps, the young hypotheses' spread being in pred_cov."""
+    stats = pytest.importorskip("scipy.stats")
+    states, forces = data
+    r = physalpaca.ForceSpaceEstimator().run(states, forces)
+    nu = r["dof"][:, None]
+    scale_sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2) * (nu - 2) / nu)
+    t95 = stats.t.ppf(0.95, nu)
+    # Below ν = 4 (the first steps) the expansion is good to about 1e-3.
+    tol = np.where(nu >= 4, 2e-4, 2e-3)
+    assert np.all(np.abs((r["pred_hi"] - r["pred_mean"]) / scale_sd / t95 - 1) < tol)
+    assert np.all(np.abs((r["pred_mean"] - r["pred_lo"]) / scale_sd / t95 - 1) < tol)
+    r = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run(states, forces)
+    gauss = 2 * 1.6448536269514722 * np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2))
+    assert (r["pred_lo"] < r["pred_mean"]).all() and (r["pred_mean"] < r["pred_hi"]).all()
+    assert ((r["pred_hi"] - r["pred_lo"])[20:] < gauss[20:]).mean() > 0.5
+
+
 def test_run_update_and_run_batch_agree(data):
     states, forces = data
     a = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
@@ -114,7 +134,8 @@ def test_run_update_and_run_batch_agree(data):
     run = a.run(states, forces)
     for k in range(len(forces)):
         u = b.update(states[k], forces[k], states[k + 1])
-    for key in ("params_mean", "params_lo", "params_hi", "friction", "change_prob", "noise_scale"):
+    for key in ("pred_lo", "pred_hi", "params_mean", "params_lo", "params_hi", "friction", "change_prob",
+                "noise_scale"):
         np.testing.assert_array_equal(run[key][-1], u[key])
     batch = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run_batch(np.stack([states, states]),
                                                                         np.stack([forces, forces]))

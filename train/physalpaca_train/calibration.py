@@ -39,8 +39,12 @@ increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
 
 - ``cov90``: share of steps with ``eᵀC⁻¹e`` below the χ²(4) 0.9 quantile
   (7.78). With ``noise="scaled"`` the predictive is a Student-t (a mixture
-  of them with K > 1) whose covariance C is reported, so this is approximate;
-  ``cov90_z``: share of (step, component) with ``|e_i| < 1.645·√C_ii``;
+  of them with K > 1) whose covariance C is reported, so this is approximate,
+  and with K > 1 the spread of improbable hypotheses widens C;
+- ``cov90_z``: share of (step, component) inside the estimator's own 90%
+  interval of that component (``pred_lo``, ``pred_hi``: the quantiles of the
+  predictive itself, the run-length mixture of Student-t's included);
+  ``cov90_mm``: the same with the moment-matched ``|e_i| < 1.645·√C_ii``;
 - ``nll``: mean −log_likelihood per step;
 - false alarms per 1000 transitions: the alarm onsets (``change_detected``)
   on the no-change runs;
@@ -414,8 +418,10 @@ def one_step(out: dict, states: np.ndarray, start: int = START) -> dict:
     C = out["pred_cov"][:, start:]
     d2 = np.einsum("nti,nti->nt", e, np.linalg.solve(C, e[..., None])[..., 0])
     z = np.abs(e) / np.sqrt(np.diagonal(C, axis1=2, axis2=3))
-    m = {"cov90": float(np.mean(d2 < (CHI2_2_90 if force else CHI2_4_90))), "cov90_z": float(np.mean(z < Z90)),
-         "nll": float(np.mean(-out["log_likelihood"][:, start:]))}
+    yy = y[:, start:]
+    inside = (out["pred_lo"][:, start:] < yy) & (yy < out["pred_hi"][:, start:])
+    m = {"cov90": float(np.mean(d2 < (CHI2_2_90 if force else CHI2_4_90))), "cov90_z": float(np.mean(inside)),
+         "cov90_mm": float(np.mean(z < Z90)), "nll": float(np.mean(-out["log_likelihood"][:, start:]))}
     if np.any(out["noise_scale"] != 1.0):
         m["noise_scale"] = float(np.median(out["noise_scale"][:, start:]))
     return m
@@ -704,7 +710,7 @@ def frac(x) -> str:
 
 def condition_table(rows: dict, cond: Condition, at) -> str:
     n1 = at[1]
-    head = ["method", "tasks", "FA/1000", "cov90 (χ²)", "cov90 (\\|z\\|)", "NLL", "m_p cov90 @" + "/".join(map(str, at)),
+    head = ["method", "tasks", "FA/1000", "cov90 (χ²)", "cov90 (intervals)", "cov90 (±1.645 sd)", "NLL", "m_p cov90 @" + "/".join(map(str, at)),
             "l cov90 @" + "/".join(map(str, at)), f"m_p ±@{n1}", f"l ±@{n1}", "m_p err @" + "/".join(map(str, at)),
             "l err @" + "/".join(map(str, at)), "noise scale"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
@@ -721,6 +727,7 @@ def condition_table(rows: dict, cond: Condition, at) -> str:
         cells = [label, str(m["tasks"]),
                  mark(num(m.get("false_alarms_per_1000"), "{:.2f}"), "false_alarms_per_1000", v),
                  mark(frac(m.get("cov90")), "cov90", v), mark(frac(m.get("cov90_z")), "cov90_z", v),
+                 frac(m.get("cov90_mm")),
                  num(m.get("nll"), "{:.2f}"), seq("mp_cover", frac), seq("l_cover", frac),
                  mark(pct(m.get(f"mp_hw@{n1}")), f"mp_hw@{n1}", v), mark(pct(m.get(f"l_hw@{n1}")), f"l_hw@{n1}", v),
                  seq("mp", pct), seq("l", pct), num(m.get("noise_scale"), "{:.1f}")]
@@ -729,10 +736,11 @@ def condition_table(rows: dict, cond: Condition, at) -> str:
 
 
 def headline_table(res: dict, at) -> str:
-    """One row per condition × method: FA/1000, cov90, parameter coverage, errors @100."""
+    """One row per condition × method: FA/1000, one-step coverage of the
+    estimator's intervals, parameter coverage, errors @100."""
     n1 = at[1]
     ns = "/".join(map(str, at))
-    lines = [f"| condition | method | tasks | FA/1000 | cov90 | m_p cov90 @{ns} | l cov90 @{ns} | m_p err @{n1} | "
+    lines = [f"| condition | method | tasks | FA/1000 | cov90 (intervals) | m_p cov90 @{ns} | l cov90 @{ns} | m_p err @{n1} | "
              f"l err @{n1} |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for cond, label, m, v in measured_rows(res, at):
         cov = "/".join(frac(m.get(f"mp_cover@{n}")) for n in at)
@@ -741,7 +749,7 @@ def headline_table(res: dict, at) -> str:
         ok = "" if not pv else (" ✓" if all(pv) else f" ✗{sum(not x for x in pv)}")
         lines.append(f"| {cond.name} | {label} | {m['tasks']} | "
                      f"{mark(num(m.get('false_alarms_per_1000'), '{:.2f}'), 'false_alarms_per_1000', v)} | "
-                     f"{mark(frac(m.get('cov90')), 'cov90', v)} | {cov} | {lcov}{ok} | "
+                     f"{mark(frac(m.get('cov90_z')), 'cov90_z', v)} | {cov} | {lcov}{ok} | "
                      f"{mark(pct(m.get(f'mp@{n1}')), f'mp@{n1}', v)} | {mark(pct(m.get(f'l@{n1}')), f'l@{n1}', v)} |")
     return "\n".join(lines) + "\n"
 
@@ -757,7 +765,7 @@ def measured_rows(res: dict, at):
 
 TARGET_TEXT = {
     "false_alarms_per_1000": "false alarms ≤ 1 / 1000", "cov90": "one-step cov90 (χ²) in [0.85, 0.95]",
-    "cov90_z": "one-step cov90 (\\|z\\|) in [0.85, 0.95]", "pcov": "parameter cov90 in [0.80, 0.95] (all n, m_p and l)",
+    "cov90_z": "one-step cov90 (intervals) in [0.85, 0.95]", "pcov": "parameter cov90 in [0.80, 0.95] (all n, m_p and l)",
     "hw": "half-widths ≤ 5% @100 (σ ≤ 3e-3)", "err": "errors @100 ≤ 3% (5% with friction)",
 }
 
@@ -921,7 +929,7 @@ def figure_coverage(path: Path, res: dict, at) -> Path:
     labels = [m for m in conds[0]["rows"] if "cov90" in conds[0]["rows"][m] and "K=1" not in m]
     x = np.arange(len(conds))
     fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.5), sharex=True)
-    keys = (("cov90", "one-step cov90 (χ²)", TARGETS["cov"]),
+    keys = (("cov90_z", "one-step cov90 (intervals)", TARGETS["cov"]),
             (f"mp_cover@{at[-1]}", f"m_p cov90 @{at[-1]}", TARGETS["pcov"]),
             (f"l_cover@{at[-1]}", f"l cov90 @{at[-1]}", TARGETS["pcov"]))
     cmap = plt.get_cmap("tab10")
@@ -1101,8 +1109,9 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
         "## Headline: every no-change condition × method",
         "",
         f"{n} tasks of {T} transitions per row (the `tasks` column); K = 16 run-length hypotheses unless the name "
-        f"says K = 1; hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold {DEFAULTS['threshold']:g} (the defaults). cov90: one-step χ² coverage over transitions "
-        f"{START}..{T - 1}; parameter coverage and errors after n transitions. The ✗ count after the l coverage is "
+        f"says K = 1; hazard {DEFAULTS['hazard']:g}, window {DEFAULTS['window']}, threshold {DEFAULTS['threshold']:g} (the defaults). cov90 (intervals): the share of "
+        f"one-step components (transitions {START}..{T - 1}) inside the estimator's own 90% interval (`pred_lo`, "
+        "`pred_hi`: the predictive's quantiles, the run-length mixture's itself); parameter coverage and errors after n transitions. The ✗ count after the l coverage is "
         "how many of the six parameter-coverage cells miss [0.80, 0.95].",
         "",
         headline_table(res, at),
@@ -1257,8 +1266,11 @@ def reading(res: dict, at, counts: dict) -> str:
         f"- **The force-space physics block (`{F}`: `physalpaca.ForceSpaceEstimator`, no network, no training; "
         "design §2, \"Force space\"), against the targets.** False alarms ≤ 1 / 1000 in "
         f"{met(F, 'false_alarms_per_1000')} conditions ({span(vals(F, 'false_alarms_per_1000'), f2)}), one-step "
-        f"coverage of its 2-dimensional rows in [0.85, 0.95] in {met(F, 'cov90')} ({span(vals(F, 'cov90'))}; "
-        f"per component {span(vals(F, 'cov90_z'))}), parameter coverage in [0.80, 0.95] at all of {', '.join(map(str, at))} "
+        f"coverage of its own 90% intervals of the 2 rows in [0.85, 0.95] in {met(F, 'cov90_z')} "
+        f"({span(vals(F, 'cov90_z'))}; the moment-matched ± 1.645 sd {span(vals(F, 'cov90_mm'))}, χ² of "
+        f"the moment-matched covariance {span(vals(F, 'cov90'))}: with K = 16 the young hypotheses, which have seen few "
+        "rows, predict far off with a small weight, which widens the mixture's covariance but hardly its quantiles), "
+        f"parameter coverage in [0.80, 0.95] at all of {', '.join(map(str, at))} "
         f"in {met(F, 'pcov')} (every cell: {span(f_pcov)}), half-widths ≤ 5% in {met(F, 'hw')}, errors after {n1} in "
         f"{met(F, 'err')} ({span(vals(F, f'mp@{n1}'), pct)} m_p, {span(vals(F, f'l@{n1}'), pct)} l; with friction "
         f"{span(vals(F, f'mp@{n1}', fr), pct)}, with the rod {span(vals(F, f'mp@{n1}', rod), pct)}, where `{sc}` is "
@@ -1293,9 +1305,10 @@ def reading(res: dict, at, counts: dict) -> str:
         "are not here (actuator lag, Coulomb friction, for which the block now has a column) are measured in "
         "docs/force_space.md.",
         f"- **One-step 90% coverage in [0.85, 0.95]: met with the unknown noise scale, missed without it.** "
-        f"`{sc}` meets it in {met(sc, 'cov90')} conditions (χ² coverage {span(vals(sc, 'cov90'))}), `{k1s}` in "
-        f"{met(k1s, 'cov90')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90')}. The trained Gaussian does not: "
-        f"`{kn}` {met(kn, 'cov90')} ({span(vals(kn, 'cov90'))}; {span(vals(kn, 'cov90', noisy))} at σ = 1e-2, "
+        f"`{sc}` meets it in {met(sc, 'cov90_z')} conditions with its own intervals ({span(vals(sc, 'cov90_z'))}; "
+        f"χ² of the moment-matched covariance {met(sc, 'cov90')}, {span(vals(sc, 'cov90'))}), `{k1s}` in "
+        f"{met(k1s, 'cov90_z')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90_z')}. The trained Gaussian does not: "
+        f"`{kn}` {met(kn, 'cov90_z')} ({span(vals(kn, 'cov90_z'))}; {span(vals(kn, 'cov90_z', noisy))} at σ = 1e-2, "
         f"where the scaled model estimates the noise scale at {span(vals(sc, 'noise_scale', noisy), lambda x: f'{x:.0f}×')} "
         "the trained Σ_ε). `adaptive` and `adaptive-friction` were trained at σ = 1e-3 only, and a fixed Σ_ε cannot follow a "
         f"larger noise. Without a noise scale the σ = 1e-2 runs fall apart altogether: `{kn}` raises "

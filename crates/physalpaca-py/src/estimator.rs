@@ -406,6 +406,11 @@ pub struct Update {
     pred_mean: Py<PyArray1<f64>>,
     /// Predictive covariance (4, 4).
     pred_cov: Py<PyArray2<f64>>,
+    /// Lower ends (4,) of the 90% intervals of the increment's components
+    /// under the prediction (the run-length mixture's own 5% quantiles).
+    pred_lo: Py<PyArray1<f64>>,
+    /// Upper ends (4,) of those intervals (its 95% quantiles).
+    pred_hi: Py<PyArray1<f64>>,
     /// Log density of the observed increment under the prediction.
     log_likelihood: f64,
     /// `[m_p, l]` after the update (NaN for variants without a physical block).
@@ -446,6 +451,8 @@ impl Update {
 /// One step's numbers, before they become numpy arrays.
 struct StepOut {
     step: Step<f64>,
+    /// The increment's 90% intervals, `(lo, hi)` per component.
+    interval: [(f64, f64); 4],
     mean: [f64; 2],
     std: [f64; 2],
     lo: [f64; 2],
@@ -454,8 +461,9 @@ struct StepOut {
 
 fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64>) -> physalpaca::Result<StepOut> {
     let step = e.update(s, f, n)?;
+    let interval = e.prediction_interval90().unwrap_or([(f64::NAN, f64::NAN); 4]);
     let [mean, std, lo, hi] = physical_rows(e);
-    Ok(StepOut { step, mean, std, lo, hi })
+    Ok(StepOut { step, interval, mean, std, lo, hi })
 }
 
 impl Clone for Box<dyn Held> {
@@ -468,6 +476,8 @@ run_out! {
     RunOut;
     pred_mean: f64 => "pred_mean" [4];
     pred_cov: f64 => "pred_cov" [4, 4];
+    pred_lo: f64 => "pred_lo" [4];
+    pred_hi: f64 => "pred_hi" [4];
     log_likelihood: f64 => "log_likelihood" [];
     mean: f64 => "params_mean" [2];
     std: f64 => "params_std" [2];
@@ -485,6 +495,8 @@ impl RunOut {
         self.pred_mean.extend_from_slice(out.step.prediction.mean.as_slice());
         // Row-major (4, 4) per step.
         self.pred_cov.extend(out.step.prediction.cov.transpose().iter().copied());
+        self.pred_lo.extend(out.interval.iter().map(|r| r.0));
+        self.pred_hi.extend(out.interval.iter().map(|r| r.1));
         self.log_likelihood.push(out.step.log_likelihood);
         self.mean.extend_from_slice(&out.mean);
         self.std.extend_from_slice(&out.std);
@@ -746,6 +758,8 @@ impl Estimator {
         Ok(Update {
             pred_mean: to_py1(py, out.step.prediction.mean.as_slice()).unbind(),
             pred_cov: out.step.prediction.cov.to_pyarray(py).unbind(),
+            pred_lo: to_py1(py, &out.interval.map(|r| r.0)).unbind(),
+            pred_hi: to_py1(py, &out.interval.map(|r| r.1)).unbind(),
             log_likelihood: out.step.log_likelihood,
             params_mean: to_py1(py, &out.mean).unbind(),
             params_std: to_py1(py, &out.std).unbind(),
@@ -769,7 +783,10 @@ impl Estimator {
 
     /// Runs over a trajectory `states (T+1, 4)`, `forces (T,)` from the
     /// current belief; returns a dict of `pred_mean (T, 4)`, `pred_cov
-    /// (T, 4, 4)`, `log_likelihood (T,)`, `params_mean (T, 2)`,
+    /// (T, 4, 4)`, `pred_lo (T, 4)`, `pred_hi (T, 4)` (each component's
+    /// 90% interval under the prediction: the run-length mixture's own 5%
+    /// and 95% quantiles, narrower than `pred_mean ± 1.645·sqrt(pred_cov)`
+    /// where improbable hypotheses predict far off), `log_likelihood (T,)`, `params_mean (T, 2)`,
     /// `params_std (T, 2)`, `params_lo (T, 2)`, `params_hi (T, 2)` (the 90%
     /// intervals), `change_prob (T,)`, `run_length (T,)`, `change_detected
     /// (T,)`, `noise_scale (T,)`, `dof (T,)`. The estimator continues from

@@ -128,6 +128,8 @@ run_out! {
     pred_state_cov: f64 => "pred_state_cov" [4, 4];
     pred_mean: f64 => "pred_mean" [2];
     pred_cov: f64 => "pred_cov" [2, 2];
+    pred_lo: f64 => "pred_lo" [2];
+    pred_hi: f64 => "pred_hi" [2];
     log_likelihood: f64 => "log_likelihood" [];
     mean: f64 => "params_mean" [2];
     std: f64 => "params_std" [2];
@@ -145,6 +147,7 @@ impl ForceRunOut {
     fn push(
         &mut self,
         step: &Step<f64, 2>,
+        interval: Option<[(f64, f64); 2]>,
         r: &[[f64; 2]; 6],
         observed: [f64; 2],
         state: &(State<f64>, nalgebra::Matrix4<f64>),
@@ -155,6 +158,9 @@ impl ForceRunOut {
         self.pred_state_cov.extend(state.1.transpose().iter().copied());
         self.pred_mean.extend_from_slice(step.prediction.mean.as_slice());
         self.pred_cov.extend(step.prediction.cov.transpose().iter().copied());
+        let interval = interval.unwrap_or([(f64::NAN, f64::NAN); 2]);
+        self.pred_lo.extend(interval.iter().map(|r| r.0));
+        self.pred_hi.extend(interval.iter().map(|r| r.1));
         self.log_likelihood.push(step.log_likelihood);
         self.mean.extend_from_slice(&r[0]);
         self.std.extend_from_slice(&r[1]);
@@ -188,7 +194,7 @@ fn run_task(
         let b = State::from_column_slice(&states[4 * k + 4..4 * k + 8]);
         let predicted = predicted(e, &a, f);
         let step = e.update(&a, f, &b).map_err(|err| (k, err))?;
-        out.push(&step, &readout(&*e), e.observed().into(), &predicted);
+        out.push(&step, e.prediction_interval90(), &readout(&*e), e.observed().into(), &predicted);
     }
     Ok(out)
 }
@@ -318,7 +324,13 @@ impl ForceSpaceEstimator {
         let mut out = ForceRunOut::with_capacity(1);
         let predicted = predicted(&*self.inner, &s, f);
         let step = self.inner.update(&s, f, &n).py()?;
-        out.push(&step, &readout(&*self.inner), self.inner.observed().into(), &predicted);
+        out.push(
+            &step,
+            self.inner.prediction_interval90(),
+            &readout(&*self.inner),
+            self.inner.observed().into(),
+            &predicted,
+        );
         let d = out.into_dict(py, &[1])?;
         // One step: drop the leading axis of length 1.
         let single = PyDict::new(py);
@@ -334,7 +346,11 @@ impl ForceSpaceEstimator {
     /// (`observed − pred_mean`), `pred_state (T, 4)` and `pred_state_cov
     /// (T, 4, 4)` (the next state as `predict` gives it before the step; NaN
     /// while the belief names no plant), `pred_mean (T, 2)` and
-    /// `pred_cov (T, 2, 2)` (their predictive, made before the step), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
+    /// `pred_cov (T, 2, 2)` (their predictive, made before the step),
+    /// `pred_lo (T, 2)`, `pred_hi (T, 2)` (each row's 90% interval under
+    /// that predictive: the run-length mixture's own 5% and 95% quantiles,
+    /// narrower than `pred_mean ± 1.645·sqrt(pred_cov)` where improbable
+    /// hypotheses predict far off), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
     /// `params_std`, `params_lo`, `params_hi` (the 90% intervals),
     /// `friction (T, 2)` (`[b_c, b_p]`), `change_prob`, `run_length`,
     /// `change_detected`, `noise_scale`, `dof`. The estimator continues

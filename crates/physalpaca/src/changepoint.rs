@@ -91,6 +91,47 @@ struct Meta<T> {
     log_weight: T,
 }
 
+/// Each live hypothesis' prediction of the last observation, per
+/// component of it: what [`RunLengthPosterior::prediction_interval90`]
+/// needs, kept by the update (not part of the belief: neither compared,
+/// saved nor restored).
+#[derive(Debug, Clone, Copy)]
+struct LastPrediction<T, const K: usize, const D: usize> {
+    /// The hypotheses' weights before the observation (normalized).
+    weight: [T; K],
+    /// `mean[k][h]`: component k of hypothesis h's predictive mean.
+    mean: [Lanes<T, K>; D],
+    /// `var[k][h]`: its predictive variance (the diagonal of its covariance).
+    var: [Lanes<T, K>; D],
+    /// Its degrees of freedom (`∞`: Gaussian).
+    dof: [T; K],
+    /// How many hypotheses it holds; 0 before the first update since the
+    /// belief was built, reset, restored or set.
+    count: usize,
+}
+
+impl<T: Real, const K: usize, const D: usize> LastPrediction<T, K, D> {
+    fn none() -> Self {
+        Self {
+            weight: [T::zero(); K],
+            mean: [[T::zero(); K]; D],
+            var: [[T::zero(); K]; D],
+            dof: [T::zero(); K],
+            count: 0,
+        }
+    }
+
+    /// Records hypothesis h's prediction.
+    fn set(&mut self, h: usize, weight: T, prediction: &Prediction<T, D>, dof: T) {
+        self.weight[h] = weight;
+        for k in 0..D {
+            self.mean[k][h] = prediction.mean[k];
+            self.var[k][h] = prediction.cov[(k, k)];
+        }
+        self.dof[h] = dof;
+    }
+}
+
 /// What one update reports: [`RunLengthPosterior::update`], and so every
 /// estimator's [`crate::OnlineEstimator::update`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,6 +195,8 @@ pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize, const D: 
     /// `change_prob` has been at or below the threshold since.
     since_onset: u64,
     armed: bool,
+    /// The last update's per-hypothesis predictions, for their intervals.
+    last: LastPrediction<T, K, D>,
 }
 
 // A memcpy on purpose: the derived clone is field-wise (see the type's docs).
@@ -214,6 +257,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             steps: 0,
             since_onset: u64::MAX,
             armed: true,
+            last: LastPrediction::none(),
             prior,
             config,
         })
@@ -541,6 +585,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         };
         self.set_hypothesis(0, &hyp);
         self.active = 1;
+        self.last.count = 0;
         Ok(())
     }
 
@@ -558,6 +603,33 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         self.steps = 0;
         self.since_onset = u64::MAX;
         self.armed = true;
+        self.last.count = 0;
+    }
+
+    /// The 90% interval `(5%, 95%)` of each component of the last
+    /// observation under the prediction that the last update made of it
+    /// (`Step::prediction` is that prediction's mean and covariance): the
+    /// quantiles of the mixture over the run-length hypotheses itself, each
+    /// a Gaussian or, under an unknown noise scale, a Student-t matched at
+    /// its 90% quantiles ([`PhysicalEstimate::from_mixture`]'s rule). With
+    /// one hypothesis it is that prediction's own interval, `mean ±
+    /// t₉₅(ν)·sqrt(scale)` (`mean ± 1.645·sqrt(cov)` when the noise is known).
+    ///
+    /// A moment-matched `mean ± 1.645·sqrt(cov)` of a mixture is wider than
+    /// its 90% interval whenever improbable hypotheses predict far from the
+    /// probable ones (young hypotheses that have seen few observations).
+    /// `None` before the first update since the belief was built, reset,
+    /// restored or set.
+    pub fn prediction_interval90(&self) -> Option<[(T, T); D]> {
+        let last = &self.last;
+        if last.count == 0 {
+            return None;
+        }
+        Some(core::array::from_fn(|k| {
+            crate::physical::mixture_interval90(last.count, |h| {
+                (last.weight[h], last.mean[k][h], last.var[k][h], last.dof[h])
+            })
+        }))
     }
 
     fn inflate(&self) -> T {
@@ -743,6 +815,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             return Err(kernel::UPDATE_FAILED);
         }
         kernel::commit::<I, T, D>(mean, cov, inflate, qs, scratch, &prepared.z);
+        self.last.set(0, T::one(), &upd.prediction, self.dof(scale));
+        self.last.count = 1;
         let h = &mut self.hyps[0];
         h.scale = new_scale;
         h.run_length = h.run_length.saturating_add(1);
@@ -810,6 +884,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         }
         let mut g = Grown {
             preds: [Prediction::zeros(); K],
+            dofs: [T::zero(); K],
             ll: [T::zero(); K],
             z: [[T::zero(); K]; D],
             scales: step.scales,
@@ -818,6 +893,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         for j in 0..self.active {
             let (upd, new_scale) = self.prior.observe(&prepared[j], step.scales[j]);
             g.preds[j] = upd.prediction;
+            g.dofs[j] = self.dof(step.scales[j]);
             g.ll[j] = upd.log_likelihood;
             for k in 0..D {
                 g.z[k][j] = prepared[j].z[k];
@@ -930,7 +1006,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let (w_before, old_norm) = self.weights_and_norm();
         // Phase 1, nothing written but the scratch: every hypothesis'
         // prediction and update.
-        let Grown { preds, ll, mut z, scales, mut q } = self.prepare_grown::<I>(&f, y, &noise)?;
+        let Grown { preds, dofs, ll, mut z, scales, mut q } = self.prepare_grown::<I>(&f, y, &noise)?;
         let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
@@ -940,11 +1016,18 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         if !(log_likelihood.finite() && scales[..self.active].iter().all(|s| s.rate.finite())) {
             return Err(Error::NumericalFailure { during: "run-length update" });
         }
+        let record = |last: &mut LastPrediction<T, K, D>, active: usize| {
+            for j in 0..active {
+                last.set(j, w_before[j], &preds[j], dofs[j]);
+            }
+            last.count = active;
+        };
         // The very first observation: a change before any data is the same
         // hypothesis as no change, so no second one is spawned.
         if self.steps == 0 {
             self.steps += 1;
             lanes::commit::<I, T, N, K, D>(&mut self.means, &mut self.covs, inflate, q.as_ref(), &self.scratch, &z, 1);
+            record(&mut self.last, self.active);
             let h = &mut self.hyps[0];
             h.scale = scales[0];
             h.run_length = h.run_length.saturating_add(1);
@@ -974,6 +1057,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         }
         // Phase 2: commit. The fresh hypothesis takes a free slot, or the
         // slot of the least probable grown one (which is then not updated).
+        record(&mut self.last, self.active);
         self.steps += 1;
         for j in 0..self.active {
             let h = &mut self.hyps[j];
@@ -1064,6 +1148,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for Predict
 /// `q[i][h]`).
 struct Grown<T: Real, const N: usize, const K: usize, const D: usize> {
     preds: [Prediction<T, D>; K],
+    /// Each prediction's degrees of freedom.
+    dofs: [T; K],
     ll: [T; K],
     z: [Lanes<T, K>; D],
     scales: [Scale<T>; K],
@@ -1245,6 +1331,78 @@ mod tests {
             hypotheses_are_plain_posteriors::<5, 32>(path, NoiseModel::Known, 0.0, 0.97);
             hypotheses_are_plain_posteriors::<6, 16>(path, NoiseModel::scaled(), 0.0, 1.0);
         }
+    }
+
+    /// `Φ(x)` by Simpson's rule on `φ` (independent of the crate's
+    /// polynomial fit; error below 1e-12 for |x| ≤ 10).
+    fn normal_cdf_by_quadrature(x: f64) -> f64 {
+        let (n, h) = (4000, x / 4000.0);
+        let phi = |t: f64| (-0.5 * t * t).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let inner: f64 = (1..n).map(|i| if i % 2 == 1 { 4.0 } else { 2.0 } * phi(f64::from(i) * h)).sum();
+        0.5 + h / 3.0 * (phi(0.0) + inner + phi(x))
+    }
+
+    /// With the noise known every hypothesis predicts `N(Φμ_h + b, ΦP_hΦᵀ + Σ_ε)`:
+    /// the reported interval's ends are the 5% and 95% points of the mixture
+    /// of those under the weights before the observation, computed here
+    /// from the hypotheses directly. Around a jump, where young hypotheses
+    /// carry weight, it is also narrower than the moment-matched
+    /// `mean ± 1.645·sqrt(cov)`.
+    #[test]
+    fn prediction_interval_is_the_mixtures_own_quantiles() {
+        let mut rl = RunLengthPosterior::<f64, N, 8>::new(prior(), ChangeConfig::default()).unwrap();
+        assert!(rl.prediction_interval90().is_none());
+        let (mut checked, mut narrower) = (0, 0);
+        for (t, (phi, b, y)) in stream(3, 120, &[60], 3.0).into_iter().enumerate() {
+            let w = rl.weights();
+            let preds: Vec<(f64, Vector4<f64>, Matrix4<f64>)> = rl
+                .hypotheses()
+                .enumerate()
+                .map(|(h, (_, mean, cov))| (w[h], phi * mean + b, phi * cov * phi.transpose() + prior().noise_cov()))
+                .collect();
+            let step = rl.update(&phi, &b, &y).unwrap();
+            let interval = rl.prediction_interval90().unwrap();
+            for (k, &(lo, hi)) in interval.iter().enumerate() {
+                let cdf = |x: f64| -> f64 {
+                    preds.iter().map(|(wh, m, c)| wh * normal_cdf_by_quadrature((x - m[k]) / c[(k, k)].sqrt())).sum()
+                };
+                assert!((cdf(lo) - 0.05).abs() < 1e-6 && (cdf(hi) - 0.95).abs() < 1e-6, "step {t}, row {k}: {lo} {hi}");
+                let half = crate::physical::Z90 * step.prediction.cov[(k, k)].sqrt();
+                let m = step.prediction.mean[k];
+                narrower +=
+                    usize::from(preds.len() > 1 && hi - lo < 2.0 * half - 1e-9 && lo > m - half && hi < m + half);
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 480);
+        assert!(narrower > 20, "narrower than the moment-matched interval in {narrower} rows");
+        rl.reset();
+        assert!(rl.prediction_interval90().is_none());
+    }
+
+    /// One hypothesis under an unknown noise scale: the Student-t's own
+    /// quantiles, `mean ± t₉₅(ν)·sqrt(cov·(ν−2)/ν)`, from the step's
+    /// prediction and degrees of freedom; a new belief has none.
+    #[test]
+    fn one_hypothesis_interval_is_its_student_t_quantile() {
+        let mut rl = RunLengthPosterior::<f64, N, 1>::new(
+            prior().with_noise_model(NoiseModel::scaled()).unwrap(),
+            ChangeConfig::default(),
+        )
+        .unwrap();
+        for (phi, b, y) in stream_with_noise(4, 40, &[], 0.0, 9.0) {
+            let step = rl.update(&phi, &b, &y).unwrap();
+            assert!(step.dof.is_finite() && step.dof > 2.0);
+            for (k, (lo, hi)) in rl.prediction_interval90().unwrap().into_iter().enumerate() {
+                let half = crate::physical::t_quantile95(step.dof)
+                    * (step.prediction.cov[(k, k)] * (step.dof - 2.0) / step.dof).sqrt();
+                let m = step.prediction.mean[k];
+                assert!((lo - (m - half)).abs() < 1e-12 * half && (hi - (m + half)).abs() < 1e-12 * half);
+            }
+        }
+        let (mean, cov) = (SVector::<f64, N>::zeros(), SMatrix::<f64, N, N>::identity());
+        rl.set_belief(mean.as_slice(), cov.as_slice()).unwrap();
+        assert!(rl.prediction_interval90().is_none());
     }
 
     #[test]

@@ -438,6 +438,10 @@ impl<T: NetScalar, S: AsRef<[f32]>, M: AsRef<str>, const K: usize> OnlineEstimat
         }
     }
 
+    fn prediction_interval90(&self) -> Option<[(T, T); 4]> {
+        on_belief!(&self.belief, p => p.prediction_interval90())
+    }
+
     /// The pole's mass and length with delta-method uncertainty, for the
     /// adaptive variants (`None` for the others). With K > 1 it is read from
     /// the moment-matched mixture over run lengths. The physical floor, if

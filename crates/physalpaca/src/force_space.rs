@@ -407,6 +407,11 @@ pub trait ForceEstimator<T: Real> {
     /// The rows `y` (after the filter) that the last update absorbed, whose
     /// predictive its step reported; zero before the first.
     fn observed(&self) -> Vector2<T>;
+    /// The 90% interval `(5%, 95%)` of each of the last update's rows under
+    /// the prediction made before it: the mixture's own quantiles
+    /// ([`RunLengthPosterior::prediction_interval90`]); `None` before the
+    /// first update since the estimator was built or reset.
+    fn prediction_interval90(&self) -> Option<[(T, T); FORCE_ROWS]>;
     /// The pole: `l = θ₃` and `m_p = θ₁/θ₃` with their standard deviations
     /// (delta method on the moment-matched mixture) and the mixture's own
     /// 90% intervals.
@@ -465,6 +470,9 @@ macro_rules! force_estimator_common {
         }
         fn observed(&self) -> Vector2<T> {
             self.observed
+        }
+        fn prediction_interval90(&self) -> Option<[(T, T); $crate::force_space::FORCE_ROWS]> {
+            self.belief.prediction_interval90()
         }
         fn physical(&self) -> Result<PhysicalEstimate<T>> {
             $crate::force_space::pole_of(&self.belief)

@@ -200,6 +200,9 @@ impl<T: Real, const K: usize> OnlineEstimator<T> for NominalEstimator<T, K> {
         let (a, b) = self.nominal.features(state, force)?;
         self.belief.update(&a, &b, &(next_state - state))
     }
+    fn prediction_interval90(&self) -> Option<[(T, T); 4]> {
+        self.belief.prediction_interval90()
+    }
 
     /// The pole's mass and length with delta-method uncertainty (from the
     /// moment-matched mixture over run lengths when K > 1); always `Some`.

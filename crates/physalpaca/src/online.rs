@@ -76,6 +76,13 @@ pub trait OnlineEstimator<T: Real> {
     /// Absorbs the observed transition `state —input→ next_state`. Returns
     /// the prediction made before it and the change-detection read-out.
     fn update(&mut self, state: &Self::State, input: Self::Input, next_state: &Self::State) -> Result<Step<T>>;
+    /// The 90% interval `(5%, 95%)` of each component of the last update's
+    /// increment under the prediction made before it: the quantiles of the
+    /// mixture over run lengths itself, not `mean ± 1.645·sqrt(cov)` of its
+    /// moments ([`RunLengthPosterior::prediction_interval90`](crate::RunLengthPosterior::prediction_interval90)).
+    /// `None` before the first update since the estimator was built, reset
+    /// or restored.
+    fn prediction_interval90(&self) -> Option<[(T, T); 4]>;
 
     /// The physical parameters with uncertainty, for an estimator with a
     /// physical block (`None` otherwise, whose θ has no physical meaning).

@@ -113,6 +113,31 @@ fn normal_cdf<T: Real>(x: T) -> T {
     normal_cdf_pdf(x).0
 }
 
+/// The factor from a component's standard deviation to the σ of the
+/// Gaussian with the same 90% quantiles: 1 for a Gaussian (`dof = ∞`), and
+/// for a Student-t with `dof = ν > 2` degrees of freedom, whose variance is
+/// `scale·ν/(ν−2)`, `t₉₅(ν)·sqrt((ν−2)/ν)/z₉₅`.
+fn t_matched_factor<T: Real>(dof: T) -> T {
+    if dof.finite() { t_quantile95(dof) / T::lit(Z90) * ((dof - T::lit(2.0)) / dof).sqrt() } else { T::one() }
+}
+
+/// The 90% interval `(5%, 95%)` of a mixture of `n` scalar components,
+/// `comp(j) = (w_j, μ_j, var_j, ν_j)` (weights normalized, ≥ 0): each a
+/// Gaussian of variance `var_j` (`ν_j = ∞`) or a Student-t of variance
+/// `var_j` and `ν_j > 2` degrees of freedom, matched at its 90% quantiles
+/// as in [`PhysicalEstimate::from_mixture`]. One component gives its own
+/// quantiles, `μ ± t₉₅(ν)·sqrt(var·(ν−2)/ν)` (`μ ± 1.645·sqrt(var)` for a
+/// Gaussian). No allocation.
+pub(crate) fn mixture_interval90<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> (T, T) {
+    let tiny = T::default_epsilon();
+    let matched = |j: usize| {
+        let (w, mu, var, dof) = comp(j);
+        (w, mu, (var.max(T::zero()).sqrt() * t_matched_factor(dof)).max(tiny * mu.abs() + tiny))
+    };
+    let z = T::lit(Z90);
+    (mixture_quantile(n, matched, T::lit(0.05), -z), mixture_quantile(n, matched, T::lit(0.95), z))
+}
+
 /// The `p` quantile of the mixture `Σ w_j N(μ_j, σ_j²)` of `n` components
 /// (`comp(j) = (w_j, μ_j, σ_j)`, weights normalized, `σ_j > 0`): Newton's
 /// method on the distribution function, kept inside the bracket that the
@@ -311,12 +336,10 @@ impl<T: Real> PhysicalEstimate<T> {
             return Ok(est);
         }
         // Each component as (weight, mean, σ) of a Gaussian with the component's
-        // 90% quantiles: σ = t₉₅(ν)·sqrt(scale)/z₉₅, scale = cov·(ν−2)/ν.
+        // 90% quantiles (`t_matched_factor`).
         let z = T::lit(Z90);
         let tiny = T::default_epsilon();
-        let factor = |c: &Component<T>| {
-            if c.dof.finite() { t_quantile95(c.dof) / z * ((c.dof - T::lit(2.0)) / c.dof).sqrt() } else { T::one() }
-        };
+        let factor = |c: &Component<T>| t_matched_factor(c.dof);
         let mass = |j: usize| {
             let c = &components[j];
             let sd = (c.cov[(0, 0)].max(T::zero()).sqrt() * factor(c)).max(tiny * c.mean[0].abs() + tiny);

@@ -119,6 +119,9 @@ impl<T: NetScalar, const K: usize> OnlineEstimator<T> for Pretrained<T, K> {
     fn update(&mut self, state: &State<T>, input: T, next_state: &State<T>) -> Result<Step<T>> {
         forward!(self, e => e.update(state, input, next_state))
     }
+    fn prediction_interval90(&self) -> Option<[(T, T); 4]> {
+        forward!(self, e => e.prediction_interval90())
+    }
     fn physical(&self) -> Option<Result<PhysicalEstimate<T>>> {
         forward!(self, e => e.physical())
     }
@@ -289,6 +292,9 @@ impl<T: Real, const K: usize> ForceEstimator<T> for PretrainedForce<T, K> {
     }
     fn observed(&self) -> Vector2<T> {
         forward_force!(self, e => e.observed())
+    }
+    fn prediction_interval90(&self) -> Option<[(T, T); FORCE_ROWS]> {
+        forward_force!(self, e => e.prediction_interval90())
     }
     fn physical(&self) -> Result<PhysicalEstimate<T>> {
         forward_force!(self, e => e.physical())
