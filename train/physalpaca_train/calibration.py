@@ -1132,6 +1132,9 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
     md += ["", "## Per condition, every metric", "",
            f"±@{at[1]}: median interval half-width 1.645·std / truth after {at[1]} transitions (target ≤ 5% at "
            "σ ≤ 3e-3). noise scale: median estimated scale E[s] (Σ = s·Σ_ε) over the run, `noise=\"scaled\"` only. "
+           "cov90 (χ²): steps with eᵀC⁻¹e below the χ² 0.9 quantile, C the reported (moment-matched) `pred_cov`; "
+           "cov90 (intervals): components inside the estimator's own 90% interval (`pred_lo`, `pred_hi`); "
+           "cov90 (±1.645 sd): inside the moment-matched `pred_mean ± 1.645·sqrt(C_ii)` (for comparison). "
            "`inverse-ls` reports errors only.", ""]
     for c in res["conditions"]:
         cond = Condition(**c["condition"])
