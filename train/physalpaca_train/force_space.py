@@ -345,9 +345,9 @@ def judge(res: dict, label: str) -> list:
     add("fa", f"false alarms ≤ {TARGETS['fa']:g} / 1000 (no-change runs)",
         [at_most(cond.name, rows[label]["false_alarms_per_1000"], TARGETS["fa"], lambda x: f"{x:.2f}")
          for cond, rows in _cond_rows(res) if "false_alarms_per_1000" in rows[label]])
-    add("cov", f"one-step predictive 90% coverage in [{lo:g}, {hi:g}]",
-        [(cond.name, lo <= (x := rows[label]["cov90"]) <= hi, frac(x), outside(x))
-         for cond, rows in _cond_rows(res) if "cov90" in rows[label]])
+    add("cov", f"one-step predictive 90% coverage (its own intervals) in [{lo:g}, {hi:g}]",
+        [(cond.name, lo <= (x := rows[label]["cov90_z"]) <= hi, frac(x), outside(x))
+         for cond, rows in _cond_rows(res) if "cov90_z" in rows[label]])
     cells = []
     for cond, rows in _cond_rows(res):
         m = rows[label]
@@ -396,12 +396,12 @@ def span(xs, fmt=frac) -> str:
 def condition_table(rows: dict, at) -> str:
     ns = "/".join(map(str, at))
     cs = "/".join(map(str, COVER_AT))
-    head = ["method", "tasks", "FA/1000", "cov90 (χ²)", "χ² dof", f"m_p err @{ns}", f"l err @{ns}",
+    head = ["method", "tasks", "FA/1000", "cov90 (χ²)", "χ² dof", "cov90 (intervals)", f"m_p err @{ns}", f"l err @{ns}",
             f"m_p cov90 @{cs}", f"l cov90 @{cs}", f"m_p / l cov90 (±1.645·std) @{cs}", "m_p bias @100"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     for label, m in rows.items():
         cells = [label, str(m["tasks"]), num(m.get("false_alarms_per_1000"), "{:.2f}"), frac(m.get("cov90")),
-                 num(m.get("chi2_dof"), "{:d}"), "/".join(pct(m.get(f"mp@{n}")) for n in at),
+                 num(m.get("chi2_dof"), "{:d}"), frac(m.get("cov90_z")), "/".join(pct(m.get(f"mp@{n}")) for n in at),
                  "/".join(pct(m.get(f"l@{n}")) for n in at), "/".join(frac(m.get(f"mp_cover@{n}")) for n in COVER_AT),
                  "/".join(frac(m.get(f"l_cover@{n}")) for n in COVER_AT),
                  " / ".join("/".join(frac(m.get(f"{p}_cover_std@{n}")) for n in COVER_AT) for p in ("mp", "l")),
@@ -413,7 +413,7 @@ def condition_table(rows: dict, at) -> str:
 def headline_table(res: dict, labels) -> str:
     n0, n1 = TARGETS["early_n"], TARGETS["mp_unmodelled_n"]
     lines = [f"| condition | method | tasks | m_p err @{n0} | l err @{n0} | m_p err @{n1} | l err @{n1} | FA/1000 | "
-             f"cov90 (χ²) | m_p / l cov90 @{n1} |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             f"cov90 (intervals) | m_p / l cov90 @{n1} |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for cond, rows in _cond_rows(res):
         for label in labels:
             if label not in rows:
@@ -421,7 +421,7 @@ def headline_table(res: dict, labels) -> str:
             m = rows[label]
             lines.append(f"| {cond.name} | {label} | {m['tasks']} | {pct(m[f'mp@{n0}'])} | {pct(m[f'l@{n0}'])} | "
                          f"{pct(m[f'mp@{n1}'])} | {pct(m[f'l@{n1}'])} | "
-                         f"{num(m.get('false_alarms_per_1000'), '{:.2f}')} | {frac(m.get('cov90'))} | "
+                         f"{num(m.get('false_alarms_per_1000'), '{:.2f}')} | {frac(m.get('cov90_z'))} | "
                          f"{frac(m.get(f'mp_cover@{n1}'))} / {frac(m.get(f'l_cover@{n1}'))} |")
     return "\n".join(lines) + "\n"
 
@@ -506,7 +506,7 @@ def reading(res: dict, judged: dict) -> str:
             f"{span(vals(F, f'l@{n1}', w), pct)}, `{ILS_F}` {span(vals(ILS_F, f'l@{n1}', w), pct)}. `{F}` raises "
             f"{span(vals(F, 'false_alarms_per_1000', w))} false alarms / 1000 there (`{ADAPTIVE}`: "
             f"{span(vals(ADAPTIVE, 'false_alarms_per_1000', w))}), one-step coverage "
-            f"{span(vals(F, 'cov90', w))} ({ADAPTIVE}: {span(vals(ADAPTIVE, 'cov90', w))}).")
+            f"{span(vals(F, 'cov90_z', w))} ({ADAPTIVE}: {span(vals(ADAPTIVE, 'cov90_z', w))}).")
     unmod = lambda c: c.effect in UNMODELLED  # noqa: E731
     clean_low = lambda c: c.effect == "none" and c.sigma == SIGMAS[0]  # noqa: E731
     if FORCE_K1 in conds[0][1]:
@@ -526,15 +526,16 @@ def reading(res: dict, judged: dict) -> str:
             + (f": the K = {K} mixture's read-out is less sharp than one posterior even with few alarms."
                if max(vals(FORCE_K1, f'mp@{n1}', clean_low)) < min(vals(F, f'mp@{n1}', clean_low)) else "."))
     out.append(
-        f"- **Calibration of `{F}`.** One-step χ²(2) coverage {span(vals(F, 'cov90'))} over all conditions "
-        f"({span(vals(F, 'cov90', point))} on the point mass without an effect); parameter coverage after "
+        f"- **Calibration of `{F}`.** One-step coverage of its own 90% intervals {span(vals(F, 'cov90_z'))} over all "
+        f"conditions ({span(vals(F, 'cov90_z', point))} on the point mass without an effect; χ²(2) of the "
+        f"moment-matched covariance {span(vals(F, 'cov90'))}, {span(vals(F, 'cov90', point))}); parameter coverage after "
         f"{COVER_AT[0]} m_p {span(vals(F, f'mp_cover@{COVER_AT[0]}'))}, l {span(vals(F, f'l_cover@{COVER_AT[0]}'))}; "
         f"after {COVER_AT[1]} m_p {span(vals(F, f'mp_cover@{COVER_AT[1]}'))}, l "
         f"{span(vals(F, f'l_cover@{COVER_AT[1]}'))} (with mean ± 1.645·std instead of its own quantiles: m_p "
         f"{span(vals(F, f'mp_cover_std@{COVER_AT[1]}'))}, l {span(vals(F, f'l_cover_std@{COVER_AT[1]}'))}). "
         f"False alarms {span(vals(F, 'false_alarms_per_1000'))} / 1000 "
-        f"(`{ADAPTIVE}`: {span(vals(ADAPTIVE, 'false_alarms_per_1000'))}; one-step χ²(4) coverage "
-        f"{span(vals(ADAPTIVE, 'cov90'))}).")
+        f"(`{ADAPTIVE}`: {span(vals(ADAPTIVE, 'false_alarms_per_1000'))}; one-step coverage of its intervals "
+        f"{span(vals(ADAPTIVE, 'cov90_z'))}, χ²(4) {span(vals(ADAPTIVE, 'cov90'))}).")
     sw = []
     for rows, info in zip(res["switch"], res["switch_info"]):
         parts = [f"`{lb}` {num(rows[lb]['median_delay'], '{:.0f}')} / {pct(rows[lb]['missed'])}"
@@ -590,7 +591,9 @@ def write_markdown(res: dict, judged: dict) -> str:
         f"Errors: median |estimate / truth − 1| after n transitions (`–`: no task has an estimate); coverage: the "
         f"estimator's own 90% interval (its 5% and 95% quantiles; ±1.645·std: mean ± 1.645·params_std); cov90: "
         f"one-step coverage over transitions {START}..{T - 1} against the "
-        f"χ² quantile of the dof column ({CHI2_4_90:.2f} for 4, {CHI2_2_90:.2f} for 2); bias: signed median.",
+        f"χ² quantile of the dof column ({CHI2_4_90:.2f} for 4, {CHI2_2_90:.2f} for 2) with the moment-matched "
+        f"`pred_cov`; cov90 (intervals): components inside the estimator's own 90% interval (`pred_lo`, `pred_hi`, "
+        f"the predictive's quantiles); bias: signed median.",
         "",
     ]
     for c in res["conditions"]:
