@@ -79,7 +79,7 @@ pub trait OnlineEstimator<T: Real> {
     /// The 90% interval `(5%, 95%)` of each component of the last update's
     /// increment under the prediction made before it: the quantiles of the
     /// mixture over run lengths itself, not `mean ± 1.645·sqrt(cov)` of its
-    /// moments ([`RunLengthPosterior::prediction_interval90`](crate::RunLengthPosterior::prediction_interval90)).
+    /// moments ([`RunLengthPosterior::prediction_interval90`](crate::changepoint::RunLengthPosterior::prediction_interval90)).
     /// `None` before the first update since the estimator was built, reset
     /// or restored.
     fn prediction_interval90(&self) -> Option<[(T, T); 4]>;
