@@ -12,6 +12,10 @@ import numpy as np
 import physalpaca
 from physalpaca_train import calibration as C
 
+# `floor=F` (not an estimator option): widen each interval as the adaptive models' physical floor does,
+# each side sqrt(side² + (1.645·F·|x|)²), x the midpoint, to see what a floor of F would cover.
+floor = next((float(a.split("=", 1)[1]) for a in sys.argv[5:] if a.startswith("floor=")), 0.0)
+sys.argv = [a for a in sys.argv if not a.startswith("floor=")]
 fam, sigma = sys.argv[1], float(sys.argv[2])
 fric = len(sys.argv) > 3 and sys.argv[3] == "friction"
 K = int(sys.argv[4]) if len(sys.argv) > 4 else 16
@@ -24,6 +28,9 @@ out = physalpaca.ForceSpaceEstimator(max_hypotheses=K, **opts).run_batch(tasks.s
 truth = tasks.truth
 for n in (10, 20, 50, 100, 200, 500, 1000):
     est, lo, hi, sd = (out[k][:, n - 1] for k in ("params_mean", "params_lo", "params_hi", "params_std"))
+    if floor:
+        mid, h = 0.5 * (lo + hi), 1.6448536269514722 * floor * np.abs(0.5 * (lo + hi))
+        lo, hi = mid - np.sqrt((mid - lo) ** 2 + h ** 2), mid + np.sqrt((hi - mid) ** 2 + h ** 2)
     cov = np.mean((lo < truth) & (truth < hi), axis=0)
     z = (0.5 * (lo + hi) - truth) / ((hi - lo) / (2 * 1.6448536269514722))
     print(f"n={n:5d} cov m_p {cov[0]:.2f} l {cov[1]:.2f} | rms z m_p {np.sqrt(np.mean(z[:,0]**2)):.2f} l {np.sqrt(np.mean(z[:,1]**2)):.2f} "
