@@ -183,6 +183,21 @@ def random_states(rng, n, omega=2.0):
 # --------------------------------------------------------------------------
 
 
+def assert_student_t_intervals(run):
+    """A run's `pred_lo`/`pred_hi` of one Student-t predictive per step are its own
+    5%/95% quantiles: `pred_mean ± t95(ν)·sqrt(scale)`, `scale = pred_cov·(ν−2)/ν`,
+    against scipy's t.ppf to the Cornish-Fisher expansion's accuracy (3e-4 at
+    ν ≥ 4; about 1e-3 below, the first steps' ν = 2·0.95·a₀ = 3.8)."""
+    from scipy import stats
+
+    nu = run["dof"][:, None]
+    scale_sd = np.sqrt(np.diagonal(run["pred_cov"], axis1=1, axis2=2) * (nu - 2) / nu)
+    t95 = stats.t.ppf(0.95, nu)
+    tol = np.where(nu >= 4, 2e-4, 2e-3)
+    assert np.all(np.abs((run["pred_hi"] - run["pred_mean"]) / scale_sd / t95 - 1) < tol)
+    assert np.all(np.abs((run["pred_mean"] - run["pred_lo"]) / scale_sd / t95 - 1) < tol)
+
+
 def names_argument(msg, name):
     """`name` appears in `msg` as a whole identifier (so `state` does not
     match inside `next_state` or `state0`)."""

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import physalpaca
-from conftest import random_rollout, ref_shaped_noise
+from conftest import assert_student_t_intervals, random_rollout, ref_shaped_noise
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
 # The shipped set, pinned on purpose (the bindings' tests do not import the
@@ -106,21 +106,14 @@ def test_prediction_intervals_are_the_predictives_quantiles():
     (to the Cornish-Fisher expansion's 3e-4 at ν ≥ 4). One Gaussian: mean ± 1.645 sd.
     A mixture (K = 16): inside the moment-matched ± 1.645 sd wherever young
     hypotheses widen pred_cov, and the update reports the run's last row."""
-    stats = pytest.importorskip("scipy.stats")
+    pytest.importorskip("scipy.stats")
     states, forces = rollout(T=60)
     z90 = 1.6448536269514722
     r = physalpaca.Estimator.pretrained("adaptive", noise="known").run(states, forces)
     sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2))
     np.testing.assert_allclose(r["pred_lo"], r["pred_mean"] - z90 * sd, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(r["pred_hi"], r["pred_mean"] + z90 * sd, rtol=1e-12, atol=1e-15)
-    r = physalpaca.Estimator.pretrained("adaptive", noise="scaled").run(states, forces)
-    nu = r["dof"][:, None]
-    scale_sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2) * (nu - 2) / nu)
-    t95 = stats.t.ppf(0.95, nu)
-    # The first step's ν = 2·0.95·a₀ = 3.8 is below the expansion's ν ≥ 4.
-    tol = np.where(nu >= 4, 2e-4, 2e-3)
-    assert np.all(np.abs((r["pred_hi"] - r["pred_mean"]) / scale_sd / t95 - 1) < tol)
-    assert np.all(np.abs((r["pred_mean"] - r["pred_lo"]) / scale_sd / t95 - 1) < tol)
+    assert_student_t_intervals(physalpaca.Estimator.pretrained("adaptive", noise="scaled").run(states, forces))
     est = physalpaca.Estimator.pretrained("adaptive", noise="scaled", max_hypotheses=16)
     r = est.run(states, forces)
     lo, hi, mean = r["pred_lo"], r["pred_hi"], r["pred_mean"]

@@ -11,6 +11,7 @@ import pytest
 from scipy import stats
 
 import physalpaca
+from conftest import assert_student_t_intervals
 
 G, DT, MC = 9.81, 0.05, 1.0
 
@@ -111,16 +112,8 @@ def test_row_intervals_are_the_predictives_quantiles(data):
     """K = 1: each row's Student-t 5%/95% quantiles (scipy's t.ppf, to the
     Cornish-Fisher expansion's 3e-4). K = 16: narrower than the moment-matched
     ± 1.645 sd in most steps, the young hypotheses' spread being in pred_cov."""
-    stats = pytest.importorskip("scipy.stats")
     states, forces = data
-    r = physalpaca.ForceSpaceEstimator().run(states, forces)
-    nu = r["dof"][:, None]
-    scale_sd = np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2) * (nu - 2) / nu)
-    t95 = stats.t.ppf(0.95, nu)
-    # Below ν = 4 (the first steps) the expansion is good to about 1e-3.
-    tol = np.where(nu >= 4, 2e-4, 2e-3)
-    assert np.all(np.abs((r["pred_hi"] - r["pred_mean"]) / scale_sd / t95 - 1) < tol)
-    assert np.all(np.abs((r["pred_mean"] - r["pred_lo"]) / scale_sd / t95 - 1) < tol)
+    assert_student_t_intervals(physalpaca.ForceSpaceEstimator().run(states, forces))
     r = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run(states, forces)
     gauss = 2 * 1.6448536269514722 * np.sqrt(np.diagonal(r["pred_cov"], axis1=1, axis2=2))
     assert (r["pred_lo"] < r["pred_mean"]).all() and (r["pred_mean"] < r["pred_hi"]).all()

@@ -1007,7 +1007,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         // Phase 1, nothing written but the scratch: every hypothesis'
         // prediction and update.
         let Grown { preds, dofs, ll, mut z, scales, mut q } = self.prepare_grown::<I>(&f, y, &noise)?;
-        let dof = self.dof(self.prior.time_update(self.hyps[self.map_index()].scale).0);
+        let dof = dofs[self.map_index()];
         let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
         let joint = |j: usize| ll[j] + log_w[j];

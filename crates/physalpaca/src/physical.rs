@@ -335,28 +335,19 @@ impl<T: Real> PhysicalEstimate<T> {
         {
             return Ok(est);
         }
-        // Each component as (weight, mean, σ) of a Gaussian with the component's
-        // 90% quantiles (`t_matched_factor`).
-        let z = T::lit(Z90);
-        let tiny = T::default_epsilon();
-        let factor = |c: &Component<T>| t_matched_factor(c.dof);
-        let mass = |j: usize| {
+        // Each component a Gaussian with the component's 90% quantiles
+        // (`mixture_interval90`); the length's variance by its delta method.
+        let n = components.len();
+        est.pole_mass_interval = mixture_interval90(n, |j| {
             let c = &components[j];
-            let sd = (c.cov[(0, 0)].max(T::zero()).sqrt() * factor(c)).max(tiny * c.mean[0].abs() + tiny);
-            (c.weight / total, c.mean[0], sd)
-        };
-        let length = |j: usize| {
+            (c.weight / total, c.mean[0], c.cov[(0, 0)], c.dof)
+        });
+        est.pole_length_interval = mixture_interval90(n, |j| {
             let c = &components[j];
             let (t0, t1) = (c.mean[0], c.mean[1]);
             let grad = Vector2::new(-t1 / (t0 * t0), T::one() / t0);
-            let sd = ((grad.transpose() * c.cov * grad)[0].max(T::zero()).sqrt() * factor(c))
-                .max(tiny * (t1 / t0).abs() + tiny);
-            (c.weight / total, t1 / t0, sd)
-        };
-        let n = components.len();
-        let (lo, hi) = (T::lit(0.05), T::lit(0.95));
-        est.pole_mass_interval = (mixture_quantile(n, mass, lo, -z), mixture_quantile(n, mass, hi, z));
-        est.pole_length_interval = (mixture_quantile(n, length, lo, -z), mixture_quantile(n, length, hi, z));
+            (c.weight / total, t1 / t0, (grad.transpose() * c.cov * grad)[0], c.dof)
+        });
         est.checked()
     }
 
