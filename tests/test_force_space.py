@@ -20,8 +20,37 @@ def wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def ref_rows(s, f, n):
-    """(Phi (2, 6), y (2,)) of one transition, from the design's equations."""
+def ref_pole_quadrature(s, n, a, coupling):
+    """The pole row's left side by quadrature inside the step: θ(t) the cubic
+    Hermite interpolant of θ, ω at both ends, 3-point Gauss–Legendre averages,
+    ẍ(t) = a + c·(u(t) − avg u) with u = d(ω cos θ)/dt, the covariance by parts."""
+    th0, w0, w1 = s[2], s[3], n[3]
+    th1 = th0 + wrap(n[2] - s[2])
+    nodes, weights = np.polynomial.legendre.leggauss(3)
+    mean_cos = mean_sin = mean_w2sc = 0.0
+    for x, wt in zip((nodes + 1) / 2, weights / 2):
+        theta = ((2 * x**3 - 3 * x**2 + 1) * th0 + (x**3 - 2 * x**2 + x) * DT * w0
+                 + (3 * x**2 - 2 * x**3) * th1 + (x**3 - x**2) * DT * w1)
+        omega = np.polyval(np.polyder([2, -3, 0, 1]), x) * th0 / DT + np.polyval([3, -4, 1], x) * w0 \
+            + np.polyval([-6, 6, 0], x) * th1 / DT + np.polyval([3, -2, 0], x) * w1
+        mean_cos += wt * math.cos(theta)
+        mean_sin += wt * math.sin(theta)
+        mean_w2sc += wt * omega**2 * math.sin(theta) * math.cos(theta)
+    c0, c1 = math.cos(s[2]), math.cos(n[2])
+    mean_u = (w1 * c1 - w0 * c0) / DT
+    cov_u_cos = (w1 * c1**2 - w0 * c0**2) / DT + mean_w2sc - mean_u * mean_cos
+    return -(a * mean_cos + coupling * cov_u_cos + G * mean_sin)
+
+
+def ref_coupling(mean):
+    """−m_p·l/(m_c + m_p) from θ's mean: −θ₁/(m_c + θ₀), clamped to [−θ₃, 0]."""
+    mass, ratio = MC + mean[0], mean[1] / (MC + mean[0])
+    return -min(max(ratio, 0.0), mean[3]) if mass > 0 and mean[3] > 0 else 0.0
+
+
+def ref_rows(s, f, n, coupling=None):
+    """(Phi (2, 6), y (2,)) of one transition, from the design's equations:
+    the pole row in its midpoint form, or by quadrature with `coupling`."""
     a, alpha = (n[1] - s[1]) / DT, (n[3] - s[3]) / DT
     dth = wrap(n[2] - s[2])
     th = s[2] + dth / 2
@@ -31,7 +60,9 @@ def ref_rows(s, f, n):
     v0, v1 = s[1], n[1]
     sign = (abs(v1) - abs(v0)) / (v1 - v0) if v1 != v0 else float(np.sign(v0))  # mean of sgn v, v linear
     phi = np.array([[a, moment, (v0 + v1) / 2, 0, 0, sign], [0, 0, 0, alpha, dth / DT, 0]])
-    y = np.array([f - MC * a, -(a * math.cos(th) + G * math.sin(th)) * sinc])
+    pole = (-(a * math.cos(th) + G * math.sin(th)) * sinc if coupling is None
+            else ref_pole_quadrature(s, n, a, coupling))
+    y = np.array([f - MC * a, pole])
     return phi, y
 
 
@@ -61,14 +92,42 @@ def data():
 
 def test_observed_rows_match_the_reference(data):
     states, forces = data
-    out = physalpaca.ForceSpaceEstimator(smoothing="none").run(states, forces)
+    est = physalpaca.ForceSpaceEstimator(smoothing="none", pole_row="midpoint")
+    assert est.pole_row == "midpoint"
+    out = est.run(states, forces)
     ref = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
     np.testing.assert_allclose(out["observed"], ref, rtol=1e-12, atol=1e-12)
 
 
+def test_quadrature_rows_and_their_coupling_match_the_reference(data):
+    """The default pole row: the quadrature with the coupling from the
+    posterior mean before each step, against the batch information form run
+    alongside (known noise, K = 1, so the mixture mean is the mean)."""
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(smoothing="none", noise="known", process_noise=0.0)
+    assert est.pole_row == "quadrature" and physalpaca.ForceSpaceEstimator(basis="force-learned").pole_row == "midpoint"
+    out = est.run(states, forces)
+    mean0, cov0 = ref_prior()
+    prec, info = np.linalg.inv(cov0), np.linalg.solve(cov0, mean0)
+    inv_noise, mean, ys = np.linalg.inv(NOISE), mean0, []
+    for k in range(len(forces)):
+        phi, y = ref_rows(states[k], forces[k], states[k + 1], ref_coupling(mean))
+        ys.append(y)
+        prec += phi.T @ inv_noise @ phi
+        info += phi.T @ inv_noise @ y
+        mean = np.linalg.solve(prec, info)
+    np.testing.assert_allclose(out["observed"], np.array(ys), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(est.posterior()[0], mean, rtol=1e-9, atol=1e-12)
+    # The correction is small but not nothing: it is what the midpoint form leaves out.
+    mid = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
+    gap = np.abs(out["observed"][:, 1] - mid[:, 1])
+    assert gap.max() > 1e-4 and gap.max() < 0.05 * np.abs(mid[:, 1]).max()
+    np.testing.assert_array_equal(out["observed"][:, 0], mid[:, 0])
+
+
 def test_binomial_filter_is_the_causal_1_2_1_average(data):
     states, forces = data
-    out = physalpaca.ForceSpaceEstimator(smoothing="binomial").run(states, forces)
+    out = physalpaca.ForceSpaceEstimator(smoothing="binomial", pole_row="midpoint").run(states, forces)
     raw = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
     np.testing.assert_allclose(out["observed"][0], raw[0], atol=1e-12)
     np.testing.assert_allclose(out["observed"][1], (raw[0] + raw[1]) / 2, atol=1e-12)
@@ -77,7 +136,7 @@ def test_binomial_filter_is_the_causal_1_2_1_average(data):
 
 def test_known_noise_posterior_is_the_batch_formula(data):
     states, forces = data
-    est = physalpaca.ForceSpaceEstimator(smoothing="none", noise="known", process_noise=0.0)
+    est = physalpaca.ForceSpaceEstimator(smoothing="none", pole_row="midpoint", noise="known", process_noise=0.0)
     est.run(states, forces)
     mean0, cov0 = ref_prior()
     prec, info = np.linalg.inv(cov0), np.linalg.solve(cov0, mean0)
@@ -98,8 +157,8 @@ def test_scaled_first_step_is_the_bivariate_student_t(data):
     est = physalpaca.ForceSpaceEstimator(smoothing="none", noise="scaled", scale_shape=a0, scale_rate=b0,
                                          scale_discount=1.0, process_noise=0.0)
     u = est.update(states[0], forces[0], states[1])
-    phi, y = ref_rows(states[0], forces[0], states[1])
     mean0, cov0 = ref_prior()
+    phi, y = ref_rows(states[0], forces[0], states[1], ref_coupling(mean0))
     scale = (b0 / a0) * (phi @ cov0 @ phi.T + NOISE)
     want = stats.multivariate_t(loc=phi @ mean0, shape=scale, df=2 * a0).logpdf(y)
     assert u["log_likelihood"] == pytest.approx(want, rel=1e-10)
@@ -151,10 +210,11 @@ def test_recovers_the_pole_and_friction(data):
 
 def test_pickle_continues_exactly(data):
     states, forces = data
-    est = physalpaca.ForceSpaceEstimator(max_hypotheses=4, smoothing="binomial")
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=4, smoothing="binomial", pole_row="midpoint")
     est.run(states[:61], forces[:60])
     back = pickle.loads(pickle.dumps(est))
     assert back.max_hypotheses == 4 and back.count == 60 and back.smoothing == "binomial"
+    assert back.pole_row == "midpoint"
     a, b = est.run(states[60:], forces[60:]), back.run(states[60:], forces[60:])
     for key in a:
         np.testing.assert_array_equal(a[key], b[key])
@@ -180,7 +240,8 @@ def test_refusals_name_the_argument_and_change_nothing(data):
     with pytest.raises(physalpaca.InvalidInputError, match="step 6"):
         est.run(bad, forces[:10])
     assert est.state_bytes() == before
-    for kwargs, name in [({"smoothing": "median"}, "smoothing"), ({"max_hypotheses": 3}, "max_hypotheses"),
+    for kwargs, name in [({"smoothing": "median"}, "smoothing"), ({"pole_row": "exact"}, "pole_row"),
+                         ({"max_hypotheses": 3}, "max_hypotheses"),
                          ({"noise_shape": "none"}, "noise_shape"), ({"hazard": 2.0}, "hazard"),
                          ({"dt": -1.0}, "dt")]:
         with pytest.raises(physalpaca.InvalidInputError, match=name):

@@ -315,6 +315,7 @@ class ForceSpaceEstimator:
         cls,
         *,
         smoothing: Literal["binomial", "none"] = "binomial",
+        pole_row: Optional[Literal["quadrature", "midpoint"]] = None,
         cart_mass: float = 1.0,
         gravity: float = 9.81,
         dt: float = 0.05,
@@ -344,6 +345,8 @@ class ForceSpaceEstimator:
     def max_hypotheses(self) -> int: ...
     @property
     def smoothing(self) -> str: ...
+    @property
+    def pole_row(self) -> str: ...
     @property
     def noise(self) -> str: ...
     @property

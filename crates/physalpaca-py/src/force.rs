@@ -13,7 +13,7 @@ use physalpaca::PretrainedForce;
 use physalpaca::changepoint::Step;
 use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LearnedForceEstimator as Learned};
 use physalpaca::force_space::{
-    DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, Smoothing,
+    DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, PoleRow, Smoothing,
 };
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
@@ -96,6 +96,7 @@ fn builtin(p: &std::path::Path) -> Option<&str> {
 fn build<const K: usize>(
     model: NominalModel<f64>,
     smoothing: Smoothing,
+    pole_row: Option<PoleRow>,
     o: &Options,
     basis: Option<ForceBasis>,
 ) -> PyResult<Box<dyn Held>> {
@@ -103,6 +104,9 @@ fn build<const K: usize>(
     if let Some(basis) = basis {
         let mut e = Learned::<f64, K>::new(model, basis, o.config).py()?;
         e.set_smoothing(smoothing);
+        if let Some(form) = pole_row {
+            e.set_pole_row(form);
+        }
         e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
         e.set_forgetting(o.forgetting).py()?;
         e.set_process_noise(o.process_noise).py()?;
@@ -113,6 +117,9 @@ fn build<const K: usize>(
     let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
     let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
     e.set_smoothing(smoothing);
+    if let Some(form) = pole_row {
+        e.set_pole_row(form);
+    }
     e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
     e.set_forgetting(o.forgetting).py()?;
     e.set_process_noise(o.process_noise).py()?;
@@ -199,6 +206,13 @@ fn run_task(
     Ok(out)
 }
 
+fn pole_row_name(p: PoleRow) -> &'static str {
+    match p {
+        PoleRow::Quadrature => "quadrature",
+        PoleRow::Midpoint => "midpoint",
+    }
+}
+
 fn smoothing_name(s: Smoothing) -> &'static str {
     match s {
         Smoothing::None => "none",
@@ -219,7 +233,10 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// does not save). A file that is not a valid basis raises `WeightsError`.
 ///
 /// Keywords: `smoothing` (`"binomial"`, the default: the causal (1,2,1)/4
-/// errors-in-variables filter, or `"none"`), `cart_mass`, `gravity`, `dt`,
+/// errors-in-variables filter, or `"none"`), `pole_row` (`"quadrature"`,
+/// the physics block's default: the pole row by quadrature inside the step,
+/// or `"midpoint"`, the default with a `basis`, which was trained on it),
+/// `cart_mass`, `gravity`, `dt`,
 /// and the options of `Estimator.pretrained` except `noise_shape` and
 /// `physical_floor`:
 /// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
@@ -249,7 +266,7 @@ impl ForceSpaceEstimator {
             )));
         }
         let basis = (name != PHYSICS_NAME).then(|| std::path::PathBuf::from(name));
-        Self::new("binomial", 1.0, 9.81, 0.05, basis, options)
+        Self::new("binomial", None, 1.0, 9.81, 0.05, basis, options)
     }
 
     /// The boxed core estimator (what a controller adapts with).
@@ -261,9 +278,10 @@ impl ForceSpaceEstimator {
 #[pymethods]
 impl ForceSpaceEstimator {
     #[new]
-    #[pyo3(signature = (*, smoothing="binomial", cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
+    #[pyo3(signature = (*, smoothing="binomial", pole_row=None, cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
     fn new(
         smoothing: &str,
+        pole_row: Option<&str>,
         cart_mass: f64,
         gravity: f64,
         dt: f64,
@@ -286,6 +304,16 @@ impl ForceSpaceEstimator {
                 )));
             }
         };
+        let pole_row = match pole_row {
+            None => None,
+            Some("quadrature") => Some(PoleRow::Quadrature),
+            Some("midpoint") => Some(PoleRow::Midpoint),
+            Some(other) => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`pole_row` must be \"quadrature\" or \"midpoint\", got {other:?}"
+                )));
+            }
+        };
         let mut o = Options::from_kwargs(options)?;
         if !options.is_some_and(|o| o.contains("process_noise").unwrap_or(false)) {
             o.process_noise = DEFAULT_PROCESS_NOISE;
@@ -299,10 +327,10 @@ impl ForceSpaceEstimator {
             .transpose()
             .map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
         let inner = match o.max_hypotheses {
-            1 => build::<1>(model, smoothing, &o, basis),
-            4 => build::<4>(model, smoothing, &o, basis),
-            16 => build::<16>(model, smoothing, &o, basis),
-            32 => build::<32>(model, smoothing, &o, basis),
+            1 => build::<1>(model, smoothing, pole_row, &o, basis),
+            4 => build::<4>(model, smoothing, pole_row, &o, basis),
+            16 => build::<16>(model, smoothing, pole_row, &o, basis),
+            32 => build::<32>(model, smoothing, pole_row, &o, basis),
             k => Err(InvalidInputError::new_err(format!(
                 "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
             ))),
@@ -429,6 +457,11 @@ impl ForceSpaceEstimator {
     fn smoothing(&self) -> &'static str {
         smoothing_name(self.inner.smoothing())
     }
+    /// `"quadrature"` or `"midpoint"`: the form of the pole row.
+    #[getter]
+    fn pole_row(&self) -> &'static str {
+        pole_row_name(self.inner.pole_row())
+    }
     /// `"known"` or `"scaled"`.
     #[getter]
     fn noise(&self) -> &'static str {
@@ -470,7 +503,7 @@ impl ForceSpaceEstimator {
         let kw = PyDict::new(py);
         kw.set_item("max_hypotheses", max_hypotheses)?;
         // The state carries the constants, settings and belief.
-        let mut e = Self::new("binomial", 1.0, 9.81, 0.05, None, Some(&kw))?;
+        let mut e = Self::new("binomial", None, 1.0, 9.81, 0.05, None, Some(&kw))?;
         e.restore_state(state)?;
         Ok(e)
     }
@@ -492,9 +525,10 @@ impl ForceSpaceEstimator {
 
     fn __repr__(&self) -> String {
         format!(
-            "ForceSpaceEstimator(max_hypotheses={}, smoothing={:?}, noise={:?}, count={})",
+            "ForceSpaceEstimator(max_hypotheses={}, smoothing={:?}, pole_row={:?}, noise={:?}, count={})",
             self.inner.max_hypotheses(),
             self.smoothing(),
+            self.pole_row(),
             self.noise(),
             self.inner.count()
         )

@@ -440,13 +440,21 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         (1..self.active).fold(0, |best, j| if self.hyps[j].log_weight > self.hyps[best].log_weight { j } else { best })
     }
 
-    /// Moment-matched mixture mean and covariance of θ.
-    pub fn mixture(&self) -> (SVector<T, N>, SMatrix<T, N, N>) {
+    /// The mixture mean of θ (the mean of [`Self::mixture`], without the
+    /// covariance).
+    pub fn mixture_mean(&self) -> SVector<T, N> {
         let w = self.weights();
         let mut mean = SVector::<T, N>::zeros();
         for j in 0..self.active {
             mean += self.lane_mean(j) * w[j];
         }
+        mean
+    }
+
+    /// Moment-matched mixture mean and covariance of θ.
+    pub fn mixture(&self) -> (SVector<T, N>, SMatrix<T, N, N>) {
+        let w = self.weights();
+        let mean = self.mixture_mean();
         let mut cov = SMatrix::<T, N, N>::zeros();
         for j in 0..self.active {
             let d = self.lane_mean(j) - mean;

@@ -22,8 +22,8 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::force_space::{
-    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, Obs, Smoothing, absorb_rows,
-    force_estimator_common,
+    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, Obs, PoleRow, Smoothing,
+    absorb_rows, coupling_of, force_estimator_common,
 };
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
@@ -240,6 +240,7 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     basis: ForceBasis,
     smoothing: Smoothing,
+    pole_row: PoleRow,
     history: [Obs<T, LEARNED_PARAMS>; 2],
     held: u8,
     /// The last `FORCE_LAGS` forces, newest first.
@@ -252,7 +253,9 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
 impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     /// The defaults of [`ForceSpaceEstimator::standard`] (a cart of 1 kg,
     /// g = 9.81 m/s², dt = 0.05 s, unknown noise scale, process noise
-    /// [`DEFAULT_PROCESS_NOISE`], binomial smoothing, the default detector)
+    /// [`DEFAULT_PROCESS_NOISE`], binomial smoothing, the midpoint pole row
+    /// ([`PoleRow::Midpoint`]: what the shipped basis was trained on), the
+    /// default detector)
     /// with `basis`: its prior on `w` and its noise.
     pub fn standard(basis: ForceBasis) -> Result<Self> {
         Self::standard_with(basis, ChangeConfig::default())
@@ -283,6 +286,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
             model,
             basis,
             smoothing: Smoothing::Binomial,
+            pole_row: PoleRow::Midpoint,
             history: [Obs::zeros(); 2],
             held: 0,
             forces: [T::zero(); FORCE_LAGS],
@@ -321,7 +325,8 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     ) -> Result<(SMatrix<T, FORCE_ROWS, LEARNED_PARAMS>, Vector2<T>)> {
         check_transition(state, force, next_state)?;
         let m = &self.model;
-        let phys = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state);
+        let c = coupling_of(self.pole_row, &self.belief, m.cart_mass());
+        let phys = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state, c);
         let net = self.basis.features(&self.input(state, force, next_state));
         if !net.iter().all(|x| x.finite()) {
             return Err(Error::NumericalFailure { during: "force basis" });

@@ -4,27 +4,33 @@
 //! posterior and run-length machinery as every other estimator.
 //!
 //! Per transition `s —F→ s'`, with `a = Δv/dt`, `α = Δω/dt`,
-//! `θ̄ = θ + wrap(Δθ)/2`, `ω̄ = (ω+ω')/2`, `v̄ = (v+v')/2`:
+//! `v̄ = (v+v')/2`:
 //!
 //! ```text
 //! cart row:  F − m_c·a                  = m_p·a + (m_p·l)·Δ(ω cos θ)/dt + b_c·v̄ + μ_c·σ_v
-//! pole row:  −(a cos θ̄ + g sin θ̄)·σ     = l·α + β·Δθ/dt,       β = b_p / (m_p·l)
-//! θ = [m_p, m_p·l, b_c, l, β, μ_c],   σ = sinc(Δθ/2) = sin(Δθ/2)/(Δθ/2)
-//! σ_v = (|v'| − |v|)/(v' − v)   (sgn v when v' = v)
+//! pole row:  −avg(ẍ cos θ + g sin θ)    = l·α + β·Δθ/dt,       β = b_p / (m_p·l)
+//! θ = [m_p, m_p·l, b_c, l, β, μ_c],   σ_v = (|v'| − |v|)/(v' − v)   (sgn v when v' = v)
 //! ```
 //!
 //! Each row is its equation of motion averaged over the step
 //! (`docs/design.md#force-space`): `a`, `α` and `Δθ/dt` are the exact
 //! averages of `ẍ`, `θ̈` and `ω`; the cart row's moment term is exact
-//! (`θ̈ cos θ − ω² sin θ = d(ω cos θ)/dt`, the momentum balance); the
-//! averages of `cos θ` and `sin θ` are exact for a constant `ω`; `σ_v` is
+//! (`θ̈ cos θ − ω² sin θ = d(ω cos θ)/dt`, the momentum balance); `σ_v` is
 //! the average of `sgn v` over the step when `v` changes linearly (the
-//! Coulomb friction `μ_c·sgn v` of the cart, averaged across a reversal). The rows of
-//! `inverse-ls` (`crate::lsq`) evaluate the same equations at the midpoint
-//! instead, which is off by O((ω·dt)²): 1.5% in `l` on fast spins
-//! (|ω| > 8 rad/s) where these rows are within 0.35% (`tests/force_space.rs`).
-//! Here the rows get a prior (the training ranges), a noise model (by
-//! default the unknown Normal-Inverse-Gamma scale) and change detection.
+//! Coulomb friction `μ_c·sgn v` of the cart, averaged across a reversal).
+//! The pole row's left side is a quadrature inside the step: θ(t) the cubic
+//! Hermite interpolant of θ and ω at both ends, and `ẍ(t)` what the cart
+//! row makes of it, `a + c·(u(t) − avg u)` with `u = d(ω cos θ)/dt` and
+//! the coupling `c = −m_p·l/(m_c + m_p)` from the current belief. On
+//! noise-free runs the rows leave < 0.01% in `l` and `m_p`, fast spins
+//! included (`tests/force_space.rs`). The midpoint form
+//! `−(a cos θ̄ + g sin θ̄)·sinc(Δθ/2)`, exact for a constant ω and ẍ, left
+//! 0.05–0.3% (up to 3% on fast spins after 1000 steps), a bias no amount
+//! of data averages away; the rows of `inverse-ls` (`crate::lsq`) evaluate
+//! the equations at the midpoint, off by O((ω·dt)²): 1.5% in `l` on fast
+//! spins (|ω| > 8 rad/s). Here the rows get a prior (the training ranges),
+//! a noise model (by default the unknown Normal-Inverse-Gamma scale) and
+//! change detection.
 //!
 //! * **Read-out.** `l = θ₃` from the pole row, and `m_p = θ₁/θ₃`, i.e.
 //!   `(m_p·l)/l`: the cart row's coefficient of `a`, `θ₀`, also absorbs
@@ -121,6 +127,23 @@ pub enum Smoothing {
     Binomial,
 }
 
+/// The form of the pole row's left side, `−avg(ẍ cos θ + g sin θ)` over
+/// the step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum PoleRow {
+    /// Quadrature inside the step: θ(t) the cubic Hermite interpolant of θ
+    /// and ω at both ends, and `ẍ(t)` as the cart row makes it, with the
+    /// coupling `−m_p·l/(m_c + m_p)` from the current belief (the default of
+    /// [`ForceSpaceEstimator`]; exact to < 0.01% on noise-free runs).
+    Quadrature,
+    /// `−(a cos θ̄ + g sin θ̄)·sinc(Δθ/2)`: exact for a constant ω and ẍ
+    /// over the step, off by O((ω·dt)²) otherwise (the default of
+    /// [`LearnedForceEstimator`](crate::force_basis::LearnedForceEstimator),
+    /// whose basis was trained on these rows).
+    Midpoint,
+}
+
 /// One observation: the two rows `y = Φ θ + ε` over `N` columns (the
 /// physical six, then any learned ones, `crate::force_basis`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -165,7 +188,21 @@ impl<T: Real> Obs<T> {
     /// `cart_mass`, gravity `gravity` and step `dt` (finite, unchecked):
     /// the averages over the step of both equations of motion, each term
     /// in a form that is exact, or exact when ω is constant over the step.
-    pub(crate) fn of(cart_mass: T, gravity: T, dt: T, state: &State<T>, force: T, next_state: &State<T>) -> Self {
+    ///
+    /// `coupling`: `None` gives the pole row in its midpoint form,
+    /// `−(a cos θ̄ + g sin θ̄)·sinc(Δθ/2)` (what the learned basis was
+    /// trained on). `Some(c)`, with `c` an estimate of
+    /// `−m_p·l/(m_c + m_p)`, gives the pole row by quadrature inside the
+    /// step ([`pole_quadrature`]), exact to O(dt⁴) when `c` is right.
+    pub(crate) fn of(
+        cart_mass: T,
+        gravity: T,
+        dt: T,
+        state: &State<T>,
+        force: T,
+        next_state: &State<T>,
+        coupling: Option<T>,
+    ) -> Self {
         let (z, half) = (T::zero(), T::lit(0.5));
         // Averages over the step: of ẍ and θ̈ exactly, of v by the trapezoid.
         let a = (next_state[1] - state[1]) / dt;
@@ -175,20 +212,71 @@ impl<T: Real> Obs<T> {
         let omega = dtheta / dt;
         // m_p l (θ̈ cos θ − ω² sin θ) = m_p l · d(ω cos θ)/dt: exact.
         let moment = (next_state[3] * next_state[2].cos() - state[3] * state[2].cos()) / dt;
-        // The averages of cos θ and sin θ, exact for a constant ω:
-        // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
-        let (sin, cos) = (state[2] + half * dtheta).sin_cos();
-        let x = half * dtheta;
-        let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
+        let pole = if let Some(c) = coupling {
+            pole_quadrature(gravity, dt, state, next_state, dtheta, a, c)
+        } else {
+            // The averages of cos θ and sin θ, exact for a constant ω:
+            // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
+            let (sin, cos) = (state[2] + half * dtheta).sin_cos();
+            let x = half * dtheta;
+            let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
+            -(a * cos + gravity * sin) * sinc
+        };
         let coulomb = mean_sign(state[1], next_state[1]);
         #[rustfmt::skip]
         let phi = SMatrix::<T, FORCE_ROWS, FORCE_PARAMS>::new(
             a, moment, v, z, z, coulomb,
             z, z, z, alpha, omega, z,
         );
-        let y = Vector2::new(force - cart_mass * a, -(a * cos + gravity * sin) * sinc);
+        let y = Vector2::new(force - cart_mass * a, pole);
         Self { phi, y }
     }
+}
+
+/// The pole row's left side, `−avg(ẍ cos θ + g sin θ)` over the step, by
+/// quadrature inside it.
+///
+/// * θ(t) is the cubic Hermite interpolant of θ and ω at both ends (Δθ
+///   wrapped); `avg(sin θ)` and `avg(cos θ)` are its 3-point
+///   Gauss–Legendre averages.
+/// * `ẍ` is not constant over the step: the cart row says
+///   `(m_c + m_p)·ẍ = F − m_p·l·u` with `u = d(ω cos θ)/dt` (friction
+///   aside), so `ẍ(t) = a + c·(u(t) − avg u)` with `c = −m_p·l/(m_c + m_p)`,
+///   and `avg(ẍ cos θ) = a·avg(cos θ) + c·cov(u, cos θ)`.
+/// * The covariance by parts, so that it needs no second derivative of the
+///   noisy interpolant: `avg(u cos θ) = Δ(ω cos² θ)/dt + avg(ω² sin θ cos θ)`
+///   and `avg(u) = Δ(ω cos θ)/dt`.
+///
+/// On noise-free runs this leaves < 0.01% in `l` where the midpoint form
+/// leaves 0.05–0.1% (and up to 3% on fast spins, |ω|·dt > 1), a bias no
+/// amount of data averages away (`tests/force_space.rs`).
+fn pole_quadrature<T: Real>(gravity: T, dt: T, state: &State<T>, next_state: &State<T>, dtheta: T, a: T, c: T) -> T {
+    let (th0, w0, w1) = (state[2], state[3], next_state[3]);
+    let th1 = th0 + dtheta;
+    // Gauss–Legendre on [0, 1]: nodes ½ ∓ ½√(3/5) and ½, weights 5/18, 8/18, 5/18.
+    let r = T::lit(0.5) * T::lit(0.6).sqrt();
+    let nodes = [T::lit(0.5) - r, T::lit(0.5), T::lit(0.5) + r];
+    let weights = [T::lit(5.0 / 18.0), T::lit(8.0 / 18.0), T::lit(5.0 / 18.0)];
+    let (mut mean_cos, mut mean_sin, mut mean_w2sc) = (T::zero(), T::zero(), T::zero());
+    for (s, wt) in nodes.into_iter().zip(weights) {
+        let (s2, s3) = (s * s, s * s * s);
+        let (two, three) = (T::lit(2.0), T::lit(3.0));
+        let theta = (two * s3 - three * s2 + T::one()) * th0
+            + (s3 - two * s2 + s) * dt * w0
+            + (three * s2 - two * s3) * th1
+            + (s3 - s2) * dt * w1;
+        let (six, four) = (T::lit(6.0), T::lit(4.0));
+        let omega =
+            (six * (s2 - s) * (th0 - th1)) / dt + (three * s2 - four * s + T::one()) * w0 + (three * s2 - two * s) * w1;
+        let (sin, cos) = theta.sin_cos();
+        mean_cos += wt * cos;
+        mean_sin += wt * sin;
+        mean_w2sc += wt * omega * omega * sin * cos;
+    }
+    let (c0, c1) = (th0.cos(), next_state[2].cos());
+    let mean_u = (w1 * c1 - w0 * c0) / dt;
+    let mean_u_cos = (w1 * c1 * c1 - w0 * c0 * c0) / dt + mean_w2sc;
+    -(a * mean_cos + c * (mean_u_cos - mean_u * mean_cos) + gravity * mean_sin)
 }
 
 /// The average of `sgn v` over a step in which `v` goes linearly from `v0`
@@ -223,6 +311,7 @@ fn mean_sign<T: Real>(v0: T, v1: T) -> T {
 pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     smoothing: Smoothing,
+    pole_row: PoleRow,
     /// The raw rows of the last two transitions, oldest first; `held` of
     /// them are valid.
     history: [Obs<T>; 2],
@@ -307,6 +396,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         Ok(Self {
             model,
             smoothing: Smoothing::Binomial,
+            pole_row: PoleRow::Quadrature,
             history: [Obs::zeros(); 2],
             held: 0,
             observed: Vector2::zeros(),
@@ -326,6 +416,9 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     }
 
     /// The raw rows `(Φ, y)` of one transition, `y = Φθ + ε` (checked).
+    /// Under [`PoleRow::Quadrature`] the pole row takes the coupling
+    /// `−m_p·l/(m_c + m_p)` from the current belief, so the rows of the same
+    /// transition move a little as the belief does.
     pub fn rows(
         &self,
         state: &State<T>,
@@ -334,7 +427,8 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     ) -> Result<(SMatrix<T, FORCE_ROWS, FORCE_PARAMS>, Vector2<T>)> {
         check_transition(state, force, next_state)?;
         let m = &self.model;
-        let o = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state);
+        let c = coupling_of(self.pole_row, &self.belief, m.cart_mass());
+        let o = Obs::of(m.cart_mass(), m.gravity(), m.dt(), state, force, next_state, c);
         Ok((o.phi, o.y))
     }
 }
@@ -435,6 +529,11 @@ pub trait ForceEstimator<T: Real> {
     /// Uses `smoothing` from the next transition on; the filter's history
     /// restarts (the belief is kept).
     fn set_smoothing(&mut self, smoothing: Smoothing);
+    /// The form of the pole row.
+    fn pole_row(&self) -> PoleRow;
+    /// Sets the form of the pole row; it applies from the next update
+    /// (the filter's held rows keep theirs).
+    fn set_pole_row(&mut self, pole_row: PoleRow);
     /// The noise model.
     fn noise_model(&self) -> NoiseModel<T>;
     /// Sets the noise model of every hypothesis (the scale statistics
@@ -497,6 +596,12 @@ macro_rules! force_estimator_common {
         fn smoothing(&self) -> Smoothing {
             self.smoothing
         }
+        fn pole_row(&self) -> $crate::force_space::PoleRow {
+            self.pole_row
+        }
+        fn set_pole_row(&mut self, pole_row: $crate::force_space::PoleRow) {
+            self.pole_row = pole_row;
+        }
         fn set_smoothing(&mut self, smoothing: Smoothing) {
             self.smoothing = smoothing;
             self.held = 0;
@@ -544,6 +649,31 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     *held = (*held + 1).min(2);
     *observed = obs.y;
     Ok(step)
+}
+
+/// The `coupling` argument of [`Obs::of`] for `form`: `None` for the
+/// midpoint form; for the quadrature ([`pole_quadrature`]) the coupling
+/// `c = −m_p·l/(m_c + m_p)` from the mixture mean of a belief whose first
+/// six parameters are θ: `−θ₁/(m_c + θ₀)`, clamped to `[−l, 0]` with
+/// `l = θ₃` (`m_p < m_c + m_p`), and 0 (no correction) where the mean names
+/// no plant. The belief's error in `c` enters the rows only through the
+/// correction, a term of O((ω·dt)²) of the row.
+pub(crate) fn coupling_of<T: Real, const N: usize, const K: usize>(
+    form: PoleRow,
+    belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
+    cart_mass: T,
+) -> Option<T> {
+    if form == PoleRow::Midpoint {
+        return None;
+    }
+    let mean = belief.mixture_mean();
+    let (mass, moment, length) = (cart_mass + mean[0], mean[1], mean[3]);
+    let ratio = moment / mass;
+    Some(if mass > T::zero() && length > T::zero() && ratio.finite() {
+        -ratio.max(T::zero()).min(length)
+    } else {
+        T::zero()
+    })
 }
 
 /// The pole of a belief whose first six parameters are θ (the force-space

@@ -314,6 +314,12 @@ impl<T: Real, const K: usize> ForceEstimator<T> for PretrainedForce<T, K> {
     fn smoothing(&self) -> Smoothing {
         forward_force!(self, e => e.smoothing())
     }
+    fn pole_row(&self) -> crate::force_space::PoleRow {
+        forward_force!(self, e => e.pole_row())
+    }
+    fn set_pole_row(&mut self, pole_row: crate::force_space::PoleRow) {
+        forward_force!(self, e => e.set_pole_row(pole_row));
+    }
     fn set_smoothing(&mut self, smoothing: Smoothing) {
         forward_force!(self, e => e.set_smoothing(smoothing));
     }

@@ -47,8 +47,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result, StateError};
 
-/// The format version this build writes and reads.
-pub const VERSION: u16 = 1;
+/// The format version this build writes and reads. 2: the force-space
+/// estimator's state holds its pole-row form (`force_space::PoleRow`);
+/// states of version 1 are refused as [`StateError::Version`].
+pub const VERSION: u16 = 2;
 
 /// The leading bytes of every saved state.
 const MAGIC: [u8; 4] = *b"PHAP";

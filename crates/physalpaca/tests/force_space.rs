@@ -7,7 +7,7 @@ use nalgebra::{Matrix2, SMatrix, SVector};
 use physalpaca::changepoint::ChangeConfig;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::excitation::{MultiSine, Rng, random_state};
-use physalpaca::force_space::{FORCE_NOISE_COV, ForceSpaceEstimator, Smoothing};
+use physalpaca::force_space::{FORCE_NOISE_COV, ForceSpaceEstimator, PoleRow, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{ForceEstimator, State};
@@ -249,28 +249,38 @@ fn f32_tracks_f64() {
 }
 
 /// The l and m_p errors (the larger of the two) of K = 1 after 300
-/// noise-free transitions, on slow runs and on fast spins (|ω| > 8 rad/s).
+/// noise-free transitions, on slow runs and on fast spins (|ω| > 8 rad/s):
+/// < 0.02% with the pole row's quadrature (measured ≤ 0.008%), against up
+/// to 0.35% in the midpoint form. (The quadrature with the coupling `c` left
+/// at 0, a constant ẍ over the step, leaves up to 0.08%.)
 #[test]
 fn rows_stay_exact_on_fast_spins() {
-    let mut errs = [Vec::new(), Vec::new()];
+    // [slow, fast] × [quadrature, midpoint]
+    let mut errs = [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]];
     for seed in 0..30 {
         let mut rng = Rng::new(100 + seed);
         let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
         let data = rollout(CartPoleParams::new(m, l).unwrap(), 300, 0.0, &mut rng);
         let fast = data.iter().any(|d| d.0[3].abs() > 8.0);
-        let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
-        est.set_smoothing(Smoothing::None);
-        // The rows alone: no random walk that would follow their local error.
-        est.set_process_noise(0.0).unwrap();
-        for (s, f, n) in &data {
-            est.update(s, *f, n).unwrap();
+        for (j, form) in [PoleRow::Quadrature, PoleRow::Midpoint].into_iter().enumerate() {
+            let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+            est.set_smoothing(Smoothing::None);
+            est.set_pole_row(form);
+            // The rows alone: no random walk that would follow their local error.
+            est.set_process_noise(0.0).unwrap();
+            for (s, f, n) in &data {
+                est.update(s, *f, n).unwrap();
+            }
+            let p = est.physical().unwrap();
+            errs[usize::from(fast)][j].push(rel(p.pole_length, l).max(rel(p.pole_mass, m)));
         }
-        let p = est.physical().unwrap();
-        errs[usize::from(fast)].push(rel(p.pole_length, l).max(rel(p.pole_mass, m)));
     }
     for (name, e) in ["slow", "fast"].iter().zip(&errs) {
-        let worst = e.iter().fold(0.0f64, |a, &b| a.max(b));
-        assert!(e.len() >= 8 && worst < 0.005, "{name}: {} runs, worst {worst}", e.len());
+        let worst = |v: &Vec<f64>| v.iter().fold(0.0f64, |a, &b| a.max(b));
+        let (quadrature, midpoint) = (worst(&e[0]), worst(&e[1]));
+        assert!(e[0].len() >= 8 && quadrature < 2e-4, "{name}: {} runs, worst {quadrature}", e[0].len());
+        // The midpoint form's O((ω·dt)²) error is what the quadrature removes.
+        assert!(midpoint > 5.0 * quadrature && midpoint < 5e-3, "{name}: midpoint {midpoint}, quadrature {quadrature}");
     }
 }
 
@@ -292,6 +302,13 @@ fn state_round_trips_and_refuses_what_it_did_not_write() {
     for (s, f, n) in &data[30..] {
         assert_eq!(back.update(s, *f, n).unwrap(), est.update(s, *f, n).unwrap());
     }
+    // The pole row's form is part of the state.
+    let mut midpoint = est.clone();
+    midpoint.set_pole_row(PoleRow::Midpoint);
+    let mut other = vec![0u8; midpoint.state_len()];
+    midpoint.save_state(&mut other).unwrap();
+    assert_eq!(ForceSpaceEstimator::<f64, 16>::from_state(&other).unwrap().pole_row(), PoleRow::Midpoint);
+    assert_ne!(other, buf);
     let mut corrupt = buf.clone();
     corrupt[len / 2] ^= 0x40;
     assert!(ForceSpaceEstimator::<f64, 16>::from_state(&corrupt).is_err());
@@ -300,9 +317,11 @@ fn state_round_trips_and_refuses_what_it_did_not_write() {
     assert!(ForceSpaceEstimator::<f64, 16>::from_state(&buf[..len - 1]).is_err());
 }
 
-/// Noise-free data repeated, 10⁵ steps: the noise scale settles at its
-/// floor instead of collapsing (it overflowed after 18 774 steps before
-/// `posterior::SCALE_FLOOR`), and the estimate stays on the truth.
+/// Noise-free data repeated, 10⁵ steps: the noise scale falls as far as the
+/// rows' own error lets it (the quadrature rows leave about 1e-10 of Σ_ε)
+/// without collapsing: it overflowed after 18 774 steps before
+/// `posterior::SCALE_FLOOR` bounded the random walk in the belief's units.
+/// The estimate stays on the truth.
 #[test]
 fn noise_free_data_for_long_does_not_collapse_the_scale() {
     let mut rng = Rng::new(1);
@@ -314,9 +333,9 @@ fn noise_free_data_for_long_does_not_collapse_the_scale() {
         last = Some(est.update(s, *f, n).unwrap_or_else(|e| panic!("step {i}: {e}")));
     }
     let scale = last.unwrap().noise_scale;
-    assert!(scale > 0.5 * physalpaca::posterior::SCALE_FLOOR && scale < 1e-3, "noise scale {scale:e}");
+    assert!(scale > 1e-14 && scale < 1e-3, "noise scale {scale:e}");
     let pole = est.physical().unwrap();
-    assert!(rel(pole.pole_mass, 0.3) < 0.01 && rel(pole.pole_length, 0.8) < 0.01, "{pole:?}");
+    assert!(rel(pole.pole_mass, 0.3) < 1e-3 && rel(pole.pole_length, 0.8) < 1e-3, "{pole:?}");
 }
 
 /// The plugged-in noise scale against a direct computation: per step

@@ -250,8 +250,11 @@ fn bad_states_are_refused_and_the_estimator_is_unchanged() {
         let alpaca = postcard_save(&ChangeDetectingEstimator::<f64>::pretrained("alpaca").unwrap());
         check(&alpaca, &|e| matches!(e, StateError::Dimension { found: 32, expected: 34 }));
 
-        // A future format version (byte 4, after the magic), resealed.
-        check(&resealed(good.clone(), |b| b[4] = 2), &|e| e == StateError::Version { found: 2, expected: 1 });
+        // A future format version and the one before (byte 4, after the
+        // magic), resealed.
+        let v = physalpaca::state::VERSION;
+        check(&resealed(good.clone(), |b| b[4] = 3), &|e| e == StateError::Version { found: 3, expected: v });
+        check(&resealed(good.clone(), |b| b[4] = 1), &|e| e == StateError::Version { found: 1, expected: v });
         // Content that no update produces, resealed so that only the checks of
         // the belief can catch it: a NaN in the last hypothesis' numbers.
         let nan = resealed(good.clone(), |b| {

@@ -1,0 +1,36 @@
+"""Choose the force-space block's process noise q on tuning tasks (issue #16).
+
+    python train/scripts/force_choose_q.py [q ...]
+
+Runs `ForceSpaceEstimator(max_hypotheses=16, process_noise=q)` on the tuning tasks (seed 16023, not the
+evaluation's 16016; 40 tasks of 1000 steps; sines+steps at sigma 1e-3, 3e-3 and 1e-2, with and without
+friction) and prints each parameter's 90% coverage at 20, 100 and 1000 transitions. The choice
+(`DEFAULT_PROCESS_NOISE` in crates/physalpaca/src/force_space.rs) is the q with the smallest total
+distance of its 36 cells from the target band [0.80, 0.95] (0 inside it), the smaller q on a tie.
+"""
+import sys
+import numpy as np
+import physalpaca
+from physalpaca_train import calibration as C
+
+qs = [float(a) for a in sys.argv[1:]] or [0.0, 1e-7, 1e-6, 3e-6, 1e-5]
+base = C.base_draws(16023, "sines+steps", 40, 1000)
+conds = [C.Condition("sines+steps", s, f) for s in (1e-3, 3e-3, 1e-2) for f in (False, True)]
+tasks = [C.condition_tasks(c, base, {}) for c in conds]
+best = None
+for q in qs:
+    worst = 0.0
+    cells = []
+    for cond, t in zip(conds, tasks):
+        out = physalpaca.ForceSpaceEstimator(max_hypotheses=16, process_noise=q).run_batch(t.states, t.forces)
+        for n in (20, 100, 1000):
+            lo, hi = out["params_lo"][:, n - 1], out["params_hi"][:, n - 1]
+            cov = np.mean((lo < t.truth) & (t.truth < hi), axis=0)
+            worst += sum(max(0.80 - c, c - 0.95, 0.0) for c in cov)
+            cells.append(f"{cov[0]:.2f}/{cov[1]:.2f}")
+        print(f"q={q:g} sigma={cond.sigma:g} friction={cond.friction}: m_p/l cov90 @20,100,1000 "
+              + " ".join(cells[-3:]), flush=True)
+    print(f"q={q:g}: total distance from [0.80, 0.95] {worst:.3f}", flush=True)
+    if best is None or worst < best[1] - 1e-12:
+        best = (q, worst)
+print(f"chosen q = {best[0]:g} (total distance {best[1]:.3f})")
