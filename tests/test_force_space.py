@@ -134,6 +134,21 @@ def test_binomial_filter_is_the_causal_1_2_1_average(data):
     np.testing.assert_allclose(out["observed"][2:], (raw[:-2] + 2 * raw[1:-1] + raw[2:]) / 4, atol=1e-12)
 
 
+def test_integral_filter_sums_the_cart_row_and_smooths_the_pole_row(data):
+    """The physics block's default filter: the cart row summed over the last 8
+    transitions (its noise telescopes), the pole row the (1,2,1)/4 filter's."""
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(pole_row="midpoint")
+    assert est.smoothing == "integral" and physalpaca.ForceSpaceEstimator(basis="force-learned").smoothing == "binomial"
+    out = est.run(states, forces)
+    raw = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
+    cart = np.array([raw[k - 7:k + 1, 0].sum() for k in range(7, len(raw))])
+    np.testing.assert_allclose(out["observed"][7:, 0], cart, rtol=1e-11, atol=1e-9)
+    # Until 8 transitions are held, both rows go through the (1,2,1)/4 filter.
+    np.testing.assert_allclose(out["observed"][2:7, 0], (raw[:5, 0] + 2 * raw[1:6, 0] + raw[2:7, 0]) / 4, atol=1e-12)
+    np.testing.assert_allclose(out["observed"][2:, 1], (raw[:-2, 1] + 2 * raw[1:-1, 1] + raw[2:, 1]) / 4, atol=1e-12)
+
+
 def test_known_noise_posterior_is_the_batch_formula(data):
     states, forces = data
     est = physalpaca.ForceSpaceEstimator(smoothing="none", pole_row="midpoint", noise="known", process_noise=0.0)

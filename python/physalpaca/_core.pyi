@@ -314,7 +314,7 @@ class ForceSpaceEstimator:
     def __new__(
         cls,
         *,
-        smoothing: Literal["binomial", "none"] = "binomial",
+        smoothing: Optional[Literal["integral", "binomial", "none"]] = None,
         pole_row: Optional[Literal["quadrature", "midpoint"]] = None,
         cart_mass: float = 1.0,
         gravity: float = 9.81,

@@ -310,6 +310,8 @@ def drift_tasks(seed: int, n: int, T: int, sigma: float = SIGMAS[0]) -> Tasks:
 #: The force-space physics block (``physalpaca.ForceSpaceEstimator``), run in place of a model.
 FORCE = "force-physics"
 FORCE_ROW = "force-physics scaled"
+FORCE_BINOMIAL = "force-physics scaled, (1,2,1)/4 on both rows"
+FORCE_MIDPOINT = "force-physics scaled, midpoint pole row"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
 NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
@@ -345,9 +347,12 @@ def methods(q: float) -> dict:
         "adaptive K=1 scaled": ("adaptive", sc),
         f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
-        # Its defaults: noise scaled, (1,2,1)/4 smoothing, process noise 1e-5.
+        # Its defaults: noise scaled, the integral filter, the pole row by
+        # quadrature, the core's DEFAULT_PROCESS_NOISE.
         FORCE_ROW: (FORCE, det),
         "force-physics scaled, no smoothing": (FORCE, {**det, "smoothing": "none"}),
+        FORCE_BINOMIAL: (FORCE, {**det, "smoothing": "binomial"}),
+        FORCE_MIDPOINT: (FORCE, {**det, "pole_row": "midpoint"}),
         "force-physics scaled, q=0": (FORCE, {**det, "process_noise": 0.0}),
         "force-physics plug-in": (FORCE, {**det, "noise": "plugin"}),
         "force-physics K=1 scaled": (FORCE, {}),
@@ -1258,6 +1263,12 @@ def reading(res: dict, at, counts: dict) -> str:
                     for k in SWEEP}
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
     F, Fns, Fq0, Fp = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0", "force-physics plug-in"
+    Fb, Fm = FORCE_BINOMIAL, FORCE_MIDPOINT
+
+    def in_band(label, p):
+        cells = [r[label][f"{p}_cover@{k}"] for c, r in conds for k in at if label in r]
+        return f"{sum(0.80 <= x <= 0.95 for x in cells)}/{len(cells)}"
+
     fsw, fsw_noisy = sw[f"force-physics K={K} scaled"], noisy_sw[f"force-physics K={K} scaled"]
     fdr = dr[f"force-physics K={K} scaled"]
     every = lambda c: True  # noqa: E731
@@ -1282,12 +1293,18 @@ def reading(res: dict, at, counts: dict) -> str:
         "the rod's mass on the cart. Against `inverse-ls (friction)` (the classical baseline with the same unknowns): "
         f"{span(vals('inverse-ls (friction)', f'mp@{n1}', every), pct)} m_p after {n1}, at σ = 1e-2 "
         f"{span(vals('inverse-ls (friction)', f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)} against "
-        f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}: the (1, 2, 1)/4 filter removes "
-        f"most of the errors-in-variables bias (without it, `{Fns}`: "
+        f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}: its filter (the cart row "
+        "summed over the last 8 transitions, whose noise telescopes, the pole row through the (1, 2, 1)/4 filter) "
+        f"removes most of the errors-in-variables bias (without it, `{Fns}`: "
         f"{span(vals(Fns, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, signed "
-        f"{span(vals(Fns, f'mp_bias@{n1}', lambda c: c.sigma == SIGMAS[-1]), signed)}). Without its process noise "
-        f"(`{Fq0}`) the intervals fall below the rows' residual bias: l covered {span(vals(Fq0, f'l_cover@{T}'))} of "
-        f"runs after {T} (with it {span(vals(F, f'l_cover@{T}'))}). Switch runs: median delay "
+        f"{span(vals(Fns, f'mp_bias@{n1}', lambda c: c.sigma == SIGMAS[-1]), signed)}; with the (1, 2, 1)/4 filter "
+        f"on both rows, `{Fb}`: {span(vals(Fb, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}; m_p coverage "
+        f"in [0.80, 0.95] in {in_band(Fb, 'mp')} cells against {in_band(F, 'mp')}). The pole row by quadrature inside the "
+        f"step (design §2): with the midpoint form instead (`{Fm}`) l is covered in "
+        f"{span(vals(Fm, f'l_cover@{T}'))} of runs after {T} (with the quadrature {span(vals(F, f'l_cover@{T}'))}; "
+        f"l coverage in band in {in_band(Fm, 'l')} cells against {in_band(F, 'l')}). "
+        f"Without its process noise (`{Fq0}`) l is covered in {span(vals(Fq0, f'l_cover@{T}'))} after {T}. "
+        "Switch runs: median delay "
         f"{num(fsw['median_delay'], '{:.0f}')}, missed {pct(fsw['missed'])} at σ = 1e-3 and "
         f"{num(fsw_noisy['median_delay'], '{:.0f}')} / {pct(fsw_noisy['missed'])} at σ = 1e-2, "
         f"{pct(fsw[f'mp@+{AFTER}'])} / {pct(fsw[f'l@+{AFTER}'])} (m_p / l) off {AFTER} transitions after the change "

@@ -12,7 +12,10 @@ of 60 transitions with sensor noise σ = 1e-3 under the standard excitation:
 - one-step RMSE after n, normalized per component by the standard deviation
   of that component of y over the test set, then averaged over components;
 - 90% interval coverage: the fraction of (task, step ≥ 1, component) where
-  the observed increment lies in the predictive 90% interval;
+  the observed increment lies in the predictive 90% interval: the
+  estimator's own (``pred_lo``, ``pred_hi``: the quantiles of its
+  predictive, a Student-t or a run-length mixture of them), or mean ± 1.645
+  sd for a plug-in Gaussian without them (``nominal-ls``);
 - median relative error of m_p and l after n ∈ {10, 20, 50} transitions.
 
 The variants run through ``physalpaca.Estimator`` (the Rust core, exactly what
@@ -77,7 +80,7 @@ def out_of_range_tasks(n: int, horizon: int = HORIZON, noise_std=None) -> TaskBa
 def metrics(y, run: dict, truth, scale, start: int = 0) -> dict:
     """Metrics of one method from the stacked outputs ``run`` of
     :func:`run_estimator`, :func:`run_nominal_ls` or :func:`run_inverse_ls`
-    (``pred_mean``, ``pred_var`` (N, T, 4), ``nll`` (N, T), ``params``
+    (``pred_mean``, ``pred_var`` (N, T, 4), optionally ``pred_lo``, ``pred_hi`` (N, T, 4), ``nll`` (N, T), ``params``
     (N, T, 2) after each transition; keys absent when the method has no such
     output), targets ``y`` (N, T, 4), true ``truth`` (N, 2) = [m_p, l] and the
     per-component ``scale`` of the normalized RMSE.
@@ -102,8 +105,11 @@ def metrics(y, run: dict, truth, scale, start: int = 0) -> dict:
                 out[f"rmse@{n}"] = float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else math.nan
                 if not ok.all():
                     out[f"no_prediction@{n}"] = float(np.mean(~ok))
-        if run.get("pred_var") is not None:
-            sl = slice(start + 1, None)
+        sl = slice(start + 1, None)
+        if run.get("pred_lo") is not None:
+            inside = (run["pred_lo"][:, sl] <= y[:, sl]) & (y[:, sl] <= run["pred_hi"][:, sl])
+            out["coverage90"] = float(np.mean(inside))
+        elif run.get("pred_var") is not None:
             inside = np.abs(y - run["pred_mean"])[:, sl] <= Z90 * np.sqrt(run["pred_var"][:, sl])
             out["coverage90"] = float(np.mean(inside))
     if run.get("params") is not None:
@@ -118,8 +124,8 @@ def metrics(y, run: dict, truth, scale, start: int = 0) -> dict:
 def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndarray) -> dict:
     """Runs the Rust estimator over every rollout (states (N, T+1, 4), forces
     (N, T)) from its prior; the stacked outputs of ``Estimator.run`` with the
-    predictive variances (diagonal of ``pred_cov``) as ``pred_var``, the
-    negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (None
+    predictive variances (diagonal of ``pred_cov``) as ``pred_var``, its own
+    90% intervals ``pred_lo``, ``pred_hi``, the negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (None
     for variants without a physical block; likewise ``params_std`` and the
     90% intervals ``params_lo``, ``params_hi``) and ``change_detected`` as
     ``detected``."""
@@ -129,6 +135,8 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
     return {
         "pred_mean": out["pred_mean"],
         "pred_var": np.diagonal(out["pred_cov"], axis1=2, axis2=3).copy(),
+        "pred_lo": out["pred_lo"],
+        "pred_hi": out["pred_hi"],
         "nll": -out["log_likelihood"],
         "params": out["params_mean"] if physical else None,
         "params_std": out["params_std"] if physical else None,

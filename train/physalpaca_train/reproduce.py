@@ -94,6 +94,26 @@ def git_commit() -> str:
         return "unknown"
 
 
+def calibration_summary(path: Path, commit: str) -> dict:
+    """The targets of issue #16 as the calibration run at `path` measured them
+    (``physalpaca-train calibration``, 14 no-change conditions of 1000 steps
+    that training never saw, switch and drift runs): its command, commit and
+    task counts, the table of conditions met per method and target, and the
+    switch and drift rows. ``{"missing": path}`` where there is no such file;
+    ``stale`` where it was made at another commit than this run."""
+    from . import calibration as cal
+
+    if not path.is_file():
+        return {"missing": str(path)}
+    c = json.loads(path.read_text())
+    table, counts = cal.target_summary(c, tuple(c["at"]))
+    return {"path": str(path), "command": c["command"], "commit": c["commit"], "stale": c["commit"] != commit,
+            "tasks": c["tasks"], "steps": c["steps"], "q": c["q"], "table": table, "counts": counts,
+            "switch": cal.tracking_table(c["switch"], True, c["steps"]),
+            "switch_noisy": cal.tracking_table(c["switch_noisy"], True, c["steps"]),
+            "drift": cal.tracking_table(c["drift"], False, c["steps"])}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="directory for results.md, results.json and figures/")
@@ -102,6 +122,9 @@ def main(argv=None) -> int:
     ap.add_argument("--long-horizon", type=int, default=200,
                     help="transitions of the switch scenario (change at half) and of the figure rollouts")
     ap.add_argument("--weights", type=Path, default=DEFAULT_WEIGHTS, help="directory of <model>.safetensors")
+    ap.add_argument("--calibration", type=Path, default=None,
+                    help="calibration.json of `physalpaca-train calibration` whose targets table results.md carries "
+                         "(default: OUT/calibration.json; the section says so where there is none)")
     args = ap.parse_args(argv)
     if args.tasks < 1 or args.horizon < 4 or args.long_horizon < 8:
         ap.error("need --tasks >= 1, --horizon >= 4, --long-horizon >= 8")
@@ -140,6 +163,8 @@ def main(argv=None) -> int:
                                                min(50, args.horizon))
     with stage("λ_param ablation"):
         res["ablation_lambda"] = ablation_lambda(args.weights, args.tasks, args.horizon)
+    with stage("calibration targets"):
+        res["calibration"] = calibration_summary(args.calibration or out / "calibration.json", res["commit"])
     with stage("write"):
         res["claims"] = claims(res)
         res["stages"] = dict(stages)

@@ -82,6 +82,24 @@ SCENARIO_TEXT = {
 }
 
 
+def calibration_section(c: dict) -> list:
+    """The calibration's targets (issue #16), carried from its own run."""
+    md = ["## Honest uncertainty: the calibration's targets", ""]
+    if "table" not in c:
+        return md + [f"No calibration run was found (`{c.get('missing', 'calibration.json')}`): run "
+                     "`physalpaca-train calibration --out docs` first (about 7 minutes), then this command.", ""]
+    stale = (" **It was made at another commit than this page: rerun it.**" if c["stale"] else "")
+    md += [f"Carried from `{c['path']}`, written by `{c['command']}` at commit {c['commit']} "
+           f"({c['tasks']} tasks × {c['steps']} transitions per condition, K = 16, the shipped defaults; "
+           f"the adaptive models' process noise q = {c['q']:g}; docs/calibration.md has every row).{stale} "
+           "Conditions met / measured, per method and target, over the no-change conditions (two excitation "
+           "families that training never used, σ ∈ {1e-3, 3e-3, 1e-2}, with and without unmodelled friction, "
+           "and a rigid rod):", "", c["table"], "Switch runs (m_p and l each change by ≥ 30% at a random step), "
+           "σ = 1e-3:", "", c["switch"], "σ = 1e-2:", "", c["switch_noisy"],
+           "Drift (m_p ramps by 50% over 500 steps):", "", c["drift"]]
+    return md
+
+
 def write_markdown(res: dict, figs: dict, out: Path) -> str:
     md = [
         "# Reproducing the report's experiments",
@@ -132,7 +150,9 @@ def write_markdown(res: dict, figs: dict, out: Path) -> str:
             m = sc["rows"].get(v, {})
             md.append(f"| {name} | {v} | {num(m.get('nll@20'))} | {num(m.get('rmse@20'))} | {pct(m.get('coverage90'))} | "
                       f"{pct(m.get('mp@20'))} | {pct(m.get('l@20'))} | {pct(m.get('mp@50'))} | {pct(m.get('l@50'))} |")
-    md += ["", "## λ_param ablation", "", ablation_lambda_section(res["ablation_lambda"]), "## Stage timings", "",
+    md += ["", "## λ_param ablation", "", ablation_lambda_section(res["ablation_lambda"])]
+    md += calibration_section(res.get("calibration") or {})
+    md += ["## Stage timings", "",
            "| stage | seconds |", "|---|---:|"]
     md += [f"| {k} | {v:.1f} |" for k, v in res["stages"].items()]
     return "\n".join(md) + "\n"

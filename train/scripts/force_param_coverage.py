@@ -20,7 +20,7 @@ fam, sigma = sys.argv[1], float(sys.argv[2])
 fric = len(sys.argv) > 3 and sys.argv[3] == "friction"
 K = int(sys.argv[4]) if len(sys.argv) > 4 else 16
 # Estimator options: strings for the named choices, numbers otherwise.
-opts = {k: (v if k in ("smoothing", "noise") else float(v)) for k, v in (a.split("=", 1) for a in sys.argv[5:])}
+opts = {k: (v if k in ("smoothing", "noise", "pole_row") else int(v) if v.isdigit() else float(v)) for k, v in (a.split("=", 1) for a in sys.argv[5:])}
 cond = C.Condition(fam, sigma, fric)
 base = C.base_draws(16016, fam, 40, 1000)
 tasks = C.condition_tasks(cond, base, {})

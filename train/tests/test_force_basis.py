@@ -25,7 +25,8 @@ def test_rows_and_filter_are_the_rust_estimators():
     states = physalpaca.simulate_batch(p, s0, forces, substeps=4) + 1e-3 * rng.standard_normal((2, 51, 4))
     y, H, z = fb.raw_rows(states, forces)
     for i in range(2):
-        observed = physalpaca.ForceSpaceEstimator(pole_row="midpoint").run(states[i], forces[i])["observed"]
+        est = physalpaca.ForceSpaceEstimator(pole_row="midpoint", smoothing="binomial")  # the trainer's rows and filter
+        observed = est.run(states[i], forces[i])["observed"]
         np.testing.assert_allclose(fb.smooth(y)[i], observed, rtol=1e-12, atol=1e-9)
     # The rows hold at the truth on noise-free data (discretization only).
     clean = physalpaca.simulate_batch(p[:1], s0[:1], forces[:1], substeps=4)  # its Coulomb friction, no lag

@@ -101,3 +101,28 @@ def test_one_colour_per_method_in_every_figure():
     assert plots.color("adaptive + forgetting (λ = 0.95)") == plots.COLORS["adaptive + forgetting"]
     assert plots.COLORS["truth"] == "black" and "black" not in colours.values()
     assert len(set(colours.values())) == len(colours)
+
+
+def test_the_calibration_targets_are_carried_or_their_absence_said(tiny):
+    """results.md carries the targets table of a calibration run; with none in
+    --out it says so and names the command."""
+    _, res, md = tiny
+    assert "missing" in res["calibration"] and "## Honest uncertainty" in md
+    assert "No calibration run was found" in md and "physalpaca-train calibration --out docs" in md
+
+
+def test_calibration_summary_is_the_calibration_pages_table():
+    """On the repository's own docs/calibration.json: the same table as the
+    calibration page, its commit, and whether it is this run's."""
+    from physalpaca_train import calibration, reproduce
+    from physalpaca_train.variants import REPO
+
+    path = REPO / "docs" / "calibration.json"
+    c = json.loads(path.read_text())
+    s = reproduce.calibration_summary(path, c["commit"])
+    assert s["commit"] == c["commit"] and not s["stale"] and s["tasks"] == c["tasks"]
+    assert s["table"] == calibration.target_summary(c, tuple(c["at"]))[0]
+    assert s["table"] in (REPO / "docs" / "calibration.md").read_text()
+    assert reproduce.calibration_summary(path, "another")["stale"]
+    fp = s["counts"]["force-physics scaled"]
+    assert fp["false_alarms_per_1000"][1] == len(c["conditions"]) and "| force-physics K=16 scaled |" in s["switch"]

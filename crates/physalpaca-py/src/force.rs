@@ -95,7 +95,7 @@ fn builtin(p: &std::path::Path) -> Option<&str> {
 /// `basis` if one is given.
 fn build<const K: usize>(
     model: NominalModel<f64>,
-    smoothing: Smoothing,
+    smoothing: Option<Smoothing>,
     pole_row: Option<PoleRow>,
     o: &Options,
     basis: Option<ForceBasis>,
@@ -103,7 +103,9 @@ fn build<const K: usize>(
     o.config.check().py()?;
     if let Some(basis) = basis {
         let mut e = Learned::<f64, K>::new(model, basis, o.config).py()?;
-        e.set_smoothing(smoothing);
+        if let Some(smoothing) = smoothing {
+            e.set_smoothing(smoothing);
+        }
         if let Some(form) = pole_row {
             e.set_pole_row(form);
         }
@@ -116,7 +118,9 @@ fn build<const K: usize>(
     let (mean, cov) = Core::<f64, K>::standard_prior().py()?;
     let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
     let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
-    e.set_smoothing(smoothing);
+    if let Some(smoothing) = smoothing {
+        e.set_smoothing(smoothing);
+    }
     if let Some(form) = pole_row {
         e.set_pole_row(form);
     }
@@ -217,6 +221,7 @@ fn smoothing_name(s: Smoothing) -> &'static str {
     match s {
         Smoothing::None => "none",
         Smoothing::Binomial => "binomial",
+        Smoothing::Integral => "integral",
     }
 }
 
@@ -232,8 +237,11 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// basis (`physalpaca::force_basis`, variant `"force-learned"`; its state
 /// does not save). A file that is not a valid basis raises `WeightsError`.
 ///
-/// Keywords: `smoothing` (`"binomial"`, the default: the causal (1,2,1)/4
-/// errors-in-variables filter, or `"none"`), `pole_row` (`"quadrature"`,
+/// Keywords: `smoothing` (`"integral"`, the physics block's default: the
+/// cart row summed over the last 8 transitions and the pole row through the
+/// causal (1,2,1)/4 errors-in-variables filter; `"binomial"`, both rows
+/// through that filter, the default with a `basis`; or `"none"`),
+/// `pole_row` (`"quadrature"`,
 /// the physics block's default: the pole row by quadrature inside the step,
 /// or `"midpoint"`, the default with a `basis`, which was trained on it),
 /// `cart_mass`, `gravity`, `dt`,
@@ -266,7 +274,7 @@ impl ForceSpaceEstimator {
             )));
         }
         let basis = (name != PHYSICS_NAME).then(|| std::path::PathBuf::from(name));
-        Self::new("binomial", None, 1.0, 9.81, 0.05, basis, options)
+        Self::new(None, None, 1.0, 9.81, 0.05, basis, options)
     }
 
     /// The boxed core estimator (what a controller adapts with).
@@ -278,9 +286,9 @@ impl ForceSpaceEstimator {
 #[pymethods]
 impl ForceSpaceEstimator {
     #[new]
-    #[pyo3(signature = (*, smoothing="binomial", pole_row=None, cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
+    #[pyo3(signature = (*, smoothing=None, pole_row=None, cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
     fn new(
-        smoothing: &str,
+        smoothing: Option<&str>,
         pole_row: Option<&str>,
         cart_mass: f64,
         gravity: f64,
@@ -296,11 +304,13 @@ impl ForceSpaceEstimator {
             }
         }
         let smoothing = match smoothing {
-            "binomial" => Smoothing::Binomial,
-            "none" => Smoothing::None,
-            other => {
+            None => None,
+            Some("binomial") => Some(Smoothing::Binomial),
+            Some("integral") => Some(Smoothing::Integral),
+            Some("none") => Some(Smoothing::None),
+            Some(other) => {
                 return Err(InvalidInputError::new_err(format!(
-                    "`smoothing` must be \"binomial\" or \"none\", got {other:?}"
+                    "`smoothing` must be \"binomial\", \"integral\" or \"none\", got {other:?}"
                 )));
             }
         };
@@ -452,7 +462,7 @@ impl ForceSpaceEstimator {
     fn max_hypotheses(&self) -> usize {
         self.inner.max_hypotheses()
     }
-    /// `"binomial"` or `"none"`.
+    /// `"integral"`, `"binomial"` or `"none"`.
     #[getter]
     fn smoothing(&self) -> &'static str {
         smoothing_name(self.inner.smoothing())
@@ -503,7 +513,7 @@ impl ForceSpaceEstimator {
         let kw = PyDict::new(py);
         kw.set_item("max_hypotheses", max_hypotheses)?;
         // The state carries the constants, settings and belief.
-        let mut e = Self::new("binomial", None, 1.0, 9.81, 0.05, None, Some(&kw))?;
+        let mut e = Self::new(None, None, 1.0, 9.81, 0.05, None, Some(&kw))?;
         e.restore_state(state)?;
         Ok(e)
     }

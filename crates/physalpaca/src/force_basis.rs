@@ -22,8 +22,8 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::force_space::{
-    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, Obs, PoleRow, Smoothing,
-    absorb_rows, coupling_of, force_estimator_common,
+    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, HISTORY, Obs, PoleRow,
+    Smoothing, absorb_rows, coupling_of, force_estimator_common,
 };
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
@@ -241,7 +241,7 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     basis: ForceBasis,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    history: [Obs<T, LEARNED_PARAMS>; 2],
+    history: [Obs<T, LEARNED_PARAMS>; HISTORY],
     held: u8,
     /// The last `FORCE_LAGS` forces, newest first.
     forces: [T; FORCE_LAGS],
@@ -287,7 +287,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
             basis,
             smoothing: Smoothing::Binomial,
             pole_row: PoleRow::Midpoint,
-            history: [Obs::zeros(); 2],
+            history: [Obs::zeros(); HISTORY],
             held: 0,
             forces: [T::zero(); FORCE_LAGS],
             observed: Vector2::zeros(),

@@ -101,15 +101,23 @@ pub const FORCE_ROWS: usize = 2;
 pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 
 /// The default process noise `q` of [`ForceSpaceEstimator::standard`]
-/// (`P ← P + q·diag(P₀)` per step): the rows are exact only to O(dt²) and
-/// the filter leaves some attenuation, a bias of about 0.1–0.3% that no
-/// amount of data averages away; without a floor the intervals shrink
-/// below it (l covered in 0–45% of runs after 1000 steps). The smallest
-/// `q` of {1e-6, 1e-5, 1e-4} that keeps every parameter coverage at 20,
-/// 100 and 1000 steps ≥ 0.80 on tuning runs (seed 16023 of
-/// `python -m physalpaca_train.calibration`'s conditions, sines+steps,
-/// K = 16); the evaluation (`docs/calibration.md`) uses other tasks.
-pub const DEFAULT_PROCESS_NOISE: f64 = 1e-5;
+/// (`P ← P + q·diag(P₀)` per step). With the quadrature rows the rows leave
+/// no measurable bias on noise-free runs, but the filter leaves some
+/// errors-in-variables attenuation at σ = 1e-2 and the plant some effects no
+/// column names; without a random walk `l` is covered in under half the runs
+/// after 1000 steps there. The smallest `q` that keeps every parameter
+/// coverage ≥ 0.80 at 20 transitions and ≥ 0.85 at 100 and 1000 on tuning
+/// runs of their own seed (`train/scripts/force_choose_q.py`: seed 16023,
+/// sines+steps at σ = 1e-3, 3e-3, 1e-2 with and without friction, K = 16;
+/// the evaluation, `docs/calibration.md`, uses other tasks).
+pub const DEFAULT_PROCESS_NOISE: f64 = 3e-7;
+
+/// The transitions the cart row is summed over under [`Smoothing::Integral`].
+pub const CART_WINDOW: usize = 8;
+
+/// The raw rows an estimator keeps for its filter: the last
+/// `CART_WINDOW − 1` transitions.
+pub(crate) const HISTORY: usize = CART_WINDOW - 1;
 
 /// The name of the physics-only force-space estimator, `"force-physics"`.
 pub const PHYSICS_NAME: &str = "force-physics";
@@ -125,6 +133,18 @@ pub enum Smoothing {
     /// the noise covariance scaled by what the filter does to the
     /// acceleration noise: 1, 1/4, then 1/8.
     Binomial,
+    /// The cart row summed over the last [`CART_WINDOW`] transitions, the
+    /// pole row through the binomial filter (both rows through the binomial
+    /// filter until `CART_WINDOW` transitions are held). The cart row's noise is the
+    /// difference of velocity-sensor noise over the step (`F` is exact), so
+    /// the sum telescopes: its noise is that of two samples `CART_WINDOW`
+    /// steps apart, as large as one raw row's but white at the frequencies
+    /// the pendulum moves at, where the raw or binomial rows' noise is
+    /// nearly absent and the update, which takes it as white, over-states
+    /// the uncertainty of `m_p·l` (the integral form of the equation of
+    /// motion: velocities, not accelerations). The pole row also carries the
+    /// angle noise through `g sin θ`, which a sum would accumulate.
+    Integral,
 }
 
 /// The form of the pole row's left side, `−avg(ẍ cos θ + g sin θ)` over
@@ -168,16 +188,45 @@ impl<T: Real, const N: usize> Obs<T, N> {
         out
     }
 
-    /// What `smoothing` makes of `raw` given the `held` valid rows of
-    /// `history` (oldest first): the rows to absorb and the factor on the
-    /// noise covariance (`None`: 1).
-    pub(crate) fn filtered(smoothing: Smoothing, held: u8, history: &[Self; 2], raw: Self) -> (Self, Option<T>) {
-        let (half, quarter) = (T::lit(0.5), T::lit(0.25));
-        match (smoothing, held) {
-            (Smoothing::None, _) | (Smoothing::Binomial, 0) => (raw, None),
-            (Smoothing::Binomial, 1) => (Self::blend(&[(half, &history[1]), (half, &raw)]), Some(quarter)),
-            (Smoothing::Binomial, _) => {
-                (Self::blend(&[(quarter, &history[0]), (half, &history[1]), (quarter, &raw)]), Some(T::lit(0.125)))
+    /// What `smoothing` makes of `raw` given the `held` valid rows at the end
+    /// of `history` (oldest first): the rows to absorb and the factors on
+    /// the noise covariance of the cart and the pole row (`None`: 1).
+    pub(crate) fn filtered(
+        smoothing: Smoothing,
+        held: u8,
+        history: &[Self; HISTORY],
+        raw: Self,
+    ) -> (Self, Option<Vector2<T>>) {
+        let (half, quarter, eighth) = (T::lit(0.5), T::lit(0.25), T::lit(0.125));
+        let last = &history[HISTORY - 1];
+        let binomial = match held {
+            0 => (raw, T::one()),
+            1 => (Self::blend(&[(half, last), (half, &raw)]), quarter),
+            _ => (Self::blend(&[(quarter, &history[HISTORY - 2]), (half, last), (quarter, &raw)]), eighth),
+        };
+        match smoothing {
+            Smoothing::None => (raw, None),
+            Smoothing::Binomial | Smoothing::Integral if held == 0 => (raw, None),
+            // Until a whole window is held, the integral filter is the binomial
+            // one: partial sums from the first transition would all share its
+            // sample's noise, which the update would count again and again.
+            Smoothing::Binomial => (binomial.0, Some(Vector2::new(binomial.1, binomial.1))),
+            Smoothing::Integral if usize::from(held) < HISTORY => {
+                (binomial.0, Some(Vector2::new(binomial.1, binomial.1)))
+            }
+            Smoothing::Integral => {
+                // The cart row summed over the window: its noise stays that
+                // of one raw row (it telescopes).
+                let mut out = binomial.0;
+                let mut cart_phi = raw.phi.row(0).into_owned();
+                let mut cart_y = raw.y[0];
+                for o in history {
+                    cart_phi += o.phi.row(0);
+                    cart_y += o.y[0];
+                }
+                out.phi.set_row(0, &cart_phi);
+                out.y[0] = cart_y;
+                (out, Some(Vector2::new(T::one(), binomial.1)))
             }
         }
     }
@@ -312,9 +361,9 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    /// The raw rows of the last two transitions, oldest first; `held` of
-    /// them are valid.
-    history: [Obs<T>; 2],
+    /// The raw rows of the last [`HISTORY`] transitions, oldest first; the
+    /// last `held` of them are valid.
+    history: [Obs<T>; HISTORY],
     held: u8,
     /// The rows `y` the last update absorbed (after the filter).
     observed: Vector2<T>,
@@ -333,7 +382,11 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     fn check_state(&mut self) -> Result<()> {
         let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()))
             && self.observed.iter().all(|x| x.finite());
-        if self.held <= 2 && finite { Ok(()) } else { Err(crate::state::invalid("force-space filter history")) }
+        if usize::from(self.held) <= HISTORY && finite {
+            Ok(())
+        } else {
+            Err(crate::state::invalid("force-space filter history"))
+        }
     }
 
     // state_len, save_state, from_state: the whole estimator (constants,
@@ -345,7 +398,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The defaults: a cart of 1 kg, g = 9.81 m/s², dt = 0.05 s, the prior
     /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
     /// scale ([`NoiseModel::scaled`]), process noise
-    /// [`DEFAULT_PROCESS_NOISE`], [`Smoothing::Binomial`] and
+    /// [`DEFAULT_PROCESS_NOISE`], [`Smoothing::Integral`], [`PoleRow::Quadrature`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
         Self::standard_with(ChangeConfig::default())
@@ -384,7 +437,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// An estimator for the cart-pole of `model` (its cart mass, gravity and
     /// `dt`; `l_est` is unused), prior `N(prior_mean, prior_cov)` of θ, noise
     /// covariance `noise_cov` of the raw rows (known noise), change-detection
-    /// settings `config` and [`Smoothing::Binomial`].
+    /// settings `config`, [`Smoothing::Integral`] and [`PoleRow::Quadrature`].
     pub fn new(
         model: NominalModel<T>,
         prior_mean: SVector<T, FORCE_PARAMS>,
@@ -395,9 +448,9 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         let prior = Posterior::new(prior_mean, prior_cov, noise_cov)?;
         Ok(Self {
             model,
-            smoothing: Smoothing::Binomial,
+            smoothing: Smoothing::Integral,
             pole_row: PoleRow::Quadrature,
-            history: [Obs::zeros(); 2],
+            history: [Obs::zeros(); HISTORY],
             held: 0,
             observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
@@ -638,15 +691,23 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     path: KernelPath,
     smoothing: Smoothing,
     held: &mut u8,
-    history: &mut [Obs<T, N>; 2],
+    history: &mut [Obs<T, N>; HISTORY],
     raw: Obs<T, N>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
     let (obs, factor) = Obs::filtered(smoothing, *held, history, raw);
-    let noise = factor.map(|f| belief.prior().noise_cov() * f);
+    // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
+    let noise = factor.map(|f| {
+        let mut n = belief.prior().noise_cov().into_owned();
+        for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            n[(i, j)] *= (f[i] * f[j]).sqrt();
+        }
+        n
+    });
     let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
-    *history = [history[1], raw];
-    *held = (*held + 1).min(2);
+    history.rotate_left(1);
+    history[HISTORY - 1] = raw;
+    *held = (*held + 1).min(HISTORY as u8);
     *observed = obs.y;
     Ok(step)
 }

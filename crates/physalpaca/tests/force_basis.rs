@@ -8,7 +8,7 @@ use physalpaca::changepoint::ChangeConfig;
 use physalpaca::dynamics::{CartPole, CartPoleParams, LaggedActuator};
 use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::force_basis::{BASIS_FORMAT, ForceBasis, LearnedForceEstimator};
-use physalpaca::force_space::{ForceSpaceEstimator, PoleRow};
+use physalpaca::force_space::{ForceSpaceEstimator, PoleRow, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::{ForceEstimator, State};
 use safetensors::tensor::{Dtype, TensorView};
@@ -70,10 +70,11 @@ fn cart() -> NominalModel<f64> {
 
 #[test]
 fn zero_columns_are_the_physics_only_estimator() {
-    // In both forms of the pole row: the learned estimator's default
-    // (midpoint, its basis' training) and the physics-only one's
-    // (quadrature, with the coupling from each one's own belief).
-    for form in [PoleRow::Midpoint, PoleRow::Quadrature] {
+    // In both forms of the pole row and both filters: the learned
+    // estimator's defaults (midpoint rows and the binomial filter, its
+    // basis' training) and the physics-only one's (quadrature, with the
+    // coupling from each one's own belief, and the integral filter).
+    for (form, smoothing) in [(PoleRow::Midpoint, Smoothing::Binomial), (PoleRow::Quadrature, Smoothing::Integral)] {
         let mut rng = Rng::new(3);
         let basis = ForceBasis::from_bytes(&file(&tensors(0.0, &mut rng), BASIS_FORMAT)).unwrap();
         let mut learned = LearnedForceEstimator::<f64, 4>::new(cart(), basis.clone(), ChangeConfig::default()).unwrap();
@@ -81,8 +82,11 @@ fn zero_columns_are_the_physics_only_estimator() {
         let mut plain =
             ForceSpaceEstimator::<f64, 4>::new(cart(), mean, cov, basis.noise_cov(), ChangeConfig::default()).unwrap();
         assert_eq!((learned.pole_row(), plain.pole_row()), (PoleRow::Midpoint, PoleRow::Quadrature));
+        assert_eq!((learned.smoothing(), plain.smoothing()), (Smoothing::Binomial, Smoothing::Integral));
         learned.set_pole_row(form);
         plain.set_pole_row(form);
+        learned.set_smoothing(smoothing);
+        plain.set_smoothing(smoothing);
         for (s, f, n) in transitions(150, 0.1, &mut rng) {
             let (a, b) = (learned.update(&s, f, &n).unwrap(), plain.update(&s, f, &n).unwrap());
             assert!((a.log_likelihood - b.log_likelihood).abs() < 1e-9 * b.log_likelihood.abs().max(1.0));

@@ -7,7 +7,7 @@ use nalgebra::{Matrix2, SMatrix, SVector};
 use physalpaca::changepoint::ChangeConfig;
 use physalpaca::dynamics::{CartPole, CartPoleParams};
 use physalpaca::excitation::{MultiSine, Rng, random_state};
-use physalpaca::force_space::{FORCE_NOISE_COV, ForceSpaceEstimator, PoleRow, Smoothing};
+use physalpaca::force_space::{CART_WINDOW, FORCE_NOISE_COV, ForceSpaceEstimator, PoleRow, Smoothing};
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{ForceEstimator, State};
@@ -145,14 +145,47 @@ fn scaled_noise_log_density_is_the_two_dimensional_student_t() {
     assert!((est.update(&s2, f2, &n2).unwrap().dof - (nu + 2.0)).abs() < 1e-12);
 }
 
+/// `Smoothing::Integral`: the absorbed cart row is the sum of the raw cart
+/// rows of the last `CART_WINDOW` transitions (the binomial filter's until
+/// that many are held), the pole row the binomial filter's; a reset starts
+/// the window again.
+#[test]
+fn integral_sums_the_cart_row_and_filters_the_pole_row() {
+    let mut rng = Rng::new(8);
+    let data = rollout(CartPoleParams::new(0.3, 0.9).unwrap(), 40, 1e-3, &mut rng);
+    let mut est = ForceSpaceEstimator::<f64, 4>::standard().unwrap();
+    est.set_smoothing(Smoothing::Integral);
+    for pass in 0..2 {
+        let mut raw: Vec<(nalgebra::SMatrix<f64, 2, 6>, nalgebra::Vector2<f64>)> = Vec::new();
+        for (k, (s, f, n)) in data.iter().enumerate() {
+            raw.push(est.rows(s, *f, n).unwrap());
+            est.update(s, *f, n).unwrap();
+            let binomial = |i: usize| match k {
+                0 => raw[0].1[i],
+                1 => 0.5 * (raw[0].1[i] + raw[1].1[i]),
+                _ => 0.25 * raw[k - 2].1[i] + 0.5 * raw[k - 1].1[i] + 0.25 * raw[k].1[i],
+            };
+            let cart: f64 =
+                if k + 1 < CART_WINDOW { binomial(0) } else { raw[k + 1 - CART_WINDOW..].iter().map(|r| r.1[0]).sum() };
+            let pole = binomial(1);
+            let got = est.observed();
+            assert!((got[0] - cart).abs() < 1e-9 * cart.abs().max(1.0), "pass {pass} step {k}: {} vs {cart}", got[0]);
+            assert!((got[1] - pole).abs() < 1e-12 * pole.abs().max(1.0), "pass {pass} step {k}");
+        }
+        est.reset();
+    }
+}
+
 #[test]
 fn smoothing_removes_most_of_the_attenuation_bias_at_sigma_1e_2() {
     let mut rng = Rng::new(21);
-    let (mut raw, mut smooth) = (Vec::new(), Vec::new());
+    let (mut raw, mut smooth, mut integral) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..24 {
         let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
         let data = rollout(CartPoleParams::new(m, l).unwrap(), 100, 1e-2, &mut rng);
-        for (smoothing, out) in [(Smoothing::None, &mut raw), (Smoothing::Binomial, &mut smooth)] {
+        for (smoothing, out) in
+            [(Smoothing::None, &mut raw), (Smoothing::Binomial, &mut smooth), (Smoothing::Integral, &mut integral)]
+        {
             let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
             est.set_smoothing(smoothing);
             for (s, f, n) in &data {
@@ -161,10 +194,11 @@ fn smoothing_removes_most_of_the_attenuation_bias_at_sigma_1e_2() {
             out.push(est.physical().unwrap().pole_mass / m - 1.0);
         }
     }
-    let (raw, smooth) = (median(raw), median(smooth));
+    let (raw, smooth, integral) = (median(raw), median(smooth), median(integral));
     // Attenuation: the raw rows read m_p low.
     assert!(raw < -0.02, "raw median signed m_p error {raw}");
     assert!(smooth.abs() < raw.abs() / 2.0, "smoothed {smooth} against raw {raw}");
+    assert!(integral.abs() < raw.abs() / 2.0, "integral {integral} against raw {raw}");
 }
 
 #[test]
