@@ -43,7 +43,12 @@
 //!   transitions. The model is linear in θ, so the filtered rows hold
 //!   exactly for a constant θ, and the acceleration noise drops 8×
 //!   in variance (its differences telescope: `(n₊₂ + n₊₁ − n − n₋₁)/4dt`
-//!   against `(n₊₁ − n)/dt`).
+//!   against `(n₊₁ − n)/dt`). The default, [`Smoothing::Integral`], sums
+//!   the cart row over the last [`CART_WINDOW`] transitions instead: its
+//!   noise is the difference of sensor noise across the step alone, which
+//!   the sum telescopes to white noise of two samples, while the update
+//!   would otherwise take the filtered rows' correlated noise as white and
+//!   over-state the uncertainty of `m_p·l`.
 //!
 //! ```
 //! use physalpaca::dynamics::{CartPole, CartPoleParams};
