@@ -94,20 +94,39 @@ def git_commit() -> str:
         return "unknown"
 
 
+#: What a calibration run's numbers depend on: the core, the bindings, the
+#: shipped models and the evaluation code (not the docs).
+CODE_PATHS = ("crates", "python", "train/physalpaca_train", "Cargo.lock", "pyproject.toml")
+
+
+def code_changed(a: str, b: str) -> bool:
+    """Whether the code under a run's numbers differs between commits `a` and
+    `b` (True where git cannot tell)."""
+    if a == b:
+        return False
+    try:
+        r = subprocess.run(["git", "diff", "--quiet", a, b, "--", *CODE_PATHS], cwd=REPO, capture_output=True,
+                           timeout=10)
+        return r.returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return True
+
+
 def calibration_summary(path: Path, commit: str) -> dict:
     """The targets of issue #16 as the calibration run at `path` measured them
     (``physalpaca-train calibration``, 14 no-change conditions of 1000 steps
     that training never saw, switch and drift runs): its command, commit and
     task counts, the table of conditions met per method and target, and the
     switch and drift rows. ``{"missing": path}`` where there is no such file;
-    ``stale`` where it was made at another commit than this run."""
+    ``stale`` where it was made from other code than this run's
+    (:func:`code_changed`)."""
     from . import calibration as cal
 
     if not path.is_file():
         return {"missing": str(path)}
     c = json.loads(path.read_text())
     table, counts = cal.target_summary(c, tuple(c["at"]))
-    return {"path": str(path), "command": c["command"], "commit": c["commit"], "stale": c["commit"] != commit,
+    return {"path": str(path), "command": c["command"], "commit": c["commit"], "stale": code_changed(c["commit"], commit),
             "tasks": c["tasks"], "steps": c["steps"], "q": c["q"], "table": table, "counts": counts,
             "switch": cal.tracking_table(c["switch"], True, c["steps"]),
             "switch_noisy": cal.tracking_table(c["switch_noisy"], True, c["steps"]),

@@ -88,7 +88,8 @@ def calibration_section(c: dict) -> list:
     if "table" not in c:
         return md + [f"No calibration run was found (`{c.get('missing', 'calibration.json')}`): run "
                      "`physalpaca-train calibration --out docs` first (about 7 minutes), then this command.", ""]
-    stale = (" **It was made at another commit than this page: rerun it.**" if c["stale"] else "")
+    stale = (" **The code has changed since that run: rerun it.**" if c["stale"] else
+             " The code under it is this page's.")
     md += [f"Carried from `{c['path']}`, written by `{c['command']}` at commit {c['commit']} "
            f"({c['tasks']} tasks × {c['steps']} transitions per condition, K = 16, the shipped defaults; "
            f"the adaptive models' process noise q = {c['q']:g}; docs/calibration.md has every row).{stale} "

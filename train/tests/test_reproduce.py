@@ -123,6 +123,8 @@ def test_calibration_summary_is_the_calibration_pages_table():
     assert s["commit"] == c["commit"] and not s["stale"] and s["tasks"] == c["tasks"]
     assert s["table"] == calibration.target_summary(c, tuple(c["at"]))[0]
     assert s["table"] in (REPO / "docs" / "calibration.md").read_text()
-    assert reproduce.calibration_summary(path, "another")["stale"]
+    assert reproduce.calibration_summary(path, "not-a-commit")["stale"]
+    # A commit that changed only docs leaves it current; one before the code changed does not.
+    assert not reproduce.code_changed(c["commit"], c["commit"])
     fp = s["counts"]["force-physics scaled"]
     assert fp["false_alarms_per_1000"][1] == len(c["conditions"]) and "| force-physics K=16 scaled |" in s["switch"]
