@@ -529,6 +529,12 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         (0..self.active).map(|j| (self.hyps[j].run_length, self.lane_mean(j), self.lane_cov(j)))
     }
 
+    /// The mean of the most probable hypothesis (the first of equals),
+    /// without its `P`.
+    pub fn map_mean(&self) -> SVector<T, N> {
+        self.lane_mean(self.map_index())
+    }
+
     /// The mean and `P` of the most probable hypothesis (for K = 1, the
     /// plain posterior's; under an unknown noise scale the covariance of θ
     /// is `E[s]·P`).

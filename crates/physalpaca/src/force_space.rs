@@ -265,9 +265,10 @@ impl<T: Real> Obs<T> {
         let dtheta = wrap_angle(next_state[2] - state[2]);
         let omega = dtheta / dt;
         // m_p l (θ̈ cos θ − ω² sin θ) = m_p l · d(ω cos θ)/dt: exact.
-        let moment = (next_state[3] * next_state[2].cos() - state[3] * state[2].cos()) / dt;
+        let (cos0, cos1) = (state[2].cos(), next_state[2].cos());
+        let moment = (next_state[3] * cos1 - state[3] * cos0) / dt;
         let pole = if let Some(c) = coupling {
-            pole_quadrature(gravity, dt, state, next_state, dtheta, a, c)
+            pole_quadrature(gravity, dt, state, next_state, (dtheta, cos0, cos1), a, c)
         } else {
             // The averages of cos θ and sin θ, exact for a constant ω:
             // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
@@ -304,7 +305,17 @@ impl<T: Real> Obs<T> {
 /// On noise-free runs this leaves < 0.01% in `l` where the midpoint form
 /// leaves 0.05–0.1% (and up to 3% on fast spins, |ω|·dt > 1), a bias no
 /// amount of data averages away (`tests/force_space.rs`).
-fn pole_quadrature<T: Real>(gravity: T, dt: T, state: &State<T>, next_state: &State<T>, dtheta: T, a: T, c: T) -> T {
+/// `angles`: the wrapped Δθ and the cosines of θ at both ends.
+fn pole_quadrature<T: Real>(
+    gravity: T,
+    dt: T,
+    state: &State<T>,
+    next_state: &State<T>,
+    angles: (T, T, T),
+    a: T,
+    c: T,
+) -> T {
+    let (dtheta, c0, c1) = angles;
     let (th0, w0, w1) = (state[2], state[3], next_state[3]);
     let th1 = th0 + dtheta;
     // Gauss–Legendre on [0, 1]: nodes ½ ∓ ½√(3/5) and ½, weights 5/18, 8/18, 5/18.
@@ -327,7 +338,6 @@ fn pole_quadrature<T: Real>(gravity: T, dt: T, state: &State<T>, next_state: &St
         mean_sin += wt * sin;
         mean_w2sc += wt * omega * omega * sin * cos;
     }
-    let (c0, c1) = (th0.cos(), next_state[2].cos());
     let mean_u = (w1 * c1 - w0 * c0) / dt;
     let mean_u_cos = (w1 * c1 * c1 - w0 * c0 * c0) / dt + mean_w2sc;
     -(a * mean_cos + c * (mean_u_cos - mean_u * mean_cos) + gravity * mean_sin)
@@ -719,7 +729,7 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
 
 /// The `coupling` argument of [`Obs::of`] for `form`: `None` for the
 /// midpoint form; for the quadrature ([`pole_quadrature`]) the coupling
-/// `c = −m_p·l/(m_c + m_p)` from the mixture mean of a belief whose first
+/// `c = −m_p·l/(m_c + m_p)` from the most probable hypothesis of a belief whose first
 /// six parameters are θ: `−θ₁/(m_c + θ₀)`, clamped to `[−l, 0]` with
 /// `l = θ₃` (`m_p < m_c + m_p`), and 0 (no correction) where the mean names
 /// no plant. The belief's error in `c` enters the rows only through the
@@ -732,7 +742,7 @@ pub(crate) fn coupling_of<T: Real, const N: usize, const K: usize>(
     if form == PoleRow::Midpoint {
         return None;
     }
-    let mean = belief.mixture_mean();
+    let mean = belief.map_mean();
     let (mass, moment, length) = (cart_mass + mean[0], mean[1], mean[3]);
     let ratio = moment / mass;
     Some(if mass > T::zero() && length > T::zero() && ratio.finite() {

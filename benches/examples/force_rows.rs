@@ -1,0 +1,59 @@
+//! The force-space step with its default rows and filter against the earlier
+//! ones, side by side in one process (issue #13: what the quadrature pole row
+//! and the integral filter cost):
+//!
+//! ```sh
+//! cargo run --release -p physalpaca-benches --example force_rows [steps] [rounds]
+//! ```
+//!
+//! Each round times `update` over the same noise-free trajectory for the
+//! defaults (`PoleRow::Quadrature`, `Smoothing::Integral`) and the earlier
+//! defaults (`PoleRow::Midpoint`, `Smoothing::Binomial`), alternating, at
+//! K = 1 and K = 16 on the fastest kernel path. Prints the median ns per
+//! step over the rounds and the ratio.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use physalpaca::force_space::{ForceEstimator, ForceSpaceEstimator, PoleRow, Smoothing};
+use physalpaca_benches::{Transition, trajectory};
+
+/// ns per step of one pass over `data` from the prior.
+fn pass<const K: usize>(data: &[Transition<f64>], form: PoleRow, smoothing: Smoothing) -> f64 {
+    let mut est = ForceSpaceEstimator::<f64, K>::standard().expect("defaults");
+    est.set_pole_row(form);
+    est.set_smoothing(smoothing);
+    let t0 = Instant::now();
+    let mut acc = 0.0;
+    for t in data {
+        acc += est.update(&t.state, t.force, &t.next_state).expect("step").log_likelihood;
+    }
+    black_box(acc);
+    t0.elapsed().as_secs_f64() * 1e9 / data.len() as f64
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn compare<const K: usize>(data: &[Transition<f64>], rounds: usize) {
+    let (mut new, mut old) = (Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        new.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Integral));
+        old.push(pass::<K>(data, PoleRow::Midpoint, Smoothing::Binomial));
+    }
+    let (n, o) = (median(new), median(old));
+    println!("| {K} | {:.0} | {:.0} | {:.2}× |", n, o, n / o);
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1).map(|a| a.parse::<usize>().expect("a count"));
+    let steps = args.next().unwrap_or(5000);
+    let rounds = args.next().unwrap_or(15);
+    let data = trajectory::<f64>(steps, 1);
+    println!("| K | defaults (quadrature, integral) ns/step | earlier (midpoint, binomial) ns/step | ratio |");
+    println!("|---:|---:|---:|---:|");
+    compare::<1>(&data, rounds);
+    compare::<16>(&data, rounds);
+}
