@@ -103,21 +103,25 @@ fn build<const K: usize>(
     o.config.check().py()?;
     if let Some(basis) = basis {
         let mut e = Learned::<f64, K>::new(model, basis, o.config).py()?;
-        if let Some(smoothing) = smoothing {
-            e.set_smoothing(smoothing);
-        }
-        if let Some(form) = pole_row {
-            e.set_pole_row(form);
-        }
-        e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
-        e.set_forgetting(o.forgetting).py()?;
-        e.set_process_noise(o.process_noise).py()?;
-        e.set_kernel_path(o.kernels).py()?;
+        configure(&mut e, smoothing, pole_row, o)?;
         return Ok(Box::new(e));
     }
     let (mean, cov) = Core::<f64, K>::standard_prior().py()?;
     let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
     let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
+    configure(&mut e, smoothing, pole_row, o)?;
+    Ok(Box::new(e))
+}
+
+/// The options of either force-space estimator: the filter and the pole
+/// row where given (else the estimator's own default), the noise model,
+/// forgetting, process noise and kernel path.
+fn configure(
+    e: &mut dyn ForceEstimator<f64>,
+    smoothing: Option<Smoothing>,
+    pole_row: Option<PoleRow>,
+    o: &Options,
+) -> PyResult<()> {
     if let Some(smoothing) = smoothing {
         e.set_smoothing(smoothing);
     }
@@ -128,7 +132,7 @@ fn build<const K: usize>(
     e.set_forgetting(o.forgetting).py()?;
     e.set_process_noise(o.process_noise).py()?;
     e.set_kernel_path(o.kernels).py()?;
-    Ok(Box::new(e))
+    Ok(())
 }
 
 run_out! {

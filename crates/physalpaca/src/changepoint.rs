@@ -442,7 +442,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
 
     /// The mixture mean of θ (the mean of [`Self::mixture`], without the
     /// covariance).
-    pub fn mixture_mean(&self) -> SVector<T, N> {
+    fn mixture_mean(&self) -> SVector<T, N> {
         let w = self.weights();
         let mut mean = SVector::<T, N>::zeros();
         for j in 0..self.active {

@@ -204,36 +204,29 @@ impl<T: Real, const N: usize> Obs<T, N> {
     ) -> (Self, Option<Vector2<T>>) {
         let (half, quarter, eighth) = (T::lit(0.5), T::lit(0.25), T::lit(0.125));
         let last = &history[HISTORY - 1];
-        let binomial = match held {
-            0 => (raw, T::one()),
-            1 => (Self::blend(&[(half, last), (half, &raw)]), quarter),
+        let (binomial, factor) = match (smoothing, held) {
+            (Smoothing::None, _) | (_, 0) => return (raw, None),
+            (_, 1) => (Self::blend(&[(half, last), (half, &raw)]), quarter),
             _ => (Self::blend(&[(quarter, &history[HISTORY - 2]), (half, last), (quarter, &raw)]), eighth),
         };
-        match smoothing {
-            Smoothing::None => (raw, None),
-            Smoothing::Binomial | Smoothing::Integral if held == 0 => (raw, None),
-            // Until a whole window is held, the integral filter is the binomial
-            // one: partial sums from the first transition would all share its
-            // sample's noise, which the update would count again and again.
-            Smoothing::Binomial => (binomial.0, Some(Vector2::new(binomial.1, binomial.1))),
-            Smoothing::Integral if usize::from(held) < HISTORY => {
-                (binomial.0, Some(Vector2::new(binomial.1, binomial.1)))
-            }
-            Smoothing::Integral => {
-                // The cart row summed over the window: its noise stays that
-                // of one raw row (it telescopes).
-                let mut out = binomial.0;
-                let mut cart_phi = raw.phi.row(0).into_owned();
-                let mut cart_y = raw.y[0];
-                for o in history {
-                    cart_phi += o.phi.row(0);
-                    cart_y += o.y[0];
-                }
-                out.phi.set_row(0, &cart_phi);
-                out.y[0] = cart_y;
-                (out, Some(Vector2::new(T::one(), binomial.1)))
-            }
+        // Until a whole window is held, the integral filter is the binomial
+        // one: partial sums from the first transition would all share its
+        // sample's noise, which the update would count again and again.
+        if smoothing == Smoothing::Binomial || usize::from(held) < HISTORY {
+            return (binomial, Some(Vector2::new(factor, factor)));
         }
+        // The cart row summed over the window: its noise stays that of one
+        // raw row (it telescopes).
+        let mut out = binomial;
+        let mut cart_phi = raw.phi.row(0).into_owned();
+        let mut cart_y = raw.y[0];
+        for o in history {
+            cart_phi += o.phi.row(0);
+            cart_y += o.y[0];
+        }
+        out.phi.set_row(0, &cart_phi);
+        out.y[0] = cart_y;
+        (out, Some(Vector2::new(T::one(), factor)))
     }
 }
 
@@ -302,10 +295,10 @@ impl<T: Real> Obs<T> {
 ///   noisy interpolant: `avg(u cos θ) = Δ(ω cos² θ)/dt + avg(ω² sin θ cos θ)`
 ///   and `avg(u) = Δ(ω cos θ)/dt`.
 ///
-/// On noise-free runs this leaves < 0.01% in `l` where the midpoint form
-/// leaves 0.05–0.1% (and up to 3% on fast spins, |ω|·dt > 1), a bias no
-/// amount of data averages away (`tests/force_space.rs`).
-/// `angles`: the wrapped Δθ and the cosines of θ at both ends.
+/// `angles` are the wrapped Δθ and the cosines of θ at both ends. On
+/// noise-free runs this leaves < 0.01% in `l` and `m_p` where the midpoint
+/// form leaves up to 0.35%, a bias no amount of data averages away
+/// (`tests/force_space.rs`, `rows_stay_exact_on_fast_spins`).
 fn pole_quadrature<T: Real>(
     gravity: T,
     dt: T,
