@@ -314,8 +314,9 @@ class ForceSpaceEstimator:
     def __new__(
         cls,
         *,
-        smoothing: Optional[Literal["integral", "binomial", "none"]] = None,
+        smoothing: Optional[Literal["whiten", "integral", "binomial", "none"]] = None,
         pole_row: Optional[Literal["quadrature", "midpoint"]] = None,
+        process_noise_units: Optional[Literal["scale", "absolute"]] = None,
         cart_mass: float = 1.0,
         gravity: float = 9.81,
         dt: float = 0.05,
@@ -347,6 +348,8 @@ class ForceSpaceEstimator:
     def smoothing(self) -> str: ...
     @property
     def pole_row(self) -> str: ...
+    @property
+    def process_noise_units(self) -> str: ...
     @property
     def noise(self) -> str: ...
     @property

@@ -11,7 +11,7 @@ use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::PretrainedForce;
 use physalpaca::changepoint::Step;
-use physalpaca::force_basis::{BUILTIN_BASES, ForceBasis, LearnedForceEstimator as Learned};
+use physalpaca::force_basis::{BUILTIN_BASES, DEFAULT_LEARNED_PROCESS_NOISE, ForceBasis, LearnedForceEstimator as Learned};
 use physalpaca::force_space::{
     DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, PoleRow, Smoothing,
 };
@@ -95,38 +95,39 @@ fn builtin(p: &std::path::Path) -> Option<&str> {
 /// `basis` if one is given.
 fn build<const K: usize>(
     model: NominalModel<f64>,
-    smoothing: Option<Smoothing>,
-    pole_row: Option<PoleRow>,
+    choices: Choices,
     o: &Options,
     basis: Option<ForceBasis>,
 ) -> PyResult<Box<dyn Held>> {
     o.config.check().py()?;
     if let Some(basis) = basis {
         let mut e = Learned::<f64, K>::new(model, basis, o.config).py()?;
-        configure(&mut e, smoothing, pole_row, o)?;
+        configure(&mut e, choices, o)?;
         return Ok(Box::new(e));
     }
     let (mean, cov) = Core::<f64, K>::standard_prior().py()?;
     let noise = Core::<f64, K>::standard().py()?.belief().prior().noise_cov().to_owned();
     let mut e = Core::<f64, K>::new(model, mean, cov, noise, o.config).py()?;
-    configure(&mut e, smoothing, pole_row, o)?;
+    configure(&mut e, choices, o)?;
     Ok(Box::new(e))
 }
 
-/// The options of either force-space estimator: the filter and the pole
-/// row where given (else the estimator's own default), the noise model,
-/// forgetting, process noise and kernel path.
-fn configure(
-    e: &mut dyn ForceEstimator<f64>,
-    smoothing: Option<Smoothing>,
-    pole_row: Option<PoleRow>,
-    o: &Options,
-) -> PyResult<()> {
+/// The filter, the pole row and whether the process noise is in the
+/// scale's units, each where given (else the estimator's own default).
+type Choices = (Option<Smoothing>, Option<PoleRow>, Option<bool>);
+
+/// The options of either force-space estimator: `choices`, the noise
+/// model, forgetting, process noise and kernel path.
+fn configure(e: &mut dyn ForceEstimator<f64>, choices: Choices, o: &Options) -> PyResult<()> {
+    let (smoothing, pole_row, q_scaled) = choices;
     if let Some(smoothing) = smoothing {
         e.set_smoothing(smoothing);
     }
     if let Some(form) = pole_row {
         e.set_pole_row(form);
+    }
+    if let Some(scaled) = q_scaled {
+        e.set_process_noise_scaled(scaled);
     }
     e.set_noise_model(o.noise.unwrap_or_else(NoiseModel::scaled)).py()?;
     e.set_forgetting(o.forgetting).py()?;
@@ -226,6 +227,7 @@ fn smoothing_name(s: Smoothing) -> &'static str {
         Smoothing::None => "none",
         Smoothing::Binomial => "binomial",
         Smoothing::Integral => "integral",
+        Smoothing::Whiten => "whiten",
     }
 }
 
@@ -241,20 +243,25 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// basis (`physalpaca::force_basis`, variant `"force-learned"`; its state
 /// does not save). A file that is not a valid basis raises `WeightsError`.
 ///
-/// Keywords: `smoothing` (`"integral"`, the physics block's default: the
-/// cart row summed over the last 8 transitions and the pole row through the
-/// causal (1,2,1)/4 errors-in-variables filter; `"binomial"`, both rows
-/// through that filter, the default with a `basis`; or `"none"`),
-/// `pole_row` (`"quadrature"`,
-/// the physics block's default: the pole row by quadrature inside the step,
-/// or `"midpoint"`, the default with a `basis`, which was trained on it),
-/// `cart_mass`, `gravity`, `dt`,
+/// Keywords: `smoothing` (`"whiten"`, the physics block's default: both
+/// rows whitened by the recursive generalized least squares of the sensor
+/// noise propagated through them, restarted every 8 transitions;
+/// `"integral"`, the cart row summed over the last 8 transitions and the
+/// pole row through the causal (1,2,1)/4 errors-in-variables filter;
+/// `"binomial"`, both rows through that filter, the default with a `basis`;
+/// or `"none"`), `pole_row` (`"quadrature"`, the physics block's default:
+/// the pole row by quadrature inside the step, or `"midpoint"`, the default
+/// with a `basis`, which was trained on it), `process_noise_units`
+/// (`"scale"`, the physics block's default: the random walk in the units of
+/// the noise scale, so that it grows with it; or `"absolute"`, the default
+/// with a `basis`), `cart_mass`, `gravity`, `dt`,
 /// and the options of `Estimator.pretrained` except `noise_shape` and
 /// `physical_floor`:
 /// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
 /// `noise` (default `"scaled"`), `scale_shape`, `scale_rate`,
-/// `scale_discount`, `process_noise` (default 1e-5, the core's
-/// `DEFAULT_PROCESS_NOISE`), `kernels`.
+/// `scale_discount`, `process_noise` (default 3e-9, the core's
+/// `DEFAULT_PROCESS_NOISE`; with a `basis` 3e-7,
+/// `DEFAULT_LEARNED_PROCESS_NOISE`), `kernels`.
 #[pyclass(module = "physalpaca")]
 #[derive(Clone)]
 pub struct ForceSpaceEstimator {
@@ -278,7 +285,7 @@ impl ForceSpaceEstimator {
             )));
         }
         let basis = (name != PHYSICS_NAME).then(|| std::path::PathBuf::from(name));
-        Self::new(None, None, 1.0, 9.81, 0.05, basis, options)
+        Self::new(None, None, None, 1.0, 9.81, 0.05, basis, options)
     }
 
     /// The boxed core estimator (what a controller adapts with).
@@ -290,10 +297,12 @@ impl ForceSpaceEstimator {
 #[pymethods]
 impl ForceSpaceEstimator {
     #[new]
-    #[pyo3(signature = (*, smoothing=None, pole_row=None, cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
+    #[pyo3(signature = (*, smoothing=None, pole_row=None, process_noise_units=None, cart_mass=1.0, gravity=9.81, dt=0.05, basis=None, **options))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         smoothing: Option<&str>,
         pole_row: Option<&str>,
+        process_noise_units: Option<&str>,
         cart_mass: f64,
         gravity: f64,
         dt: f64,
@@ -311,10 +320,11 @@ impl ForceSpaceEstimator {
             None => None,
             Some("binomial") => Some(Smoothing::Binomial),
             Some("integral") => Some(Smoothing::Integral),
+            Some("whiten") => Some(Smoothing::Whiten),
             Some("none") => Some(Smoothing::None),
             Some(other) => {
                 return Err(InvalidInputError::new_err(format!(
-                    "`smoothing` must be \"binomial\", \"integral\" or \"none\", got {other:?}"
+                    "`smoothing` must be \"whiten\", \"binomial\", \"integral\" or \"none\", got {other:?}"
                 )));
             }
         };
@@ -328,9 +338,19 @@ impl ForceSpaceEstimator {
                 )));
             }
         };
+        let q_scaled = match process_noise_units {
+            None => None,
+            Some("scale") => Some(true),
+            Some("absolute") => Some(false),
+            Some(other) => {
+                return Err(InvalidInputError::new_err(format!(
+                    "`process_noise_units` must be \"scale\" or \"absolute\", got {other:?}"
+                )));
+            }
+        };
         let mut o = Options::from_kwargs(options)?;
         if !options.is_some_and(|o| o.contains("process_noise").unwrap_or(false)) {
-            o.process_noise = DEFAULT_PROCESS_NOISE;
+            o.process_noise = if basis.is_some() { DEFAULT_LEARNED_PROCESS_NOISE } else { DEFAULT_PROCESS_NOISE };
         }
         let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
         let basis = basis
@@ -341,10 +361,10 @@ impl ForceSpaceEstimator {
             .transpose()
             .map_err(|e| crate::errors::WeightsError::new_err(e.to_string()))?;
         let inner = match o.max_hypotheses {
-            1 => build::<1>(model, smoothing, pole_row, &o, basis),
-            4 => build::<4>(model, smoothing, pole_row, &o, basis),
-            16 => build::<16>(model, smoothing, pole_row, &o, basis),
-            32 => build::<32>(model, smoothing, pole_row, &o, basis),
+            1 => build::<1>(model, (smoothing, pole_row, q_scaled), &o, basis),
+            4 => build::<4>(model, (smoothing, pole_row, q_scaled), &o, basis),
+            16 => build::<16>(model, (smoothing, pole_row, q_scaled), &o, basis),
+            32 => build::<32>(model, (smoothing, pole_row, q_scaled), &o, basis),
             k => Err(InvalidInputError::new_err(format!(
                 "`max_hypotheses` must be one of {MAX_HYPOTHESES:?} (compiled bounds), got {k}"
             ))),
@@ -466,10 +486,16 @@ impl ForceSpaceEstimator {
     fn max_hypotheses(&self) -> usize {
         self.inner.max_hypotheses()
     }
-    /// `"integral"`, `"binomial"` or `"none"`.
+    /// `"whiten"`, `"integral"`, `"binomial"` or `"none"`.
     #[getter]
     fn smoothing(&self) -> &'static str {
         smoothing_name(self.inner.smoothing())
+    }
+    /// `"scale"` (the process noise in the units of the noise scale) or
+    /// `"absolute"`.
+    #[getter]
+    fn process_noise_units(&self) -> &'static str {
+        if self.inner.process_noise_scaled() { "scale" } else { "absolute" }
     }
     /// `"quadrature"` or `"midpoint"`: the form of the pole row.
     #[getter]
@@ -517,7 +543,7 @@ impl ForceSpaceEstimator {
         let kw = PyDict::new(py);
         kw.set_item("max_hypotheses", max_hypotheses)?;
         // The state carries the constants, settings and belief.
-        let mut e = Self::new(None, None, 1.0, 9.81, 0.05, None, Some(&kw))?;
+        let mut e = Self::new(None, None, None, 1.0, 9.81, 0.05, None, Some(&kw))?;
         e.restore_state(state)?;
         Ok(e)
     }

@@ -367,6 +367,12 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         self.prior.set_process_noise(q)
     }
 
+    /// Puts Q in the units of the noise scale (`true`) or in absolute ones
+    /// ([`Posterior::set_process_noise_scaled`]).
+    pub fn set_process_noise_scaled(&mut self, scaled: bool) {
+        self.prior.set_process_noise_scaled(scaled);
+    }
+
     /// Sets the process noise `Q = q·diag(P₀)`: per step, every parameter's
     /// variance grows by the fraction `q ≥ 0` of its prior variance.
     pub fn set_relative_process_noise(&mut self, q: T) -> Result<()> {

@@ -22,8 +22,8 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::force_space::{
-    DEFAULT_PROCESS_NOISE, FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, HISTORY, Obs, PoleRow,
-    Smoothing, absorb_rows, coupling_of, force_estimator_common,
+    FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, HISTORY, Obs, PoleRow,
+    Smoothing, Whitener, absorb_rows, coupling_of, noise_jacobians_of, force_estimator_common,
 };
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
@@ -243,6 +243,7 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     pole_row: PoleRow,
     history: [Obs<T, LEARNED_PARAMS>; HISTORY],
     held: u8,
+    whitener: Whitener<T, LEARNED_PARAMS>,
     /// The last `FORCE_LAGS` forces, newest first.
     forces: [T; FORCE_LAGS],
     observed: Vector2<T>,
@@ -250,10 +251,16 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     path: KernelPath,
 }
 
+/// The default process noise `q` of [`LearnedForceEstimator::standard`]
+/// (`P ← P + q·diag(P₀)` per step, absolute units): the physics block's
+/// earlier default, chosen with the rows its basis was trained on (the
+/// binomial filter and the midpoint pole row).
+pub const DEFAULT_LEARNED_PROCESS_NOISE: f64 = 3e-7;
+
 impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
     /// The defaults of [`ForceSpaceEstimator::standard`] (a cart of 1 kg,
     /// g = 9.81 m/s², dt = 0.05 s, unknown noise scale, process noise
-    /// [`DEFAULT_PROCESS_NOISE`], binomial smoothing, the midpoint pole row
+    /// [`DEFAULT_LEARNED_PROCESS_NOISE`] in absolute units, binomial smoothing, the midpoint pole row
     /// ([`PoleRow::Midpoint`]: what the shipped basis was trained on), the
     /// default detector)
     /// with `basis`: its prior on `w` and its noise.
@@ -266,7 +273,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
         let model = NominalModel::new(T::one(), T::lit(9.81), T::one(), T::lit(0.05))?;
         let mut est = Self::new(model, basis, config)?;
         est.belief.set_noise_model(NoiseModel::scaled())?;
-        est.belief.set_relative_process_noise(T::lit(DEFAULT_PROCESS_NOISE))?;
+        est.belief.set_relative_process_noise(T::lit(DEFAULT_LEARNED_PROCESS_NOISE))?;
         Ok(est)
     }
 
@@ -289,6 +296,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
             pole_row: PoleRow::Midpoint,
             history: [Obs::zeros(); HISTORY],
             held: 0,
+            whitener: Whitener::new(),
             forces: [T::zero(); FORCE_LAGS],
             observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
@@ -346,13 +354,16 @@ impl<T: Real, const K: usize> ForceEstimator<T> for LearnedForceEstimator<T, K> 
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
+        let jac = noise_jacobians_of(self.smoothing, &self.model, &self.belief, state, next_state);
         let step = absorb_rows(
             &mut self.belief,
             self.path,
             self.smoothing,
             &mut self.held,
             &mut self.history,
+            &mut self.whitener,
             Obs { phi, y },
+            jac.as_ref(),
             &mut self.observed,
         )?;
         self.forces = [force, self.forces[0], self.forces[1]];

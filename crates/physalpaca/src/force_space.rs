@@ -106,16 +106,19 @@ pub const FORCE_ROWS: usize = 2;
 pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 
 /// The default process noise `q` of [`ForceSpaceEstimator::standard`]
-/// (`P ← P + q·diag(P₀)` per step). With the quadrature rows the rows leave
-/// no measurable bias on noise-free runs, but the filter leaves some
-/// errors-in-variables attenuation at σ = 1e-2 and the plant some effects no
-/// column names; without a random walk `l` is covered in under half the runs
-/// after 1000 steps there. The smallest `q` that keeps every parameter
-/// coverage ≥ 0.80 at 20 transitions and ≥ 0.85 at 100 and 1000 on tuning
-/// runs of their own seed (`train/scripts/force_choose_q.py`: seed 16023,
-/// sines+steps at σ = 1e-3, 3e-3, 1e-2 with and without friction, K = 16;
-/// the evaluation, `docs/calibration.md`, uses other tasks).
-pub const DEFAULT_PROCESS_NOISE: f64 = 3e-7;
+/// (`P ← P + q·diag(P₀)` per step, in the units of the noise scale:
+/// `θ | s ~ N(μ, s·(P + Q))`, [`Posterior::set_process_noise_scaled`]).
+/// The whitened rows ([`Smoothing::Whiten`]) leave the intervals of the
+/// right width while θ is constant, but the rows' noise also sits in their
+/// regressors, which attenuates the fit by a share that grows with the
+/// sensor noise (about 0.06% of `l` at σ = 1e-2); a random walk in the
+/// scale's units grows with it. The smallest `q` that keeps every
+/// parameter coverage ≥ 0.80 at 20 transitions and ≥ 0.85 at 100 and 1000
+/// on tuning runs of their own seed (`train/scripts/force_choose_q.py`:
+/// seed 16023, sines+steps at σ = 1e-3, 3e-3, 1e-2 with and without
+/// friction, K = 16; the evaluation, `docs/calibration.md`, uses other
+/// tasks).
+pub const DEFAULT_PROCESS_NOISE: f64 = 3e-9;
 
 /// The transitions the cart row is summed over under [`Smoothing::Integral`].
 pub const CART_WINDOW: usize = 8;
@@ -150,6 +153,123 @@ pub enum Smoothing {
     /// motion: velocities, not accelerations). The pole row also carries the
     /// angle noise through `g sin θ`, which a sum would accumulate.
     Integral,
+    /// The rows whitened by the exact recursive generalized least squares
+    /// of their noise: the sensor noise ([`SENSOR_NOISE_VAR`] on each of
+    /// `v`, `θ`, `ω`) propagated through both rows at this transition's
+    /// states and the most probable hypothesis' θ. A transition's rows
+    /// share the sensor noise of its end with the next transition's
+    /// start, so their noise is a moving average of order 1 whose
+    /// coefficients move with the state; the innovations algorithm turns it
+    /// into white noise of the covariance `V_k` the update uses:
+    /// `Θ_k = C₁ₖ V_{k−1}⁻¹`, `r̃_k = r_k − Θ_k r̃_{k−1}` (both sides),
+    /// `V_k = C₀ₖ − Θ_k V_{k−1} Θ_kᵀ`. It restarts every
+    /// [`WHITEN_WINDOW`] transitions, so that a change of the plant leaves
+    /// the rows within that many steps.
+    Whiten,
+}
+
+/// The variance of the sensor noise on each of `v`, `θ`, `ω` that
+/// [`Smoothing::Whiten`] propagates through the rows (σ = 1e-3; under the
+/// default unknown noise scale only its equal shape over the channels
+/// matters).
+pub const SENSOR_NOISE_VAR: f64 = 1e-6;
+
+/// The transitions after which [`Smoothing::Whiten`] restarts.
+pub const WHITEN_WINDOW: u8 = 8;
+
+/// The sensitivity of a transition's two row residuals `y − Φθ` to the
+/// sensor readings of `v`, `θ`, `ω` at its start and its end (columns in
+/// the state's order, `x` zero), at θ (the first six entries of `theta`),
+/// cart mass `m_c` and step `dt`. The pole row is differentiated in its
+/// midpoint form: the quadrature's correction moves it by O((ω·dt)²).
+pub(crate) fn row_noise_jacobians<T: Real>(
+    m_c: T,
+    gravity: T,
+    dt: T,
+    state: &State<T>,
+    next_state: &State<T>,
+    theta: &[T],
+) -> (SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>) {
+    let half = T::lit(0.5);
+    let (t0, t1, t2, t3, t4) = (theta[0], theta[1], theta[2], theta[3], theta[4]);
+    let (s0, c0) = state[2].sin_cos();
+    let (s1, c1) = next_state[2].sin_cos();
+    let mid = state[2] + half * wrap_angle(next_state[2] - state[2]);
+    let (sm, cm) = mid.sin_cos();
+    let a = (next_state[1] - state[1]) / dt;
+    let mass = m_c + t0;
+    // cart: r = F − m_c a − θ₀ a − θ₁ Δ(ω cos θ)/dt − θ₂ v̄ − θ₅ σ_v
+    // pole: r = −(a cos θ̄ + g sin θ̄) − θ₃ α − θ₄ Δθ/dt
+    let dp_dtheta = half * (a * sm - gravity * cm);
+    let mut start = SMatrix::<T, FORCE_ROWS, 4>::zeros();
+    let mut end = SMatrix::<T, FORCE_ROWS, 4>::zeros();
+    start[(0, 1)] = mass / dt - half * t2;
+    end[(0, 1)] = -mass / dt - half * t2;
+    start[(0, 2)] = -t1 * state[3] * s0 / dt;
+    end[(0, 2)] = t1 * next_state[3] * s1 / dt;
+    start[(0, 3)] = t1 * c0 / dt;
+    end[(0, 3)] = -t1 * c1 / dt;
+    start[(1, 1)] = cm / dt;
+    end[(1, 1)] = -cm / dt;
+    start[(1, 2)] = dp_dtheta + t4 / dt;
+    end[(1, 2)] = dp_dtheta - t4 / dt;
+    start[(1, 3)] = t3 / dt;
+    end[(1, 3)] = -t3 / dt;
+    (start, end)
+}
+
+/// The state of [`Smoothing::Whiten`]: the last whitened rows, their noise
+/// covariance `V` (in units of [`SENSOR_NOISE_VAR`]) and the last
+/// transition's sensitivity to the sensor noise at its end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
+pub(crate) struct Whitener<T: Real, const N: usize = FORCE_PARAMS> {
+    pub(crate) last: Obs<T, N>,
+    pub(crate) var: Matrix2<T>,
+    pub(crate) end: SMatrix<T, FORCE_ROWS, 4>,
+    pub(crate) count: u8,
+}
+
+impl<T: Real, const N: usize> Whitener<T, N> {
+    pub(crate) fn new() -> Self {
+        Self { last: Obs::zeros(), var: Matrix2::zeros(), end: SMatrix::zeros(), count: 0 }
+    }
+
+    /// What an update can leave: finite numbers, a count inside the window
+    /// and, once running, a symmetric positive definite `V`.
+    #[cfg(feature = "serde")]
+    pub(crate) fn is_valid(&self) -> bool {
+        let v = &self.var;
+        let finite = self.last.phi.iter().chain(self.last.y.iter()).chain(v.iter()).chain(self.end.iter()).all(|x| x.finite());
+        let spd = v[(0, 1)] == v[(1, 0)] && v[(0, 0)] > T::zero() && v.determinant() > T::zero();
+        finite && self.count < WHITEN_WINDOW && (self.count == 0 || spd)
+    }
+
+    /// The whitened rows of `raw` with sensitivities `jac` (start, end),
+    /// their noise covariance in units of [`SENSOR_NOISE_VAR`], and the
+    /// whitener after them. Restarts (the rows as they are) when `count`
+    /// is 0 and whenever the recursion would not be positive definite.
+    fn whiten(&self, raw: &Obs<T, N>, jac: &(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)) -> (Obs<T, N>, Matrix2<T>, Self) {
+        let (start, end) = jac;
+        let c0 = start * start.transpose() + end * end.transpose();
+        let c0 = (c0 + c0.transpose()) * T::lit(0.5);
+        let restart = |c0: Matrix2<T>| (*raw, c0, Self { last: *raw, var: c0, end: *end, count: 1 });
+        if self.count == 0 {
+            return restart(c0);
+        }
+        // Cov(r_k, r_{k−1}): the sensor noise at this start is the last end's.
+        let c1 = start * self.end.transpose();
+        let Some(inv) = self.var.try_inverse() else { return restart(c0) };
+        let gain = c1 * inv;
+        let var = c0 - gain * c1.transpose();
+        let var = (var + var.transpose()) * T::lit(0.5);
+        if !(var[(0, 0)] > T::zero() && var.determinant() > T::zero()) {
+            return restart(c0);
+        }
+        let out = Obs { phi: raw.phi - gain * self.last.phi, y: raw.y - gain * self.last.y };
+        let count = if self.count + 1 >= WHITEN_WINDOW { 0 } else { self.count + 1 };
+        (out, var, Self { last: out, var, end: *end, count })
+    }
 }
 
 /// The form of the pole row's left side, `−avg(ẍ cos θ + g sin θ)` over
@@ -373,6 +493,8 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     /// last `held` of them are valid.
     history: [Obs<T>; HISTORY],
     held: u8,
+    /// The state of [`Smoothing::Whiten`].
+    whitener: Whitener<T>,
     /// The rows `y` the last update absorbed (after the filter).
     observed: Vector2<T>,
     belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
@@ -390,7 +512,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     fn check_state(&mut self) -> Result<()> {
         let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()))
             && self.observed.iter().all(|x| x.finite());
-        if usize::from(self.held) <= HISTORY && finite {
+        if usize::from(self.held) <= HISTORY && finite && self.whitener.is_valid() {
             Ok(())
         } else {
             Err(crate::state::invalid("force-space filter history"))
@@ -406,7 +528,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The defaults: a cart of 1 kg, g = 9.81 m/s², dt = 0.05 s, the prior
     /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
     /// scale ([`NoiseModel::scaled`]), process noise
-    /// [`DEFAULT_PROCESS_NOISE`], [`Smoothing::Integral`], [`PoleRow::Quadrature`] and
+    /// [`DEFAULT_PROCESS_NOISE`] in the scale's units, [`Smoothing::Whiten`], [`PoleRow::Quadrature`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
         Self::standard_with(ChangeConfig::default())
@@ -445,7 +567,8 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// An estimator for the cart-pole of `model` (its cart mass, gravity and
     /// `dt`; `l_est` is unused), prior `N(prior_mean, prior_cov)` of θ, noise
     /// covariance `noise_cov` of the raw rows (known noise), change-detection
-    /// settings `config`, [`Smoothing::Integral`] and [`PoleRow::Quadrature`].
+    /// settings `config`, [`Smoothing::Whiten`], [`PoleRow::Quadrature`] and
+    /// any process noise in the units of the noise scale.
     pub fn new(
         model: NominalModel<T>,
         prior_mean: SVector<T, FORCE_PARAMS>,
@@ -453,13 +576,15 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         noise_cov: Matrix2<T>,
         config: ChangeConfig<T>,
     ) -> Result<Self> {
-        let prior = Posterior::new(prior_mean, prior_cov, noise_cov)?;
+        let mut prior = Posterior::new(prior_mean, prior_cov, noise_cov)?;
+        prior.set_process_noise_scaled(true);
         Ok(Self {
             model,
-            smoothing: Smoothing::Integral,
+            smoothing: Smoothing::Whiten,
             pole_row: PoleRow::Quadrature,
             history: [Obs::zeros(); HISTORY],
             held: 0,
+            whitener: Whitener::new(),
             observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
             path: KernelPath::auto(),
@@ -502,13 +627,16 @@ impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
+        let jac = noise_jacobians_of(self.smoothing, &self.model, &self.belief, state, next_state);
         absorb_rows(
             &mut self.belief,
             self.path,
             self.smoothing,
             &mut self.held,
             &mut self.history,
+            &mut self.whitener,
             Obs { phi, y },
+            jac.as_ref(),
             &mut self.observed,
         )
     }
@@ -604,6 +732,11 @@ pub trait ForceEstimator<T: Real> {
     fn set_forgetting(&mut self, forgetting: T) -> Result<()>;
     /// Sets the process noise `Q = q·diag(P₀)` (`q ≥ 0`).
     fn set_process_noise(&mut self, q: T) -> Result<()>;
+    /// Whether Q is in the units of the noise scale.
+    fn process_noise_scaled(&self) -> bool;
+    /// Puts Q in the units of the noise scale (`true`) or in absolute ones
+    /// ([`Posterior::set_process_noise_scaled`]).
+    fn set_process_noise_scaled(&mut self, scaled: bool);
     /// The kernels the step runs on.
     fn kernel_path(&self) -> KernelPath;
     /// Runs the step on `path` (refused, with nothing changed, if this CPU
@@ -679,6 +812,12 @@ macro_rules! force_estimator_common {
         fn set_process_noise(&mut self, q: T) -> Result<()> {
             self.belief.set_relative_process_noise(q)
         }
+        fn process_noise_scaled(&self) -> bool {
+            self.belief.prior().process_noise_scaled()
+        }
+        fn set_process_noise_scaled(&mut self, scaled: bool) {
+            self.belief.set_process_noise_scaled(scaled)
+        }
         fn kernel_path(&self) -> KernelPath {
             self.path
         }
@@ -700,24 +839,58 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     smoothing: Smoothing,
     held: &mut u8,
     history: &mut [Obs<T, N>; HISTORY],
+    whitener: &mut Whitener<T, N>,
     raw: Obs<T, N>,
+    jac: Option<&(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
-    let (obs, factor) = Obs::filtered(smoothing, *held, history, raw);
-    // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
-    let noise = factor.map(|f| {
-        let mut n = belief.prior().noise_cov().into_owned();
-        for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-            n[(i, j)] *= (f[i] * f[j]).sqrt();
+    let mut next = *whitener;
+    let (obs, noise) = match (smoothing, jac) {
+        (Smoothing::Whiten, Some(jac)) => {
+            if *held == 0 {
+                next.count = 0;
+            }
+            let (obs, var, after) = next.whiten(&raw, jac);
+            next = after;
+            (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
         }
-        n
-    });
+        _ => {
+            let (obs, factor) = Obs::filtered(smoothing, *held, history, raw);
+            // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
+            let noise = factor.map(|f| {
+                let mut n = belief.prior().noise_cov().into_owned();
+                for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    n[(i, j)] *= (f[i] * f[j]).sqrt();
+                }
+                n
+            });
+            (obs, noise)
+        }
+    };
     let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
     history.rotate_left(1);
     history[HISTORY - 1] = raw;
+    *whitener = next;
     *held = (*held + 1).min(HISTORY as u8);
     *observed = obs.y;
     Ok(step)
+}
+
+/// What [`Smoothing::Whiten`] needs of a transition: the rows'
+/// sensitivities to the sensor noise at the most probable hypothesis' θ
+/// (`None` under the other filters).
+pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
+    smoothing: Smoothing,
+    model: &NominalModel<T>,
+    belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
+    state: &State<T>,
+    next_state: &State<T>,
+) -> Option<(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)> {
+    if smoothing != Smoothing::Whiten {
+        return None;
+    }
+    let mean = belief.map_mean();
+    Some(row_noise_jacobians(model.cart_mass(), model.gravity(), model.dt(), state, next_state, mean.as_slice()))
 }
 
 /// The `coupling` argument of [`Obs::of`] for `form`: `None` for the

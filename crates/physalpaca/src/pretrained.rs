@@ -335,6 +335,12 @@ impl<T: Real, const K: usize> ForceEstimator<T> for PretrainedForce<T, K> {
     fn set_process_noise(&mut self, q: T) -> Result<()> {
         forward_force!(self, e => e.set_process_noise(q))
     }
+    fn process_noise_scaled(&self) -> bool {
+        forward_force!(self, e => e.process_noise_scaled())
+    }
+    fn set_process_noise_scaled(&mut self, scaled: bool) {
+        forward_force!(self, e => e.set_process_noise_scaled(scaled));
+    }
     fn kernel_path(&self) -> KernelPath {
         forward_force!(self, e => e.kernel_path())
     }

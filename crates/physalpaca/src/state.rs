@@ -48,9 +48,12 @@ use serde::{Deserialize, Serialize};
 use crate::{Error, Result, StateError};
 
 /// The format version this build writes and reads. 2: the force-space
-/// estimator's state holds its pole-row form (`force_space::PoleRow`);
-/// states of version 1 are refused as [`StateError::Version`].
-pub const VERSION: u16 = 2;
+/// estimator's state holds its pole-row form (`force_space::PoleRow`). 3:
+/// it also holds the whitening filter's state (`force_space::Smoothing::Whiten`),
+/// and every posterior whether its process noise is in the units of the
+/// noise scale. States of earlier versions are refused as
+/// [`StateError::Version`].
+pub const VERSION: u16 = 3;
 
 /// The leading bytes of every saved state.
 const MAGIC: [u8; 4] = *b"PHAP";

@@ -73,8 +73,13 @@ fn zero_columns_are_the_physics_only_estimator() {
     // In both forms of the pole row and both filters: the learned
     // estimator's defaults (midpoint rows and the binomial filter, its
     // basis' training) and the physics-only one's (quadrature, with the
-    // coupling from each one's own belief, and the integral filter).
-    for (form, smoothing) in [(PoleRow::Midpoint, Smoothing::Binomial), (PoleRow::Quadrature, Smoothing::Integral)] {
+    // coupling from each one's own belief, and the whitened rows, whose
+    // noise comes from each one's own belief too), and the integral filter.
+    for (form, smoothing) in [
+        (PoleRow::Midpoint, Smoothing::Binomial),
+        (PoleRow::Quadrature, Smoothing::Integral),
+        (PoleRow::Quadrature, Smoothing::Whiten),
+    ] {
         let mut rng = Rng::new(3);
         let basis = ForceBasis::from_bytes(&file(&tensors(0.0, &mut rng), BASIS_FORMAT)).unwrap();
         let mut learned = LearnedForceEstimator::<f64, 4>::new(cart(), basis.clone(), ChangeConfig::default()).unwrap();
@@ -82,7 +87,7 @@ fn zero_columns_are_the_physics_only_estimator() {
         let mut plain =
             ForceSpaceEstimator::<f64, 4>::new(cart(), mean, cov, basis.noise_cov(), ChangeConfig::default()).unwrap();
         assert_eq!((learned.pole_row(), plain.pole_row()), (PoleRow::Midpoint, PoleRow::Quadrature));
-        assert_eq!((learned.smoothing(), plain.smoothing()), (Smoothing::Binomial, Smoothing::Integral));
+        assert_eq!((learned.smoothing(), plain.smoothing()), (Smoothing::Binomial, Smoothing::Whiten));
         learned.set_pole_row(form);
         plain.set_pole_row(form);
         learned.set_smoothing(smoothing);

@@ -253,7 +253,8 @@ fn bad_states_are_refused_and_the_estimator_is_unchanged() {
         // A future format version and the one before (byte 4, after the
         // magic), resealed.
         let v = physalpaca::state::VERSION;
-        check(&resealed(good.clone(), |b| b[4] = 3), &|e| e == StateError::Version { found: 3, expected: v });
+        check(&resealed(good.clone(), |b| b[4] = 4), &|e| e == StateError::Version { found: 4, expected: v });
+        check(&resealed(good.clone(), |b| b[4] = 2), &|e| e == StateError::Version { found: 2, expected: v });
         check(&resealed(good.clone(), |b| b[4] = 1), &|e| e == StateError::Version { found: 1, expected: v });
         // Content that no update produces, resealed so that only the checks of
         // the belief can catch it: a NaN in the last hypothesis' numbers.

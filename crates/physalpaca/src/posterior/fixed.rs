@@ -40,6 +40,9 @@ pub struct Posterior<T: Real, const N: usize, const D: usize = 4> {
     /// The diagonal of Q (absolute units of θ², per step); `has_q` skips it.
     process_noise: SVector<T, N>,
     has_q: bool,
+    /// Q in the units of the noise scale (`θ | s ~ N(μ, s·(P + Q))`)
+    /// instead of absolute ones.
+    q_scaled: bool,
     mean: SVector<T, N>,
     cov: SMatrix<T, N, N>,
     scale: Scale<T>,
@@ -101,6 +104,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
             noise_model,
             process_noise: SVector::zeros(),
             has_q: false,
+            q_scaled: false,
             mean: prior_mean,
             cov: prior_cov,
             scale: noise_model.prior_scale(),
@@ -176,14 +180,33 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         &self.process_noise
     }
 
+    /// Whether Q is in the units of the noise scale under an unknown scale
+    /// ([`Self::set_process_noise_scaled`]).
+    pub fn process_noise_scaled(&self) -> bool {
+        self.q_scaled
+    }
+
+    /// `false` (the default): Q in θ's absolute units, the same random walk
+    /// whatever the noise scale. `true`: Q in the units of the noise scale,
+    /// `θ | s ~ N(μ, s·(P + Q))` (the conjugate random walk), so that its
+    /// absolute size grows with the estimated scale: for a model error that
+    /// grows with the sensor noise, such as the errors-in-variables
+    /// attenuation of the force-space rows. The same as absolute units
+    /// when the noise is known or plugged in.
+    pub fn set_process_noise_scaled(&mut self, scaled: bool) {
+        self.q_scaled = scaled;
+    }
+
     /// The time update before an observation from statistics `scale`: the
     /// discounted statistics and the process noise in the belief's units
     /// (`Q/ŝ` under an unknown scale, since `θ | s ~ N(μ, s·P)`, with ŝ
-    /// floored at [`SCALE_FLOOR`]).
+    /// floored at [`SCALE_FLOOR`]; `Q` itself when it is in the scale's
+    /// units).
     pub(crate) fn time_update(&self, scale: Scale<T>) -> (Scale<T>, Option<SVector<T, N>>) {
         let scale = scale.discounted(self.noise_model.discount());
         let q = match self.noise_model {
             _ if !self.has_q => None,
+            NoiseModel::Scaled { .. } if self.q_scaled => Some(self.process_noise),
             NoiseModel::Scaled { .. } => {
                 let point = scale.point();
                 let floor = T::lit(SCALE_FLOOR);
