@@ -135,10 +135,10 @@ def test_binomial_filter_is_the_causal_1_2_1_average(data):
 
 
 def test_integral_filter_sums_the_cart_row_and_smooths_the_pole_row(data):
-    """The physics block's default filter: the cart row summed over the last 8
-    transitions (its noise telescopes), the pole row the (1,2,1)/4 filter's."""
+    """The integral filter: the cart row summed over the last 8 transitions
+    (its noise telescopes), the pole row the (1,2,1)/4 filter's."""
     states, forces = data
-    est = physalpaca.ForceSpaceEstimator(pole_row="midpoint")
+    est = physalpaca.ForceSpaceEstimator(pole_row="midpoint", smoothing="integral")
     assert est.smoothing == "integral" and physalpaca.ForceSpaceEstimator(basis="force-learned").smoothing == "binomial"
     out = est.run(states, forces)
     raw = np.array([ref_rows(states[k], forces[k], states[k + 1])[1] for k in range(len(forces))])
@@ -147,6 +147,76 @@ def test_integral_filter_sums_the_cart_row_and_smooths_the_pole_row(data):
     # Until 8 transitions are held, both rows go through the (1,2,1)/4 filter.
     np.testing.assert_allclose(out["observed"][2:7, 0], (raw[:5, 0] + 2 * raw[1:6, 0] + raw[2:7, 0]) / 4, atol=1e-12)
     np.testing.assert_allclose(out["observed"][2:, 1], (raw[:-2, 1] + 2 * raw[1:-1, 1] + raw[2:, 1]) / 4, atol=1e-12)
+
+
+SENSOR_VAR = 1e-6  # the core's SENSOR_NOISE_VAR: σ = 1e-3 on each of v, θ, ω
+
+
+def ref_noise_jacobians(s, n, theta, coupling):
+    """(start, end), each (2, 4): the sensitivity of the rows' residual y − Φθ
+    to the readings of x, v, θ, ω at the transition's start and end, the cart
+    row in closed form, the pole row's left side by central differences."""
+    t0, t1, t2, t3, t4 = theta[:5]
+    start, end = np.zeros((2, 4)), np.zeros((2, 4))
+    mass = MC + t0
+    start[0, 1], end[0, 1] = mass / DT - t2 / 2, -mass / DT - t2 / 2
+    start[0, 2], end[0, 2] = -t1 * s[3] * math.sin(s[2]) / DT, t1 * n[3] * math.sin(n[2]) / DT
+    start[0, 3], end[0, 3] = t1 * math.cos(s[2]) / DT, -t1 * math.cos(n[2]) / DT
+
+    def lhs(s, n):
+        a = (n[1] - s[1]) / DT
+        return ref_pole_quadrature(s, n, a, coupling) - t3 * (n[3] - s[3]) / DT - t4 * wrap(n[2] - s[2]) / DT
+
+    h = 1e-6
+    for j in (1, 2, 3):
+        for at, jac in ((0, start), (1, end)):
+            p, m = [np.array(s, float), np.array(n, float)], [np.array(s, float), np.array(n, float)]
+            p[at][j] += h
+            m[at][j] -= h
+            jac[1, j] = (lhs(*p) - lhs(*m)) / (2 * h)
+    return start, end
+
+
+def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
+    """Smoothing "whiten" (the default), K = 1, known noise, no process noise:
+    after every step the posterior is the generalized least squares of the raw
+    rows under the sensor noise propagated through them, each transition's
+    sensitivities at the mean before it, consecutive rows sharing the readings
+    between them (a block-tridiagonal covariance), and independent across the
+    restarts every 8 transitions."""
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0)
+    assert est.smoothing == "whiten" and est.process_noise_units == "scale"
+    steps = 20
+    out = est.run(states[:steps + 1], forces[:steps])
+    mean0, cov0 = ref_prior()
+    prec0 = np.linalg.inv(cov0)
+    mean, rows, ys, jacs = mean0, [], [], []
+    for k in range(steps):
+        c = ref_coupling(mean)
+        phi, y = ref_rows(states[k], forces[k], states[k + 1], c)
+        rows.append(phi)
+        ys.append(y)
+        jacs.append(ref_noise_jacobians(states[k], states[k + 1], mean, c))
+        # The covariance of the k + 1 rows' noise.
+        omega = np.zeros((2 * (k + 1), 2 * (k + 1)))
+        for i, (js, je) in enumerate(jacs):
+            omega[2 * i:2 * i + 2, 2 * i:2 * i + 2] = SENSOR_VAR * (js @ js.T + je @ je.T)
+            if i % 8:  # not a restart: shares the readings at its start with the last row's end
+                b = SENSOR_VAR * js @ jacs[i - 1][1].T
+                omega[2 * i:2 * i + 2, 2 * i - 2:2 * i] = b
+                omega[2 * i - 2:2 * i, 2 * i:2 * i + 2] = b.T
+        x, yy = np.vstack(rows), np.concatenate(ys)
+        w = np.linalg.inv(omega)
+        prec = prec0 + x.T @ w @ x
+        mean = np.linalg.solve(prec, prec0 @ mean0 + x.T @ w @ yy)
+    got_mean, got_cov = est.posterior()
+    np.testing.assert_allclose(got_mean, mean, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(got_cov, np.linalg.inv(prec), rtol=1e-6, atol=1e-14)
+    # The rows absorbed are the raw ones at each restart.
+    np.testing.assert_allclose(out["observed"][[0, 8, 16]], np.array(ys)[[0, 8, 16]], rtol=1e-12, atol=1e-12)
+    # Without the correlation between consecutive rows the posterior would differ.
+    assert np.max(np.abs(np.diag(got_cov) / np.diag(np.linalg.inv(prec0 + x.T @ np.diag(1 / np.diag(omega)) @ x)) - 1)) > 0.1
 
 
 def test_known_noise_posterior_is_the_batch_formula(data):
@@ -258,9 +328,16 @@ def test_refusals_name_the_argument_and_change_nothing(data):
     for kwargs, name in [({"smoothing": "median"}, "smoothing"), ({"pole_row": "exact"}, "pole_row"),
                          ({"max_hypotheses": 3}, "max_hypotheses"),
                          ({"noise_shape": "none"}, "noise_shape"), ({"hazard": 2.0}, "hazard"),
-                         ({"dt": -1.0}, "dt")]:
+                         ({"dt": -1.0}, "dt"), ({"process_noise_units": "relative"}, "process_noise_units")]:
         with pytest.raises(physalpaca.InvalidInputError, match=name):
             physalpaca.ForceSpaceEstimator(**kwargs)
+    # The named choices also come through Estimator.pretrained's options.
+    alt = physalpaca.Estimator.pretrained("force-physics", smoothing="integral", process_noise_units="absolute")
+    assert (alt.smoothing, alt.process_noise_units) == ("integral", "absolute")
+    with pytest.raises(physalpaca.InvalidInputError, match="smoothing"):
+        physalpaca.Estimator.pretrained("force-physics", smoothing=3)
+    learned = physalpaca.ForceSpaceEstimator(basis="force-learned")
+    assert (learned.smoothing, learned.pole_row, learned.process_noise_units) == ("binomial", "midpoint", "absolute")
     with pytest.raises(TypeError, match="unexpected option"):
         physalpaca.ForceSpaceEstimator(friction=True)
 

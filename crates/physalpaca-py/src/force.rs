@@ -11,7 +11,9 @@ use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::PretrainedForce;
 use physalpaca::changepoint::Step;
-use physalpaca::force_basis::{BUILTIN_BASES, DEFAULT_LEARNED_PROCESS_NOISE, ForceBasis, LearnedForceEstimator as Learned};
+use physalpaca::force_basis::{
+    BUILTIN_BASES, DEFAULT_LEARNED_PROCESS_NOISE, ForceBasis, LearnedForceEstimator as Learned,
+};
 use physalpaca::force_space::{
     DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, PoleRow, Smoothing,
 };
@@ -285,7 +287,21 @@ impl ForceSpaceEstimator {
             )));
         }
         let basis = (name != PHYSICS_NAME).then(|| std::path::PathBuf::from(name));
-        Self::new(None, None, None, 1.0, 9.81, 0.05, basis, options)
+        // The constructor's named choices may come among the options.
+        let rest = options.map(PyDictMethods::copy).transpose()?;
+        let take = |key: &str| -> PyResult<Option<String>> {
+            let Some(rest) = rest.as_ref() else { return Ok(None) };
+            let Some(value) = rest.get_item(key)? else { return Ok(None) };
+            rest.del_item(key)?;
+            value.extract::<String>().map(Some).map_err(|_| {
+                InvalidInputError::new_err(format!(
+                    "`{key}` must be a string, got {}",
+                    value.repr().map_or_else(|_| "?".into(), |r| r.to_string())
+                ))
+            })
+        };
+        let (smoothing, pole_row, units) = (take("smoothing")?, take("pole_row")?, take("process_noise_units")?);
+        Self::new(smoothing.as_deref(), pole_row.as_deref(), units.as_deref(), 1.0, 9.81, 0.05, basis, rest.as_ref())
     }
 
     /// The boxed core estimator (what a controller adapts with).

@@ -22,8 +22,8 @@ use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::force_space::{
-    FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, HISTORY, Obs, PoleRow,
-    Smoothing, Whitener, absorb_rows, coupling_of, noise_jacobians_of, force_estimator_common,
+    FORCE_PARAMS, FORCE_ROWS, ForceEstimator, ForceSpaceEstimator, Obs, PoleRow, RowFilter, Smoothing, absorb_rows,
+    coupling_of, force_estimator_common, noise_jacobians_of,
 };
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
@@ -241,9 +241,7 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     basis: ForceBasis,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    history: [Obs<T, LEARNED_PARAMS>; HISTORY],
-    held: u8,
-    whitener: Whitener<T, LEARNED_PARAMS>,
+    filter: RowFilter<T, LEARNED_PARAMS>,
     /// The last `FORCE_LAGS` forces, newest first.
     forces: [T; FORCE_LAGS],
     observed: Vector2<T>,
@@ -294,9 +292,7 @@ impl<T: Real, const K: usize> LearnedForceEstimator<T, K> {
             basis,
             smoothing: Smoothing::Binomial,
             pole_row: PoleRow::Midpoint,
-            history: [Obs::zeros(); HISTORY],
-            held: 0,
-            whitener: Whitener::new(),
+            filter: RowFilter::new(),
             forces: [T::zero(); FORCE_LAGS],
             observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
@@ -354,14 +350,12 @@ impl<T: Real, const K: usize> ForceEstimator<T> for LearnedForceEstimator<T, K> 
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
-        let jac = noise_jacobians_of(self.smoothing, &self.model, &self.belief, state, next_state);
+        let jac = noise_jacobians_of(self.smoothing, self.pole_row, &self.model, &self.belief, state, next_state);
         let step = absorb_rows(
             &mut self.belief,
             self.path,
             self.smoothing,
-            &mut self.held,
-            &mut self.history,
-            &mut self.whitener,
+            &mut self.filter,
             Obs { phi, y },
             jac.as_ref(),
             &mut self.observed,
@@ -372,7 +366,7 @@ impl<T: Real, const K: usize> ForceEstimator<T> for LearnedForceEstimator<T, K> 
 
     fn reset(&mut self) {
         self.belief.reset();
-        self.held = 0;
+        self.filter.held = 0;
         self.forces = [T::zero(); FORCE_LAGS];
     }
 

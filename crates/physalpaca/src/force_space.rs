@@ -180,8 +180,12 @@ pub const WHITEN_WINDOW: u8 = 8;
 /// The sensitivity of a transition's two row residuals `y − Φθ` to the
 /// sensor readings of `v`, `θ`, `ω` at its start and its end (columns in
 /// the state's order, `x` zero), at θ (the first six entries of `theta`),
-/// cart mass `m_c` and step `dt`. The pole row is differentiated in its
-/// midpoint form: the quadrature's correction moves it by O((ω·dt)²).
+/// cart mass `m_c` and step `dt`, for the pole row of `coupling` ([`Obs::of`]).
+/// The cart row's in closed form; the pole row's left side by central
+/// differences of itself in θ and ω at both ends and in the cart's
+/// acceleration (the Hermite interpolant's ω carries the angles over `dt`,
+/// and the quadrature's difference quotients carry them times `c·ω/dt`:
+/// at fast spins as large as the rest of the row's sensitivity).
 pub(crate) fn row_noise_jacobians<T: Real>(
     m_c: T,
     gravity: T,
@@ -189,18 +193,15 @@ pub(crate) fn row_noise_jacobians<T: Real>(
     state: &State<T>,
     next_state: &State<T>,
     theta: &[T],
+    coupling: Option<T>,
 ) -> (SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>) {
     let half = T::lit(0.5);
     let (t0, t1, t2, t3, t4) = (theta[0], theta[1], theta[2], theta[3], theta[4]);
     let (s0, c0) = state[2].sin_cos();
     let (s1, c1) = next_state[2].sin_cos();
-    let mid = state[2] + half * wrap_angle(next_state[2] - state[2]);
-    let (sm, cm) = mid.sin_cos();
     let a = (next_state[1] - state[1]) / dt;
     let mass = m_c + t0;
     // cart: r = F − m_c a − θ₀ a − θ₁ Δ(ω cos θ)/dt − θ₂ v̄ − θ₅ σ_v
-    // pole: r = −(a cos θ̄ + g sin θ̄) − θ₃ α − θ₄ Δθ/dt
-    let dp_dtheta = half * (a * sm - gravity * cm);
     let mut start = SMatrix::<T, FORCE_ROWS, 4>::zeros();
     let mut end = SMatrix::<T, FORCE_ROWS, 4>::zeros();
     start[(0, 1)] = mass / dt - half * t2;
@@ -209,13 +210,58 @@ pub(crate) fn row_noise_jacobians<T: Real>(
     end[(0, 2)] = t1 * next_state[3] * s1 / dt;
     start[(0, 3)] = t1 * c0 / dt;
     end[(0, 3)] = -t1 * c1 / dt;
-    start[(1, 1)] = cm / dt;
-    end[(1, 1)] = -cm / dt;
-    start[(1, 2)] = dp_dtheta + t4 / dt;
-    end[(1, 2)] = dp_dtheta - t4 / dt;
-    start[(1, 3)] = t3 / dt;
-    end[(1, 3)] = -t3 / dt;
+    // pole: r = P(θ, ω at both ends, a) − θ₃ α − θ₄ Δθ/dt
+    let lhs = |s: &State<T>, n: &State<T>, a: T| {
+        let angles = (wrap_angle(n[2] - s[2]), s[2].cos(), n[2].cos());
+        pole_lhs(gravity, dt, s, n, angles, a, coupling)
+    };
+    let eps = T::default_epsilon().cbrt();
+    let da = eps * (T::one() + a.abs());
+    let dp_da = (lhs(state, next_state, a + da) - lhs(state, next_state, a - da)) / (da + da);
+    let partial = |j: usize, at_end: bool| {
+        let x = if at_end { next_state[j] } else { state[j] };
+        let h = eps * (T::one() + x.abs());
+        let (mut sp, mut np, mut sm, mut nm) = (*state, *next_state, *state, *next_state);
+        if at_end {
+            np[j] += h;
+            nm[j] -= h;
+        } else {
+            sp[j] += h;
+            sm[j] -= h;
+        }
+        (lhs(&sp, &np, a) - lhs(&sm, &nm, a)) / (h + h)
+    };
+    let (p_th0, p_th1, p_w0, p_w1) = (partial(2, false), partial(2, true), partial(3, false), partial(3, true));
+    start[(1, 1)] = -dp_da / dt;
+    end[(1, 1)] = dp_da / dt;
+    start[(1, 2)] = p_th0 + t4 / dt;
+    end[(1, 2)] = p_th1 - t4 / dt;
+    start[(1, 3)] = p_w0 + t3 / dt;
+    end[(1, 3)] = p_w1 - t3 / dt;
     (start, end)
+}
+
+/// The filter's state: the raw rows of the last [`HISTORY`] transitions
+/// (oldest first, the last `held` of them valid) and the whitener's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
+pub(crate) struct RowFilter<T: Real, const N: usize = FORCE_PARAMS> {
+    pub(crate) history: [Obs<T, N>; HISTORY],
+    pub(crate) held: u8,
+    pub(crate) whitener: Whitener<T, N>,
+}
+
+impl<T: Real, const N: usize> RowFilter<T, N> {
+    pub(crate) fn new() -> Self {
+        Self { history: [Obs::zeros(); HISTORY], held: 0, whitener: Whitener::new() }
+    }
+
+    /// What an update can leave.
+    #[cfg(feature = "serde")]
+    pub(crate) fn is_valid(&self) -> bool {
+        let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()));
+        usize::from(self.held) <= HISTORY && finite && self.whitener.is_valid()
+    }
 }
 
 /// The state of [`Smoothing::Whiten`]: the last whitened rows, their noise
@@ -240,7 +286,8 @@ impl<T: Real, const N: usize> Whitener<T, N> {
     #[cfg(feature = "serde")]
     pub(crate) fn is_valid(&self) -> bool {
         let v = &self.var;
-        let finite = self.last.phi.iter().chain(self.last.y.iter()).chain(v.iter()).chain(self.end.iter()).all(|x| x.finite());
+        let finite =
+            self.last.phi.iter().chain(self.last.y.iter()).chain(v.iter()).chain(self.end.iter()).all(|x| x.finite());
         let spd = v[(0, 1)] == v[(1, 0)] && v[(0, 0)] > T::zero() && v.determinant() > T::zero();
         finite && self.count < WHITEN_WINDOW && (self.count == 0 || spd)
     }
@@ -249,7 +296,11 @@ impl<T: Real, const N: usize> Whitener<T, N> {
     /// their noise covariance in units of [`SENSOR_NOISE_VAR`], and the
     /// whitener after them. Restarts (the rows as they are) when `count`
     /// is 0 and whenever the recursion would not be positive definite.
-    fn whiten(&self, raw: &Obs<T, N>, jac: &(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)) -> (Obs<T, N>, Matrix2<T>, Self) {
+    fn whiten(
+        &self,
+        raw: &Obs<T, N>,
+        jac: &(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>),
+    ) -> (Obs<T, N>, Matrix2<T>, Self) {
         let (start, end) = jac;
         let c0 = start * start.transpose() + end * end.transpose();
         let c0 = (c0 + c0.transpose()) * T::lit(0.5);
@@ -380,16 +431,7 @@ impl<T: Real> Obs<T> {
         // m_p l (θ̈ cos θ − ω² sin θ) = m_p l · d(ω cos θ)/dt: exact.
         let (cos0, cos1) = (state[2].cos(), next_state[2].cos());
         let moment = (next_state[3] * cos1 - state[3] * cos0) / dt;
-        let pole = if let Some(c) = coupling {
-            pole_quadrature(gravity, dt, state, next_state, (dtheta, cos0, cos1), a, c)
-        } else {
-            // The averages of cos θ and sin θ, exact for a constant ω:
-            // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
-            let (sin, cos) = (state[2] + half * dtheta).sin_cos();
-            let x = half * dtheta;
-            let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
-            -(a * cos + gravity * sin) * sinc
-        };
+        let pole = pole_lhs(gravity, dt, state, next_state, (dtheta, cos0, cos1), a, coupling);
         let coulomb = mean_sign(state[1], next_state[1]);
         #[rustfmt::skip]
         let phi = SMatrix::<T, FORCE_ROWS, FORCE_PARAMS>::new(
@@ -399,6 +441,30 @@ impl<T: Real> Obs<T> {
         let y = Vector2::new(force - cart_mass * a, pole);
         Self { phi, y }
     }
+}
+
+/// The pole row's left side, `−avg(ẍ cos θ + g sin θ)` over the step, in
+/// the form of `coupling` ([`Obs::of`]); `angles` are the wrapped Δθ and
+/// the cosines of θ at both ends, `a` the cart's mean acceleration.
+fn pole_lhs<T: Real>(
+    gravity: T,
+    dt: T,
+    state: &State<T>,
+    next_state: &State<T>,
+    angles: (T, T, T),
+    a: T,
+    coupling: Option<T>,
+) -> T {
+    if let Some(c) = coupling {
+        return pole_quadrature(gravity, dt, state, next_state, angles, a, c);
+    }
+    // The averages of cos θ and sin θ, exact for a constant ω:
+    // cos θ̄ · sinc(Δθ/2) and sin θ̄ · sinc(Δθ/2).
+    let (half, dtheta) = (T::lit(0.5), angles.0);
+    let (sin, cos) = (state[2] + half * dtheta).sin_cos();
+    let x = half * dtheta;
+    let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
+    -(a * cos + gravity * sin) * sinc
 }
 
 /// The pole row's left side, `−avg(ẍ cos θ + g sin θ)` over the step, by
@@ -489,12 +555,8 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    /// The raw rows of the last [`HISTORY`] transitions, oldest first; the
-    /// last `held` of them are valid.
-    history: [Obs<T>; HISTORY],
-    held: u8,
-    /// The state of [`Smoothing::Whiten`].
-    whitener: Whitener<T>,
+    /// The filter's raw rows and the whitener.
+    filter: RowFilter<T>,
     /// The rows `y` the last update absorbed (after the filter).
     observed: Vector2<T>,
     belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
@@ -510,9 +572,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// Refuses a restored filter history that no update writes (the model
     /// and the belief check themselves).
     fn check_state(&mut self) -> Result<()> {
-        let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()))
-            && self.observed.iter().all(|x| x.finite());
-        if usize::from(self.held) <= HISTORY && finite && self.whitener.is_valid() {
+        if self.filter.is_valid() && self.observed.iter().all(|x| x.finite()) {
             Ok(())
         } else {
             Err(crate::state::invalid("force-space filter history"))
@@ -582,9 +642,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
             model,
             smoothing: Smoothing::Whiten,
             pole_row: PoleRow::Quadrature,
-            history: [Obs::zeros(); HISTORY],
-            held: 0,
-            whitener: Whitener::new(),
+            filter: RowFilter::new(),
             observed: Vector2::zeros(),
             belief: RunLengthPosterior::new(prior, config)?,
             path: KernelPath::auto(),
@@ -627,14 +685,12 @@ impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
 
     fn update(&mut self, state: &State<T>, force: T, next_state: &State<T>) -> Result<Step<T, FORCE_ROWS>> {
         let (phi, y) = self.rows(state, force, next_state)?;
-        let jac = noise_jacobians_of(self.smoothing, &self.model, &self.belief, state, next_state);
+        let jac = noise_jacobians_of(self.smoothing, self.pole_row, &self.model, &self.belief, state, next_state);
         absorb_rows(
             &mut self.belief,
             self.path,
             self.smoothing,
-            &mut self.held,
-            &mut self.history,
-            &mut self.whitener,
+            &mut self.filter,
             Obs { phi, y },
             jac.as_ref(),
             &mut self.observed,
@@ -643,7 +699,7 @@ impl<T: Real, const K: usize> ForceEstimator<T> for ForceSpaceEstimator<T, K> {
 
     fn reset(&mut self) {
         self.belief.reset();
-        self.held = 0;
+        self.filter.held = 0;
     }
 
     force_estimator_common!(FORCE_PARAMS);
@@ -748,7 +804,7 @@ pub trait ForceEstimator<T: Real> {
 }
 
 /// The [`ForceEstimator`] methods both estimators share, for a type with
-/// the fields `model`, `smoothing`, `history`, `held`, `observed`, `belief`
+/// the fields `model`, `smoothing`, `filter`, `observed`, `belief`
 /// (over `$n` parameters) and `path`.
 macro_rules! force_estimator_common {
     ($n:expr) => {
@@ -798,7 +854,7 @@ macro_rules! force_estimator_common {
         }
         fn set_smoothing(&mut self, smoothing: Smoothing) {
             self.smoothing = smoothing;
-            self.held = 0;
+            self.filter.held = 0;
         }
         fn noise_model(&self) -> NoiseModel<T> {
             self.belief.prior().noise_model()
@@ -830,57 +886,54 @@ macro_rules! force_estimator_common {
 pub(crate) use force_estimator_common;
 
 /// The filtered rows of `raw` absorbed into `belief` on `path`: the step.
-/// On success the filter moves on (`raw` joins the `held` valid rows of
-/// `history`) and `observed` holds the rows `y` absorbed; on error nothing
-/// changes.
+/// On success the filter moves on (`raw` joins the valid rows of its
+/// history; `jac`, the rows' sensitivities to the sensor noise, moves the
+/// whitener under [`Smoothing::Whiten`]) and `observed` holds the rows `y`
+/// absorbed; on error nothing changes.
 pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     belief: &mut RunLengthPosterior<T, N, K, FORCE_ROWS>,
     path: KernelPath,
     smoothing: Smoothing,
-    held: &mut u8,
-    history: &mut [Obs<T, N>; HISTORY],
-    whitener: &mut Whitener<T, N>,
+    filter: &mut RowFilter<T, N>,
     raw: Obs<T, N>,
     jac: Option<&(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
-    let mut next = *whitener;
-    let (obs, noise) = match (smoothing, jac) {
-        (Smoothing::Whiten, Some(jac)) => {
-            if *held == 0 {
-                next.count = 0;
+    let mut next = filter.whitener;
+    let (obs, noise) = if let (Smoothing::Whiten, Some(jac)) = (smoothing, jac) {
+        if filter.held == 0 {
+            next.count = 0;
+        }
+        let (obs, var, after) = next.whiten(&raw, jac);
+        next = after;
+        (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
+    } else {
+        let (obs, factor) = Obs::filtered(smoothing, filter.held, &filter.history, raw);
+        // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
+        let noise = factor.map(|f| {
+            let mut n = belief.prior().noise_cov().into_owned();
+            for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                n[(i, j)] *= (f[i] * f[j]).sqrt();
             }
-            let (obs, var, after) = next.whiten(&raw, jac);
-            next = after;
-            (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
-        }
-        _ => {
-            let (obs, factor) = Obs::filtered(smoothing, *held, history, raw);
-            // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
-            let noise = factor.map(|f| {
-                let mut n = belief.prior().noise_cov().into_owned();
-                for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-                    n[(i, j)] *= (f[i] * f[j]).sqrt();
-                }
-                n
-            });
-            (obs, noise)
-        }
+            n
+        });
+        (obs, noise)
     };
     let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
-    history.rotate_left(1);
-    history[HISTORY - 1] = raw;
-    *whitener = next;
-    *held = (*held + 1).min(HISTORY as u8);
+    filter.history.rotate_left(1);
+    filter.history[HISTORY - 1] = raw;
+    filter.whitener = next;
+    filter.held = (filter.held + 1).min(HISTORY as u8);
     *observed = obs.y;
     Ok(step)
 }
 
 /// What [`Smoothing::Whiten`] needs of a transition: the rows'
-/// sensitivities to the sensor noise at the most probable hypothesis' θ
-/// (`None` under the other filters).
+/// sensitivities to the sensor noise at the most probable hypothesis' θ,
+/// for the pole row `form` (`None` under the other filters).
 pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
     smoothing: Smoothing,
+    form: PoleRow,
     model: &NominalModel<T>,
     belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
     state: &State<T>,
@@ -890,7 +943,9 @@ pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
         return None;
     }
     let mean = belief.map_mean();
-    Some(row_noise_jacobians(model.cart_mass(), model.gravity(), model.dt(), state, next_state, mean.as_slice()))
+    let coupling = coupling_of(form, belief, model.cart_mass());
+    let (m, dt) = (model, model.dt());
+    Some(row_noise_jacobians(m.cart_mass(), m.gravity(), dt, state, next_state, mean.as_slice(), coupling))
 }
 
 /// The `coupling` argument of [`Obs::of`] for `form`: `None` for the
@@ -1045,4 +1100,78 @@ pub fn force_prior_from_ranges<T: Real>(
     cov[(1, 3)] = em * vl;
     cov[(3, 1)] = em * vl;
     Ok((mean, cov))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::excitation::Rng;
+
+    /// The analytic sensitivities of [`Smoothing::Whiten`] against central
+    /// differences of the rows themselves (`y − Φθ`, both pole-row forms),
+    /// on transitions up to fast spins: within 0.1% of each row's largest
+    /// entry.
+    #[test]
+    fn noise_jacobians_are_the_rows_derivatives() {
+        let mut rng = Rng::new(5);
+        let (m_c, g, dt) = (1.0, 9.81, 0.05);
+        for _ in 0..200 {
+            let state = State::new(
+                rng.uniform_in(-1.0, 1.0),
+                rng.uniform_in(-3.0, 3.0),
+                rng.uniform_in(-3.1, 3.1),
+                rng.uniform_in(-10.0, 10.0),
+            );
+            let step = State::new(
+                0.0,
+                rng.uniform_in(-0.5, 0.5),
+                state[3] * dt + rng.uniform_in(-0.05, 0.05),
+                rng.uniform_in(-1.0, 1.0),
+            );
+            let next = state + step;
+            let theta = [
+                rng.uniform_in(0.1, 0.5),
+                0.0,
+                rng.uniform_in(0.0, 1.0),
+                rng.uniform_in(0.5, 1.5),
+                rng.uniform_in(0.0, 1.0),
+                0.0,
+            ];
+            let theta = [theta[0], theta[0] * theta[3], theta[2], theta[3], theta[4], theta[5]];
+            let th = SVector::<f64, FORCE_PARAMS>::from_row_slice(&theta);
+            let c = -theta[1] / (m_c + theta[0]);
+            for coupling in [None, Some(c)] {
+                let (start, end) = row_noise_jacobians(m_c, g, dt, &state, &next, &theta, coupling);
+                let resid = |s: &State<f64>, n: &State<f64>| {
+                    let o = Obs::of(m_c, g, dt, s, 3.0, n, coupling);
+                    o.y - o.phi * th
+                };
+                for (which, jac) in [(0, &start), (1, &end)] {
+                    let mut fd = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
+                    for j in 0..4 {
+                        let h = 1e-6;
+                        let (mut sp, mut np, mut sm, mut nm) = (state, next, state, next);
+                        if which == 0 {
+                            sp[j] += h;
+                            sm[j] -= h;
+                        } else {
+                            np[j] += h;
+                            nm[j] -= h;
+                        }
+                        fd.set_column(j, &((resid(&sp, &np) - resid(&sm, &nm)) / (2.0 * h)));
+                    }
+                    for i in 0..FORCE_ROWS {
+                        let scale = fd.row(i).amax();
+                        let gap = (jac.row(i) - fd.row(i)).amax();
+                        assert!(
+                            gap <= 1e-3 * scale,
+                            "row {i}, {which}, {coupling:?}: {} against {}",
+                            jac.row(i),
+                            fd.row(i)
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

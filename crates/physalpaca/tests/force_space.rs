@@ -179,13 +179,16 @@ fn integral_sums_the_cart_row_and_filters_the_pole_row() {
 #[test]
 fn smoothing_removes_most_of_the_attenuation_bias_at_sigma_1e_2() {
     let mut rng = Rng::new(21);
-    let (mut raw, mut smooth, mut integral) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut raw, mut smooth, mut integral, mut white) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..24 {
         let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
         let data = rollout(CartPoleParams::new(m, l).unwrap(), 100, 1e-2, &mut rng);
-        for (smoothing, out) in
-            [(Smoothing::None, &mut raw), (Smoothing::Binomial, &mut smooth), (Smoothing::Integral, &mut integral)]
-        {
+        for (smoothing, out) in [
+            (Smoothing::None, &mut raw),
+            (Smoothing::Binomial, &mut smooth),
+            (Smoothing::Integral, &mut integral),
+            (Smoothing::Whiten, &mut white),
+        ] {
             let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
             est.set_smoothing(smoothing);
             for (s, f, n) in &data {
@@ -194,11 +197,69 @@ fn smoothing_removes_most_of_the_attenuation_bias_at_sigma_1e_2() {
             out.push(est.physical().unwrap().pole_mass / m - 1.0);
         }
     }
-    let (raw, smooth, integral) = (median(raw), median(smooth), median(integral));
+    let (raw, smooth, integral, white) = (median(raw), median(smooth), median(integral), median(white));
     // Attenuation: the raw rows read m_p low.
     assert!(raw < -0.02, "raw median signed m_p error {raw}");
     assert!(smooth.abs() < raw.abs() / 2.0, "smoothed {smooth} against raw {raw}");
     assert!(integral.abs() < raw.abs() / 2.0, "integral {integral} against raw {raw}");
+    assert!(white.abs() < raw.abs() / 2.0, "whitened {white} against raw {raw}");
+}
+
+/// `Smoothing::Whiten` makes the rows' noise white and the intervals of the
+/// right width: over 40 runs of 400 steps at σ = 1e-3 (K = 1, no process
+/// noise, so that only the rows' noise model sets the width), the
+/// standardized one-step residuals of both rows have a lag-1 correlation
+/// near 0 (the raw rows' is about −0.5), and the error of `l` and `m_p·l`
+/// over the posterior's sd has an rms near 1, where the integral filter,
+/// whose pole row is correlated and whose noise does not follow the state,
+/// gives intervals too wide (rms about 0.8 and below).
+#[test]
+fn whitened_rows_are_white_and_their_intervals_have_the_right_width() {
+    let mut rng = Rng::new(41);
+    let runs: Vec<_> = (0..40)
+        .map(|_| {
+            let (m, l) = (rng.uniform_in(0.1, 0.5), rng.uniform_in(0.5, 1.5));
+            ((m, l), rollout(CartPoleParams::new(m, l).unwrap(), 400, 1e-3, &mut rng))
+        })
+        .collect();
+    let mut rms = Vec::new();
+    for smoothing in [Smoothing::Whiten, Smoothing::Integral] {
+        let (mut z2, mut lag, mut sq) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        for ((m, l), data) in &runs {
+            let mut est = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
+            est.set_smoothing(smoothing);
+            est.set_process_noise(0.0).unwrap();
+            let mut last: Option<[f64; 2]> = None;
+            for (k, (s, f, n)) in data.iter().enumerate() {
+                let step = est.update(s, *f, n).unwrap();
+                let r = est.observed() - step.prediction.mean;
+                let e = [0, 1].map(|i| r[i] / step.prediction.cov[(i, i)].sqrt());
+                if k >= 20 {
+                    if let Some(p) = last {
+                        for i in 0..2 {
+                            lag[i] += e[i] * p[i];
+                            sq[i] += e[i] * e[i];
+                        }
+                    }
+                    last = Some(e);
+                }
+            }
+            let (mean, cov) = est.belief().map_hypothesis();
+            let s = est.belief().noise_scale();
+            for (i, (j, truth)) in [(1, m * l), (3, *l)].into_iter().enumerate() {
+                z2[i] += (mean[j] - truth).powi(2) / (s * cov[(j, j)]);
+            }
+        }
+        let corr = [0, 1].map(|i| lag[i] / sq[i]);
+        let z = z2.map(|x| (x / runs.len() as f64).sqrt());
+        if smoothing == Smoothing::Whiten {
+            assert!(corr.iter().all(|c| c.abs() < 0.1), "lag-1 correlation of the whitened rows {corr:?}");
+            assert!(z.iter().all(|z| (0.75..1.3).contains(z)), "rms z of m_p·l, l {z:?}");
+        }
+        rms.push(z);
+    }
+    // The integral filter's intervals are wider than the error calls for.
+    assert!(rms[1][0] < 0.85 * rms[0][0] || rms[1][1] < 0.85 * rms[0][1], "whiten {:?}, integral {:?}", rms[0], rms[1]);
 }
 
 #[test]
