@@ -312,6 +312,8 @@ FORCE = "force-physics"
 FORCE_ROW = "force-physics scaled"
 FORCE_BINOMIAL = "force-physics scaled, (1,2,1)/4 on both rows"
 FORCE_MIDPOINT = "force-physics scaled, midpoint pole row"
+#: The block's defaults until 66a1329: the integral filter and q = 3e-7 in absolute units.
+FORCE_INTEGRAL = "force-physics scaled, integral filter, q=3e-7 absolute"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
 NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
@@ -347,12 +349,14 @@ def methods(q: float) -> dict:
         "adaptive K=1 scaled": ("adaptive", sc),
         f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
-        # Its defaults: noise scaled, the integral filter, the pole row by
-        # quadrature, the core's DEFAULT_PROCESS_NOISE.
+        # Its defaults: noise scaled, the whitened rows, the pole row by
+        # quadrature, the core's DEFAULT_PROCESS_NOISE in the scale's units.
         FORCE_ROW: (FORCE, det),
         "force-physics scaled, no smoothing": (FORCE, {**det, "smoothing": "none"}),
         FORCE_BINOMIAL: (FORCE, {**det, "smoothing": "binomial"}),
         FORCE_MIDPOINT: (FORCE, {**det, "pole_row": "midpoint"}),
+        FORCE_INTEGRAL: (FORCE, {**det, "smoothing": "integral", "process_noise": 3e-7,
+                                 "process_noise_units": "absolute"}),
         "force-physics scaled, q=0": (FORCE, {**det, "process_noise": 0.0}),
         "force-physics plug-in": (FORCE, {**det, "noise": "plugin"}),
         "force-physics K=1 scaled": (FORCE, {}),
@@ -1263,7 +1267,7 @@ def reading(res: dict, at, counts: dict) -> str:
                     for k in SWEEP}
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
     F, Fns, Fq0, Fp = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0", "force-physics plug-in"
-    Fb, Fm = FORCE_BINOMIAL, FORCE_MIDPOINT
+    Fb, Fm, Fi = FORCE_BINOMIAL, FORCE_MIDPOINT, FORCE_INTEGRAL
 
     def in_band(label, p):
         cells = [r[label][f"{p}_cover@{k}"] for c, r in conds for k in at if label in r]
@@ -1293,9 +1297,15 @@ def reading(res: dict, at, counts: dict) -> str:
         "the rod's mass on the cart. Against `inverse-ls (friction)` (the classical baseline with the same unknowns): "
         f"{span(vals('inverse-ls (friction)', f'mp@{n1}', every), pct)} m_p after {n1}, at σ = 1e-2 "
         f"{span(vals('inverse-ls (friction)', f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)} against "
-        f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}: its filter (the cart row "
-        "summed over the last 8 transitions, whose noise telescopes, the pole row through the (1, 2, 1)/4 filter) "
-        f"removes most of the errors-in-variables bias (without it, `{Fns}`: "
+        f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}. Its rows are whitened: the "
+        "recursive generalized least squares of the sensor noise propagated through both rows at each transition's "
+        "state (design §2, \"The whitened rows\"), which makes the rows' noise white and of the size the state gives it, "
+        "so that the intervals have the width the data leave: parameter coverage in [0.80, 0.95] in "
+        f"{in_band(F, 'mp')} m_p and {in_band(F, 'l')} l cells, against {in_band(Fi, 'mp')} and {in_band(Fi, 'l')} with "
+        f"the earlier default (`{Fi}`: the cart row summed over 8 transitions, the pole row through the (1, 2, 1)/4 "
+        f"filter), whose l after {T} is covered in {span(vals(Fi, f'l_cover@{T}'))} of runs (now "
+        f"{span(vals(F, f'l_cover@{T}'))}) and whose errors after {n1} are {span(vals(Fi, f'mp@{n1}', every), pct)} m_p. "
+        f"Either removes most of the errors-in-variables bias of the raw rows (`{Fns}`: "
         f"{span(vals(Fns, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, signed "
         f"{span(vals(Fns, f'mp_bias@{n1}', lambda c: c.sigma == SIGMAS[-1]), signed)}; with the (1, 2, 1)/4 filter "
         f"on both rows, `{Fb}`: {span(vals(Fb, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}; m_p coverage "
@@ -1311,7 +1321,7 @@ def reading(res: dict, at, counts: dict) -> str:
         f"({pct(fsw_noisy[f'mp@+{AFTER}'])} / {pct(fsw_noisy[f'l@+{AFTER}'])} at σ = 1e-2). At σ = 1e-2 "
         f"{span(vals(F, 'startup_alarm_share', lambda c: c.sigma == SIGMAS[-1]), pct)} of its alarm onsets fall in "
         f"the first {START} transitions, while the noise scale climbs from Σ_ε's (σ = 1e-3) to the data's "
-        f"(`{Fns}`, without the filter's correlated rows, raises {span(vals(Fns, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} "
+        f"(`{Fns}` raises {span(vals(Fns, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)} "
         f"there against {span(vals(F, 'false_alarms_per_1000', lambda c: c.sigma == SIGMAS[-1]), f2)}). Drift: {pct(fdr['mp@end'])} off "
         f"in m_p at the end, {fdr['alarms_per_1000_ramp']:.1f} alarms / 1000 during the ramp. The noise scale plugged "
         f"into the θ update instead of scaling the prior (`{Fp}`, design §6) keeps the prior at σ = 1e-2: m_p after "
