@@ -169,8 +169,8 @@ def methods() -> dict:
     for label, options in inverse_ls_variants().items():
         if options is not None:
             table[label] = inverse_ls_method(options)
-    # Its defaults: noise scaled, the integral filter, the pole row by quadrature,
-    # the core's DEFAULT_PROCESS_NOISE.
+    # Its defaults: noise scaled, the whitened rows, the pole row by quadrature,
+    # the core's DEFAULT_PROCESS_NOISE in the scale's units.
     table[FORCE_ROW] = (FORCE, {"max_hypotheses": K})
     table[FORCE_K1] = (FORCE, {})
     return table
