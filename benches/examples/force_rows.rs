@@ -1,16 +1,17 @@
 //! The force-space step with its default rows and filter against the earlier
-//! ones, side by side in one process (issue #13: what the quadrature pole row
-//! and the integral filter cost):
+//! ones, side by side in one process (issue #13: what the quadrature pole row,
+//! the integral filter and the whitened rows cost):
 //!
 //! ```sh
 //! cargo run --release -p physalpaca-benches --example force_rows [steps] [rounds]
 //! ```
 //!
 //! Each round times `update` over the same noise-free trajectory for the
-//! defaults (`PoleRow::Quadrature`, `Smoothing::Integral`) and the earlier
-//! defaults (`PoleRow::Midpoint`, `Smoothing::Binomial`), alternating, at
-//! K = 1 and K = 16 on the fastest kernel path. Prints the median ns per
-//! step over the rounds and the ratio.
+//! defaults (`PoleRow::Quadrature`, `Smoothing::Whiten`), the defaults
+//! until 66a1329 (`Smoothing::Integral`) and the earlier ones
+//! (`PoleRow::Midpoint`, `Smoothing::Binomial`), in turn, at K = 1 and
+//! K = 16 on the fastest kernel path. Prints the median ns per step over the
+//! rounds and the ratios to the earliest.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -38,13 +39,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn compare<const K: usize>(data: &[Transition<f64>], rounds: usize) {
-    let (mut new, mut old) = (Vec::new(), Vec::new());
+    let (mut white, mut integral, mut old) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
-        new.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Integral));
+        white.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Whiten));
+        integral.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Integral));
         old.push(pass::<K>(data, PoleRow::Midpoint, Smoothing::Binomial));
     }
-    let (n, o) = (median(new), median(old));
-    println!("| {K} | {:.0} | {:.0} | {:.2}× |", n, o, n / o);
+    let (w, i, o) = (median(white), median(integral), median(old));
+    println!("| {K} | {w:.0} | {i:.0} | {o:.0} | {:.2}× | {:.2}× |", w / o, i / o);
 }
 
 fn main() {
@@ -52,8 +54,10 @@ fn main() {
     let steps = args.next().unwrap_or(5000);
     let rounds = args.next().unwrap_or(15);
     let data = trajectory::<f64>(steps, 1);
-    println!("| K | defaults (quadrature, integral) ns/step | earlier (midpoint, binomial) ns/step | ratio |");
-    println!("|---:|---:|---:|---:|");
+    println!(
+        "| K | defaults (quadrature, whiten) ns/step | quadrature, integral | earlier (midpoint, binomial) | whiten / earlier | integral / earlier |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|");
     compare::<1>(&data, rounds);
     compare::<16>(&data, rounds);
 }

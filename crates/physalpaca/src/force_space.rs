@@ -43,12 +43,22 @@
 //!   transitions. The model is linear in θ, so the filtered rows hold
 //!   exactly for a constant θ, and the acceleration noise drops 8×
 //!   in variance (its differences telescope: `(n₊₂ + n₊₁ − n − n₋₁)/4dt`
-//!   against `(n₊₁ − n)/dt`). The default, [`Smoothing::Integral`], sums
-//!   the cart row over the last [`CART_WINDOW`] transitions instead: its
-//!   noise is the difference of sensor noise across the step alone, which
-//!   the sum telescopes to white noise of two samples, while the update
-//!   would otherwise take the filtered rows' correlated noise as white and
-//!   over-state the uncertainty of `m_p·l`.
+//!   against `(n₊₁ − n)/dt`). [`Smoothing::Integral`] sums the cart row
+//!   over the last [`CART_WINDOW`] transitions instead: its noise is the
+//!   difference of sensor noise across the step alone, which the sum
+//!   telescopes to white noise of two samples.
+//! * **The rows' noise** (the default, [`Smoothing::Whiten`]). Either
+//!   filter leaves the update taking correlated noise of one fixed size as
+//!   white, which over-states the uncertainty where the pendulum moves.
+//!   The whitened rows carry the sensor noise ([`SENSOR_NOISE_VAR`] on
+//!   `v`, `θ`, `ω`) through both rows at each transition's state; the
+//!   rows of consecutive transitions share the readings between them, and
+//!   the innovations algorithm makes that moving average white, exactly:
+//!   the recursive generalized least squares of the raw rows, restarted
+//!   every [`WHITEN_WINDOW`] transitions. It keeps the raw rows'
+//!   errors-in-variables attenuation (about 0.06% of `l` at σ = 1e-2 under
+//!   broadband forces), which the process noise, in the units of the noise
+//!   scale, covers.
 //!
 //! ```
 //! use physalpaca::dynamics::{CartPole, CartPoleParams};
