@@ -191,11 +191,10 @@ pub const WHITEN_WINDOW: u8 = 8;
 /// sensor readings of `v`, `θ`, `ω` at its start and its end (columns in
 /// the state's order, `x` zero), at θ (the first six entries of `theta`),
 /// cart mass `m_c` and step `dt`, for the pole row of `coupling` ([`Obs::of`]).
-/// The cart row's in closed form; the pole row's left side by central
-/// differences of itself in θ and ω at both ends and in the cart's
-/// acceleration (the Hermite interpolant's ω carries the angles over `dt`,
-/// and the quadrature's difference quotients carry them times `c·ω/dt`:
-/// at fast spins as large as the rest of the row's sensitivity).
+/// Both in closed form; the pole row's left side through
+/// [`pole_lhs_partials`] (the Hermite interpolant's ω carries the angles
+/// over `dt`, and the quadrature's difference quotients carry them times
+/// `c·ω/dt`: at fast spins as large as the rest of the row's sensitivity).
 pub(crate) fn row_noise_jacobians<T: Real>(
     m_c: T,
     gravity: T,
@@ -221,27 +220,7 @@ pub(crate) fn row_noise_jacobians<T: Real>(
     start[(0, 3)] = t1 * c0 / dt;
     end[(0, 3)] = -t1 * c1 / dt;
     // pole: r = P(θ, ω at both ends, a) − θ₃ α − θ₄ Δθ/dt
-    let lhs = |s: &State<T>, n: &State<T>, a: T| {
-        let angles = (wrap_angle(n[2] - s[2]), s[2].cos(), n[2].cos());
-        pole_lhs(gravity, dt, s, n, angles, a, coupling)
-    };
-    let eps = T::default_epsilon().cbrt();
-    let da = eps * (T::one() + a.abs());
-    let dp_da = (lhs(state, next_state, a + da) - lhs(state, next_state, a - da)) / (da + da);
-    let partial = |j: usize, at_end: bool| {
-        let x = if at_end { next_state[j] } else { state[j] };
-        let h = eps * (T::one() + x.abs());
-        let (mut sp, mut np, mut sm, mut nm) = (*state, *next_state, *state, *next_state);
-        if at_end {
-            np[j] += h;
-            nm[j] -= h;
-        } else {
-            sp[j] += h;
-            sm[j] -= h;
-        }
-        (lhs(&sp, &np, a) - lhs(&sm, &nm, a)) / (h + h)
-    };
-    let (p_th0, p_th1, p_w0, p_w1) = (partial(2, false), partial(2, true), partial(3, false), partial(3, true));
+    let [p_th0, p_th1, p_w0, p_w1, dp_da] = pole_lhs_partials(gravity, dt, state, next_state, a, coupling);
     start[(1, 1)] = -dp_da / dt;
     end[(1, 1)] = dp_da / dt;
     start[(1, 2)] = p_th0 + t4 / dt;
@@ -475,6 +454,73 @@ fn pole_lhs<T: Real>(
     let x = half * dtheta;
     let sinc = if x.abs() < T::lit(1e-4) { T::one() - x * x / T::lit(6.0) } else { x.sin() / x };
     -(a * cos + gravity * sin) * sinc
+}
+
+/// The partial derivatives of [`pole_lhs`] in θ at the start and the end,
+/// ω at the start and the end, and the cart's mean acceleration `a`, in
+/// closed form (forward differentiation of the same arithmetic).
+fn pole_lhs_partials<T: Real>(
+    gravity: T,
+    dt: T,
+    state: &State<T>,
+    next_state: &State<T>,
+    a: T,
+    coupling: Option<T>,
+) -> [T; 5] {
+    let (half, two, three, four, six) = (T::lit(0.5), T::lit(2.0), T::lit(3.0), T::lit(4.0), T::lit(6.0));
+    let dtheta = wrap_angle(next_state[2] - state[2]);
+    let Some(c) = coupling else {
+        // −(a cos θ̄ + g sin θ̄)·S(x), θ̄ = θ₀ + x, x = Δθ/2, S = sinc.
+        let x = half * dtheta;
+        let (sin, cos) = (state[2] + x).sin_cos();
+        let (sinc, dsinc) = if x.abs() < T::lit(1e-4) {
+            (T::one() - x * x / six, -x / three)
+        } else {
+            let (sx, cx) = x.sin_cos();
+            (sx / x, (x * cx - sx) / (x * x))
+        };
+        let (f, df) = (a * cos + gravity * sin, gravity * cos - a * sin);
+        // ∂θ̄/∂θ₀ = ∂θ̄/∂θ₁ = ½, ∂x/∂θ₀ = −½, ∂x/∂θ₁ = ½.
+        let (p_th0, p_th1) = (-half * (df * sinc - f * dsinc), -half * (df * sinc + f * dsinc));
+        return [p_th0, p_th1, T::zero(), T::zero(), -cos * sinc];
+    };
+    let (th0, w0, w1) = (state[2], state[3], next_state[3]);
+    let th1 = th0 + dtheta;
+    let r = half * T::lit(0.6).sqrt();
+    let nodes = [half - r, half, half + r];
+    let weights = [T::lit(5.0 / 18.0), T::lit(8.0 / 18.0), T::lit(5.0 / 18.0)];
+    // avg cos θ and the partials in (θ₀, θ₁, ω₀, ω₁) of it, avg sin θ and
+    // avg(ω² sin θ cos θ).
+    let mut mc = T::zero();
+    let (mut dmc, mut dms, mut dmw) = ([T::zero(); 4], [T::zero(); 4], [T::zero(); 4]);
+    for (s, wt) in nodes.into_iter().zip(weights) {
+        let (s2, s3) = (s * s, s * s * s);
+        let dth = [two * s3 - three * s2 + T::one(), three * s2 - two * s3, (s3 - two * s2 + s) * dt, (s3 - s2) * dt];
+        let theta = dth[0] * th0 + dth[1] * th1 + dth[2] * w0 + dth[3] * w1;
+        let k = six * (s2 - s) / dt;
+        let dom = [k, -k, three * s2 - four * s + T::one(), three * s2 - two * s];
+        let omega = k * (th0 - th1) + dom[2] * w0 + dom[3] * w1;
+        let (sin, cos) = theta.sin_cos();
+        mc += wt * cos;
+        for i in 0..4 {
+            dmc[i] -= wt * sin * dth[i];
+            dms[i] += wt * cos * dth[i];
+            dmw[i] += wt * (two * omega * sin * cos * dom[i] + omega * omega * (cos * cos - sin * sin) * dth[i]);
+        }
+    }
+    let (s0, c0) = th0.sin_cos();
+    let (s1, c1) = next_state[2].sin_cos();
+    let mu = (w1 * c1 - w0 * c0) / dt;
+    let dmu = [w0 * s0 / dt, -w1 * s1 / dt, -c0 / dt, c1 / dt];
+    let dmuc = [
+        two * w0 * c0 * s0 / dt + dmw[0],
+        -two * w1 * c1 * s1 / dt + dmw[1],
+        -c0 * c0 / dt + dmw[2],
+        c1 * c1 / dt + dmw[3],
+    ];
+    // P = −(a·mc + c·(muc − mu·mc) + g·ms)
+    let part = |i: usize| -(a * dmc[i] + c * (dmuc[i] - dmu[i] * mc - mu * dmc[i]) + gravity * dms[i]);
+    [part(0), part(1), part(2), part(3), -mc]
 }
 
 /// The pole row's left side, `−avg(ẍ cos θ + g sin θ)` over the step, by
@@ -1119,7 +1165,7 @@ mod tests {
 
     /// The analytic sensitivities of [`Smoothing::Whiten`] against central
     /// differences of the rows themselves (`y − Φθ`, both pole-row forms),
-    /// on transitions up to fast spins: within 0.1% of each row's largest
+    /// on transitions up to fast spins: within 1e-5 of each row's largest
     /// entry.
     #[test]
     fn noise_jacobians_are_the_rows_derivatives() {
