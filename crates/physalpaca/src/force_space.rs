@@ -486,9 +486,7 @@ fn pole_lhs_partials<T: Real>(
     };
     let (th0, w0, w1) = (state[2], state[3], next_state[3]);
     let th1 = th0 + dtheta;
-    let r = half * T::lit(0.6).sqrt();
-    let nodes = [half - r, half, half + r];
-    let weights = [T::lit(5.0 / 18.0), T::lit(8.0 / 18.0), T::lit(5.0 / 18.0)];
+    let (nodes, weights) = gauss_legendre3::<T>();
     // avg cos θ and the partials in (θ₀, θ₁, ω₀, ω₁) of it, avg sin θ and
     // avg(ω² sin θ cos θ).
     let mut mc = T::zero();
@@ -523,6 +521,13 @@ fn pole_lhs_partials<T: Real>(
     [part(0), part(1), part(2), part(3), -mc]
 }
 
+/// 3-point Gauss–Legendre on [0, 1]: nodes ½ ∓ ½√(3/5) and ½, weights
+/// 5/18, 8/18, 5/18 (the pole row's quadrature and its partials).
+fn gauss_legendre3<T: Real>() -> ([T; 3], [T; 3]) {
+    let r = T::lit(0.5) * T::lit(0.6).sqrt();
+    ([T::lit(0.5) - r, T::lit(0.5), T::lit(0.5) + r], [T::lit(5.0 / 18.0), T::lit(8.0 / 18.0), T::lit(5.0 / 18.0)])
+}
+
 /// The pole row's left side, `−avg(ẍ cos θ + g sin θ)` over the step, by
 /// quadrature inside it.
 ///
@@ -553,10 +558,7 @@ fn pole_quadrature<T: Real>(
     let (dtheta, c0, c1) = angles;
     let (th0, w0, w1) = (state[2], state[3], next_state[3]);
     let th1 = th0 + dtheta;
-    // Gauss–Legendre on [0, 1]: nodes ½ ∓ ½√(3/5) and ½, weights 5/18, 8/18, 5/18.
-    let r = T::lit(0.5) * T::lit(0.6).sqrt();
-    let nodes = [T::lit(0.5) - r, T::lit(0.5), T::lit(0.5) + r];
-    let weights = [T::lit(5.0 / 18.0), T::lit(8.0 / 18.0), T::lit(5.0 / 18.0)];
+    let (nodes, weights) = gauss_legendre3::<T>();
     let (mut mean_cos, mut mean_sin, mut mean_w2sc) = (T::zero(), T::zero(), T::zero());
     for (s, wt) in nodes.into_iter().zip(weights) {
         let (s2, s3) = (s * s, s * s * s);
@@ -999,7 +1001,7 @@ pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
         return None;
     }
     let mean = belief.map_mean();
-    let coupling = coupling_of(form, belief, model.cart_mass());
+    let coupling = (form == PoleRow::Quadrature).then(|| coupling_from(&mean, model.cart_mass()));
     let (m, dt) = (model, model.dt());
     Some(row_noise_jacobians(m.cart_mass(), m.gravity(), dt, state, next_state, mean.as_slice(), coupling))
 }
@@ -1016,17 +1018,15 @@ pub(crate) fn coupling_of<T: Real, const N: usize, const K: usize>(
     belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
     cart_mass: T,
 ) -> Option<T> {
-    if form == PoleRow::Midpoint {
-        return None;
-    }
-    let mean = belief.map_mean();
+    (form == PoleRow::Quadrature).then(|| coupling_from(&belief.map_mean(), cart_mass))
+}
+
+/// The coupling `−θ₁/(m_c + θ₀)` of a mean whose first six entries are θ,
+/// clamped to `[−θ₃, 0]`, 0 where the mean names no plant ([`coupling_of`]).
+fn coupling_from<T: Real, const N: usize>(mean: &SVector<T, N>, cart_mass: T) -> T {
     let (mass, moment, length) = (cart_mass + mean[0], mean[1], mean[3]);
     let ratio = moment / mass;
-    Some(if mass > T::zero() && length > T::zero() && ratio.finite() {
-        -ratio.max(T::zero()).min(length)
-    } else {
-        T::zero()
-    })
+    if mass > T::zero() && length > T::zero() && ratio.finite() { -ratio.max(T::zero()).min(length) } else { T::zero() }
 }
 
 /// The pole of a belief whose first six parameters are θ (the force-space
