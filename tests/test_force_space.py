@@ -167,25 +167,35 @@ def ref_noise_jacobians(s, n, theta, coupling):
         a = (n[1] - s[1]) / DT
         return ref_pole_quadrature(s, n, a, coupling) - t3 * (n[3] - s[3]) / DT - t4 * wrap(n[2] - s[2]) / DT
 
-    h = 1e-6
+    start[1], end[1] = central_differences(lhs, s, n)
+    return start, end
+
+
+def central_differences(f, s, n, h=1e-6):
+    """(start, end), each f's shape + (4,): the derivatives of f(s, n) in the
+    readings of x, v, θ, ω at the transition's start and end (x left at zero),
+    by central differences."""
+    shape = np.shape(f(np.array(s, float), np.array(n, float)))
+    start, end = np.zeros(shape + (4,)), np.zeros(shape + (4,))
     for j in (1, 2, 3):
         for at, jac in ((0, start), (1, end)):
             p, m = [np.array(s, float), np.array(n, float)], [np.array(s, float), np.array(n, float)]
             p[at][j] += h
             m[at][j] -= h
-            jac[1, j] = (lhs(*p) - lhs(*m)) / (2 * h)
+            jac[..., j] = (f(*p) - f(*m)) / (2 * h)
     return start, end
 
 
 def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
-    """Smoothing "whiten" (the default), K = 1, known noise, no process noise:
+    """Smoothing "whiten", K = 1, known noise, no process noise:
     after every step the posterior is the generalized least squares of the raw
     rows under the sensor noise propagated through them, each transition's
     sensitivities at the mean before it, consecutive rows sharing the readings
     between them (a block-tridiagonal covariance), and independent across the
     restarts every 8 transitions."""
     states, forces = data
-    est = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0)
+    assert physalpaca.ForceSpaceEstimator().smoothing == "compensated"
+    est = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0, smoothing="whiten")
     assert est.smoothing == "whiten" and est.process_noise_units == "scale"
     steps = 20
     out = est.run(states[:steps + 1], forces[:steps])
@@ -217,6 +227,70 @@ def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
     np.testing.assert_allclose(out["observed"][[0, 8, 16]], np.array(ys)[[0, 8, 16]], rtol=1e-12, atol=1e-12)
     # Without the correlation between consecutive rows the posterior would differ.
     assert np.max(np.abs(np.diag(got_cov) / np.diag(np.linalg.inv(prec0 + x.T @ np.diag(1 / np.diag(omega)) @ x)) - 1)) > 0.1
+
+
+def ref_regressor_jacobians(s, n, coupling):
+    """(start, end), each (2, 6, 4): the sensitivity of the rows' regressors Φ to
+    the readings of x, v, θ, ω at the transition's start and end, by central
+    differences of the reference rows."""
+    return central_differences(lambda s, n: ref_rows(s, 0.0, n, coupling)[0], s, n)
+
+
+def test_compensated_posterior_is_the_bias_compensated_gls(data):
+    """Smoothing "compensated", K = 1, known noise, no process noise: after
+    every step the posterior mean is the generalized least squares of the
+    whitened test above with its expected errors-in-variables score removed,
+    E[δΦᵀ Ω⁻¹ δr] = Σ over the rows' shared readings of the regressors' and
+    the residual's sensitivities (bias-compensated least squares), and the
+    covariance is the GLS one."""
+    states, forces = data
+    est = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0, smoothing="compensated")
+    steps = 20
+    est.run(states[:steps + 1], forces[:steps])
+    mean0, cov0 = ref_prior()
+    prec0 = np.linalg.inv(cov0)
+    mean, rows, ys, jacs, regs = mean0, [], [], [], []
+    beta_before, removed = np.zeros(6), np.zeros(6)
+    for k in range(steps):
+        c = ref_coupling(mean)
+        phi, y = ref_rows(states[k], forces[k], states[k + 1], c)
+        rows.append(phi)
+        ys.append(y)
+        jacs.append(ref_noise_jacobians(states[k], states[k + 1], mean, c))
+        regs.append(ref_regressor_jacobians(states[k], states[k + 1], c))
+        m = 2 * (k + 1)
+        omega, cross = np.zeros((m, m)), np.zeros((6, m, m))  # cross[q][a, b] = E[δΦ_aq δr_b]
+        for i, ((js, je), (gs, ge)) in enumerate(zip(jacs, regs)):
+            a = slice(2 * i, 2 * i + 2)
+            omega[a, a] = SENSOR_VAR * (js @ js.T + je @ je.T)
+            for q in range(6):
+                cross[q][a, a] = SENSOR_VAR * (gs[:, q] @ js.T + ge[:, q] @ je.T)
+            if i % 8:
+                b, (js0, je0), (gs0, ge0) = slice(2 * i - 2, 2 * i), jacs[i - 1], regs[i - 1]
+                omega[a, b] = SENSOR_VAR * js @ je0.T
+                omega[b, a] = omega[a, b].T
+                for q in range(6):
+                    cross[q][a, b] = SENSOR_VAR * gs[:, q] @ je0.T
+                    cross[q][b, a] = SENSOR_VAR * ge0[:, q] @ js.T
+        x, yy = np.vstack(rows), np.concatenate(ys)
+        w = np.linalg.inv(omega)
+        beta = np.array([np.sum(w * cross[q]) for q in range(6)])
+        prec = prec0 + x.T @ w @ x
+        # This step's score (the batch total's increment), at most 0.1 sd of
+        # the belief along it (MAX_COMPENSATION_SD).
+        step = beta - beta_before
+        size = math.sqrt(step @ np.linalg.solve(prec, step))
+        removed = removed + step * min(1.0, 0.1 / size)
+        beta_before = beta
+        mean = np.linalg.solve(prec, prec0 @ mean0 + x.T @ w @ yy - removed)
+    got_mean, got_cov = est.posterior()
+    np.testing.assert_allclose(got_cov, np.linalg.inv(prec), rtol=1e-6, atol=1e-14)
+    np.testing.assert_allclose(got_mean, mean, rtol=1e-7, atol=1e-10)
+    # The compensation is not negligible here: it moves the mean by more than the tolerance.
+    plain = np.linalg.solve(prec, prec0 @ mean0 + x.T @ w @ yy)
+    assert np.max(np.abs(plain - mean) / np.sqrt(np.diag(np.linalg.inv(prec)))) > 1e-3
+    # ... and the limit was met on some steps (the prior's P at the start).
+    assert not np.allclose(removed, beta)
 
 
 def test_known_noise_posterior_is_the_batch_formula(data):

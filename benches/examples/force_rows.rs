@@ -1,14 +1,15 @@
 //! The force-space step with its default rows and filter against the earlier
 //! ones, side by side in one process (issue #13: what the quadrature pole row,
-//! the integral filter and the whitened rows cost):
+//! the integral filter, the whitened rows and their compensation cost):
 //!
 //! ```sh
 //! cargo run --release -p physalpaca-benches --example force_rows [steps] [rounds]
 //! ```
 //!
 //! Each round times `update` over the same noise-free trajectory for the
-//! defaults (`PoleRow::Quadrature`, `Smoothing::Whiten`), the defaults
-//! until 66a1329 (`Smoothing::Integral`) and the earlier ones
+//! defaults (`PoleRow::Quadrature`, `Smoothing::Compensated`), the whitened
+//! rows alone (`Smoothing::Whiten`), the defaults until 66a1329
+//! (`Smoothing::Integral`) and the earlier ones
 //! (`PoleRow::Midpoint`, `Smoothing::Binomial`), in turn, at K = 1 and
 //! K = 16 on the fastest kernel path. Prints the median ns per step over the
 //! rounds and the ratios to the earliest.
@@ -39,14 +40,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn compare<const K: usize>(data: &[Transition<f64>], rounds: usize) {
-    let (mut white, mut integral, mut old) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut comp, mut white, mut integral, mut old) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
+        comp.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Compensated));
         white.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Whiten));
         integral.push(pass::<K>(data, PoleRow::Quadrature, Smoothing::Integral));
         old.push(pass::<K>(data, PoleRow::Midpoint, Smoothing::Binomial));
     }
-    let (w, i, o) = (median(white), median(integral), median(old));
-    println!("| {K} | {w:.0} | {i:.0} | {o:.0} | {:.2}× | {:.2}× |", w / o, i / o);
+    let (c, w, i, o) = (median(comp), median(white), median(integral), median(old));
+    println!("| {K} | {c:.0} | {w:.0} | {i:.0} | {o:.0} | {:.2}× | {:.2}× | {:.2}× |", c / w, w / o, i / o);
 }
 
 fn main() {
@@ -55,9 +57,9 @@ fn main() {
     let rounds = args.next().unwrap_or(15);
     let data = trajectory::<f64>(steps, 1);
     println!(
-        "| K | defaults (quadrature, whiten) ns/step | quadrature, integral | earlier (midpoint, binomial) | whiten / earlier | integral / earlier |"
+        "| K | defaults (quadrature, compensated) ns/step | quadrature, whiten | quadrature, integral | earlier (midpoint, binomial) | compensated / whiten | whiten / earlier | integral / earlier |"
     );
-    println!("|---:|---:|---:|---:|---:|---:|");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
     compare::<1>(&data, rounds);
     compare::<16>(&data, rounds);
 }

@@ -314,7 +314,7 @@ class ForceSpaceEstimator:
     def __new__(
         cls,
         *,
-        smoothing: Optional[Literal["whiten", "integral", "binomial", "none"]] = None,
+        smoothing: Optional[Literal["compensated", "whiten", "integral", "binomial", "none"]] = None,
         pole_row: Optional[Literal["quadrature", "midpoint"]] = None,
         process_noise_units: Optional[Literal["scale", "absolute"]] = None,
         cart_mass: float = 1.0,

@@ -230,6 +230,7 @@ fn smoothing_name(s: Smoothing) -> &'static str {
         Smoothing::Binomial => "binomial",
         Smoothing::Integral => "integral",
         Smoothing::Whiten => "whiten",
+        Smoothing::Compensated => "compensated",
     }
 }
 
@@ -245,7 +246,9 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// basis (`physalpaca::force_basis`, variant `"force-learned"`; its state
 /// does not save). A file that is not a valid basis raises `WeightsError`.
 ///
-/// Keywords: `smoothing` (`"whiten"`, the physics block's default: both
+/// Keywords: `smoothing` (`"compensated"`, the physics block's default:
+/// the whitened rows with their errors-in-variables bias removed from the
+/// mean after each update, to first order; `"whiten"`: both
 /// rows whitened by the recursive generalized least squares of the sensor
 /// noise propagated through them, restarted every 8 transitions;
 /// `"integral"`, the cart row summed over the last 8 transitions and the
@@ -337,10 +340,11 @@ impl ForceSpaceEstimator {
             Some("binomial") => Some(Smoothing::Binomial),
             Some("integral") => Some(Smoothing::Integral),
             Some("whiten") => Some(Smoothing::Whiten),
+            Some("compensated") => Some(Smoothing::Compensated),
             Some("none") => Some(Smoothing::None),
             Some(other) => {
                 return Err(InvalidInputError::new_err(format!(
-                    "`smoothing` must be \"whiten\", \"binomial\", \"integral\" or \"none\", got {other:?}"
+                    "`smoothing` must be \"compensated\", \"whiten\", \"binomial\", \"integral\" or \"none\", got {other:?}"
                 )));
             }
         };
@@ -502,7 +506,7 @@ impl ForceSpaceEstimator {
     fn max_hypotheses(&self) -> usize {
         self.inner.max_hypotheses()
     }
-    /// `"whiten"`, `"integral"`, `"binomial"` or `"none"`.
+    /// `"compensated"`, `"whiten"`, `"integral"`, `"binomial"` or `"none"`.
     #[getter]
     fn smoothing(&self) -> &'static str {
         smoothing_name(self.inner.smoothing())

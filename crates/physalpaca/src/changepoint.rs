@@ -229,6 +229,20 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> PartialEq for RunL
     }
 }
 
+/// The largest step of `RunLengthPosterior::compensate_score` (crate-private), in the
+/// hypothesis' standard deviations along the shift. The errors-in-variables
+/// bias a row adds is a small share of what it tells (over the
+/// calibration's 1000-row runs the compensation moves the mean by about half
+/// a standard deviation in all), so a larger step means first order no
+/// longer holds: a young hypothesis whose `P` is still the prior's, or one
+/// whose scale a change has inflated. Without a limit one of the
+/// calibration's 40 switch runs diverged (`train/tests/test_calibration.py`);
+/// with a limit of 1 the K = 16 mixture's young hypotheses moved `l` by up
+/// to a prior standard deviation a step, and the mixture mean's median error
+/// in `l` after 1000 transitions at σ = 1e-2 was 0.69–0.74%, against
+/// 0.13–0.16% at this limit (`train/scripts/force_mixture_errors.py`).
+pub const MAX_COMPENSATION_SD: f64 = 0.1;
+
 fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     let max = values.clone().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
     if !max.finite() {
@@ -539,6 +553,40 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// without its `P`.
     pub fn map_mean(&self) -> SVector<T, N> {
         self.lane_mean(self.map_index())
+    }
+
+    /// Removes an expected score from every live hypothesis: the mean
+    /// `μ ← μ − ŝ·P·β`, with `ŝ` the hypothesis' own noise-scale estimate
+    /// (`b/a` under an unknown scale, whose `P` is in its units; 1 when the
+    /// noise is known or plugged in), after an update whose score
+    /// `ΦᵀΣ⁻¹(y − Φθ)` has the expectation `s·β` at the true θ: the
+    /// bias-compensated least squares of errors in variables
+    /// (`crate::force_space::Smoothing::Compensated`). The covariances and
+    /// weights are unchanged.
+    ///
+    /// First order holds where the rows dominate the belief and the scale is
+    /// the noise's. A hypothesis whose shift would be more than
+    /// [`MAX_COMPENSATION_SD`] of its own standard deviations in one step
+    /// (`ŝ·βᵀPβ` > its square: a young hypothesis with the prior's `P`, or
+    /// one whose scale a change has inflated, where the shift would feed the
+    /// residuals that inflate the scale) gets that much, in the same
+    /// direction; a shift that is not finite is not made.
+    pub(crate) fn compensate_score(&mut self, beta: &SVector<T, N>) {
+        let cap = T::lit(MAX_COMPENSATION_SD);
+        for h in 0..self.active {
+            let factor = self.prior.bias_factor(self.hyps[h].scale);
+            let shift: [T; N] =
+                core::array::from_fn(|i| (0..N).fold(T::zero(), |acc, j| acc + self.cov_at(i, j, h) * beta[j]));
+            // The shift's size in the hypothesis' sd: (f·Pβ)ᵀ(f·P)⁻¹(f·Pβ) = f·βᵀPβ.
+            let size2 = factor * shift.iter().zip(beta.iter()).fold(T::zero(), |acc, (d, b)| acc + *d * *b);
+            if !(size2.finite() && size2 >= T::zero()) {
+                continue;
+            }
+            let limit = if size2 > cap * cap { cap / size2.sqrt() } else { T::one() };
+            for (i, d) in shift.into_iter().enumerate() {
+                self.means[i][h] -= factor * limit * d;
+            }
+        }
     }
 
     /// The mean and `P` of the most probable hypothesis (for K = 1, the

@@ -47,18 +47,22 @@
 //!   over the last [`CART_WINDOW`] transitions instead: its noise is the
 //!   difference of sensor noise across the step alone, which the sum
 //!   telescopes to white noise of two samples.
-//! * **The rows' noise** (the default, [`Smoothing::Whiten`]). Either
-//!   filter leaves the update taking correlated noise of one fixed size as
-//!   white, which over-states the uncertainty where the pendulum moves.
-//!   The whitened rows carry the sensor noise ([`SENSOR_NOISE_VAR`] on
-//!   `v`, `θ`, `ω`) through both rows at each transition's state; the
-//!   rows of consecutive transitions share the readings between them, and
-//!   the innovations algorithm makes that moving average white, exactly:
-//!   the recursive generalized least squares of the raw rows, restarted
-//!   every [`WHITEN_WINDOW`] transitions. It keeps the raw rows'
-//!   errors-in-variables attenuation (about 0.06% of `l` at σ = 1e-2 under
-//!   broadband forces), which the process noise, in the units of the noise
-//!   scale, covers.
+//! * **The rows' noise** ([`Smoothing::Whiten`]). Either filter leaves
+//!   the update taking correlated noise of one fixed size as white, which
+//!   over-states the uncertainty where the pendulum moves. The whitened
+//!   rows carry the sensor noise ([`SENSOR_NOISE_VAR`] on `v`, `θ`, `ω`)
+//!   through both rows at each transition's state; the rows of consecutive
+//!   transitions share the readings between them, and the innovations
+//!   algorithm makes that moving average white, exactly: the recursive
+//!   generalized least squares of the raw rows, restarted every
+//!   [`WHITEN_WINDOW`] transitions. It keeps the raw rows'
+//!   errors-in-variables attenuation (about 0.03% of `l` at σ = 1e-2 under
+//!   broadband forces, 0.6 of its standard deviation after 1000 steps).
+//! * **The compensated rows** (the default, [`Smoothing::Compensated`]):
+//!   the whitened rows with the attenuation's expected score removed from
+//!   every hypothesis' mean after each update (bias-compensated least
+//!   squares, to first order in the noise); a small process noise, in the
+//!   units of the noise scale, covers what first order leaves.
 //!
 //! ```
 //! use physalpaca::dynamics::{CartPole, CartPoleParams};
@@ -80,7 +84,7 @@
 //! # Ok::<(), physalpaca::Error>(())
 //! ```
 
-use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+use nalgebra::{Matrix2, RowVector4, SMatrix, SVector, Vector2};
 
 use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::dynamics::{CartPole, CartPoleParams};
@@ -118,17 +122,18 @@ pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 /// The default process noise `q` of [`ForceSpaceEstimator::standard`]
 /// (`P ← P + q·diag(P₀)` per step, in the units of the noise scale:
 /// `θ | s ~ N(μ, s·(P + Q))`, [`Posterior::set_process_noise_scaled`]).
-/// The whitened rows ([`Smoothing::Whiten`]) leave the intervals of the
-/// right width while θ is constant, but the rows' noise also sits in their
-/// regressors, which attenuates the fit by a share that grows with the
-/// sensor noise (about 0.06% of `l` at σ = 1e-2); a random walk in the
-/// scale's units grows with it. The smallest `q` that keeps every
-/// parameter coverage ≥ 0.80 at 20 transitions and ≥ 0.85 at 100 and 1000
-/// on tuning runs of their own seed (`train/scripts/force_choose_q.py`:
-/// seed 16023, sines+steps at σ = 1e-3, 3e-3, 1e-2 with and without
-/// friction, K = 16; the evaluation, `docs/calibration.md`, uses other
-/// tasks).
-pub const DEFAULT_PROCESS_NOISE: f64 = 3e-9;
+/// The whitened rows leave the intervals of the right width while θ is
+/// constant, but the rows' noise also sits in their regressors, which
+/// attenuates the fit by a share that grows with the sensor noise;
+/// [`Smoothing::Compensated`] removes most of it, and a random walk in the
+/// scale's units, which grows with the noise, covers the rest. The smallest
+/// `q` that keeps every parameter coverage ≥ 0.80 at 20 transitions and
+/// ≥ 0.85 at 100 and 1000 on tuning runs of their own seed
+/// (`train/scripts/force_choose_q.py`: seed 16023, sines+steps at σ = 1e-3,
+/// 3e-3, 1e-2 with and without friction, K = 16; the evaluation,
+/// `docs/calibration.md`, uses other tasks): 1e-10 with the compensated
+/// rows, 3e-9 with [`Smoothing::Whiten`] alone.
+pub const DEFAULT_PROCESS_NOISE: f64 = 1e-10;
 
 /// The transitions the cart row is summed over under [`Smoothing::Integral`].
 pub const CART_WINDOW: usize = 8;
@@ -176,6 +181,32 @@ pub enum Smoothing {
     /// [`WHITEN_WINDOW`] transitions, so that a change of the plant leaves
     /// the rows within that many steps.
     Whiten,
+    /// [`Smoothing::Whiten`], with its errors-in-variables bias compensated
+    /// (the default of [`ForceSpaceEstimator`]). The regressors carry the
+    /// same sensor noise as the residual, so the score `Φ̃ᵀV⁻¹r̃` of a
+    /// whitened row has the expectation `s·β` at the true θ, `β` from the
+    /// covariance of the regressors' noise with the residual's (carried
+    /// through the whitener's recursion, from the regressors' sensitivities), and
+    /// the least-squares mean is pulled toward zero by `s·P·β` per row
+    /// (attenuation). After each update every hypothesis' mean moves by
+    /// `−ŝ·P·β`, `ŝ` its own noise-scale estimate: the bias-compensated
+    /// least squares of the rows, to first order in the noise (the
+    /// covariance is the whitened rows'). The columns after the six
+    /// physical ones, if any, are taken as free of sensor noise. First
+    /// order is not all of it: under the rows' differenced noise it
+    /// over-states the bias of `m_p·l` (on a linearized model by about 2×,
+    /// `docs/design.md`, "The compensated rows"), and the angle noise's
+    /// share in `l` stays, so a smaller process noise still covers what is
+    /// left.
+    Compensated,
+}
+
+impl Smoothing {
+    /// Whether the rows are whitened ([`Smoothing::Whiten`] or
+    /// [`Smoothing::Compensated`]).
+    pub fn whitens(self) -> bool {
+        matches!(self, Self::Whiten | Self::Compensated)
+    }
 }
 
 /// The variance of the sensor noise on each of `v`, `θ`, `ω` that
@@ -230,6 +261,50 @@ pub(crate) fn row_noise_jacobians<T: Real>(
     (start, end)
 }
 
+/// The row of `Φ` each physical column lives in (the cart row: `a`,
+/// `Δ(ω cos θ)/dt`, `v̄`, `σ_v`; the pole row: `α`, `Δθ/dt`); the other row of
+/// that column is zero.
+const REGRESSOR_ROW: [usize; FORCE_PARAMS] = [0, 0, 0, 1, 1, 0];
+
+/// One column's sensitivity to the readings at a transition's start and end
+/// (of its one nonzero row, [`REGRESSOR_ROW`]; `x` zero).
+pub(crate) type ColumnJacobian<T> = (RowVector4<T>, RowVector4<T>);
+
+/// The sensitivities of a transition's regressors `Φ` (the six physical
+/// columns) to the sensor readings of `v`, `θ`, `ω` at its start and its
+/// end (in the state's order, `x` zero): `cols[k]` those of `Φ[r, k]`, `r =
+/// REGRESSOR_ROW[k]`, in closed form. With [`row_noise_jacobians`] they give
+/// the covariance between the regressors' noise and the residual's, the
+/// errors-in-variables bias [`Smoothing::Compensated`] removes.
+pub(crate) fn regressor_noise_jacobians<T: Real>(
+    dt: T,
+    state: &State<T>,
+    next_state: &State<T>,
+) -> [ColumnJacobian<T>; FORCE_PARAMS] {
+    let (z, half, inv) = (T::zero(), T::lit(0.5), T::one() / dt);
+    let (s0, c0) = state[2].sin_cos();
+    let (s1, c1) = next_state[2].sin_cos();
+    let (v0, v1) = (state[1], next_state[1]);
+    let dv = v1 - v0;
+    // σ_v = (|v₁| − |v₀|)/(v₁ − v₀): constant without a reversal.
+    let (sv0, sv1) = if dv == z {
+        (z, z)
+    } else {
+        let sigma = (v1.abs() - v0.abs()) / dv;
+        ((sigma - v0.signum()) / dv, (v1.signum() - sigma) / dv)
+    };
+    let row = |x, v, th, w| RowVector4::new(x, v, th, w);
+    [
+        // cart row: a = Δv/dt, Δ(ω cos θ)/dt, v̄; pole row: α = Δω/dt, Δθ/dt; cart row: σ_v
+        (row(z, -inv, z, z), row(z, inv, z, z)),
+        (row(z, z, state[3] * s0 * inv, -c0 * inv), row(z, z, -next_state[3] * s1 * inv, c1 * inv)),
+        (row(z, half, z, z), row(z, half, z, z)),
+        (row(z, z, z, -inv), row(z, z, z, inv)),
+        (row(z, z, -inv, z), row(z, z, inv, z)),
+        (row(z, sv0, z, z), row(z, sv1, z, z)),
+    ]
+}
+
 /// The filter's state: the raw rows of the last [`HISTORY`] transitions
 /// (oldest first, the last `held` of them valid) and the whitener's.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -255,7 +330,10 @@ impl<T: Real, const N: usize> RowFilter<T, N> {
 
 /// The state of [`Smoothing::Whiten`]: the last whitened rows, their noise
 /// covariance `V` (in units of [`SENSOR_NOISE_VAR`]) and the last
-/// transition's sensitivity to the sensor noise at its end.
+/// transition's sensitivity to the sensor noise at its end; for
+/// [`Smoothing::Compensated`] also the covariance `X_k` of each whitened
+/// regressor column's noise with the whitened residual's, and the last
+/// transition's regressor sensitivities at its end.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
 pub(crate) struct Whitener<T: Real, const N: usize = FORCE_PARAMS> {
@@ -263,11 +341,37 @@ pub(crate) struct Whitener<T: Real, const N: usize = FORCE_PARAMS> {
     pub(crate) var: Matrix2<T>,
     pub(crate) end: SMatrix<T, FORCE_ROWS, 4>,
     pub(crate) count: u8,
+    /// `cross[k][(i, j)] = E[δΦ̃ᵢₖ δr̃ⱼ]` of the last whitened rows.
+    pub(crate) cross: [Matrix2<T>; FORCE_PARAMS],
+    /// `∂Φ[r, k]/∂z₁` of the last transition ([`REGRESSOR_ROW`]).
+    pub(crate) cols_end: [RowVector4<T>; FORCE_PARAMS],
+}
+
+/// A transition's sensitivities to the sensor noise: of the residual
+/// ([`row_noise_jacobians`]) and, for [`Smoothing::Compensated`], of the
+/// regressors ([`regressor_noise_jacobians`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct NoiseJacobians<T: Real> {
+    pub(crate) start: SMatrix<T, FORCE_ROWS, 4>,
+    pub(crate) end: SMatrix<T, FORCE_ROWS, 4>,
+    pub(crate) cols: Option<[ColumnJacobian<T>; FORCE_PARAMS]>,
+}
+
+/// `Σᵢⱼ aᵢⱼ bᵢⱼ`.
+fn frobenius<T: Real>(a: &Matrix2<T>, b: &Matrix2<T>) -> T {
+    a.component_mul(b).sum()
 }
 
 impl<T: Real, const N: usize> Whitener<T, N> {
     pub(crate) fn new() -> Self {
-        Self { last: Obs::zeros(), var: Matrix2::zeros(), end: SMatrix::zeros(), count: 0 }
+        Self {
+            last: Obs::zeros(),
+            var: Matrix2::zeros(),
+            end: SMatrix::zeros(),
+            count: 0,
+            cross: [Matrix2::zeros(); FORCE_PARAMS],
+            cols_end: [RowVector4::zeros(); FORCE_PARAMS],
+        }
     }
 
     /// What an update can leave: finite numbers, a count inside the window
@@ -275,25 +379,56 @@ impl<T: Real, const N: usize> Whitener<T, N> {
     #[cfg(feature = "serde")]
     pub(crate) fn is_valid(&self) -> bool {
         let v = &self.var;
-        let finite =
-            self.last.phi.iter().chain(self.last.y.iter()).chain(v.iter()).chain(self.end.iter()).all(|x| x.finite());
+        let finite = self
+            .last
+            .phi
+            .iter()
+            .chain(self.last.y.iter())
+            .chain(v.iter())
+            .chain(self.end.iter())
+            .chain(self.cross.iter().flat_map(|m| m.iter()))
+            .chain(self.cols_end.iter().flat_map(|m| m.iter()))
+            .all(|x| x.finite());
         let spd = v[(0, 1)] == v[(1, 0)] && v[(0, 0)] > T::zero() && v.determinant() > T::zero();
         finite && self.count < WHITEN_WINDOW && (self.count == 0 || spd)
     }
 
-    /// The whitened rows of `raw` with sensitivities `jac` (start, end),
-    /// their noise covariance in units of [`SENSOR_NOISE_VAR`], and the
-    /// whitener after them. Restarts (the rows as they are) when `count`
-    /// is 0 and whenever the recursion would not be positive definite.
+    /// The whitened rows of `raw` with sensitivities `jac`, their noise
+    /// covariance in units of [`SENSOR_NOISE_VAR`], the whitener after them
+    /// and, when `jac` has the regressors' sensitivities, the expected score
+    /// of the sensor noise in these rows, `βₖ = E[δΦ̃ₖᵀ V⁻¹ δr̃]` per unit
+    /// noise scale (the errors-in-variables bias of the update's mean is
+    /// `s·P·β`). Restarts (the rows as they are) when `count` is 0 and
+    /// whenever the recursion would not be positive definite.
     fn whiten(
         &self,
         raw: &Obs<T, N>,
-        jac: &(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>),
-    ) -> (Obs<T, N>, Matrix2<T>, Self) {
-        let (start, end) = jac;
+        jac: &NoiseJacobians<T>,
+    ) -> (Obs<T, N>, Matrix2<T>, Self, Option<[T; FORCE_PARAMS]>) {
+        let (start, end) = (&jac.start, &jac.end);
         let c0 = start * start.transpose() + end * end.transpose();
         let c0 = (c0 + c0.transpose()) * T::lit(0.5);
-        let restart = |c0: Matrix2<T>| (*raw, c0, Self { last: *raw, var: c0, end: *end, count: 1 });
+        // E[δΦₖ δrᵀ] of this transition alone: nonzero in column k's row only.
+        let own = |k: usize, (a, b): &ColumnJacobian<T>| {
+            let mut x = Matrix2::zeros();
+            x.set_row(REGRESSOR_ROW[k], &(a * start.transpose() + b * end.transpose()));
+            x
+        };
+        let finish = |var: &Matrix2<T>, cross: [Matrix2<T>; FORCE_PARAMS]| {
+            let inv = var.try_inverse().unwrap_or_else(Matrix2::zeros);
+            (cross, core::array::from_fn(|k| frobenius(&inv, &cross[k])))
+        };
+        let cols_end = jac.cols.map_or([RowVector4::zeros(); FORCE_PARAMS], |c| c.map(|(_, b)| b));
+        let restart = |c0: Matrix2<T>| {
+            let (cross, beta) = match &jac.cols {
+                Some(cols) => {
+                    let (cross, beta) = finish(&c0, core::array::from_fn(|k| own(k, &cols[k])));
+                    (cross, Some(beta))
+                }
+                None => ([Matrix2::zeros(); FORCE_PARAMS], None),
+            };
+            (*raw, c0, Self { last: *raw, var: c0, end: *end, count: 1, cross, cols_end }, beta)
+        };
         if self.count == 0 {
             return restart(c0);
         }
@@ -308,7 +443,27 @@ impl<T: Real, const N: usize> Whitener<T, N> {
         }
         let out = Obs { phi: raw.phi - gain * self.last.phi, y: raw.y - gain * self.last.y };
         let count = if self.count + 1 >= WHITEN_WINDOW { 0 } else { self.count + 1 };
-        (out, var, Self { last: out, var, end: *end, count })
+        let (cross, beta) = match &jac.cols {
+            Some(cols) => {
+                // δΦ̃ₖ = δΦₖ − Θ δΦ̃ₖ₋₁ and δr̃ = δr − Θ δr̃₋₁; the older rows
+                // share no reading with this transition's, so only the last
+                // transition's end meets this one's start.
+                let cross = core::array::from_fn(|k| {
+                    let (r, (a, _)) = (REGRESSOR_ROW[k], &cols[k]);
+                    let mut x = own(k, &cols[k]) + gain * self.cross[k] * gain.transpose();
+                    // E[δΦₖ δr̃₋₁ᵀ] Θᵀ: this start meets the last end.
+                    let back = a * self.end.transpose() * gain.transpose();
+                    x.set_row(r, &(x.row(r) - back));
+                    // Θ E[δΦ̃ₖ₋₁ δrᵀ]: the last end meets this start.
+                    x -= gain.column(r) * (self.cols_end[k] * start.transpose());
+                    x
+                });
+                let (cross, beta) = finish(&var, cross);
+                (cross, Some(beta))
+            }
+            None => ([Matrix2::zeros(); FORCE_PARAMS], None),
+        };
+        (out, var, Self { last: out, var, end: *end, count, cross, cols_end }, beta)
     }
 }
 
@@ -646,7 +801,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// The defaults: a cart of 1 kg, g = 9.81 m/s², dt = 0.05 s, the prior
     /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
     /// scale ([`NoiseModel::scaled`]), process noise
-    /// [`DEFAULT_PROCESS_NOISE`] in the scale's units, [`Smoothing::Whiten`], [`PoleRow::Quadrature`] and
+    /// [`DEFAULT_PROCESS_NOISE`] in the scale's units, [`Smoothing::Compensated`], [`PoleRow::Quadrature`] and
     /// [`ChangeConfig::default`].
     pub fn standard() -> Result<Self> {
         Self::standard_with(ChangeConfig::default())
@@ -685,7 +840,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// An estimator for the cart-pole of `model` (its cart mass, gravity and
     /// `dt`; `l_est` is unused), prior `N(prior_mean, prior_cov)` of θ, noise
     /// covariance `noise_cov` of the raw rows (known noise), change-detection
-    /// settings `config`, [`Smoothing::Whiten`], [`PoleRow::Quadrature`] and
+    /// settings `config`, [`Smoothing::Compensated`], [`PoleRow::Quadrature`] and
     /// any process noise in the units of the noise scale.
     pub fn new(
         model: NominalModel<T>,
@@ -698,7 +853,7 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
         prior.set_process_noise_scaled(true);
         Ok(Self {
             model,
-            smoothing: Smoothing::Whiten,
+            smoothing: Smoothing::Compensated,
             pole_row: PoleRow::Quadrature,
             filter: RowFilter::new(),
             observed: Vector2::zeros(),
@@ -954,16 +1109,18 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     smoothing: Smoothing,
     filter: &mut RowFilter<T, N>,
     raw: Obs<T, N>,
-    jac: Option<&(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)>,
+    jac: Option<&NoiseJacobians<T>>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
     let mut next = filter.whitener;
-    let (obs, noise) = if let (Smoothing::Whiten, Some(jac)) = (smoothing, jac) {
+    let mut score = None;
+    let (obs, noise) = if let (true, Some(jac)) = (smoothing.whitens(), jac) {
         if filter.held == 0 {
             next.count = 0;
         }
-        let (obs, var, after) = next.whiten(&raw, jac);
+        let (obs, var, after, beta) = next.whiten(&raw, jac);
         next = after;
+        score = beta;
         (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
     } else {
         let (obs, factor) = Obs::filtered(smoothing, filter.held, &filter.history, raw);
@@ -978,6 +1135,11 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
         (obs, noise)
     };
     let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+    if let Some(beta) = score {
+        // Learned columns, if any, are taken as free of sensor noise.
+        let beta = SVector::<T, N>::from_fn(|i, _| if i < FORCE_PARAMS { beta[i] } else { T::zero() });
+        belief.compensate_score(&beta);
+    }
     filter.history.rotate_left(1);
     filter.history[HISTORY - 1] = raw;
     filter.whitener = next;
@@ -988,7 +1150,8 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
 
 /// What [`Smoothing::Whiten`] needs of a transition: the rows'
 /// sensitivities to the sensor noise at the most probable hypothesis' θ,
-/// for the pole row `form` (`None` under the other filters).
+/// for the pole row `form`, and under [`Smoothing::Compensated`] the
+/// regressors' (`None` under the other filters).
 pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
     smoothing: Smoothing,
     form: PoleRow,
@@ -996,14 +1159,17 @@ pub(crate) fn noise_jacobians_of<T: Real, const N: usize, const K: usize>(
     belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
     state: &State<T>,
     next_state: &State<T>,
-) -> Option<(SMatrix<T, FORCE_ROWS, 4>, SMatrix<T, FORCE_ROWS, 4>)> {
-    if smoothing != Smoothing::Whiten {
+) -> Option<NoiseJacobians<T>> {
+    if !smoothing.whitens() {
         return None;
     }
     let mean = belief.map_mean();
     let coupling = (form == PoleRow::Quadrature).then(|| coupling_from(&mean, model.cart_mass()));
     let (m, dt) = (model, model.dt());
-    Some(row_noise_jacobians(m.cart_mass(), m.gravity(), dt, state, next_state, mean.as_slice(), coupling))
+    let (start, end) =
+        row_noise_jacobians(m.cart_mass(), m.gravity(), dt, state, next_state, mean.as_slice(), coupling);
+    let cols = (smoothing == Smoothing::Compensated).then(|| regressor_noise_jacobians(dt, state, next_state));
+    Some(NoiseJacobians { start, end, cols })
 }
 
 /// The `coupling` argument of [`Obs::of`] for `form`: `None` for the
@@ -1165,7 +1331,7 @@ mod tests {
 
     /// The analytic sensitivities of [`Smoothing::Whiten`] against central
     /// differences of the rows themselves (`y − Φθ`, both pole-row forms),
-    /// on transitions up to fast spins: within 1e-5 of each row's largest
+    /// on transitions up to fast spins: within 1e-3 of each row's largest
     /// entry.
     #[test]
     fn noise_jacobians_are_the_rows_derivatives() {
@@ -1229,5 +1395,60 @@ mod tests {
                 }
             }
         }
+    }
+    /// The regressors' sensitivities of [`Smoothing::Compensated`] against
+    /// central differences of `Φ` itself, column by column, on the same
+    /// kind of transitions (a velocity reversal in about one in ten, where
+    /// the Coulomb column moves): within 1e-6 of each column's largest
+    /// entry.
+    #[test]
+    fn regressor_jacobians_are_the_columns_derivatives() {
+        let mut rng = Rng::new(6);
+        let (m_c, g, dt) = (1.0, 9.81, 0.05);
+        let mut reversals = 0;
+        for _ in 0..400 {
+            let state = State::new(
+                rng.uniform_in(-1.0, 1.0),
+                rng.uniform_in(-0.5, 0.5),
+                rng.uniform_in(-3.1, 3.1),
+                rng.uniform_in(-10.0, 10.0),
+            );
+            let step = State::new(
+                0.0,
+                rng.uniform_in(-0.5, 0.5),
+                state[3] * dt + rng.uniform_in(-0.05, 0.05),
+                rng.uniform_in(-1.0, 1.0),
+            );
+            let next = state + step;
+            if state[1] * next[1] < 0.0 && (next[1] - state[1]).abs() > 0.05 {
+                reversals += 1;
+            } else if state[1] * next[1] < 0.0 {
+                continue; // a reversal too close to a kink for a difference quotient
+            }
+            let cols = regressor_noise_jacobians(dt, &state, &next);
+            let phi = |s: &State<f64>, n: &State<f64>| Obs::of(m_c, g, dt, s, 3.0, n, Some(-0.2)).phi;
+            for (k, (start, end)) in cols.iter().enumerate() {
+                for (which, row) in [(0, start), (1, end)] {
+                    let mut jac = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
+                    jac.set_row(REGRESSOR_ROW[k], row);
+                    let mut fd = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
+                    for j in 0..4 {
+                        let h = 1e-6;
+                        let (mut sp, mut np, mut sm, mut nm) = (state, next, state, next);
+                        if which == 0 {
+                            sp[j] += h;
+                            sm[j] -= h;
+                        } else {
+                            np[j] += h;
+                            nm[j] -= h;
+                        }
+                        fd.set_column(j, &((phi(&sp, &np) - phi(&sm, &nm)).column(k) / (2.0 * h)));
+                    }
+                    let gap = (jac - fd).amax();
+                    assert!(gap <= 1e-6 * fd.amax().max(1.0), "column {k}, {which}: {jac} against {fd}");
+                }
+            }
+        }
+        assert!(reversals > 10, "{reversals} reversals");
     }
 }

@@ -51,9 +51,10 @@ use crate::{Error, Result, StateError};
 /// estimator's state holds its pole-row form (`force_space::PoleRow`). 3:
 /// it also holds the whitening filter's state (`force_space::Smoothing::Whiten`),
 /// and every posterior whether its process noise is in the units of the
-/// noise scale. States of earlier versions are refused as
-/// [`StateError::Version`].
-pub const VERSION: u16 = 3;
+/// noise scale. 4: the whitening filter also holds the regressors' noise
+/// covariances of `force_space::Smoothing::Compensated`. States of earlier
+/// versions are refused as [`StateError::Version`].
+pub const VERSION: u16 = 4;
 
 /// The leading bytes of every saved state.
 const MAGIC: [u8; 4] = *b"PHAP";

@@ -74,11 +74,14 @@ fn zero_columns_are_the_physics_only_estimator() {
     // estimator's defaults (midpoint rows and the binomial filter, its
     // basis' training) and the physics-only one's (quadrature, with the
     // coupling from each one's own belief, and the whitened rows, whose
-    // noise comes from each one's own belief too), and the integral filter.
+    // noise comes from each one's own belief too, compensated: the learned
+    // columns are taken as free of sensor noise), the whitened rows alone
+    // and the integral filter.
     for (form, smoothing) in [
         (PoleRow::Midpoint, Smoothing::Binomial),
         (PoleRow::Quadrature, Smoothing::Integral),
         (PoleRow::Quadrature, Smoothing::Whiten),
+        (PoleRow::Quadrature, Smoothing::Compensated),
     ] {
         let mut rng = Rng::new(3);
         let basis = ForceBasis::from_bytes(&file(&tensors(0.0, &mut rng), BASIS_FORMAT)).unwrap();
@@ -87,7 +90,7 @@ fn zero_columns_are_the_physics_only_estimator() {
         let mut plain =
             ForceSpaceEstimator::<f64, 4>::new(cart(), mean, cov, basis.noise_cov(), ChangeConfig::default()).unwrap();
         assert_eq!((learned.pole_row(), plain.pole_row()), (PoleRow::Midpoint, PoleRow::Quadrature));
-        assert_eq!((learned.smoothing(), plain.smoothing()), (Smoothing::Binomial, Smoothing::Whiten));
+        assert_eq!((learned.smoothing(), plain.smoothing()), (Smoothing::Binomial, Smoothing::Compensated));
         learned.set_pole_row(form);
         plain.set_pole_row(form);
         learned.set_smoothing(smoothing);

@@ -253,9 +253,13 @@ fn bad_states_are_refused_and_the_estimator_is_unchanged() {
         // A future format version and the one before (byte 4, after the
         // magic), resealed.
         let v = physalpaca::state::VERSION;
-        check(&resealed(good.clone(), |b| b[4] = 4), &|e| e == StateError::Version { found: 4, expected: v });
-        check(&resealed(good.clone(), |b| b[4] = 2), &|e| e == StateError::Version { found: 2, expected: v });
-        check(&resealed(good.clone(), |b| b[4] = 1), &|e| e == StateError::Version { found: 1, expected: v });
+        let byte = |x: u16| u8::try_from(x).unwrap();
+        for older_or_newer in [v + 1, v - 1, v - 2, 1] {
+            let found = older_or_newer;
+            check(&resealed(good.clone(), |b| b[4] = byte(found)), &|e| {
+                e == StateError::Version { found, expected: v }
+            });
+        }
         // Content that no update produces, resealed so that only the checks of
         // the belief can catch it: a NaN in the last hypothesis' numbers.
         let nan = resealed(good.clone(), |b| {

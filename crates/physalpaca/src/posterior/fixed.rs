@@ -264,6 +264,17 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         }
     }
 
+    /// The factor from an expected score per unit noise scale to the bias
+    /// of the mean in `P`'s units: the point scale `b/a` under the
+    /// conjugate unknown scale (whose `P` is in the scale's units), 1 when
+    /// the noise is known (taken as it is) or plugged in (whose `P` holds ŝ).
+    pub(crate) fn bias_factor(&self, scale: Scale<T>) -> T {
+        match self.noise_model {
+            NoiseModel::Known | NoiseModel::PlugIn { .. } => T::one(),
+            NoiseModel::Scaled { .. } => scale.point(),
+        }
+    }
+
     /// The estimated noise scale `E[s]` (1 when the noise is known).
     pub(crate) fn noise_scale_of(&self, scale: Scale<T>) -> T {
         if self.noise_model.learns_scale() { scale.mean() } else { T::one() }
