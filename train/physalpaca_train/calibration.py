@@ -314,6 +314,8 @@ FORCE_BINOMIAL = "force-physics scaled, (1,2,1)/4 on both rows"
 FORCE_MIDPOINT = "force-physics scaled, midpoint pole row"
 #: The block's defaults until 66a1329: the integral filter and q = 3e-7 in absolute units.
 FORCE_INTEGRAL = "force-physics scaled, integral filter, q=3e-7 absolute"
+#: The block's defaults from 66a1329 until the compensated rows: the whitened rows alone, q = 3e-9.
+FORCE_WHITEN = "force-physics scaled, whitened rows, q=3e-9"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
 NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
@@ -323,6 +325,39 @@ NO_FLOOR = "adaptive scaled, no floor"
 NO_FLOOR_K1 = "adaptive K=1 known, no floor"
 #: The models whose fitted floor the page states.
 FLOOR_MODELS = ("adaptive", "adaptive-friction", "adaptive-wide")
+
+
+#: Tasks per condition of the power check: the force-space rows, which are cheap, on this many other tasks, so
+#: that the whole-condition parameter-coverage target can be judged (chance_whole(200) ≈ 0.98, against
+#: chance_whole(40) ≈ 0.55 for a method whose every cell covers exactly 0.90).
+POWER_TASKS = 200
+
+
+def power_stage(seed: int, n: int, T: int, at, q: float, weights: Path) -> dict:
+    """The parameter coverage of the force-space rows of :func:`methods` on ``n`` tasks per no-change
+    condition drawn from their own seed (``seed + 101``; 16023, seed + 7, is the tuning seed of train/scripts/force_choose_q.py): label → condition name → metrics."""
+    labels = [FORCE_ROW, FORCE_WHITEN]
+    bases = {f: base_draws(seed + 101, f, n, T) for f in FAMILIES}
+    caches: dict = {f: {} for f in FAMILIES}
+    out: dict = {k: {} for k in labels}
+    for cond in conditions():
+        tasks = condition_tasks(cond, bases[cond.family], caches[cond.family])
+        for k in labels:
+            model, options = methods(q)[k]
+            m, _ = method_row(model, options, tasks, at, weights)
+            out[k][cond.name] = {x: v for x, v in m.items() if "_cover@" in x or x == "tasks"}
+    return out
+
+
+def chance_whole(tasks: int, cells: int = 6, p: float = 0.9) -> float:
+    """The probability that ``cells`` independent coverages over ``tasks`` runs, each of a method that covers
+    exactly ``p``, all fall in the parameter-coverage band [0.80, 0.95]: the best a perfectly calibrated
+    method can expect of the whole-condition target (m_p and l at three n) with this many tasks."""
+    from math import comb
+
+    lo, hi = 0.80 * tasks - 1e-9, 0.95 * tasks + 1e-9
+    one = sum(comb(tasks, k) * p**k * (1 - p) ** (tasks - k) for k in range(tasks + 1) if lo <= k <= hi)
+    return one**cells
 
 
 def methods(q: float) -> dict:
@@ -349,9 +384,10 @@ def methods(q: float) -> dict:
         "adaptive K=1 scaled": ("adaptive", sc),
         f"adaptive K=1 known + q={q:g}": ("adaptive", {**kn, "process_noise": q}),
         f"adaptive K=1 scaled + q={q:g}": ("adaptive", {**sc, "process_noise": q}),
-        # Its defaults: noise scaled, the whitened rows, the pole row by
+        # Its defaults: noise scaled, the compensated rows, the pole row by
         # quadrature, the core's DEFAULT_PROCESS_NOISE in the scale's units.
         FORCE_ROW: (FORCE, det),
+        FORCE_WHITEN: (FORCE, {**det, "smoothing": "whiten", "process_noise": 3e-9}),
         "force-physics scaled, no smoothing": (FORCE, {**det, "smoothing": "none"}),
         FORCE_BINOMIAL: (FORCE, {**det, "smoothing": "binomial"}),
         FORCE_MIDPOINT: (FORCE, {**det, "pole_row": "midpoint"}),
@@ -1013,7 +1049,7 @@ def main(argv=None) -> int:
     figdir.mkdir(parents=True, exist_ok=True)
     conds = conditions()
     stages: dict = {}
-    bar = tqdm(total=len(conds) + 7, desc="calibration", unit="stage", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=len(conds) + 8, desc="calibration", unit="stage", file=sys.stderr, dynamic_ncols=True)
 
     def stage(name):
         return timed_stage(bar, stages, name, PROG)
@@ -1046,6 +1082,10 @@ def main(argv=None) -> int:
                 speed_runs = ({k: kept[k] for k in SPEED_ROWS}, tasks.states)
             if cond == Condition("sines+steps", SIGMAS[0], friction=True):
                 still_friction = tasks
+    with stage("power check"):
+        power_n = max(n, min(POWER_TASKS, 5 * n))
+        res["power"] = {"tasks": power_n, "seed": args.seed + 101,
+                        "rows": power_stage(args.seed, power_n, T, at, q, args.weights)}
     with stage("switch"):
         res["switch"], sw = switch_stage(args.seed, n, T, q, args.weights)
         res["switch_info"] = sw["info"]
@@ -1093,6 +1133,35 @@ def main(argv=None) -> int:
     return 0
 
 
+def power_section(res: dict, at) -> list:
+    """The power check's table: each force-space row's six parameter-coverage cells per condition on
+    ``res["power"]["tasks"]`` tasks, and the conditions where all six are in the band."""
+    if "power" not in res:
+        return []
+    pw, lo, hi = res["power"], *TARGETS["pcov"]
+    n = pw["tasks"]
+    names = [c["name"] for c in res["conditions"]]
+    md = [f"## Parameter coverage with the power to judge it ({n} tasks per condition, the force-space rows)", "",
+          f"With {res['tasks']} tasks a cell's coverage has a binomial sd of {np.sqrt(0.09 / res['tasks']):.3f} at "
+          f"0.90, and a method whose six cells of a condition each cover exactly 0.90 meets the whole-condition "
+          f"target with a probability of about {chance_whole(res['tasks']):.2f} (the cells taken as independent). "
+          f"The force-space rows are cheap, so this stage runs them on {n} other tasks per condition (seed "
+          f"{pw['seed']}; sd {np.sqrt(0.09 / n):.3f}, chance {chance_whole(n):.2f}), the same 14 conditions and "
+          f"{res['steps']} transitions.", ""]
+    for label, rows in pw["rows"].items():
+        cells = [(name, [rows[name][f"{p}_cover@{k}"] for p in ("mp", "l") for k in at]) for name in names]
+        whole = sum(all(lo <= x <= hi for x in c) for _, c in cells)
+        inside = sum(lo <= x <= hi for _, c in cells for x in c)
+        md += [f"`{label}`: whole condition in band in **{whole}/{len(cells)}**, cells in band {inside}/"
+               f"{6 * len(cells)}, every cell {min(min(c) for _, c in cells):.2f}–{max(max(c) for _, c in cells):.2f}.",
+               "", "| condition | " + " | ".join(f"{p} @{k}" for p in ("m_p", "l") for k in at) + " |",
+               "|---|" + "---:|" * 6]
+        md += [f"| {name} | " + " | ".join(f"{x:.3f}" + ("" if lo <= x <= hi else " ✗") for x in c) + " |"
+               for name, c in cells]
+        md.append("")
+    return md
+
+
 def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
     T, n, q = res["steps"], res["tasks"], res["q"]
     summary_md, counts = target_summary(res, at)
@@ -1115,6 +1184,7 @@ def write_markdown(res: dict, at, speed_md: str, ranges_md: str) -> str:
         f"{', '.join(map(str, at))} transitions). ✓/✗ in the tables below mark each cell.",
         "",
         summary_md,
+        *power_section(res, at),
         "## Headline: every no-change condition × method",
         "",
         f"{n} tasks of {T} transitions per row (the `tasks` column); K = 16 run-length hypotheses unless the name "
@@ -1267,7 +1337,7 @@ def reading(res: dict, at, counts: dict) -> str:
                     for k in SWEEP}
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
     F, Fns, Fq0, Fp = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0", "force-physics plug-in"
-    Fb, Fm, Fi = FORCE_BINOMIAL, FORCE_MIDPOINT, FORCE_INTEGRAL
+    Fb, Fm, Fi, Fw = FORCE_BINOMIAL, FORCE_MIDPOINT, FORCE_INTEGRAL, FORCE_WHITEN
 
     def in_band(label, p):
         cells = [r[label][f"{p}_cover@{k}"] for c, r in conds for k in at if label in r]
@@ -1300,11 +1370,19 @@ def reading(res: dict, at, counts: dict) -> str:
         f"`{F}`'s {span(vals(F, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}. Its rows are whitened: the "
         "recursive generalized least squares of the sensor noise propagated through both rows at each transition's "
         "state (design §2, \"The whitened rows\"), which makes the rows' noise white and of the size the state gives it, "
-        "so that the intervals have the width the data leave: parameter coverage in [0.80, 0.95] in "
-        f"{in_band(F, 'mp')} m_p and {in_band(F, 'l')} l cells, against {in_band(Fi, 'mp')} and {in_band(Fi, 'l')} with "
-        f"the earlier default (`{Fi}`: the cart row summed over 8 transitions, the pole row through the (1, 2, 1)/4 "
-        f"filter), whose l after {T} is covered in {span(vals(Fi, f'l_cover@{T}'))} of runs (now "
-        f"{span(vals(F, f'l_cover@{T}'))}) and whose errors after {n1} are {span(vals(Fi, f'mp@{n1}', every), pct)} m_p. "
+        "so that the intervals have the width the data leave; and compensated: each update removes the expected "
+        "errors-in-variables score of its rows from every hypothesis' mean, to first order in the noise (design §2, "
+        "\"The compensated rows\"), which lets a 30× smaller process noise (1e-10 against 3e-9) cover what is left. "
+        f"Parameter coverage in [0.80, 0.95] in {in_band(F, 'mp')} m_p and {in_band(F, 'l')} l cells (every cell "
+        f"{span(f_pcov)}), against {in_band(Fw, 'mp')} and {in_band(Fw, 'l')} with the whitened rows alone "
+        f"(`{Fw}`, the default before; every cell "
+        f"{span([r[Fw][f'{p}_cover@{k}'] for c, r in conds for p in ('mp', 'l') for k in at])}, l after {T} "
+        f"{span(vals(Fw, f'l_cover@{T}'))} against {span(vals(F, f'l_cover@{T}'))}) and {in_band(Fi, 'mp')} and "
+        f"{in_band(Fi, 'l')} with the integral filter (`{Fi}`, the default before that: the cart row summed over 8 "
+        f"transitions, the pole row through the (1, 2, 1)/4 filter; errors after {n1} "
+        f"{span(vals(Fi, f'mp@{n1}', every), pct)} m_p). With {res['tasks']} tasks a cell's coverage has a binomial sd "
+        f"of {se:.3f} at 0.90, so a method whose every cell covers 0.90 meets the whole-condition target (six cells "
+        f"in [0.80, 0.95], taken as independent) with a probability of about {chance_whole(res['tasks']):.2f}. "
         f"Either removes most of the errors-in-variables bias of the raw rows (`{Fns}`: "
         f"{span(vals(Fns, f'mp@{n1}', lambda c: c.sigma == SIGMAS[-1]), pct)}, signed "
         f"{span(vals(Fns, f'mp_bias@{n1}', lambda c: c.sigma == SIGMAS[-1]), signed)}; with the (1, 2, 1)/4 filter "

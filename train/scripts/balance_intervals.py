@@ -11,7 +11,7 @@ median relative errors. A diagnosis aid (docs/control.md), not part of the evalu
 import numpy as np, physalpaca
 def wrapped_upright_error(t): return (t - np.pi + np.pi) % (2*np.pi) - np.pi
 res = {}
-for sm in ("whiten", "integral", "binomial"):
+for sm in ("compensated", "whiten", "integral", "binomial"):
     ok = 0; errs = []
     for seed in range(12):
         rng0 = np.random.default_rng(100 + seed)

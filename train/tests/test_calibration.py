@@ -201,3 +201,16 @@ def test_recipe_check_gives_the_pages_numbers_for_a_shipped_file(quick, tmp_path
     assert got["clean"]["in-range"] == pytest.approx(want, rel=1e-12, nan_ok=True)
     text = out.read_text()
     assert "| `adaptive-wide` |" in text and f"{n} tasks per held-out condition" in text
+
+
+def test_the_compensated_rows_survive_every_switch_of_the_calibration_seed():
+    """The force-space defaults (compensated rows, K = 16) on the calibration's 40 switch runs: no numerical
+    failure, and the pole read within 5% (the issue's target after a change) at the end. Without the compensation's per-step limit
+    (changepoint::MAX_COMPENSATION_SD) one of these runs diverged: a hypothesis born at the change inherits
+    the inflated noise scale, and its shift fed the residuals that inflated it."""
+    import physalpaca
+
+    pairs, t_change, tasks = calibration.switch_tasks(16_016, 40, 1000)
+    out = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run_batch(tasks.states, tasks.forces)
+    err = np.abs(out["params_mean"][:, -1] / pairs[:, 1] - 1)
+    assert np.all(err < 0.05), err.max(axis=0)
