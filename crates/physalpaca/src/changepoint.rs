@@ -555,7 +555,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         self.lane_mean(self.map_index())
     }
 
-    /// Removes an expected score from every live hypothesis: the mean
+    /// Removes an expected score from every live hypothesis, `betas[h]`
+    /// from slot `h` (each hypothesis' rows are its own): the mean
     /// `μ ← μ − ŝ·P·β`, with `ŝ` the hypothesis' own noise-scale estimate
     /// (`b/a` under an unknown scale, whose `P` is in its units; 1 when the
     /// noise is known or plugged in), after an update whose score
@@ -571,9 +572,9 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// one whose scale a change has inflated, where the shift would feed the
     /// residuals that inflate the scale) gets that much, in the same
     /// direction; a shift that is not finite is not made.
-    pub(crate) fn compensate_score(&mut self, beta: &SVector<T, N>) {
+    pub(crate) fn compensate_score(&mut self, betas: &[SVector<T, N>; K]) {
         let cap = T::lit(MAX_COMPENSATION_SD);
-        for h in 0..self.active {
+        for (h, beta) in betas.iter().enumerate().take(self.active) {
             let factor = self.prior.bias_factor(self.hyps[h].scale);
             let shift: [T; N] =
                 core::array::from_fn(|i| (0..N).fold(T::zero(), |acc, j| acc + self.cov_at(i, j, h) * beta[j]));
@@ -1166,6 +1167,230 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             noise_scale: self.noise_scale_with(&w),
             dof,
         })
+    }
+}
+
+/// One hypothesis' own observation, for
+/// [`RunLengthPosterior::update_slots_on`]: rows `y = Φθ + ε` with
+/// `ε ~ N(0, noise)` (in the units of the prior's `Σ_ε`), and `offset`,
+/// what turns a prediction of `y` into one of the observation all the
+/// hypotheses share (`y + offset`): the rows a hypothesis whitens from its
+/// own birth on are a different linear filter of the same observation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SlotRows<T: Real, const N: usize, const D: usize> {
+    pub(crate) phi: SMatrix<T, D, N>,
+    pub(crate) y: SVector<T, D>,
+    pub(crate) noise: SMatrix<T, D, D>,
+    pub(crate) offset: SVector<T, D>,
+}
+
+impl<T: Real, const N: usize, const D: usize> SlotRows<T, N, D> {
+    pub(crate) fn zeros() -> Self {
+        Self { phi: SMatrix::zeros(), y: SVector::zeros(), noise: SMatrix::identity(), offset: SVector::zeros() }
+    }
+
+    fn check(&self) -> Result<()> {
+        kernel::check(&Features::<T, D> { phi: self.phi.as_slice(), b: &SVector::zeros() })?;
+        check_all_finite(&self.y, "y")?;
+        check_all_finite(&self.offset, "offset")?;
+        check_noise(&self.noise)
+    }
+}
+
+/// What one hypothesis makes of its own observation: its prediction of the
+/// shared observation (the rows' prediction moved by their `offset`), the
+/// log density, its degrees of freedom and its statistics after the
+/// update, and its new belief.
+struct SlotUpdate<T: Real, const N: usize, const D: usize> {
+    prediction: Prediction<T, D>,
+    log_likelihood: T,
+    dof: T,
+    scale: Scale<T>,
+    mean: SVector<T, N>,
+    cov: SMatrix<T, N, N>,
+}
+
+impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior<T, N, K, D> {
+    /// [`Self::update_on`] where every hypothesis absorbs rows of its own
+    /// (`rows[h]` for the live slot `h`, `fresh` for the hypothesis this
+    /// step spawns), all of them filters of the one observation: the
+    /// run-length recursion compares their log densities, which are those
+    /// of the shared observation given each hypothesis' past (a filter
+    /// whose rows at this step are the observation minus a function of
+    /// the past has a unit Jacobian). Each update is the plain posterior's
+    /// kernel on the hypothesis' own belief, so the hypotheses are not
+    /// interleaved; meant for small `N` (the force-space rows,
+    /// `crate::force_space`). Returns the step and the slot the fresh
+    /// hypothesis took (`None`: none was spawned, at K = 1 and at the
+    /// first observation). On any error the belief is unchanged.
+    pub(crate) fn update_slots_on(
+        &mut self,
+        path: KernelPath,
+        rows: &[SlotRows<T, N, D>; K],
+        fresh: &SlotRows<T, N, D>,
+    ) -> Result<(Step<T, D>, Option<usize>)> {
+        simd::dispatch(path, SlotUpdateOp { post: self, rows, fresh })
+    }
+
+    /// The update of a belief `(mean, cov)` with statistics `scale` by
+    /// `rows`, on a copy.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn slot_update<I: Isa>(
+        &self,
+        mean: &SVector<T, N>,
+        cov: &SMatrix<T, N, N>,
+        scale: Scale<T>,
+        rows: &SlotRows<T, N, D>,
+    ) -> Result<SlotUpdate<T, N, D>> {
+        let (scale, q) = self.prior.time_update(scale);
+        let qs = q_slice(q.as_ref());
+        let plugged = self.prior.step_noise(scale, &rows.noise);
+        let noise = plugged.as_ref().unwrap_or(&rows.noise);
+        let inflate = self.inflate();
+        let (mut mean, mut cov) = (*mean, *cov);
+        let mut w = SMatrix::<T, N, D>::zeros();
+        let f = Features::<T, D> { phi: rows.phi.as_slice(), b: &SVector::zeros() };
+        let m = Moments { mean: mean.as_slice(), cov: cov.as_slice(), inflate, q: qs, noise };
+        let prepared = kernel::prepare::<I, T, D>(m, &f, &rows.y, w.as_mut_slice())?;
+        let (upd, new_scale) = self.prior.observe(&prepared, scale);
+        if !(upd.log_likelihood.finite() && new_scale.rate.finite()) {
+            return Err(kernel::UPDATE_FAILED);
+        }
+        kernel::commit::<I, T, D>(mean.as_mut_slice(), cov.as_mut_slice(), inflate, qs, w.as_slice(), &prepared.z);
+        let mut prediction = upd.prediction;
+        prediction.mean += rows.offset;
+        Ok(SlotUpdate {
+            prediction,
+            log_likelihood: upd.log_likelihood,
+            dof: self.dof(scale),
+            scale: new_scale,
+            mean,
+            cov,
+        })
+    }
+
+    fn update_slots_isa<I: Isa>(
+        &mut self,
+        rows: &[SlotRows<T, N, D>; K],
+        fresh: &SlotRows<T, N, D>,
+    ) -> Result<(Step<T, D>, Option<usize>)> {
+        for r in &rows[..self.active] {
+            r.check()?;
+        }
+        let (w_before, old_norm) = self.weights_and_norm();
+        // Phase 1, nothing written: every hypothesis' update, on copies.
+        let mut grown: [Option<SlotUpdate<T, N, D>>; K] = core::array::from_fn(|_| None);
+        for j in 0..self.active {
+            let (mean, cov) = (self.lane_mean(j), self.lane_cov(j));
+            grown[j] = Some(self.slot_update::<I>(&mean, &cov, self.hyps[j].scale, &rows[j])?);
+        }
+        let g = |j: usize| grown[j].as_ref().unwrap_or_else(|| unreachable!("slot {j} is live"));
+        let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
+        let joint = |j: usize| g(j).log_likelihood + log_w[j];
+        let evidence = log_sum_exp((0..self.active).map(joint));
+        let log_likelihood = evidence - old_norm;
+        if !(log_likelihood.finite() && (0..self.active).all(|j| g(j).scale.rate.finite())) {
+            return Err(Error::NumericalFailure { during: "run-length update" });
+        }
+        let preds: [Prediction<T, D>; K] =
+            core::array::from_fn(|j| if j < self.active { g(j).prediction } else { Prediction::zeros() });
+        let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
+        let dof = g(self.map_index()).dof;
+        let spawn = K > 1 && self.steps > 0;
+        let fresh_update = if spawn {
+            fresh.check()?;
+            let fresh_prior = match self.prior.noise_model() {
+                NoiseModel::Known => self.prior.noise_model().prior_scale(),
+                NoiseModel::Scaled { shape, .. } | NoiseModel::PlugIn { shape, .. } => {
+                    let point =
+                        (0..self.active).fold(T::zero(), |acc, j| acc + w_before[j] * self.hyps[j].scale.point());
+                    Scale { shape, rate: shape * point }
+                }
+            };
+            let (m0, p0) = (*self.prior.prior_mean(), *self.prior.prior_cov());
+            Some(self.slot_update::<I>(&m0, &p0, fresh_prior, fresh)?)
+        } else {
+            None
+        };
+        let log_h = self.config.hazard.ln();
+        let log_1mh = (T::one() - self.config.hazard).ln();
+        let mut new_w = [T::zero(); K];
+        for (j, x) in new_w.iter_mut().enumerate().take(self.active) {
+            // K = 1 and the first observation: a change is the same
+            // hypothesis as no change, and the weights stay.
+            *x = if spawn { log_1mh + joint(j) } else { log_w[j] };
+        }
+        let fresh_weight = log_h + evidence;
+        if spawn
+            && !(fresh_weight.finite()
+                && fresh_update.as_ref().is_some_and(|f| f.scale.rate.finite())
+                && new_w[..self.active].iter().all(|x| x.finite()))
+        {
+            return Err(Error::NumericalFailure { during: "run-length update" });
+        }
+        // Phase 2: commit. The fresh hypothesis takes a free slot, or the
+        // slot of the least probable grown one (which is then not kept).
+        for j in 0..self.active {
+            self.last.set(j, w_before[j], &preds[j], g(j).dof);
+        }
+        self.last.count = self.active;
+        self.steps += 1;
+        for j in 0..self.active {
+            let u = g(j);
+            self.set_lane(j, &u.mean, &u.cov);
+            let h = &mut self.hyps[j];
+            h.scale = u.scale;
+            h.run_length = h.run_length.saturating_add(1);
+            h.log_weight = new_w[j];
+        }
+        let mut fresh_slot = None;
+        if let Some(f) = fresh_update {
+            let slot = if self.active < K {
+                self.active += 1;
+                self.active - 1
+            } else {
+                (1..K).fold(0, |best, j| if new_w[j] < new_w[best] { j } else { best })
+            };
+            self.set_lane(slot, &f.mean, &f.cov);
+            self.hyps[slot] = Meta { scale: f.scale, run_length: 0, log_weight: fresh_weight };
+            fresh_slot = Some(slot);
+            let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
+            for h in &mut self.hyps[..self.active] {
+                h.log_weight -= norm;
+            }
+        }
+        let w = self.weights();
+        let (change_prob, change_detected) = if K == 1 {
+            (T::zero(), false)
+        } else {
+            let p = self.change_prob_with(&w);
+            (p, self.onset(p))
+        };
+        let step = Step {
+            prediction,
+            log_likelihood,
+            change_prob,
+            run_length: self.map_run_length(),
+            change_detected,
+            noise_scale: self.noise_scale_with(&w),
+            dof,
+        };
+        Ok((step, fresh_slot))
+    }
+}
+
+/// [`RunLengthPosterior::update_slots_on`] as a [`Kernel`].
+struct SlotUpdateOp<'a, T: Real, const N: usize, const K: usize, const D: usize> {
+    post: &'a mut RunLengthPosterior<T, N, K, D>,
+    rows: &'a [SlotRows<T, N, D>; K],
+    fresh: &'a SlotRows<T, N, D>,
+}
+
+impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for SlotUpdateOp<'_, T, N, K, D> {
+    type Output = Result<(Step<T, D>, Option<usize>)>;
+    fn run<I: Isa>(self) -> Self::Output {
+        self.post.update_slots_isa::<I>(self.rows, self.fresh)
     }
 }
 
