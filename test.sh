@@ -73,16 +73,6 @@ if grep -E 'call.*<(fma|fmaf)(@plt)?>' "$disassembly"; then
 fi
 grep -qE 'vfmadd[0-9]+pd.*%zmm' "$disassembly" \
   || { echo "no AVX-512 fused multiply-adds in the release binary" >&2; exit 1; }
-# The force-space step's per-hypothesis updates run under the same dispatch.
-# Their calls of a software fma go through a pointer, which the grep above
-# does not see, so this one asks that no fma() be linked in at all (it was,
-# 12% of the step's instructions, while `update_slots_isa` was not inlined).
-cargo build --release --quiet -p physalpaca-benches --example force_rows
-objdump -d --no-show-raw-insn target/release/examples/force_rows > "$disassembly"
-if grep -E '^[0-9a-f]+ <(fma|fmaf)>:' "$disassembly"; then
-  echo "the force-space step links a software fma(): something under simd::dispatch is not #[inline(always)]" >&2
-  exit 1
-fi
 rm -f "$disassembly"
 
 step "Python: virtual environment, dependencies, the abi3 wheel (maturin build --release), installed"

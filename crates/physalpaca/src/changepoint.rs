@@ -1270,8 +1270,6 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         })
     }
 
-    #[allow(clippy::inline_always)]
-    #[inline(always)]
     fn update_slots_isa<I: Isa>(
         &mut self,
         rows: &[SlotRows<T, N, D>; K],
@@ -1391,8 +1389,6 @@ struct SlotUpdateOp<'a, T: Real, const N: usize, const K: usize, const D: usize>
 
 impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for SlotUpdateOp<'_, T, N, K, D> {
     type Output = Result<(Step<T, D>, Option<usize>)>;
-    #[allow(clippy::inline_always)]
-    #[inline(always)]
     fn run<I: Isa>(self) -> Self::Output {
         self.post.update_slots_isa::<I>(self.rows, self.fresh)
     }

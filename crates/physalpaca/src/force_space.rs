@@ -1169,32 +1169,25 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
 ) -> Result<Step<T, FORCE_ROWS>> {
     let step = if let (true, Some(jac)) = (smoothing.whitens(), jac) {
         let sensor = T::lit(SENSOR_NOISE_VAR);
-        // A hypothesis' whitener before this transition (a fresh one after
-        // a reset).
-        let restart = filter.held == 0;
-        let fresh_whitener = Whitener::new();
-        let before = |h: usize| if restart { &fresh_whitener } else { &filter.whiteners[h] };
-        let live = belief.active();
+        let mut next = filter.whiteners;
         let mut rows = [SlotRows::zeros(); K];
         let mut scores: [Option<[T; FORCE_PARAMS]>; K] = [None; K];
-        for h in 0..live {
-            let (obs, var, _, beta) = before(h).whiten(&raw, jac);
+        for h in 0..belief.active() {
+            let mut w = filter.whiteners[h];
+            if filter.held == 0 {
+                w.count = 0;
+            }
+            let (obs, var, after, beta) = w.whiten(&raw, jac);
             rows[h] = SlotRows { phi: obs.phi, y: obs.y, noise: var * sensor, offset: raw.y - obs.y };
+            next[h] = after;
             scores[h] = beta;
         }
         // The fresh hypothesis' rows: its whitener starts at this transition.
-        let (obs, var, fresh_after, fresh_beta) = fresh_whitener.whiten(&raw, jac);
+        let (obs, var, fresh_whitener, fresh_beta) = Whitener::new().whiten(&raw, jac);
         let fresh = SlotRows { phi: obs.phi, y: obs.y, noise: var * sensor, offset: raw.y - obs.y };
         let (step, fresh_slot) = belief.update_slots_on(path, &rows, &fresh)?;
-        // The whiteners move on only now that the update holds: each live
-        // one again (the same numbers; cheaper than holding K copies), the
-        // fresh hypothesis' from this transition.
-        for h in (0..live).filter(|&h| Some(h) != fresh_slot) {
-            let after = if restart { &fresh_whitener } else { &filter.whiteners[h] }.whiten(&raw, jac).2;
-            filter.whiteners[h] = after;
-        }
         if let Some(slot) = fresh_slot {
-            filter.whiteners[slot] = fresh_after;
+            next[slot] = fresh_whitener;
             scores[slot] = fresh_beta;
         }
         if smoothing == Smoothing::Compensated {
@@ -1207,6 +1200,7 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
             });
             belief.compensate_score(&betas);
         }
+        filter.whiteners = next;
         *observed = raw.y;
         step
     } else {
