@@ -250,7 +250,7 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// the whitened rows with their errors-in-variables bias removed from the
 /// mean after each update, to first order; `"whiten"`: both
 /// rows whitened by the recursive generalized least squares of the sensor
-/// noise propagated through them, each run-length hypothesis from its birth on;
+/// noise propagated through them, restarted every 8 transitions;
 /// `"integral"`, the cart row summed over the last 8 transitions and the
 /// pole row through the causal (1,2,1)/4 errors-in-variables filter;
 /// `"binomial"`, both rows through that filter, the default with a `basis`;

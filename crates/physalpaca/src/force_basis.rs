@@ -241,7 +241,7 @@ pub struct LearnedForceEstimator<T: Real, const K: usize = 1> {
     basis: ForceBasis,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    filter: RowFilter<T, LEARNED_PARAMS, K>,
+    filter: RowFilter<T, LEARNED_PARAMS>,
     /// The last `FORCE_LAGS` forces, newest first.
     forces: [T; FORCE_LAGS],
     observed: Vector2<T>,

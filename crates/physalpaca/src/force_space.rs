@@ -54,9 +54,8 @@
 //!   through both rows at each transition's state; the rows of consecutive
 //!   transitions share the readings between them, and the innovations
 //!   algorithm makes that moving average white, exactly: the recursive
-//!   generalized least squares of the raw rows, which each hypothesis of
-//!   the run-length belief runs from its own birth on (so a change of the
-//!   plant leaves no trace in a younger hypothesis' rows). It keeps the raw rows'
+//!   generalized least squares of the raw rows, restarted every
+//!   [`WHITEN_WINDOW`] transitions. It keeps the raw rows'
 //!   errors-in-variables attenuation (about 0.03% of `l` at σ = 1e-2 under
 //!   broadband forces, 0.6 of its standard deviation after 1000 steps).
 //! * **The compensated rows** (the default, [`Smoothing::Compensated`]):
@@ -87,7 +86,7 @@
 
 use nalgebra::{Matrix2, RowVector4, SMatrix, SVector, Vector2};
 
-use crate::changepoint::{ChangeConfig, RunLengthPosterior, SlotRows, Step};
+use crate::changepoint::{ChangeConfig, RunLengthPosterior, Step};
 use crate::dynamics::{CartPole, CartPoleParams};
 use crate::lsq::check_transition;
 use crate::nominal::NominalModel;
@@ -132,11 +131,9 @@ pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 /// ≥ 0.85 at 100 and 1000 on tuning runs of their own seed
 /// (`train/scripts/force_choose_q.py`: seed 16023, sines+steps at σ = 1e-3,
 /// 3e-3, 1e-2 with and without friction, K = 16; the evaluation,
-/// `docs/calibration.md`, uses other tasks): 5e-10 with the compensated
-/// rows, each hypothesis whitening them from its birth (1e-10 while one
-/// whitener for all restarted every 8 transitions, whose intervals were
-/// wider). Not re-tuned for [`Smoothing::Whiten`] alone.
-pub const DEFAULT_PROCESS_NOISE: f64 = 5e-10;
+/// `docs/calibration.md`, uses other tasks): 1e-10 with the compensated
+/// rows, 3e-9 with [`Smoothing::Whiten`] alone.
+pub const DEFAULT_PROCESS_NOISE: f64 = 1e-10;
 
 /// The transitions the cart row is summed over under [`Smoothing::Integral`].
 pub const CART_WINDOW: usize = 8;
@@ -180,12 +177,9 @@ pub enum Smoothing {
     /// coefficients move with the state; the innovations algorithm turns it
     /// into white noise of the covariance `V_k` the update uses:
     /// `Θ_k = C₁ₖ V_{k−1}⁻¹`, `r̃_k = r_k − Θ_k r̃_{k−1}` (both sides),
-    /// `V_k = C₀ₖ − Θ_k V_{k−1} Θ_kᵀ`. Every hypothesis of the run-length
-    /// belief runs its own recursion from its birth on: its rows are the
-    /// generalized least squares of the raw rows since then (a hypothesis
-    /// born at a change of the plant sees none of the rows before it), and
-    /// the recursion compares the hypotheses by their densities of the
-    /// same raw rows.
+    /// `V_k = C₀ₖ − Θ_k V_{k−1} Θ_kᵀ`. It restarts every
+    /// [`WHITEN_WINDOW`] transitions, so that a change of the plant leaves
+    /// the rows within that many steps.
     Whiten,
     /// [`Smoothing::Whiten`], with its errors-in-variables bias compensated
     /// (the default of [`ForceSpaceEstimator`]). The regressors carry the
@@ -220,6 +214,9 @@ impl Smoothing {
 /// default unknown noise scale only its equal shape over the channels
 /// matters).
 pub const SENSOR_NOISE_VAR: f64 = 1e-6;
+
+/// The transitions after which [`Smoothing::Whiten`] restarts.
+pub const WHITEN_WINDOW: u8 = 8;
 
 /// The sensitivity of a transition's two row residuals `y − Φθ` to the
 /// sensor readings of `v`, `θ`, `ω` at its start and its end (columns in
@@ -309,75 +306,25 @@ pub(crate) fn regressor_noise_jacobians<T: Real>(
 }
 
 /// The filter's state: the raw rows of the last [`HISTORY`] transitions
-/// (oldest first, the last `held` of them valid) and, under the whitening
-/// filters, one whitener per slot of the run-length belief: each
-/// hypothesis whitens the rows from its own birth on.
+/// (oldest first, the last `held` of them valid) and the whitener's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(bound = ""))]
-pub(crate) struct RowFilter<T: Real, const N: usize = FORCE_PARAMS, const K: usize = 1> {
+pub(crate) struct RowFilter<T: Real, const N: usize = FORCE_PARAMS> {
     pub(crate) history: [Obs<T, N>; HISTORY],
     pub(crate) held: u8,
-    #[cfg_attr(feature = "serde", serde(with = "per_slot"))]
-    pub(crate) whiteners: [Whitener<T, N>; K],
+    pub(crate) whitener: Whitener<T, N>,
 }
 
-impl<T: Real, const N: usize, const K: usize> RowFilter<T, N, K> {
+impl<T: Real, const N: usize> RowFilter<T, N> {
     pub(crate) fn new() -> Self {
-        Self { history: [Obs::zeros(); HISTORY], held: 0, whiteners: [Whitener::new(); K] }
+        Self { history: [Obs::zeros(); HISTORY], held: 0, whitener: Whitener::new() }
     }
 
     /// What an update can leave.
     #[cfg(feature = "serde")]
     pub(crate) fn is_valid(&self) -> bool {
         let finite = self.history.iter().all(|o| o.phi.iter().chain(o.y.iter()).all(|x| x.finite()));
-        usize::from(self.held) <= HISTORY && finite && self.whiteners.iter().all(Whitener::is_valid)
-    }
-}
-
-/// Serde for the K whiteners: a tuple of K (serde's own arrays stop at 32
-/// and need a concrete length).
-#[cfg(feature = "serde")]
-mod per_slot {
-    use core::fmt;
-    use core::marker::PhantomData;
-
-    use serde::de::{self, Deserializer, SeqAccess, Visitor};
-    use serde::ser::{SerializeTuple, Serializer};
-
-    use super::Whitener;
-    use crate::Real;
-
-    pub(super) fn serialize<S: Serializer, T: Real, const N: usize, const K: usize>(
-        slots: &[Whitener<T, N>; K],
-        s: S,
-    ) -> Result<S::Ok, S::Error> {
-        let mut t = s.serialize_tuple(K)?;
-        for w in slots {
-            t.serialize_element(w)?;
-        }
-        t.end()
-    }
-
-    struct Slots<T: Real, const N: usize, const K: usize>(PhantomData<T>);
-
-    impl<'de, T: Real, const N: usize, const K: usize> Visitor<'de> for Slots<T, N, K> {
-        type Value = [Whitener<T, N>; K];
-        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-            write!(f, "{K} whiteners")
-        }
-        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-            let mut out = [Whitener::new(); K];
-            for (i, slot) in out.iter_mut().enumerate() {
-                *slot = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(i, &self))?;
-            }
-            Ok(out)
-        }
-    }
-
-    pub(super) fn deserialize<'de, De: Deserializer<'de>, T: Real, const N: usize, const K: usize>(
-        d: De,
-    ) -> Result<[Whitener<T, N>; K], De::Error> {
-        d.deserialize_tuple(K, Slots::<T, N, K>(PhantomData))
+        usize::from(self.held) <= HISTORY && finite && self.whitener.is_valid()
     }
 }
 
@@ -427,8 +374,8 @@ impl<T: Real, const N: usize> Whitener<T, N> {
         }
     }
 
-    /// What an update can leave: finite numbers, a count of 0 (restart) or
-    /// 1 (running) and, once running, a symmetric positive definite `V`.
+    /// What an update can leave: finite numbers, a count inside the window
+    /// and, once running, a symmetric positive definite `V`.
     #[cfg(feature = "serde")]
     pub(crate) fn is_valid(&self) -> bool {
         let v = &self.var;
@@ -443,7 +390,7 @@ impl<T: Real, const N: usize> Whitener<T, N> {
             .chain(self.cols_end.iter().flat_map(|m| m.iter()))
             .all(|x| x.finite());
         let spd = v[(0, 1)] == v[(1, 0)] && v[(0, 0)] > T::zero() && v.determinant() > T::zero();
-        finite && self.count <= 1 && (self.count == 0 || spd)
+        finite && self.count < WHITEN_WINDOW && (self.count == 0 || spd)
     }
 
     /// The whitened rows of `raw` with sensitivities `jac`, their noise
@@ -495,6 +442,7 @@ impl<T: Real, const N: usize> Whitener<T, N> {
             return restart(c0);
         }
         let out = Obs { phi: raw.phi - gain * self.last.phi, y: raw.y - gain * self.last.y };
+        let count = if self.count + 1 >= WHITEN_WINDOW { 0 } else { self.count + 1 };
         let (cross, beta) = match &jac.cols {
             Some(cols) => {
                 // δΦ̃ₖ = δΦₖ − Θ δΦ̃ₖ₋₁ and δr̃ = δr − Θ δr̃₋₁; the older rows
@@ -515,7 +463,7 @@ impl<T: Real, const N: usize> Whitener<T, N> {
             }
             None => ([Matrix2::zeros(); FORCE_PARAMS], None),
         };
-        (out, var, Self { last: out, var, end: *end, count: 1, cross, cols_end }, beta)
+        (out, var, Self { last: out, var, end: *end, count, cross, cols_end }, beta)
     }
 }
 
@@ -820,8 +768,8 @@ pub struct ForceSpaceEstimator<T: Real, const K: usize = 1> {
     model: NominalModel<T>,
     smoothing: Smoothing,
     pole_row: PoleRow,
-    /// The filter's raw rows and the hypotheses' whiteners.
-    filter: RowFilter<T, FORCE_PARAMS, K>,
+    /// The filter's raw rows and the whitener.
+    filter: RowFilter<T>,
     /// The rows `y` the last update absorbed (after the filter).
     observed: Vector2<T>,
     belief: RunLengthPosterior<T, FORCE_PARAMS, K, FORCE_ROWS>,
@@ -1152,57 +1100,28 @@ pub(crate) use force_estimator_common;
 
 /// The filtered rows of `raw` absorbed into `belief` on `path`: the step.
 /// On success the filter moves on (`raw` joins the valid rows of its
-/// history; under the whitening filters `jac`, the rows' sensitivities to
-/// the sensor noise, moves each live hypothesis' whitener, and the
-/// hypothesis spawned at this step starts its own) and `observed` holds
-/// the rows `y` the hypotheses predicted: the raw rows under the whitening
-/// filters (each hypothesis' prediction of its whitened rows moved back to
-/// the raw ones), the filtered rows otherwise. On error nothing changes.
+/// history; `jac`, the rows' sensitivities to the sensor noise, moves the
+/// whitener under [`Smoothing::Whiten`]) and `observed` holds the rows `y`
+/// absorbed; on error nothing changes.
 pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
     belief: &mut RunLengthPosterior<T, N, K, FORCE_ROWS>,
     path: KernelPath,
     smoothing: Smoothing,
-    filter: &mut RowFilter<T, N, K>,
+    filter: &mut RowFilter<T, N>,
     raw: Obs<T, N>,
     jac: Option<&NoiseJacobians<T>>,
     observed: &mut Vector2<T>,
 ) -> Result<Step<T, FORCE_ROWS>> {
-    let step = if let (true, Some(jac)) = (smoothing.whitens(), jac) {
-        let sensor = T::lit(SENSOR_NOISE_VAR);
-        let mut next = filter.whiteners;
-        let mut rows = [SlotRows::zeros(); K];
-        let mut scores: [Option<[T; FORCE_PARAMS]>; K] = [None; K];
-        for h in 0..belief.active() {
-            let mut w = filter.whiteners[h];
-            if filter.held == 0 {
-                w.count = 0;
-            }
-            let (obs, var, after, beta) = w.whiten(&raw, jac);
-            rows[h] = SlotRows { phi: obs.phi, y: obs.y, noise: var * sensor, offset: raw.y - obs.y };
-            next[h] = after;
-            scores[h] = beta;
+    let mut next = filter.whitener;
+    let mut score = None;
+    let (obs, noise) = if let (true, Some(jac)) = (smoothing.whitens(), jac) {
+        if filter.held == 0 {
+            next.count = 0;
         }
-        // The fresh hypothesis' rows: its whitener starts at this transition.
-        let (obs, var, fresh_whitener, fresh_beta) = Whitener::new().whiten(&raw, jac);
-        let fresh = SlotRows { phi: obs.phi, y: obs.y, noise: var * sensor, offset: raw.y - obs.y };
-        let (step, fresh_slot) = belief.update_slots_on(path, &rows, &fresh)?;
-        if let Some(slot) = fresh_slot {
-            next[slot] = fresh_whitener;
-            scores[slot] = fresh_beta;
-        }
-        if smoothing == Smoothing::Compensated {
-            // Learned columns, if any, are taken as free of sensor noise.
-            let betas = scores.map(|beta| {
-                SVector::<T, N>::from_fn(|i, _| match beta {
-                    Some(b) if i < FORCE_PARAMS => b[i],
-                    _ => T::zero(),
-                })
-            });
-            belief.compensate_score(&betas);
-        }
-        filter.whiteners = next;
-        *observed = raw.y;
-        step
+        let (obs, var, after, beta) = next.whiten(&raw, jac);
+        next = after;
+        score = beta;
+        (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
     } else {
         let (obs, factor) = Obs::filtered(smoothing, filter.held, &filter.history, raw);
         // Row i scaled by √fᵢ: Σ'ᵢⱼ = Σᵢⱼ·√(fᵢ fⱼ).
@@ -1213,13 +1132,19 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
             }
             n
         });
-        let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
-        *observed = obs.y;
-        step
+        (obs, noise)
     };
+    let step = belief.update_noise_on(path, &obs.phi, &Vector2::zeros(), &obs.y, noise.as_ref())?;
+    if let Some(beta) = score {
+        // Learned columns, if any, are taken as free of sensor noise.
+        let beta = SVector::<T, N>::from_fn(|i, _| if i < FORCE_PARAMS { beta[i] } else { T::zero() });
+        belief.compensate_score(&beta);
+    }
     filter.history.rotate_left(1);
     filter.history[HISTORY - 1] = raw;
+    filter.whitener = next;
     filter.held = (filter.held + 1).min(HISTORY as u8);
+    *observed = obs.y;
     Ok(step)
 }
 
@@ -1403,72 +1328,6 @@ pub fn force_prior_from_ranges<T: Real>(
 mod tests {
     use super::*;
     use crate::excitation::Rng;
-
-    /// Under the whitening filters every hypothesis of a K > 1 belief holds
-    /// the rows since its own birth, whitened from there on: its mean and
-    /// `P` are, bit for bit, those of a K = 1 belief given only those
-    /// transitions (the same rows and sensitivities, known noise, no
-    /// process noise), with and without the compensation; the rows the
-    /// step reports as observed are the raw ones. Arbitrary transitions
-    /// do, with rows that one θ explains: the property is the filter's,
-    /// not the plant's.
-    #[test]
-    fn each_hypothesis_whitens_the_rows_from_its_birth() {
-        let (m_c, g, dt) = (1.0, 9.81, 0.05);
-        let theta = [0.3, 0.24, 0.2, 0.8, 0.1, 0.0];
-        let mut rng = Rng::new(12);
-        let data: Vec<_> = (0..60)
-            .map(|_| {
-                let s = State::new(0.0, rng.uniform_in(-2.0, 2.0), rng.uniform_in(-3.0, 3.0), rng.uniform_in(-6.0, 6.0));
-                let n = s + State::new(0.0, rng.uniform_in(-0.5, 0.5), s[3] * dt, rng.uniform_in(-1.0, 1.0));
-                let mut raw = Obs::of(m_c, g, dt, &s, rng.uniform_in(-10.0, 10.0), &n, None);
-                // Rows that one plant explains, so that old hypotheses stay.
-                let noise = Vector2::new(rng.uniform_in(-1e-3, 1e-3), rng.uniform_in(-1e-3, 1e-3));
-                raw.y = raw.phi * SVector::<f64, FORCE_PARAMS>::from_row_slice(&theta) + noise;
-                let (start, end) = row_noise_jacobians(m_c, g, dt, &s, &n, &theta, None);
-                (raw, start, end, regressor_noise_jacobians(dt, &s, &n))
-            })
-            .collect();
-        let jac = |k: usize, smoothing: Smoothing| {
-            let (_, start, end, cols) = data[k];
-            NoiseJacobians { start, end, cols: (smoothing == Smoothing::Compensated).then_some(cols) }
-        };
-        for smoothing in [Smoothing::Whiten, Smoothing::Compensated] {
-            let config = ChangeConfig { hazard: 0.01, ..ChangeConfig::default() };
-            let mut big = ForceSpaceEstimator::<f64, 4>::standard_with(config).unwrap();
-            big.set_noise_model(NoiseModel::Known).unwrap();
-            big.set_process_noise(0.0).unwrap();
-            for (k, d) in data.iter().enumerate() {
-                let j = jac(k, smoothing);
-                absorb_rows(&mut big.belief, KernelPath::auto(), smoothing, &mut big.filter, d.0, Some(&j), &mut big.observed)
-                    .unwrap();
-                assert_eq!(big.observed, d.0.y);
-            }
-            let steps = data.len() as u64;
-            let mut ages = Vec::new();
-            for (r, mean, cov) in big.belief.hypotheses() {
-                // The hypothesis of no change holds every row; one born at a
-                // step holds that step's row and r more.
-                let held = if r == steps { data.len() } else { r as usize + 1 };
-                let mut one = ForceSpaceEstimator::<f64, 1>::standard().unwrap();
-                one.set_noise_model(NoiseModel::Known).unwrap();
-                one.set_process_noise(0.0).unwrap();
-                for k in data.len() - held..data.len() {
-                    let j = jac(k, smoothing);
-                    let d = &data[k];
-                    absorb_rows(&mut one.belief, KernelPath::auto(), smoothing, &mut one.filter, d.0, Some(&j), &mut one.observed)
-                        .unwrap();
-                }
-                let (m1, p1) = one.belief.map_hypothesis();
-                assert_eq!((m1, p1), (mean, cov), "{smoothing:?}, run length {r}");
-                ages.push(held);
-            }
-            // The belief holds hypotheses of several ages, the whole run among them.
-            ages.sort_unstable();
-            ages.dedup();
-            assert!(ages.len() == 4 && ages[3] == data.len() && ages[2] > 1, "{smoothing:?}: {ages:?}");
-        }
-    }
 
     /// The analytic sensitivities of [`Smoothing::Whiten`] against central
     /// differences of the rows themselves (`y − Φθ`, both pole-row forms),

@@ -52,10 +52,9 @@ use crate::{Error, Result, StateError};
 /// it also holds the whitening filter's state (`force_space::Smoothing::Whiten`),
 /// and every posterior whether its process noise is in the units of the
 /// noise scale. 4: the whitening filter also holds the regressors' noise
-/// covariances of `force_space::Smoothing::Compensated`. 5: one whitening
-/// filter per run-length hypothesis (each whitens the rows from its own
-/// birth on). States of earlier versions are refused as [`StateError::Version`].
-pub const VERSION: u16 = 5;
+/// covariances of `force_space::Smoothing::Compensated`. States of earlier
+/// versions are refused as [`StateError::Version`].
+pub const VERSION: u16 = 4;
 
 /// The leading bytes of every saved state.
 const MAGIC: [u8; 4] = *b"PHAP";
