@@ -73,6 +73,17 @@ if grep -E 'call.*<(fma|fmaf)(@plt)?>' "$disassembly"; then
 fi
 grep -qE 'vfmadd[0-9]+pd.*%zmm' "$disassembly" \
   || { echo "no AVX-512 fused multiply-adds in the release binary" >&2; exit 1; }
+# The force-space step runs under the same dispatch. A call of a software
+# fma can go through a pointer, which the grep above does not see, so this
+# one asks that no fma() be linked in at all (one was, 12% of the step's
+# instructions, in an experiment whose per-hypothesis update was not
+# #[inline(always)]: 116dc15, reverted).
+cargo build --release --quiet -p physalpaca-benches --example force_rows
+objdump -d --no-show-raw-insn target/release/examples/force_rows > "$disassembly"
+if grep -E '^[0-9a-f]+ <(fma|fmaf)>:' "$disassembly"; then
+  echo "the force-space step links a software fma(): something under simd::dispatch is not #[inline(always)]" >&2
+  exit 1
+fi
 rm -f "$disassembly"
 
 step "Python: virtual environment, dependencies, the abi3 wheel (maturin build --release), installed"
