@@ -191,8 +191,9 @@ def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
     after every step the posterior is the generalized least squares of the raw
     rows under the sensor noise propagated through them, each transition's
     sensitivities at the mean before it, consecutive rows sharing the readings
-    between them (a block-tridiagonal covariance), and independent across the
-    restarts every 8 transitions."""
+    between them (a block-tridiagonal covariance) over the whole run: with one
+    hypothesis, which assumes no change, the whitening never restarts. With
+    change detection (K = 4) it restarts every 8 transitions."""
     states, forces = data
     assert physalpaca.ForceSpaceEstimator().smoothing == "compensated"
     est = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0, smoothing="whiten")
@@ -212,7 +213,7 @@ def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
         omega = np.zeros((2 * (k + 1), 2 * (k + 1)))
         for i, (js, je) in enumerate(jacs):
             omega[2 * i:2 * i + 2, 2 * i:2 * i + 2] = SENSOR_VAR * (js @ js.T + je @ je.T)
-            if i % 8:  # not a restart: shares the readings at its start with the last row's end
+            if i:  # shares the readings at its start with the last row's end
                 b = SENSOR_VAR * js @ jacs[i - 1][1].T
                 omega[2 * i:2 * i + 2, 2 * i - 2:2 * i] = b
                 omega[2 * i - 2:2 * i, 2 * i:2 * i + 2] = b.T
@@ -223,8 +224,16 @@ def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
     got_mean, got_cov = est.posterior()
     np.testing.assert_allclose(got_mean, mean, rtol=1e-7, atol=1e-10)
     np.testing.assert_allclose(got_cov, np.linalg.inv(prec), rtol=1e-6, atol=1e-14)
-    # The rows absorbed are the raw ones at each restart.
-    np.testing.assert_allclose(out["observed"][[0, 8, 16]], np.array(ys)[[0, 8, 16]], rtol=1e-12, atol=1e-12)
+    # The rows absorbed are the raw ones at the start only; under change
+    # detection at every restart.
+    raw = np.array(ys)
+    np.testing.assert_allclose(out["observed"][0], raw[0], rtol=1e-12, atol=1e-12)
+    assert np.all(np.abs(out["observed"][[8, 16]] - raw[[8, 16]]) > 1e-9 * np.abs(raw[[8, 16]]))
+    k4 = physalpaca.ForceSpaceEstimator(noise="known", process_noise=0.0, smoothing="whiten", max_hypotheses=4)
+    seen = k4.run(states[:steps + 1], forces[:steps])["observed"]
+    # (the cart row: the pole row's coupling comes from each belief's own mean)
+    np.testing.assert_allclose(seen[[0, 8, 16], 0], raw[[0, 8, 16], 0], rtol=1e-12, atol=1e-12)
+    assert np.all(np.abs(seen[[7, 9], 0] - raw[[7, 9], 0]) > 1e-9 * np.abs(raw[[7, 9], 0]))
     # Without the correlation between consecutive rows the posterior would differ.
     assert np.max(np.abs(np.diag(got_cov) / np.diag(np.linalg.inv(prec0 + x.T @ np.diag(1 / np.diag(omega)) @ x)) - 1)) > 0.1
 
@@ -265,7 +274,7 @@ def test_compensated_posterior_is_the_bias_compensated_gls(data):
             omega[a, a] = SENSOR_VAR * (js @ js.T + je @ je.T)
             for q in range(6):
                 cross[q][a, a] = SENSOR_VAR * (gs[:, q] @ js.T + ge[:, q] @ je.T)
-            if i % 8:
+            if i:
                 b, (js0, je0), (gs0, ge0) = slice(2 * i - 2, 2 * i), jacs[i - 1], regs[i - 1]
                 omega[a, b] = SENSOR_VAR * js @ je0.T
                 omega[b, a] = omega[a, b].T

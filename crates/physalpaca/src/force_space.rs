@@ -55,7 +55,8 @@
 //!   transitions share the readings between them, and the innovations
 //!   algorithm makes that moving average white, exactly: the recursive
 //!   generalized least squares of the raw rows, restarted every
-//!   [`WHITEN_WINDOW`] transitions. It keeps the raw rows'
+//!   [`WHITEN_WINDOW`] transitions under change detection (K > 1) and
+//!   never with one hypothesis. It keeps the raw rows'
 //!   errors-in-variables attenuation (about 0.03% of `l` at σ = 1e-2 under
 //!   broadband forces, 0.6 of its standard deviation after 1000 steps).
 //! * **The compensated rows** (the default, [`Smoothing::Compensated`]):
@@ -177,9 +178,11 @@ pub enum Smoothing {
     /// coefficients move with the state; the innovations algorithm turns it
     /// into white noise of the covariance `V_k` the update uses:
     /// `Θ_k = C₁ₖ V_{k−1}⁻¹`, `r̃_k = r_k − Θ_k r̃_{k−1}` (both sides),
-    /// `V_k = C₀ₖ − Θ_k V_{k−1} Θ_kᵀ`. It restarts every
-    /// [`WHITEN_WINDOW`] transitions, so that a change of the plant leaves
-    /// the rows within that many steps.
+    /// `V_k = C₀ₖ − Θ_k V_{k−1} Θ_kᵀ`. With change detection (K > 1) it
+    /// restarts every [`WHITEN_WINDOW`] transitions, so that a change of
+    /// the plant leaves the rows within that many steps; with one
+    /// hypothesis, which assumes no change, it never restarts: the exact
+    /// generalized least squares of every row since the start (or reset).
     Whiten,
     /// [`Smoothing::Whiten`], with its errors-in-variables bias compensated
     /// (the default of [`ForceSpaceEstimator`]). The regressors carry the
@@ -215,7 +218,8 @@ impl Smoothing {
 /// matters).
 pub const SENSOR_NOISE_VAR: f64 = 1e-6;
 
-/// The transitions after which [`Smoothing::Whiten`] restarts.
+/// The transitions after which [`Smoothing::Whiten`] restarts in a belief
+/// with change detection (K > 1; with K = 1 it does not restart).
 pub const WHITEN_WINDOW: u8 = 8;
 
 /// The sensitivity of a transition's two row residuals `y − Φθ` to the
@@ -399,11 +403,13 @@ impl<T: Real, const N: usize> Whitener<T, N> {
     /// of the sensor noise in these rows, `βₖ = E[δΦ̃ₖᵀ V⁻¹ δr̃]` per unit
     /// noise scale (the errors-in-variables bias of the update's mean is
     /// `s·P·β`). Restarts (the rows as they are) when `count` is 0 and
-    /// whenever the recursion would not be positive definite.
+    /// whenever the recursion would not be positive definite; with
+    /// `windowed`, also every [`WHITEN_WINDOW`] transitions.
     fn whiten(
         &self,
         raw: &Obs<T, N>,
         jac: &NoiseJacobians<T>,
+        windowed: bool,
     ) -> (Obs<T, N>, Matrix2<T>, Self, Option<[T; FORCE_PARAMS]>) {
         let (start, end) = (&jac.start, &jac.end);
         let c0 = start * start.transpose() + end * end.transpose();
@@ -442,7 +448,12 @@ impl<T: Real, const N: usize> Whitener<T, N> {
             return restart(c0);
         }
         let out = Obs { phi: raw.phi - gain * self.last.phi, y: raw.y - gain * self.last.y };
-        let count = if self.count + 1 >= WHITEN_WINDOW { 0 } else { self.count + 1 };
+        let count = match self.count + 1 {
+            c if c < WHITEN_WINDOW => c,
+            _ if windowed => 0,
+            // Running on: the count stays inside the window's range.
+            _ => WHITEN_WINDOW - 1,
+        };
         let (cross, beta) = match &jac.cols {
             Some(cols) => {
                 // δΦ̃ₖ = δΦₖ − Θ δΦ̃ₖ₋₁ and δr̃ = δr − Θ δr̃₋₁; the older rows
@@ -1118,7 +1129,8 @@ pub(crate) fn absorb_rows<T: Real, const N: usize, const K: usize>(
         if filter.held == 0 {
             next.count = 0;
         }
-        let (obs, var, after, beta) = next.whiten(&raw, jac);
+        // Without change detection there is no change to leave the rows.
+        let (obs, var, after, beta) = next.whiten(&raw, jac, K > 1);
         next = after;
         score = beta;
         (obs, Some(var * T::lit(SENSOR_NOISE_VAR)))
