@@ -98,7 +98,25 @@ def test_parameter_intervals_are_the_beliefs_quantiles():
         assert np.abs((hi - lo) / gauss - 1).max() > 1e-6, options
     # Variants without a physical block report NaN.
     r = physalpaca.Estimator.pretrained("alpaca").run(states, forces)
-    assert np.isnan(r["params_lo"]).all() and np.isnan(r["params_hi"]).all()
+    assert np.isnan(r["params_lo"]).all() and np.isnan(r["params_hi"]).all() and np.isnan(r["params_median"]).all()
+
+
+@pytest.mark.parametrize("options", [{}, {"noise": "scaled"}, {"max_hypotheses": 16}, {"noise": "scaled", "max_hypotheses": 16}])
+def test_the_median_is_the_mean_of_one_hypothesis_and_inside_the_interval(options):
+    states, forces = rollout(T=120)
+    est = physalpaca.Estimator.pretrained("adaptive", **options)
+    r = est.run(states, forces)
+    med, lo, hi = r["params_median"], r["params_lo"], r["params_hi"]
+    assert ((lo < med) & (med < hi)).all(), options
+    if options.get("max_hypotheses", 1) == 1:
+        np.testing.assert_array_equal(med, r["params_mean"])
+    else:
+        # Half of the mixture on each side: not the mean, which the spread of the hypotheses moves.
+        assert np.abs(med - r["params_mean"]).max() > 0, options
+    est.reset()
+    upd = [est.update(states[k], forces[k], states[k + 1]) for k in range(len(forces))][-1]
+    np.testing.assert_array_equal(upd.params_median, med[-1])
+
 
 
 def test_prediction_intervals_are_the_predictives_quantiles():

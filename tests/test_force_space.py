@@ -354,7 +354,7 @@ def test_run_update_and_run_batch_agree(data):
     run = a.run(states, forces)
     for k in range(len(forces)):
         u = b.update(states[k], forces[k], states[k + 1])
-    for key in ("pred_lo", "pred_hi", "params_mean", "params_lo", "params_hi", "friction", "change_prob",
+    for key in ("pred_lo", "pred_hi", "params_mean", "params_median", "params_lo", "params_hi", "friction", "change_prob",
                 "noise_scale"):
         np.testing.assert_array_equal(run[key][-1], u[key])
     batch = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run_batch(np.stack([states, states]),
@@ -362,6 +362,24 @@ def test_run_update_and_run_batch_agree(data):
     for key, v in run.items():
         np.testing.assert_array_equal(batch[key][1], v)
     assert a.count == b.count == len(forces)
+
+
+def test_the_force_space_median_stays_inside_the_interval_where_the_mean_leaves_it():
+    """K = 16 on a long run without a change: the fresh hypotheses, each with the hazard's weight and a mean
+    near the prior, pull the mixture mean out of the 90% interval; the median stays inside, and nearer the truth."""
+    rng = np.random.default_rng(5)
+    T, truth = 600, np.array([0.25, 1.1])
+    t = np.arange(T) * 0.02
+    forces = 5.0 * np.sin(1.1 * t) + 3.0 * np.sin(3.7 * t + 0.4) + 2.0 * np.sign(np.sin(0.7 * t))
+    clean = physalpaca.CartPole(*truth, substeps=4).rollout([0.0, 0.0, 0.2, 0.0], forces)
+    states = clean + 1e-3 * rng.standard_normal(clean.shape)
+    out = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run(states, forces)
+    med, mean, lo, hi = (out[k][100:] for k in ("params_median", "params_mean", "params_lo", "params_hi"))
+    assert ((lo <= med) & (med <= hi)).all()
+    assert ((mean < lo) | (mean > hi)).mean() > 0.5
+    assert np.median(np.abs(med / truth - 1)) < 0.5 * np.median(np.abs(mean / truth - 1))
+    one = physalpaca.ForceSpaceEstimator(max_hypotheses=1).run(states, forces)
+    np.testing.assert_array_equal(one["params_median"], one["params_mean"])
 
 
 def test_recovers_the_pole_and_friction(data):

@@ -39,7 +39,10 @@ def test_the_floor_widens_the_read_out_and_changes_nothing_else(hypotheses):
     for key in b:
         if key not in ("params_std", "params_lo", "params_hi"):
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    x = b["params_mean"]
+    # The floor scales with the median (the mean with one hypothesis).
+    x = b["params_median"]
+    if hypotheses == 1:
+        np.testing.assert_array_equal(b["params_median"], b["params_mean"])
     f = np.array([fm, fl])
     np.testing.assert_allclose(a["params_std"] ** 2, b["params_std"] ** 2 + (f * np.abs(x)) ** 2, rtol=1e-12)
     h2 = (Z90 * f * np.abs(x)) ** 2

@@ -18,7 +18,7 @@ from physalpaca import CartPole, Estimator, StateError
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weights"
 
-KEYS = ("pred_mean", "pred_cov", "pred_lo", "pred_hi", "log_likelihood", "params_mean", "params_std", "params_lo", "params_hi",
+KEYS = ("pred_mean", "pred_cov", "pred_lo", "pred_hi", "log_likelihood", "params_mean", "params_median", "params_std", "params_lo", "params_hi",
         "change_prob", "run_length", "change_detected", "noise_scale", "dof")
 
 

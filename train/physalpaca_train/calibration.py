@@ -54,7 +54,10 @@ increment minus ``pred_mean`` and ``C`` the reported ``pred_cov``):
   quantiles) where the run has one, else ``mean ± 1.645·std``
   (``reproduce_stages.param_coverage``);
   half-width: median ``1.645·std / truth``; errors: median
-  ``|estimate / truth − 1|``;
+  ``|estimate / truth − 1|``, the estimate the read-out's median
+  ``params_median`` (:func:`point`: the mean with one hypothesis; under the
+  K = 16 mixture the mean is pulled toward the prior by the fresh
+  hypotheses), ``inverse-ls``'s least-squares solution;
 - switch: delay = transitions from the first one with the new pole to the
   first alarm onset at or after it; missed = no onset within 50 (counted
   as never in the median); errors 50 transitions after the change;
@@ -492,6 +495,16 @@ def param_metrics(params: np.ndarray, std, truth: np.ndarray, at, lo=None, hi=No
     return m
 
 
+def point(out: dict) -> np.ndarray:
+    """The read-out's point estimate of ``[m_p, l]``: ``params_median``, the
+    belief's own median (inside its 90% interval; the mean with one
+    hypothesis), where the estimator reports it, else ``params_mean``
+    (``inverse-ls``). Under a mixture over run lengths the mean is pulled
+    toward the prior by the fresh hypotheses, which the hazard gives weight
+    at every step."""
+    return out["params_median"] if "params_median" in out else out["params_mean"]
+
+
 def intervals(out: dict) -> tuple:
     """``(params_lo, params_hi)`` of a run (None, None for one without them)."""
     return out.get("params_lo"), out.get("params_hi")
@@ -541,7 +554,7 @@ def method_row(model: str, options: dict, tasks: Tasks, at, weights: Path) -> tu
     """The metrics of one method on one no-change condition, and its raw run."""
     out = run(model, options, tasks.states, tasks.forces, weights)
     m = {"tasks": len(tasks.states), **one_step(out, tasks.states)}
-    m.update(param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out)))
+    m.update(param_metrics(point(out), out["params_std"], tasks.truth, at, *intervals(out)))
     if options.get("max_hypotheses", 1) > 1:
         m["false_alarms_per_1000"] = alarms_per_1000(out["change_detected"])
         # Start-up: onsets in the first START transitions, while the noise scale is still being learned.
@@ -557,7 +570,7 @@ def switch_row(model: str, options: dict, switch: tuple, weights: Path) -> dict:
     pairs, t_change, tasks = switch
     out = run(model, options, tasks.states, tasks.forces, weights)
     return {"tasks": len(tasks.states), **detection_metrics(out["change_detected"], t_change),
-            **after_change(out["params_mean"], t_change, pairs[:, 1])}
+            **after_change(point(out), t_change, pairs[:, 1])}
 
 
 def inverse_ls_variants() -> dict:
@@ -588,7 +601,7 @@ def choose_q(seed: int, n: int, T: int, at, weights: Path) -> tuple[float, dict]
             for q in Q_GRID:
                 out = run("adaptive", {"noise": "scaled", "process_noise": q}, tasks.states, tasks.forces, weights)
                 m = {**one_step(out, tasks.states),
-                     **param_metrics(out["params_mean"], out["params_std"], tasks.truth, at, *intervals(out))}
+                     **param_metrics(point(out), out["params_std"], tasks.truth, at, *intervals(out))}
                 table.setdefault(f"{q:g}", {})[f"{family}, σ = {sigma:g}"] = m
     ends = (at[1], at[-1])
 
@@ -643,9 +656,9 @@ def drift_stage(seed: int, n: int, T: int, q: float, weights: Path) -> dict:
         for label, (model, options) in tracking_methods(q, hyp).items():
             out = run(model, options, tasks.states, tasks.forces, weights)
             m = {"tasks": n, **{k.replace(f"@{T}", "@end"): v for k, v in
-                                param_metrics(out["params_mean"], out["params_std"], end, (T,), *intervals(out)).items()}}
+                                param_metrics(point(out), out["params_std"], end, (T,), *intervals(out)).items()}}
             mid = (ramp_from + T) // 2 - 1
-            m["mp@mid-ramp"] = float(np.median(np.abs(out["params_mean"][:, mid, 0] / tasks.truth[:, mid, 0] - 1)))
+            m["mp@mid-ramp"] = float(np.median(np.abs(point(out)[:, mid, 0] / tasks.truth[:, mid, 0] - 1)))
             if hyp > 1:
                 m["alarms_per_1000"] = alarms_per_1000(out["change_detected"])
                 m["alarms_per_1000_before_ramp"] = alarms_per_1000(out["change_detected"][:, :ramp_from])
@@ -676,7 +689,7 @@ def sweep_stage(still: dict, switched: dict, weights: Path, settings=None) -> li
             fa_by[name] = alarms_per_1000(quiet["change_detected"])
             if widths is None:
                 T = tasks.forces.shape[1]
-                widths = param_metrics(quiet["params_mean"], quiet["params_std"], tasks.truth, (T,), *intervals(quiet))
+                widths = param_metrics(point(quiet), quiet["params_std"], tasks.truth, (T,), *intervals(quiet))
                 widths = {k.replace(f"@{T}", "@end"): widths[k] for k in (f"mp_hw@{T}", f"mp_cover@{T}")}
         det_by = {}
         for name, (_, t_change, sw) in switched.items():

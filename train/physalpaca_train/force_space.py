@@ -41,7 +41,9 @@ Metrics (calibration's definitions: ``param_metrics``, ``one_step``,
   rows (``one_step`` tells them apart by the run's ``observed``);
 - false alarms per 1000 transitions: alarm onsets on the no-change runs;
 - switch runs: median delay (inf counts as never), missed (no onset within
-  ``MISS_WITHIN``), errors ``AFTER`` transitions after the change.
+  ``MISS_WITHIN``), errors ``AFTER`` transitions after the change;
+- errors are of the read-out's median ``params_median`` where a method
+  reports it (``calibration.point``), else of its ``params_mean``.
 
 ``METHODS`` maps a label to ``(model, options)`` (run by ``calibration.run``;
 ``FORCE`` names the force-space estimator) or to a callable
@@ -69,7 +71,7 @@ from . import plots
 from .calibration import (AFTER, CHI2_2_90, CHI2_4_90, DEFAULTS, FAMILIES, FORCE, FORCE_ROW, K, MISS_WITHIN, SIGMAS,
                           START, Base, Condition, Tasks, after_change, alarms_per_1000, base_draws, condition_tasks,
                           detection_metrics, intervals, inverse_ls, inverse_ls_variants, one_step, param_metrics,
-                          rollouts, run, switch_tasks)
+                          point, rollouts, run, switch_tasks)
 from .reproduce import git_commit, machine, timed_stage
 from .reproduce_report import num, pct
 from .reproduce_stages import param_coverage
@@ -229,7 +231,7 @@ def row_metrics(out: dict, tasks: Tasks, at, detecting: bool) -> dict:
     std = out.get("params_std")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # inverse-ls: all-NaN where undetermined
-        m.update(param_metrics(out["params_mean"], std, tasks.truth, at, *intervals(out)))
+        m.update(param_metrics(point(out), std, tasks.truth, at, *intervals(out)))
     if std is not None:
         by_std = param_coverage({"params": out["params_mean"], "params_std": std}, tasks.truth, COVER_AT)
         m.update({k.replace("_cover@", "_cover_std@"): v for k, v in by_std.items()})
@@ -250,7 +252,7 @@ def condition_stage(tasks: Tasks, table: dict, at, grid, weights: Path) -> tuple
         r = runner(spec, weights)
         out = r.fn(tasks.states, tasks.forces, ask)
         rows[label] = row_metrics(out, tasks, at, detects(r, out))
-        curves[label] = curve(out["params_mean"], tasks.truth, grid)
+        curves[label] = curve(point(out), tasks.truth, grid)
     return rows, curves
 
 
@@ -268,7 +270,7 @@ def switch_stage(seed: int, n: int, T: int, sigma: float, table: dict, weights: 
         if detects(r, out):
             m.update(detection_metrics(out["change_detected"], t_change))
         if with_after:
-            m.update(after_change(out["params_mean"], t_change, pairs[:, 1]))
+            m.update(after_change(point(out), t_change, pairs[:, 1]))
         rows[label] = m
     info = {"tasks": n, "transitions": T, "sigma": sigma, "family": "sines+steps", "seed": seed,
             "t_change": [int(t_change.min()), int(t_change.max())], "after_measured": with_after}

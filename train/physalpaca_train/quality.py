@@ -125,7 +125,9 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
     """Runs the Rust estimator over every rollout (states (N, T+1, 4), forces
     (N, T)) from its prior; the stacked outputs of ``Estimator.run`` with the
     predictive variances (diagonal of ``pred_cov``) as ``pred_var``, its own
-    90% intervals ``pred_lo``, ``pred_hi``, the negative log-likelihood as ``nll``, ``params_mean`` as ``params`` (None
+    90% intervals ``pred_lo``, ``pred_hi``, the negative log-likelihood as ``nll``, ``params_median`` (the
+    read-out's point estimate: the mean with one hypothesis, inside the
+    intervals under a mixture) as ``params`` (None
     for variants without a physical block; likewise ``params_std`` and the
     90% intervals ``params_lo``, ``params_hi``) and ``change_detected`` as
     ``detected``."""
@@ -138,7 +140,7 @@ def run_estimator(est: physalpaca.Estimator, states: np.ndarray, forces: np.ndar
         "pred_lo": out["pred_lo"],
         "pred_hi": out["pred_hi"],
         "nll": -out["log_likelihood"],
-        "params": out["params_mean"] if physical else None,
+        "params": out["params_median"] if physical else None,
         "params_std": out["params_std"] if physical else None,
         "params_lo": out["params_lo"] if physical else None,
         "params_hi": out["params_hi"] if physical else None,
@@ -221,7 +223,7 @@ def run_force_estimator(est: physalpaca.ForceSpaceEstimator, states: np.ndarray,
         "pred_mean": out["pred_state"] - states[:, :-1],
         "pred_var": None,
         "nll": None,
-        "params": out["params_mean"],
+        "params": out["params_median"],
         "params_std": out["params_std"],
         "params_lo": out["params_lo"],
         "params_hi": out["params_hi"],

@@ -467,6 +467,8 @@ fn nominal_estimate<T: Real>(c: &Config<T>) -> PhysicalEstimate<T> {
         pole_length_std: T::zero(),
         pole_mass_interval: (c.nominal.0, c.nominal.0),
         pole_length_interval: (c.nominal.1, c.nominal.1),
+        pole_mass_median: c.nominal.0,
+        pole_length_median: c.nominal.1,
     }
 }
 

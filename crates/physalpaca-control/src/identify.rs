@@ -71,6 +71,8 @@ impl<T: Real> Identifier<T> for InverseLeastSquares<T> {
             pole_length_std: T::zero(),
             pole_mass_interval: (p.pole_mass, p.pole_mass),
             pole_length_interval: (p.pole_length, p.pole_length),
+            pole_mass_median: p.pole_mass,
+            pole_length_median: p.pole_length,
         })
     }
     fn reset(&mut self) {

@@ -388,13 +388,14 @@ impl Options {
 /// `[m_p, l]`, their standard deviations and the lower and upper ends of
 /// their 90% intervals; NaN where there is no physical block or the read-out
 /// is undefined (m_p = 0 exactly).
-fn physical_rows(e: &DynCartPoleEstimator<f64>) -> [[f64; 2]; 4] {
+fn physical_rows(e: &DynCartPoleEstimator<f64>) -> [[f64; 2]; 5] {
     match e.physical() {
         Some(Ok(p)) => {
             let (m, l) = (p.pole_mass_interval, p.pole_length_interval);
-            [[p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std], [m.0, l.0], [m.1, l.1]]
+            let median = [p.pole_mass_median, p.pole_length_median];
+            [[p.pole_mass, p.pole_length], [p.pole_mass_std, p.pole_length_std], [m.0, l.0], [m.1, l.1], median]
         }
-        _ => [[f64::NAN; 2]; 4],
+        _ => [[f64::NAN; 2]; 5],
     }
 }
 
@@ -415,6 +416,9 @@ pub struct Update {
     log_likelihood: f64,
     /// `[m_p, l]` after the update (NaN for variants without a physical block).
     params_mean: Py<PyArray1<f64>>,
+    /// The median of `[m_p, l]` (the belief's 50% quantiles; the mean for
+    /// one hypothesis): the point estimate that goes with the intervals.
+    params_median: Py<PyArray1<f64>>,
     /// Delta-method standard deviations of `[m_p, l]` (NaN likewise).
     params_std: Py<PyArray1<f64>>,
     /// Lower ends of the 90% intervals of `[m_p, l]` (the belief's 5% quantiles).
@@ -454,6 +458,7 @@ struct StepOut {
     /// The increment's 90% intervals, `(lo, hi)` per component.
     interval: [(f64, f64); 4],
     mean: [f64; 2],
+    median: [f64; 2],
     std: [f64; 2],
     lo: [f64; 2],
     hi: [f64; 2],
@@ -462,8 +467,8 @@ struct StepOut {
 fn step(e: &mut DynCartPoleEstimator<f64>, s: &State<f64>, f: f64, n: &State<f64>) -> physalpaca::Result<StepOut> {
     let step = e.update(s, f, n)?;
     let interval = e.prediction_interval90().unwrap_or([(f64::NAN, f64::NAN); 4]);
-    let [mean, std, lo, hi] = physical_rows(e);
-    Ok(StepOut { step, interval, mean, std, lo, hi })
+    let [mean, std, lo, hi, median] = physical_rows(e);
+    Ok(StepOut { step, interval, mean, median, std, lo, hi })
 }
 
 impl Clone for Box<dyn Held> {
@@ -480,6 +485,7 @@ run_out! {
     pred_hi: f64 => "pred_hi" [4];
     log_likelihood: f64 => "log_likelihood" [];
     mean: f64 => "params_mean" [2];
+    median: f64 => "params_median" [2];
     std: f64 => "params_std" [2];
     lo: f64 => "params_lo" [2];
     hi: f64 => "params_hi" [2];
@@ -499,6 +505,7 @@ impl RunOut {
         self.pred_hi.extend(out.interval.iter().map(|r| r.1));
         self.log_likelihood.push(out.step.log_likelihood);
         self.mean.extend_from_slice(&out.mean);
+        self.median.extend_from_slice(&out.median);
         self.std.extend_from_slice(&out.std);
         self.lo.extend_from_slice(&out.lo);
         self.hi.extend_from_slice(&out.hi);
@@ -762,6 +769,7 @@ impl Estimator {
             pred_hi: to_py1(py, &out.interval.map(|r| r.1)).unbind(),
             log_likelihood: out.step.log_likelihood,
             params_mean: to_py1(py, &out.mean).unbind(),
+            params_median: to_py1(py, &out.median).unbind(),
             params_std: to_py1(py, &out.std).unbind(),
             params_lo: to_py1(py, &out.lo).unbind(),
             params_hi: to_py1(py, &out.hi).unbind(),
@@ -787,8 +795,10 @@ impl Estimator {
     /// 90% interval under the prediction: the run-length mixture's own 5%
     /// and 95% quantiles, narrower than `pred_mean ± 1.645·sqrt(pred_cov)`
     /// where improbable hypotheses predict far off), `log_likelihood (T,)`, `params_mean (T, 2)`,
-    /// `params_std (T, 2)`, `params_lo (T, 2)`, `params_hi (T, 2)` (the 90%
-    /// intervals), `change_prob (T,)`, `run_length (T,)`, `change_detected
+    /// `params_median (T, 2)` (the belief's own medians, inside the
+    /// intervals, where the mean can be pulled out of them by improbable
+    /// hypotheses), `params_std (T, 2)`, `params_lo (T, 2)`, `params_hi
+    /// (T, 2)` (the 90% intervals), `change_prob (T,)`, `run_length (T,)`, `change_detected
     /// (T,)`, `noise_scale (T,)`, `dof (T,)`. The estimator continues from
     /// the run's end. On error nothing changes.
     fn run<'py>(&mut self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {

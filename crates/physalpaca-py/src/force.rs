@@ -35,8 +35,8 @@ pub(crate) trait Held: ForceEstimator<f64> + Send + Sync {
     fn restored(&self, bytes: &[u8]) -> Result<Box<dyn Held>>;
 }
 
-/// The `[m_p, l]` mean, std, interval ends and `[b_c, b_p]` of a read-out
-/// (NaN where there is none yet).
+/// The `[m_p, l]` mean, std, interval ends, `[b_c, b_p]` and the `[m_p, l]`
+/// median of a read-out (NaN where there is none yet).
 fn readout(e: &dyn Held) -> [[f64; 2]; 6] {
     let nan = [f64::NAN; 2];
     let mut out = [nan; 6];
@@ -48,6 +48,7 @@ fn readout(e: &dyn Held) -> [[f64; 2]; 6] {
             [m.0, l.0],
             [m.1, l.1],
         ]);
+        out[5] = [p.pole_mass_median, p.pole_length_median];
     }
     if let Ok(f) = e.friction() {
         out[4] = [f.cart_friction, f.pivot_damping];
@@ -150,6 +151,7 @@ run_out! {
     pred_hi: f64 => "pred_hi" [2];
     log_likelihood: f64 => "log_likelihood" [];
     mean: f64 => "params_mean" [2];
+    median: f64 => "params_median" [2];
     std: f64 => "params_std" [2];
     lo: f64 => "params_lo" [2];
     hi: f64 => "params_hi" [2];
@@ -181,6 +183,7 @@ impl ForceRunOut {
         self.pred_hi.extend(interval.iter().map(|r| r.1));
         self.log_likelihood.push(step.log_likelihood);
         self.mean.extend_from_slice(&r[0]);
+        self.median.extend_from_slice(&r[5]);
         self.std.extend_from_slice(&r[1]);
         self.lo.extend_from_slice(&r[2]);
         self.hi.extend_from_slice(&r[3]);
@@ -433,6 +436,8 @@ impl ForceSpaceEstimator {
     /// that predictive: the run-length mixture's own 5% and 95% quantiles,
     /// narrower than `pred_mean ± 1.645·sqrt(pred_cov)` where improbable
     /// hypotheses predict far off), `log_likelihood (T,)`, `params_mean (T, 2)` (`[m_p, l]`),
+    /// `params_median` (the belief's own medians, inside the intervals,
+    /// where the mean can be pulled out of them by improbable hypotheses),
     /// `params_std`, `params_lo`, `params_hi` (the 90% intervals),
     /// `friction (T, 2)` (`[b_c, b_p]`), `change_prob`, `run_length`,
     /// `change_detected`, `noise_scale`, `dof`. The estimator continues

@@ -14,6 +14,7 @@ use crate::physical::{PhysicalEstimate, PoleParams};
 /// let e = PhysicalEstimate {
 ///     pole_mass: 0.3, pole_length: 0.9, pole_mass_std: 0.0123, pole_length_std: 0.02,
 ///     pole_mass_interval: (0.28, 0.32), pole_length_interval: (0.867, 0.933),
+///     pole_mass_median: 0.3, pole_length_median: 0.9,
 /// };
 /// assert_eq!(e.to_string(), "m_p = 0.300 ± 0.012 kg, l = 0.900 ± 0.020 m");
 /// assert_eq!(format!("{e:.1}"), "m_p = 0.3 ± 0.0 kg, l = 0.9 ± 0.0 m");

@@ -1223,6 +1223,8 @@ pub(crate) fn pole_of<T: Real, const N: usize, const K: usize>(
         pole_length_std: e.pole_mass_std,
         pole_mass_interval: e.pole_length_interval,
         pole_length_interval: e.pole_mass_interval,
+        pole_mass_median: e.pole_length_median,
+        pole_length_median: e.pole_mass_median,
     })
 }
 

@@ -63,6 +63,16 @@ pub struct PhysicalEstimate<T> {
     pub pole_mass_interval: (T, T),
     /// The 90% interval of `l` (m), `(low, high)` (delta method per hypothesis).
     pub pole_length_interval: (T, T),
+    /// The median of `m_p` (kg): the belief's own 50% quantile, the point
+    /// estimate that goes with the intervals. For one Gaussian or Student-t
+    /// belief it is the mean; for a mixture over run lengths it is the
+    /// mixture's median, which the improbable hypotheses (a fresh one near
+    /// the prior, given the hazard's weight at every step) do not pull as
+    /// they pull the mean.
+    pub pole_mass_median: T,
+    /// The median of `l` (m), as [`pole_mass_median`](Self::pole_mass_median)
+    /// (the delta method per hypothesis).
+    pub pole_length_median: T,
 }
 
 /// One hypothesis' belief over `θ_nom = [m_p, m_p·l]`, an input of
@@ -129,13 +139,23 @@ fn t_matched_factor<T: Real>(dof: T) -> T {
 /// quantiles, `μ ± t₉₅(ν)·sqrt(var·(ν−2)/ν)` (`μ ± 1.645·sqrt(var)` for a
 /// Gaussian). No allocation.
 pub(crate) fn mixture_interval90<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> (T, T) {
-    let tiny = T::default_epsilon();
-    let matched = |j: usize| {
-        let (w, mu, var, dof) = comp(j);
-        (w, mu, (var.max(T::zero()).sqrt() * t_matched_factor(dof)).max(tiny * mu.abs() + tiny))
-    };
+    let matched = |j| matched_component(comp(j));
     let z = T::lit(Z90);
     (mixture_quantile(n, matched, T::lit(0.05), -z), mixture_quantile(n, matched, T::lit(0.95), z))
+}
+
+/// The median of the mixture of [`mixture_interval90`] (the same components,
+/// matched the same way): a component's own mean when there is one. No
+/// allocation.
+pub(crate) fn mixture_median<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> T {
+    mixture_quantile(n, |j| matched_component(comp(j)), T::lit(0.5), T::zero())
+}
+
+/// `(w, μ, var, ν)` as the Gaussian `(w, μ, σ)` with the component's 90%
+/// quantiles (σ kept positive).
+fn matched_component<T: Real>((w, mu, var, dof): (T, T, T, T)) -> (T, T, T) {
+    let tiny = T::default_epsilon();
+    (w, mu, (var.max(T::zero()).sqrt() * t_matched_factor(dof)).max(tiny * mu.abs() + tiny))
 }
 
 /// The `p` quantile of the mixture `Σ w_j N(μ_j, σ_j²)` of `n` components
@@ -231,6 +251,8 @@ impl<T: Real> PhysicalEstimate<T> {
             pole_length_std,
             pole_mass_interval: (pole_mass - hm, pole_mass + hm),
             pole_length_interval: (pole_length - hl, pole_length + hl),
+            pole_mass_median: pole_mass,
+            pole_length_median: pole_length,
         }
         .checked()
     }
@@ -238,8 +260,9 @@ impl<T: Real> PhysicalEstimate<T> {
     /// The read-out with a model's systematic error added
     /// (`docs/design.md#physical-read-out`): with `f = floor.relative_std`,
     /// each standard deviation becomes `√(std² + (f·|x|)²)` and each side
-    /// of each 90% interval `√(side² + (1.645·f·|x|)²)`, `x` the point
-    /// estimate. A zero floor returns the read-out unchanged, bit for bit;
+    /// of each 90% interval `√(side² + (1.645·f·|x|)²)`, `x` the median
+    /// (the point estimate that goes with the intervals, which lies inside
+    /// them; the mean may not under a mixture). A zero floor returns the read-out unchanged, bit for bit;
     /// the widened interval always contains the original one.
     ///
     /// ```
@@ -268,16 +291,17 @@ impl<T: Real> PhysicalEstimate<T> {
             ((std * std + s * s).sqrt(), (x - side(x - lo), x + side(hi - x)))
         };
         let (pole_mass_std, pole_mass_interval) =
-            widen(self.pole_mass, self.pole_mass_std, self.pole_mass_interval, fm);
+            widen(self.pole_mass_median, self.pole_mass_std, self.pole_mass_interval, fm);
         let (pole_length_std, pole_length_interval) =
-            widen(self.pole_length, self.pole_length_std, self.pole_length_interval, fl);
+            widen(self.pole_length_median, self.pole_length_std, self.pole_length_interval, fl);
         Self { pole_mass_std, pole_length_std, pole_mass_interval, pole_length_interval, ..*self }
     }
 
     /// Refuses a read-out with a non-finite number in it.
     fn checked(self) -> Result<Self> {
         let (m, l) = (self.pole_mass_interval, self.pole_length_interval);
-        if [self.pole_mass, self.pole_length, self.pole_mass_std, self.pole_length_std, m.0, m.1, l.0, l.1]
+        let (a, b) = (self.pole_mass_median, self.pole_length_median);
+        if [self.pole_mass, self.pole_length, self.pole_mass_std, self.pole_length_std, m.0, m.1, l.0, l.1, a, b]
             .iter()
             .all(|x| x.finite())
         {
@@ -292,9 +316,9 @@ impl<T: Real> PhysicalEstimate<T> {
     /// estimates and standard deviations of [`from_nominal`](Self::from_nominal)
     /// on the moment-matched mixture, and the intervals from the mixture's
     /// own 5% and 95% quantiles, each component a Gaussian or, with finite
-    /// `dof`, a Student-t matched at its 90% quantiles. The length uses each
-    /// component's delta method. One Gaussian component gives exactly
-    /// `from_nominal`.
+    /// `dof`, a Student-t matched at its 90% quantiles, and the medians from
+    /// its 50% quantiles. The length uses each component's delta method.
+    /// One Gaussian component gives exactly `from_nominal`.
     ///
     /// ```
     /// use nalgebra::{Matrix2, Vector2};
@@ -338,16 +362,18 @@ impl<T: Real> PhysicalEstimate<T> {
         // Each component a Gaussian with the component's 90% quantiles
         // (`mixture_interval90`); the length's variance by its delta method.
         let n = components.len();
-        est.pole_mass_interval = mixture_interval90(n, |j| {
+        let mass = |j: usize| {
             let c = &components[j];
             (c.weight / total, c.mean[0], c.cov[(0, 0)], c.dof)
-        });
-        est.pole_length_interval = mixture_interval90(n, |j| {
+        };
+        let length = |j: usize| {
             let c = &components[j];
             let (t0, t1) = (c.mean[0], c.mean[1]);
             let grad = Vector2::new(-t1 / (t0 * t0), T::one() / t0);
             (c.weight / total, t1 / t0, (grad.transpose() * c.cov * grad)[0], c.dof)
-        });
+        };
+        (est.pole_mass_interval, est.pole_mass_median) = (mixture_interval90(n, mass), mixture_median(n, mass));
+        (est.pole_length_interval, est.pole_length_median) = (mixture_interval90(n, length), mixture_median(n, length));
         est.checked()
     }
 
@@ -519,6 +545,7 @@ mod tests {
         let mut rng = Rng::new(14);
         let n = 400_000;
         let (mut below_m, mut above_m, mut below_l, mut above_l) = (0u32, 0u32, 0u32, 0u32);
+        let (mut under_median_m, mut under_median_l) = (0u32, 0u32);
         let (cm, cl) = (est.pole_mass_interval90(), est.pole_length_interval90());
         for _ in 0..n {
             let u = rng.uniform_in(0.0, 1.0);
@@ -538,10 +565,17 @@ mod tests {
             above_m += u32::from(m > cm.1);
             below_l += u32::from(l < cl.0);
             above_l += u32::from(l > cl.1);
+            under_median_m += u32::from(m < est.pole_mass_median);
+            under_median_l += u32::from(l < est.pole_length_median);
         }
         for (name, count) in [("m below", below_m), ("m above", above_m), ("l below", below_l), ("l above", above_l)] {
             let share = f64::from(count) / f64::from(n);
             assert!((share - 0.05).abs() < 0.002, "{name}: {share}");
+        }
+        // Half of the mixture lies below its median (binomial std 0.0008).
+        for (name, count) in [("m median", under_median_m), ("l median", under_median_l)] {
+            let share = f64::from(count) / f64::from(n);
+            assert!((share - 0.5).abs() < 0.003, "{name}: {share}");
         }
         // The moment-matched ±1.645 std would be wider than the quantile interval here.
         assert!(cm.1 - cm.0 < 2.0 * Z90 * est.pole_mass_std);
@@ -555,12 +589,40 @@ mod tests {
             [(0.5, 0.30, 0.01), (0.5, 0.30001, 0.01), (0.0, 0.5, 0.1)],
             [(0.999, 0.30, 0.001), (0.0005, 0.9, 0.2), (0.0005, -0.4, 0.2)],
         ] {
-            for (p, z) in [(0.05, -Z90), (0.95, Z90)] {
+            for (p, z) in [(0.05, -Z90), (0.5, 0.0), (0.95, Z90)] {
                 let (q, evals) = solve_quantile(3, |j| comps[j], p, z);
                 let f: f64 = comps.iter().map(|&(w, mu, sd)| w * normal_cdf((q - mu) / sd)).sum();
                 assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
                 assert!(evals <= 16, "{evals} evaluations for {comps:?}, p = {p}");
             }
+        }
+    }
+
+    #[test]
+    fn an_improbable_hypothesis_pulls_the_mean_out_of_the_interval_but_not_the_median() {
+        // A settled hypothesis and a fresh one near the prior at 3% weight
+        // (about what the hazard gives a fresh hypothesis at every step).
+        let settled = Component {
+            weight: 0.97,
+            mean: Vector2::new(0.2f64, 0.16),
+            cov: Matrix2::new(1e-6, 0.0, 0.0, 1e-6),
+            dof: 30.0,
+        };
+        let fresh = Component { weight: 0.03, mean: Vector2::new(0.4, 0.3), cov: Matrix2::identity() * 1e-2, dof: 5.0 };
+        let est = PhysicalEstimate::from_mixture(&[settled, fresh]).unwrap();
+        let ((lo, hi), (llo, lhi)) = (est.pole_mass_interval, est.pole_length_interval);
+        // The mean is 0.2 + 0.03·0.2 = 0.206, outside the ±0.0017 interval.
+        assert!((est.pole_mass - 0.206).abs() < 1e-12 && est.pole_mass > hi, "{est:?}");
+        assert!(lo < est.pole_mass_median && est.pole_mass_median < hi);
+        assert!(llo < est.pole_length_median && est.pole_length_median < lhi);
+        // The fresh hypothesis, wide as it is, moves the median by well under
+        // the settled one's standard deviation (1e-3).
+        assert!((est.pole_mass_median - 0.2).abs() < 1e-4, "{}", est.pole_mass_median);
+        assert!((est.pole_length_median - 0.8).abs() < 5e-4, "{}", est.pole_length_median);
+        // One component: the median is the mean, bit for bit, Gaussian or not.
+        for dof in [f64::INFINITY, 7.0] {
+            let one = PhysicalEstimate::from_mixture(&[Component { dof, ..settled }]).unwrap();
+            assert_eq!((one.pole_mass_median, one.pole_length_median), (one.pole_mass, one.pole_length));
         }
     }
 
@@ -623,14 +685,18 @@ mod tests {
         let w = e.widened(&PhysicalFloor { relative_std: [fm, fl] });
         assert_eq!((w.pole_mass, w.pole_length), (e.pole_mass, e.pole_length));
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs();
-        assert!(close(w.pole_mass_std.powi(2), e.pole_mass_std.powi(2) + (fm * e.pole_mass).powi(2)));
-        assert!(close(w.pole_length_std.powi(2), e.pole_length_std.powi(2) + (fl * e.pole_length).powi(2)));
+        // The floor scales with the median, the point estimate of the intervals.
+        assert!(e.pole_mass_median < e.pole_mass - 1e-3, "{e:?}");
+        assert!(close(w.pole_mass_std.powi(2), e.pole_mass_std.powi(2) + (fm * e.pole_mass_median).powi(2)));
+        assert!(close(w.pole_length_std.powi(2), e.pole_length_std.powi(2) + (fl * e.pole_length_median).powi(2)));
         for ((x, (lo, hi)), ((_, (wlo, whi)), f)) in
-            [(e.pole_mass, e.pole_mass_interval), (e.pole_length, e.pole_length_interval)].into_iter().zip(
-                [(w.pole_mass, w.pole_mass_interval), (w.pole_length, w.pole_length_interval)]
-                    .into_iter()
-                    .zip([fm, fl]),
-            )
+            [(e.pole_mass_median, e.pole_mass_interval), (e.pole_length_median, e.pole_length_interval)]
+                .into_iter()
+                .zip(
+                    [(w.pole_mass, w.pole_mass_interval), (w.pole_length, w.pole_length_interval)]
+                        .into_iter()
+                        .zip([fm, fl]),
+                )
         {
             let h = Z90 * f * x;
             assert!(wlo < lo && whi > hi);
