@@ -63,18 +63,18 @@ def late(steps: int) -> np.ndarray:
     return np.arange(start, steps + 1, LATE_EVERY)
 
 
-def widen(mean: np.ndarray, lo: np.ndarray, hi: np.ndarray, f: float) -> tuple:
+def widen(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, f: float) -> tuple:
     """The read-out's widening (``PhysicalEstimate::widened``) of one
-    parameter's interval ``(lo, hi)`` around ``mean`` by the floor ``f``."""
-    h2 = (Z90 * f * np.abs(mean)) ** 2
-    return mean - np.sqrt((mean - lo) ** 2 + h2), mean + np.sqrt((hi - mean) ** 2 + h2)
+    parameter's interval ``(lo, hi)`` around its median ``x`` by the floor ``f``."""
+    h2 = (Z90 * f * np.abs(x)) ** 2
+    return x - np.sqrt((x - lo) ** 2 + h2), x + np.sqrt((hi - x) ** 2 + h2)
 
 
 def coverage(out: dict, truth: np.ndarray, j: int, f: float, at) -> np.ndarray:
     """Share of tasks whose widened interval of parameter ``j`` holds the
     truth after each n in ``at``."""
     idx = np.asarray(at) - 1
-    lo, hi = widen(out["params_mean"][:, idx, j], out["params_lo"][:, idx, j], out["params_hi"][:, idx, j], f)
+    lo, hi = widen(out["params_median"][:, idx, j], out["params_lo"][:, idx, j], out["params_hi"][:, idx, j], f)
     t = truth[:, None, j]
     return np.mean((lo <= t) & (t <= hi), axis=0)
 

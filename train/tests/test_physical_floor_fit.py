@@ -22,8 +22,8 @@ def test_the_widening_is_the_estimators_read_out():
     f = (0.03, 0.02)
     floored = physalpaca.Estimator.pretrained("adaptive", max_hypotheses=4, physical_floor=f).run(states, forces)
     for j in range(2):
-        lo, hi = physical_floor.widen(plain["params_mean"][:, j], plain["params_lo"][:, j], plain["params_hi"][:, j],
-                                      f[j])
+        lo, hi = physical_floor.widen(plain["params_median"][:, j], plain["params_lo"][:, j],
+                                      plain["params_hi"][:, j], f[j])
         np.testing.assert_allclose(lo, floored["params_lo"][:, j], rtol=1e-12)
         np.testing.assert_allclose(hi, floored["params_hi"][:, j], rtol=1e-12)
 
@@ -35,7 +35,7 @@ def synthetic(n=400, T=200, bias=0.03, seed=0):
     truth = np.column_stack([rng.uniform(0.1, 0.5, n), rng.uniform(0.5, 1.5, n)])
     est = truth[:, None, :] * (1 + bias * rng.standard_normal((n, 1, 2))) * np.ones((1, T, 1))
     half = 0.002 * np.abs(est)
-    return {"params_mean": est, "params_lo": est - half, "params_hi": est + half}, truth
+    return {"params_mean": est, "params_median": est, "params_lo": est - half, "params_hi": est + half}, truth
 
 
 def test_the_bisection_finds_the_smallest_floor_that_covers():
