@@ -186,6 +186,34 @@ def central_differences(f, s, n, h=1e-6):
     return start, end
 
 
+def ref_take(states, forces, k, mean, rows, ys, jacs, regs=None):
+    """Appends transition k's reference rows and their sensitivities to the
+    sensor noise (and, given ``regs``, the regressors'), at the coupling and
+    θ of ``mean`` (the belief before the transition)."""
+    c = ref_coupling(mean)
+    phi, y = ref_rows(states[k], forces[k], states[k + 1], c)
+    rows.append(phi)
+    ys.append(y)
+    jacs.append(ref_noise_jacobians(states[k], states[k + 1], mean, c))
+    if regs is not None:
+        regs.append(ref_regressor_jacobians(states[k], states[k + 1], c))
+
+
+def ref_rows_noise_cov(jacs):
+    """The covariance of the rows' noise, block-tridiagonal: each transition's
+    from the sensor noise at both its ends, and consecutive transitions
+    sharing the readings between them."""
+    m = 2 * len(jacs)
+    omega = np.zeros((m, m))
+    for i, (js, je) in enumerate(jacs):
+        omega[2 * i:2 * i + 2, 2 * i:2 * i + 2] = SENSOR_VAR * (js @ js.T + je @ je.T)
+        if i:  # shares the readings at its start with the last row's end
+            b = SENSOR_VAR * js @ jacs[i - 1][1].T
+            omega[2 * i:2 * i + 2, 2 * i - 2:2 * i] = b
+            omega[2 * i - 2:2 * i, 2 * i:2 * i + 2] = b.T
+    return omega
+
+
 def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
     """Smoothing "whiten", K = 1, known noise, no process noise:
     after every step the posterior is the generalized least squares of the raw
@@ -204,19 +232,8 @@ def test_whitened_posterior_is_the_gls_of_the_propagated_sensor_noise(data):
     prec0 = np.linalg.inv(cov0)
     mean, rows, ys, jacs = mean0, [], [], []
     for k in range(steps):
-        c = ref_coupling(mean)
-        phi, y = ref_rows(states[k], forces[k], states[k + 1], c)
-        rows.append(phi)
-        ys.append(y)
-        jacs.append(ref_noise_jacobians(states[k], states[k + 1], mean, c))
-        # The covariance of the k + 1 rows' noise.
-        omega = np.zeros((2 * (k + 1), 2 * (k + 1)))
-        for i, (js, je) in enumerate(jacs):
-            omega[2 * i:2 * i + 2, 2 * i:2 * i + 2] = SENSOR_VAR * (js @ js.T + je @ je.T)
-            if i:  # shares the readings at its start with the last row's end
-                b = SENSOR_VAR * js @ jacs[i - 1][1].T
-                omega[2 * i:2 * i + 2, 2 * i - 2:2 * i] = b
-                omega[2 * i - 2:2 * i, 2 * i:2 * i + 2] = b.T
+        ref_take(states, forces, k, mean, rows, ys, jacs)
+        omega = ref_rows_noise_cov(jacs)  # the k + 1 rows'
         x, yy = np.vstack(rows), np.concatenate(ys)
         w = np.linalg.inv(omega)
         prec = prec0 + x.T @ w @ x
@@ -261,23 +278,15 @@ def test_compensated_posterior_is_the_bias_compensated_gls(data):
     mean, rows, ys, jacs, regs = mean0, [], [], [], []
     beta_before, removed = np.zeros(6), np.zeros(6)
     for k in range(steps):
-        c = ref_coupling(mean)
-        phi, y = ref_rows(states[k], forces[k], states[k + 1], c)
-        rows.append(phi)
-        ys.append(y)
-        jacs.append(ref_noise_jacobians(states[k], states[k + 1], mean, c))
-        regs.append(ref_regressor_jacobians(states[k], states[k + 1], c))
+        ref_take(states, forces, k, mean, rows, ys, jacs, regs)
         m = 2 * (k + 1)
-        omega, cross = np.zeros((m, m)), np.zeros((6, m, m))  # cross[q][a, b] = E[δΦ_aq δr_b]
+        omega, cross = ref_rows_noise_cov(jacs), np.zeros((6, m, m))  # cross[q][a, b] = E[δΦ_aq δr_b]
         for i, ((js, je), (gs, ge)) in enumerate(zip(jacs, regs)):
             a = slice(2 * i, 2 * i + 2)
-            omega[a, a] = SENSOR_VAR * (js @ js.T + je @ je.T)
             for q in range(6):
                 cross[q][a, a] = SENSOR_VAR * (gs[:, q] @ js.T + ge[:, q] @ je.T)
             if i:
                 b, (js0, je0), (gs0, ge0) = slice(2 * i - 2, 2 * i), jacs[i - 1], regs[i - 1]
-                omega[a, b] = SENSOR_VAR * js @ je0.T
-                omega[b, a] = omega[a, b].T
                 for q in range(6):
                     cross[q][a, b] = SENSOR_VAR * gs[:, q] @ je0.T
                     cross[q][b, a] = SENSOR_VAR * ge0[:, q] @ js.T

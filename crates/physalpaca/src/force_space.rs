@@ -1343,6 +1343,48 @@ mod tests {
     use super::*;
     use crate::excitation::Rng;
 
+    /// A random transition of step `dt` up to fast spins (|ω| ≤ 10 rad/s),
+    /// cart speeds up to `v_max`.
+    fn random_transition(rng: &mut Rng, dt: f64, v_max: f64) -> (State<f64>, State<f64>) {
+        let state = State::new(
+            rng.uniform_in(-1.0, 1.0),
+            rng.uniform_in(-v_max, v_max),
+            rng.uniform_in(-3.1, 3.1),
+            rng.uniform_in(-10.0, 10.0),
+        );
+        let step = State::new(
+            0.0,
+            rng.uniform_in(-0.5, 0.5),
+            state[3] * dt + rng.uniform_in(-0.05, 0.05),
+            rng.uniform_in(-1.0, 1.0),
+        );
+        (state, state + step)
+    }
+
+    /// The central-difference derivative of `f(state, next)` (2 rows) with
+    /// respect to the start's (`which == 0`) or the end's readings.
+    fn central_difference(
+        f: impl Fn(&State<f64>, &State<f64>) -> Vector2<f64>,
+        state: &State<f64>,
+        next: &State<f64>,
+        which: usize,
+    ) -> SMatrix<f64, FORCE_ROWS, 4> {
+        let h = 1e-6;
+        let mut fd = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
+        for j in 0..4 {
+            let (mut sp, mut np, mut sm, mut nm) = (*state, *next, *state, *next);
+            if which == 0 {
+                sp[j] += h;
+                sm[j] -= h;
+            } else {
+                np[j] += h;
+                nm[j] -= h;
+            }
+            fd.set_column(j, &((f(&sp, &np) - f(&sm, &nm)) / (2.0 * h)));
+        }
+        fd
+    }
+
     /// The analytic sensitivities of [`Smoothing::Whiten`] against central
     /// differences of the rows themselves (`y − Φθ`, both pole-row forms),
     /// on transitions up to fast spins: within 1e-3 of each row's largest
@@ -1352,19 +1394,7 @@ mod tests {
         let mut rng = Rng::new(5);
         let (m_c, g, dt) = (1.0, 9.81, 0.05);
         for _ in 0..200 {
-            let state = State::new(
-                rng.uniform_in(-1.0, 1.0),
-                rng.uniform_in(-3.0, 3.0),
-                rng.uniform_in(-3.1, 3.1),
-                rng.uniform_in(-10.0, 10.0),
-            );
-            let step = State::new(
-                0.0,
-                rng.uniform_in(-0.5, 0.5),
-                state[3] * dt + rng.uniform_in(-0.05, 0.05),
-                rng.uniform_in(-1.0, 1.0),
-            );
-            let next = state + step;
+            let (state, next) = random_transition(&mut rng, dt, 3.0);
             let theta = [
                 rng.uniform_in(0.1, 0.5),
                 0.0,
@@ -1383,19 +1413,7 @@ mod tests {
                     o.y - o.phi * th
                 };
                 for (which, jac) in [(0, &start), (1, &end)] {
-                    let mut fd = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
-                    for j in 0..4 {
-                        let h = 1e-6;
-                        let (mut sp, mut np, mut sm, mut nm) = (state, next, state, next);
-                        if which == 0 {
-                            sp[j] += h;
-                            sm[j] -= h;
-                        } else {
-                            np[j] += h;
-                            nm[j] -= h;
-                        }
-                        fd.set_column(j, &((resid(&sp, &np) - resid(&sm, &nm)) / (2.0 * h)));
-                    }
+                    let fd = central_difference(resid, &state, &next, which);
                     for i in 0..FORCE_ROWS {
                         let scale = fd.row(i).amax();
                         let gap = (jac.row(i) - fd.row(i)).amax();
@@ -1421,19 +1439,7 @@ mod tests {
         let (m_c, g, dt) = (1.0, 9.81, 0.05);
         let mut reversals = 0;
         for _ in 0..400 {
-            let state = State::new(
-                rng.uniform_in(-1.0, 1.0),
-                rng.uniform_in(-0.5, 0.5),
-                rng.uniform_in(-3.1, 3.1),
-                rng.uniform_in(-10.0, 10.0),
-            );
-            let step = State::new(
-                0.0,
-                rng.uniform_in(-0.5, 0.5),
-                state[3] * dt + rng.uniform_in(-0.05, 0.05),
-                rng.uniform_in(-1.0, 1.0),
-            );
-            let next = state + step;
+            let (state, next) = random_transition(&mut rng, dt, 0.5);
             if state[1] * next[1] < 0.0 && (next[1] - state[1]).abs() > 0.05 {
                 reversals += 1;
             } else if state[1] * next[1] < 0.0 {
@@ -1445,19 +1451,7 @@ mod tests {
                 for (which, row) in [(0, start), (1, end)] {
                     let mut jac = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
                     jac.set_row(REGRESSOR_ROW[k], row);
-                    let mut fd = SMatrix::<f64, FORCE_ROWS, 4>::zeros();
-                    for j in 0..4 {
-                        let h = 1e-6;
-                        let (mut sp, mut np, mut sm, mut nm) = (state, next, state, next);
-                        if which == 0 {
-                            sp[j] += h;
-                            sm[j] -= h;
-                        } else {
-                            np[j] += h;
-                            nm[j] -= h;
-                        }
-                        fd.set_column(j, &((phi(&sp, &np) - phi(&sm, &nm)).column(k) / (2.0 * h)));
-                    }
+                    let fd = central_difference(|s, n| phi(s, n).column(k).into_owned(), &state, &next, which);
                     let gap = (jac - fd).amax();
                     assert!(gap <= 1e-6 * fd.amax().max(1.0), "column {k}, {which}: {jac} against {fd}");
                 }
