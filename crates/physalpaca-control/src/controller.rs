@@ -305,7 +305,14 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
             return Err(invalid("controller gain"));
         }
         for e in [state.current, state.design] {
-            let v = [e.pole_mass, e.pole_length, e.pole_mass_std, e.pole_length_std];
+            let v = [
+                e.pole_mass,
+                e.pole_length,
+                e.pole_mass_std,
+                e.pole_length_std,
+                e.pole_mass_median,
+                e.pole_length_median,
+            ];
             if !(v.iter().all(|x| x.finite() && *x >= T::zero())
                 && e.pole_mass > T::zero()
                 && e.pole_length > T::zero())
