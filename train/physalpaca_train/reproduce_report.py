@@ -20,7 +20,11 @@ def num(x, fmt="{:.3f}"):
 
 
 def pct(x):
-    return num(None if x is None else 100 * x, "{:.1f}%")
+    """A share as a percentage: one decimal from 1% up, two significant
+    digits below (0.045%, not 0.0%), 0.0% for zero."""
+    if x is None or not math.isfinite(100 * x) or x == 0 or abs(100 * x) >= 1:
+        return num(None if x is None else 100 * x, "{:.1f}%")
+    return f"{100 * x:.2g}%"
 
 
 COLUMNS = ([(f"NLL@{n}", f"nll@{n}", num) for n in NLL_AT] + [(f"nRMSE@{n}", f"rmse@{n}", num) for n in NLL_AT]

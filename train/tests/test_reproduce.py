@@ -128,3 +128,11 @@ def test_calibration_summary_is_the_calibration_pages_table():
     assert not reproduce.code_changed(c["commit"], c["commit"])
     fp = s["counts"]["force-physics scaled"]
     assert fp["false_alarms_per_1000"][1] == len(c["conditions"]) and "| force-physics K=16 scaled |" in s["switch"]
+
+
+def test_pct_keeps_two_significant_digits_below_one_percent():
+    from physalpaca_train.reproduce_report import pct
+
+    assert [pct(x) for x in (0.0, 0.00045, 0.0013, 0.0099, 0.01, 0.1234)] == \
+        ["0.0%", "0.045%", "0.13%", "0.99%", "1.0%", "12.3%"]
+    assert pct(None) == "–" and pct(float("nan")) == "–"
