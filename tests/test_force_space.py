@@ -373,22 +373,33 @@ def test_run_update_and_run_batch_agree(data):
     assert a.count == b.count == len(forces)
 
 
-def test_the_force_space_median_stays_inside_the_interval_where_the_mean_leaves_it():
+def test_the_force_space_medians_stay_inside_the_interval_where_the_mean_leaves_it():
     """K = 16 on a long run without a change: the fresh hypotheses, each with the hazard's weight and a mean
-    near the prior, pull the mixture mean out of the 90% interval; the median stays inside, and nearer the truth."""
+    near the prior, pull the mixture mean out of the 90% interval; the median stays inside, and nearer the truth,
+    and so does the friction's."""
     rng = np.random.default_rng(5)
     T, truth = 600, np.array([0.25, 1.1])
     t = np.arange(T) * 0.02
     forces = 5.0 * np.sin(1.1 * t) + 3.0 * np.sin(3.7 * t + 0.4) + 2.0 * np.sign(np.sin(0.7 * t))
-    clean = physalpaca.CartPole(*truth, substeps=4).rollout([0.0, 0.0, 0.2, 0.0], forces)
+    friction = np.array([0.3, 0.02])  # b_c, b_p
+    plant = physalpaca.CartPole(*truth, substeps=4, cart_friction=friction[0], pivot_damping=friction[1])
+    clean = plant.rollout([0.0, 0.0, 0.2, 0.0], forces)
     states = clean + 1e-3 * rng.standard_normal(clean.shape)
-    out = physalpaca.ForceSpaceEstimator(max_hypotheses=16).run(states, forces)
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    out = est.run(states, forces)
     med, mean, lo, hi = (out[k][100:] for k in ("params_median", "params_mean", "params_lo", "params_hi"))
     assert ((lo <= med) & (med <= hi)).all()
     assert ((mean < lo) | (mean > hi)).mean() > 0.5
     assert np.median(np.abs(med / truth - 1)) < 0.5 * np.median(np.abs(mean / truth - 1))
-    one = physalpaca.ForceSpaceEstimator(max_hypotheses=1).run(states, forces)
+    # The friction read-out is the mixture's median too: nearer than the mixture mean's [θ₂, θ₄·θ₁].
+    theta = est.posterior()[0]
+    by_mean = np.array([theta[2], theta[4] * theta[1]])
+    assert np.all(np.abs(out["friction"][-1] - friction) < 0.5 * np.abs(by_mean - friction))
+    one_est = physalpaca.ForceSpaceEstimator(max_hypotheses=1)
+    one = one_est.run(states, forces)
     np.testing.assert_array_equal(one["params_median"], one["params_mean"])
+    theta = one_est.posterior()[0]
+    np.testing.assert_array_equal(one["friction"][-1], [theta[2], theta[4] * theta[1]])
 
 
 def test_recovers_the_pole_and_friction(data):

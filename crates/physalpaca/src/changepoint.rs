@@ -542,6 +542,33 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         PhysicalEstimate::from_mixture(&comps[..self.active])
     }
 
+    /// The median, under the mixture over the hypotheses, of a scalar
+    /// function `g` of the entries `at` of θ: each hypothesis' `g` by its
+    /// delta method at its mean (`value_grad` gives `g` and its gradient
+    /// there), a Student-t of `2a` degrees of freedom under an unknown noise
+    /// scale, matched at its 90% quantiles as the physical read-out's
+    /// ([`PhysicalEstimate::from_mixture`]). One hypothesis: `g` at its
+    /// mean, bit for bit. Every index in `at` must be below N.
+    pub(crate) fn mixture_median_of<const M: usize>(
+        &self,
+        at: [usize; M],
+        value_grad: impl Fn(&[T; M]) -> (T, [T; M]),
+    ) -> T {
+        let w = self.weights();
+        let comp = |j: usize| {
+            let x = at.map(|i| self.means[i][j]);
+            let (g, grad) = value_grad(&x);
+            let mut var = T::zero();
+            for (a, &ia) in at.iter().enumerate() {
+                for (b, &ib) in at.iter().enumerate() {
+                    var += grad[a] * grad[b] * self.cov_at(ia, ib, j);
+                }
+            }
+            (w[j], g, var * self.cov_factor(j), self.dof(self.hyps[j].scale))
+        };
+        crate::physical::mixture_median(self.active, comp)
+    }
+
     /// The live hypotheses: each one's run length, mean and `P` (under an
     /// unknown noise scale the covariance of θ is `E[s]·P`), in slot order.
     /// Each is copied out of the belief's interleaved storage.

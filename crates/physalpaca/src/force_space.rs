@@ -979,8 +979,8 @@ pub trait ForceEstimator<T: Real> {
     /// (delta method on the moment-matched mixture) and the mixture's own
     /// 90% intervals.
     fn physical(&self) -> Result<PhysicalEstimate<T>>;
-    /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, from the
-    /// mixture mean.
+    /// The friction: `b_c = θ₂` and `b_p = β·(m_p·l) = θ₄·θ₁`, the medians
+    /// of the mixture over run lengths (with one hypothesis, of its mean).
     fn friction(&self) -> Result<FrictionParams<T>>;
     /// The next state from `state` under `force`, by the plant at the
     /// physical block's mean integrated with 4 RK4 sub-steps, with the
@@ -1228,13 +1228,15 @@ pub(crate) fn pole_of<T: Real, const N: usize, const K: usize>(
     })
 }
 
-/// The friction of such a belief: `b_c = θ₂` and `b_p = θ₄·θ₁`, from the
-/// mixture mean.
+/// The friction of such a belief: the medians of `b_c = θ₂` and
+/// `b_p = θ₄·θ₁` under the mixture over run lengths (each hypothesis' `b_p`
+/// by its delta method), which the fresh hypotheses near the prior do not
+/// pull as they pull the mixture mean; with one hypothesis its mean's.
 pub(crate) fn friction_of<T: Real, const N: usize, const K: usize>(
     belief: &RunLengthPosterior<T, N, K, FORCE_ROWS>,
 ) -> Result<FrictionParams<T>> {
-    let (mean, _) = belief.mixture();
-    let (cart_friction, pivot_damping) = (mean[2], mean[4] * mean[1]);
+    let cart_friction = belief.mixture_median_of([2], |&[b_c]| (b_c, [T::one()]));
+    let pivot_damping = belief.mixture_median_of([4, 1], |&[beta, moment]| (beta * moment, [moment, beta]));
     if cart_friction.finite() && pivot_damping.finite() {
         Ok(FrictionParams { cart_friction, pivot_damping })
     } else {
