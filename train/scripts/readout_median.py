@@ -7,9 +7,8 @@ Prints, for the force-space block (`ForceSpaceEstimator(max_hypotheses=16)`) and
 transitions (sines+steps at sigma 1e-3 by default), after n transitions: the median relative error of
 `params_mean` and of `params_median` (m_p, l), and the share of runs whose mean and whose median lie inside
 the 90% interval (`params_lo`, `params_hi`); then, on the same tasks with friction, the median error of the
-friction read-out (`friction`) and of the mixture mean's [θ₂, θ₄·θ₁] after the run. A check of docs/design.md §4
-("Physical read-out"), not part of
-the evaluation.
+friction read-out (`friction`) and of the mixture mean's [θ₂, θ₄·θ₁] after the run. A check of
+docs/design.md §4 ("Physical read-out"), not part of the evaluation.
 """
 import sys
 
