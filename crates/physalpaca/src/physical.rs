@@ -175,6 +175,7 @@ fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_
     }
     let (mut lo, mut hi) = (T::lit(f64::INFINITY), T::lit(f64::NEG_INFINITY));
     let (mut q, mut sd_min) = (T::zero(), T::lit(f64::INFINITY));
+    let (mut heaviest, mut at_heaviest) = (T::zero(), T::zero());
     // Components below this weight move F by less than its own error: skipped.
     let negligible = T::lit(1e-9);
     for j in 0..n {
@@ -187,6 +188,15 @@ fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_
         hi = hi.max(qj);
         q += w * qj;
         sd_min = sd_min.min(sd);
+        if w > heaviest {
+            (heaviest, at_heaviest) = (w, qj);
+        }
+    }
+    // A component with most of the weight (a settled run-length hypothesis)
+    // holds the quantile near its own; the weighted average can sit far out
+    // in its tails, where its density gives Newton nothing to go on.
+    if heaviest >= T::lit(0.5) {
+        q = at_heaviest;
     }
     // The distribution function is good to ~1e-7 (`normal_cdf_pdf`), so the
     // quantile is good to ~1e-7 of the narrowest component's σ: stop there.
@@ -595,6 +605,20 @@ mod tests {
                 assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
                 assert!(evals <= 16, "{evals} evaluations for {comps:?}, p = {p}");
             }
+        }
+        // What a long run under change detection holds: one settled
+        // hypothesis (σ 1e-4 of the value) and fresh ones near the prior,
+        // far out in its tails, whose weights pull the weighted mean away.
+        let mut comps = [(0.0f64, 0.0f64, 0.0f64); 16];
+        comps[0] = (0.95, 0.20, 2e-5);
+        for (j, c) in comps.iter_mut().enumerate().skip(1) {
+            *c = (0.05 / 15.0, 0.30 - 0.004 * j as f64, 0.02 + 0.002 * j as f64);
+        }
+        for (p, z) in [(0.05, -Z90), (0.5, 0.0), (0.95, Z90)] {
+            let (q, evals) = solve_quantile(16, |j| comps[j], p, z);
+            let f: f64 = comps.iter().map(|&(w, mu, sd)| w * normal_cdf((q - mu) / sd)).sum();
+            assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
+            assert!(evals <= 8, "{evals} evaluations for the settled mixture, p = {p}");
         }
     }
 
