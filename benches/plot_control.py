@@ -4,7 +4,8 @@
     python benches/plot_control.py /tmp/control.csv docs/figures/control.png
 
 Panels: the angle from upright (both controllers), the force, the pole
-estimates of the adaptive controller with their 90% bands against the truth,
+estimates of the adaptive controller (the medians the law designs for) with
+their 90% intervals (the cautious design's box) against the truth,
 and its change-detection alarms (vertical lines); the pole changes at 10 s.
 """
 
@@ -16,9 +17,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-Z90 = 1.6448536269514722
-
 
 def load(path):
     rows = {}
@@ -48,10 +46,8 @@ def main(src, dst):
     ax[0].set_ylabel("θ − π (rad)")
     ax[1].set_ylabel("F (N)")
     for k, (key, unit) in enumerate([("pole_mass", "kg"), ("pole_length", "m")], start=2):
-        mean, std = col(adaptive, key), col(adaptive, key + "_std")
-        ax[k].plot(t, mean, label="estimate")
-        ax[k].fill_between(t, [m - Z90 * s for m, s in zip(mean, std)], [m + Z90 * s for m, s in zip(mean, std)],
-                           alpha=0.3, label="90% band")
+        ax[k].plot(t, col(adaptive, key), label="estimate (median)")
+        ax[k].fill_between(t, col(adaptive, key + "_lo"), col(adaptive, key + "_hi"), alpha=0.3, label="90% interval")
         ax[k].plot(t, col(adaptive, "true_" + key), "k:", label="truth")
         ax[k].set_ylabel(f"{key.replace('_', ' ')} ({unit})")
     for a in ax:

@@ -65,6 +65,11 @@ def test_properties_and_reset():
     assert ctl.mode == "swing-up" and ctl.force_limit == 5.0 and ctl.source == "adaptive"
     prior, prior_std = ctl.estimate.copy(), ctl.estimate_std.copy()
     assert prior.shape == (2,) and np.all(prior_std > 0)
+    # One hypothesis: the median is the mean and the 90% interval its own
+    # quantiles, within t95 (≥ 1.645) sd of it on both sides.
+    box = ctl.estimate_interval
+    assert box.shape == (2, 2) and np.all(box[:, 0] < prior) and np.all(prior < box[:, 1])
+    assert np.all(box[:, 1] - box[:, 0] >= 2 * 1.6448 * prior_std * (1 - 1e-9)), (box, prior_std)
     assert ctl.gain.shape == (4,)
     f = ctl.act([0.0, 0.0, math.pi + 0.1, 0.0])
     assert ctl.mode == "balance" and abs(f) <= 5.0
@@ -75,6 +80,7 @@ def test_properties_and_reset():
     fixed = physalpaca.Controller.fixed(0.2, 0.8)
     np.testing.assert_allclose(fixed.estimate, [0.2, 0.8])
     np.testing.assert_allclose(fixed.estimate_std, [0.0, 0.0])
+    np.testing.assert_array_equal(fixed.estimate_interval, [[0.2, 0.2], [0.8, 0.8]])
     assert "Controller(" in repr(fixed) and fixed.source == "fixed"
     assert physalpaca.Controller.inverse_ls(friction=True).source == "inverse-ls (friction)"
 
@@ -133,18 +139,21 @@ def test_force_space_controllers_swing_up_and_balance_a_pole_with_friction(max_h
             state = nxt
         assert all(abs(wrapped_upright_error(t)) < 0.2 for t in thetas[-100:]), name
         assert ctl.mode == "balance"
-        est, std = ctl.estimate, ctl.estimate_std
+        est, std, box = ctl.estimate, ctl.estimate_std, ctl.estimate_interval
+        # The law's point is the median, inside its 90% interval.
+        assert np.all(box[:, 0] <= est) and np.all(est <= box[:, 1]), (name, est, box)
         if max_hypotheses == 1:
             assert np.all(np.abs(est / [m_p, l] - 1) < 0.1), (name, est)
+            np.testing.assert_allclose(box[:, 1] - est, est - box[:, 0], rtol=1e-9)
         else:
             # Balancing barely excites the pole: the run-length mixture moves
             # weight to short runs, whose rows are all balance and whose
             # estimates the errors in the regressors pull low; the estimate
             # widens but its 90% interval does not always hold the pole (on
-            # 12 random plants, train/scripts/balance_intervals.py: 9/12 with
-            # the whitened rows, 10/12 with the integral filter,
-            # docs/control.md). What holds: the estimate names a plant inside
-            # the prior's ranges, with a spread that says it is unsure.
+            # 12 random plants, train/scripts/balance_intervals.py: 10/12 with
+            # the compensated rows, the default, docs/control.md). What holds:
+            # the estimate names a plant inside the prior's ranges, with a
+            # moment-matched spread that says it is unsure.
             assert np.all((est > [0.02, 0.2]) & (est < [0.6, 1.6])), (name, est)
             assert np.all(std > 0.05), (name, std)
 
@@ -166,3 +175,28 @@ def test_a_force_physics_controller_pickles_and_continues_bit_for_bit():
     learned = physalpaca.Controller.pretrained("force-learned")
     with pytest.raises(physalpaca.StateError):
         pickle.dumps(learned)
+
+
+@pytest.mark.parametrize("name", ["force-physics", "adaptive"])
+def test_the_controller_reads_the_estimators_median_and_interval(name):
+    """`Controller.estimate` / `estimate_interval` are the estimator's
+    `params_median` / `params_lo`, `params_hi` on the same transitions (the
+    point and box the law designs for), not its mixture mean; with K = 16
+    the force-space mean leaves the interval on some of these steps."""
+    ctl = physalpaca.Controller.pretrained(name, max_hypotheses=16)
+    est = physalpaca.Estimator.pretrained(name, max_hypotheses=16)
+    plant = physalpaca.CartPole(pole_mass=0.25, pole_length=0.8, dt=0.05, substeps=4)
+    rng = np.random.default_rng(5)
+    state, mean_outside = np.array([0.0, 0.0, 0.05, 0.0]), 0
+    for _ in range(120):
+        force = ctl.act(state)
+        nxt = plant.step(state, force) + 1e-3 * rng.standard_normal(4)
+        ctl.observe(state, force, nxt)
+        step = est.update(state, force, nxt)
+        u = step if isinstance(step, dict) else {k: getattr(step, k) for k in ("params_median", "params_mean", "params_lo", "params_hi")}
+        np.testing.assert_array_equal(ctl.estimate, u["params_median"])
+        np.testing.assert_array_equal(ctl.estimate_interval, np.stack([u["params_lo"], u["params_hi"]], axis=1))
+        mean_outside += bool(np.any((u["params_mean"] < u["params_lo"]) | (u["params_mean"] > u["params_hi"])))
+        state = nxt
+    if name == "force-physics":  # adaptive's physical floor keeps its interval wider than the mean's pull
+        assert mean_outside > 0

@@ -212,21 +212,25 @@ fn write_trace(path: &str, seed: u64, pole: usize) -> Result<(), Box<dyn std::er
     let cond = CONDITIONS[0];
     let (sc, noise_seed) = scenarios(&SETS[1], &cond, pole + 1, table_seed(seed, 1, 0))?[pole];
     let mut out = String::from(
-        "controller,t,x,theta,force,mode,pole_mass,pole_mass_std,pole_length,pole_length_std,change_detected,redesigned,true_pole_mass,true_pole_length\n",
+        "controller,t,x,theta,force,mode,pole_mass,pole_mass_lo,pole_mass_hi,pole_mass_std,pole_length,pole_length_lo,pole_length_hi,pole_length_std,change_detected,redesigned,true_pole_mass,true_pole_length\n",
     );
     let mut write = |name: &str, s: &Sample<f64>| {
         let e = &s.estimate;
         let _ = writeln!(
             out,
-            "{name},{:.2},{:.5},{:.5},{:.5},{},{:.5},{:.5},{:.5},{:.5},{},{},{:.5},{:.5}",
+            "{name},{:.2},{:.5},{:.5},{:.5},{},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{},{},{:.5},{:.5}",
             f64::from(s.step) * sc.dt,
             s.state[0],
             s.state[2],
             s.force,
             s.mode,
-            e.pole_mass,
+            e.pole_mass_median,
+            e.pole_mass_interval.0,
+            e.pole_mass_interval.1,
             e.pole_mass_std,
-            e.pole_length,
+            e.pole_length_median,
+            e.pole_length_interval.0,
+            e.pole_length_interval.1,
             e.pole_length_std,
             u8::from(s.change_detected),
             u8::from(s.redesigned),

@@ -5,7 +5,7 @@
 use core::fmt;
 
 use nalgebra::{Matrix4, RowVector4, Vector4};
-use physalpaca::physical::{PhysicalEstimate, Z90};
+use physalpaca::physical::PhysicalEstimate;
 use physalpaca::{Error, Real, Result, State};
 
 use crate::identify::Identifier;
@@ -211,19 +211,27 @@ struct Basis<T> {
 /// * **Hysteresis**: balance is entered when `|φ| < enter_angle` and
 ///   `|ω| < enter_rate`, left when `|φ| > exit_angle`.
 /// * **Saturation**: every command is clipped to `±force_limit`.
+/// * **The estimate the law uses** is the identifier's median with its 90%
+///   interval ([`PhysicalEstimate::pole_mass_median`],
+///   [`PhysicalEstimate::pole_mass_interval`]): under a run-length mixture
+///   the mean and the moment-matched standard deviation are pulled toward
+///   the prior by the fresh hypotheses the hazard keeps weighting, so they
+///   overstate the doubt by orders of magnitude (for one Gaussian or
+///   Student-t belief median and mean are the same).
 /// * **Gains follow the estimate**: after each observed transition the gains
 ///   are recomputed when the identifier reports a change onset, or when its
-///   estimate has moved from the one the gains were designed for by more
-///   than the larger of its standard deviation and `redesign_tolerance`
-///   (relative) in `m_p` or `l`, or when that standard deviation has halved.
+///   median has moved from the one the gains were designed for by more
+///   than the larger of its 90% interval's half-width and
+///   `redesign_tolerance` (relative) in `m_p` or `l`, or when that interval
+///   has narrowed to half its width.
 /// * **Cautious gains** (`cautious`): the design considers five models, the
-///   estimate and the four corners of its 90% box in `(m_p, l)` (half-widths
-///   capped at half the value). Each of the five LQR gains is scored on all
-///   five models by [`contraction`] (→ spectral radius of `A − BK`), and the
-///   gain with the best worst case is kept: a gain that is optimal for one
-///   model but destabilizes another model the data still allow loses to one
-///   that holds all of them. For a point estimate (zero spread) this is the
-///   plain LQR design.
+///   median and the four corners of the 90% box in `(m_p, l)` (each end
+///   kept within half the median of it). Each of the five LQR gains is
+///   scored on all five models by [`contraction`] (→ spectral radius of
+///   `A − BK`), and the gain with the best worst case is kept: a gain that
+///   is optimal for one model but destabilizes another model the data still
+///   allow loses to one that holds all of them. For a point estimate (an
+///   empty box) this is the plain LQR design.
 ///
 /// Every method works on the stack; no step allocates.
 #[derive(Debug, Clone)]
@@ -334,8 +342,9 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
     pub fn mode(&self) -> Mode {
         self.mode
     }
-    /// The pole estimate in use: the identifier's (clamped to the configured
-    /// bounds) or the nominal guess with zero spread.
+    /// The pole estimate in use: the identifier's (every figure clamped to
+    /// the configured bounds) or the nominal guess with zero spread. The law
+    /// reads its median and 90% interval.
     pub fn estimate(&self) -> PhysicalEstimate<T> {
         self.current
     }
@@ -391,7 +400,7 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
     /// The energy-shaping force (before saturation).
     fn swing_up(&self, s: &State<T>) -> T {
         let c = &self.config;
-        let (m, l, g) = (self.current.pole_mass, self.current.pole_length, c.gravity);
+        let (m, l, g) = (self.current.pole_mass_median, self.current.pole_length_median, c.gravity);
         let (x, v, theta, omega) = (s[0], s[1], s[2], s[3]);
         let cos = theta.cos();
         let mu = m / (c.cart_mass + m);
@@ -423,15 +432,20 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
         if onset || self.due() { Ok(self.redesign()) } else { Ok(false) }
     }
 
-    /// Whether the estimate has left the one the gains were designed for.
+    /// Whether the estimate has left the one the gains were designed for:
+    /// its median moved by more than the larger of the 90% interval's
+    /// half-width and `redesign_tolerance` (relative), or the interval
+    /// narrowed to less than half its width at the design.
     fn due(&self) -> bool {
         let (e, b, tol) = (&self.current, &self.basis.estimate, self.config.redesign_tolerance);
-        let moved = |now: T, then: T, std: T| (now - then).abs() > std.max(tol * then.abs());
-        let halved = |now_std: T, then_std: T, then: T| then_std > tol * then && now_std < T::lit(0.5) * then_std;
-        moved(e.pole_mass, b.pole_mass, e.pole_mass_std)
-            || moved(e.pole_length, b.pole_length, e.pole_length_std)
-            || halved(e.pole_mass_std, b.pole_mass_std, b.pole_mass)
-            || halved(e.pole_length_std, b.pole_length_std, b.pole_length)
+        let moved = |now: T, then: T, half: T| (now - then).abs() > half.max(tol * then.abs());
+        let halved = |now_half: T, then_half: T, then: T| then_half > tol * then && now_half < T::lit(0.5) * then_half;
+        let (hm, hl) = (half_width(e.pole_mass_interval), half_width(e.pole_length_interval));
+        let (bm, bl) = (half_width(b.pole_mass_interval), half_width(b.pole_length_interval));
+        moved(e.pole_mass_median, b.pole_mass_median, hm)
+            || moved(e.pole_length_median, b.pole_length_median, hl)
+            || halved(hm, bm, b.pole_mass_median)
+            || halved(hl, bl, b.pole_length_median)
     }
 
     /// Recomputes the gains for the current estimate (also without a
@@ -479,28 +493,47 @@ fn nominal_estimate<T: Real>(c: &Config<T>) -> PhysicalEstimate<T> {
     }
 }
 
+/// The estimate with every `m_p` and `l` figure (mean, median, interval
+/// ends) clamped to the configured bounds.
 fn clamp<T: Real>(c: &Config<T>, e: PhysicalEstimate<T>) -> PhysicalEstimate<T> {
+    let m = |x: T| x.max(c.mass_bounds.0).min(c.mass_bounds.1);
+    let l = |x: T| x.max(c.length_bounds.0).min(c.length_bounds.1);
     PhysicalEstimate {
-        pole_mass: e.pole_mass.max(c.mass_bounds.0).min(c.mass_bounds.1),
-        pole_length: e.pole_length.max(c.length_bounds.0).min(c.length_bounds.1),
+        pole_mass: m(e.pole_mass),
+        pole_length: l(e.pole_length),
+        pole_mass_median: m(e.pole_mass_median),
+        pole_length_median: l(e.pole_length_median),
+        pole_mass_interval: (m(e.pole_mass_interval.0), m(e.pole_mass_interval.1)),
+        pole_length_interval: (l(e.pole_length_interval.0), l(e.pole_length_interval.1)),
         ..e
     }
+}
+
+fn half_width<T: Real>((lo, hi): (T, T)) -> T {
+    T::lit(0.5) * (hi - lo)
+}
+
+/// The corners of the design box: the 90% interval, each end kept within
+/// half the median of it (so that a vague estimate does not design for a
+/// pole of zero length), and never on the wrong side of the median.
+fn box_ends<T: Real>(median: T, (lo, hi): (T, T)) -> (T, T) {
+    let half = T::lit(0.5) * median;
+    (lo.max(median - half).min(median), hi.min(median + half).max(median))
 }
 
 /// The balance gain for `e` under `c` (cautious or plain; see [`Controller`]).
 fn design<T: Real>(c: &Config<T>, e: &PhysicalEstimate<T>) -> Result<RowVector4<T>> {
     let q = Matrix4::from_diagonal(&Vector4::from(c.q));
     let model = |m: T, l: T| upright_discrete(c.cart_mass, m, l, c.gravity, c.dt);
-    let (m, l) = (e.pole_mass, e.pole_length);
-    let half = T::lit(0.5);
-    let hm = (T::lit(Z90) * e.pole_mass_std).min(half * m);
-    let hl = (T::lit(Z90) * e.pole_length_std).min(half * l);
+    let (m, l) = (e.pole_mass_median, e.pole_length_median);
+    let (m_lo, m_hi) = box_ends(m, e.pole_mass_interval);
+    let (l_lo, l_hi) = box_ends(l, e.pole_length_interval);
     let center = model(m, l)?;
-    if !c.cautious || (hm <= T::zero() && hl <= T::zero()) {
+    if !c.cautious || (m_hi <= m_lo && l_hi <= l_lo) {
         return Ok(dlqr(&center, &q, c.r)?.0);
     }
     let models: [Discrete<T>; 5] =
-        [center, model(m - hm, l - hl)?, model(m - hm, l + hl)?, model(m + hm, l - hl)?, model(m + hm, l + hl)?];
+        [center, model(m_lo, l_lo)?, model(m_lo, l_hi)?, model(m_hi, l_lo)?, model(m_hi, l_hi)?];
     let mut best: Option<(RowVector4<T>, T)> = None;
     for candidate in &models {
         let Ok((k, _)) = dlqr(candidate, &q, c.r) else { continue };

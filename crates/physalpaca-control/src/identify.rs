@@ -137,10 +137,26 @@ impl<T: Real, E: ForceEstimator<T>> Identifier<T> for Force<E> {
     }
 }
 
-/// An estimate a controller can design for: finite, positive mass and length.
-fn plausible<T: Real>(e: PhysicalEstimate<T>) -> Option<PhysicalEstimate<T>> {
-    let ok = [e.pole_mass, e.pole_length, e.pole_mass_std, e.pole_length_std].iter().all(|x| x.finite())
+/// An estimate a controller can design for: every figure finite, positive
+/// mass and length (mean and median).
+pub fn plausible<T: Real>(e: PhysicalEstimate<T>) -> Option<PhysicalEstimate<T>> {
+    let ok = [
+        e.pole_mass,
+        e.pole_length,
+        e.pole_mass_std,
+        e.pole_length_std,
+        e.pole_mass_median,
+        e.pole_length_median,
+        e.pole_mass_interval.0,
+        e.pole_mass_interval.1,
+        e.pole_length_interval.0,
+        e.pole_length_interval.1,
+    ]
+    .iter()
+    .all(|x| x.finite())
         && e.pole_mass > T::zero()
-        && e.pole_length > T::zero();
+        && e.pole_length > T::zero()
+        && e.pole_mass_median > T::zero()
+        && e.pole_length_median > T::zero();
     ok.then_some(e)
 }

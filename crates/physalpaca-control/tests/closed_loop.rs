@@ -143,3 +143,93 @@ fn gains_follow_the_estimate_and_are_cautious_when_it_is_wide() {
     let nominal = Controller::new(Fixed, cfg).unwrap().gain();
     assert!((c.gain() - nominal).amax() > 0.05 * nominal.amax(), "{} vs {}", c.gain(), nominal);
 }
+
+/// An identifier that reports what the test sets.
+struct Stub(physalpaca::physical::PhysicalEstimate<f64>);
+
+impl Identifier<f64> for Stub {
+    #[allow(clippy::unnecessary_literal_bound)] // the trait's signature
+    fn name(&self) -> &str {
+        "stub"
+    }
+    fn observe(&mut self, _: &State<f64>, _: f64, _: &State<f64>) -> physalpaca::Result<bool> {
+        Ok(false)
+    }
+    fn estimate(&self) -> Option<physalpaca::physical::PhysicalEstimate<f64>> {
+        Some(self.0)
+    }
+    fn reset(&mut self) {}
+}
+
+/// A belief with median `(m, l)` and 90% half-widths `(hm, hl)`; its mean is
+/// `(m, l)` shifted by `shift` and its std `std` (a run-length mixture's
+/// mean and moment-matched std can sit far from its median and interval).
+fn belief(
+    m: f64,
+    l: f64,
+    hm: f64,
+    hl: f64,
+    shift: (f64, f64),
+    std: (f64, f64),
+) -> physalpaca::physical::PhysicalEstimate<f64> {
+    physalpaca::physical::PhysicalEstimate {
+        pole_mass: m + shift.0,
+        pole_length: l + shift.1,
+        pole_mass_std: std.0,
+        pole_length_std: std.1,
+        pole_mass_interval: (m - hm, m + hm),
+        pole_length_interval: (l - hl, l + hl),
+        pole_mass_median: m,
+        pole_length_median: l,
+    }
+}
+
+#[test]
+fn the_design_reads_the_median_and_the_interval_not_the_mean_and_std() {
+    use physalpaca::physical::Z90;
+    let cfg = Config::default();
+    let gain = |e| Controller::new(Stub(e), cfg).unwrap().gain();
+    // A K = 1 belief: mean = median, interval = mean ± 1.645 sd.
+    let single = gain(belief(0.25, 0.7, Z90 * 0.01, Z90 * 0.02, (0.0, 0.0), (0.01, 0.02)));
+    // A mixture with the same median and interval, its mean pulled toward
+    // the prior and its std five times the interval's: the same gain.
+    let mixture = gain(belief(0.25, 0.7, Z90 * 0.01, Z90 * 0.02, (0.05, 0.3), (0.05, 0.1)));
+    assert_eq!(single, mixture);
+    // What the mean and std alone would have designed for differs.
+    let by_moments = gain(belief(0.30, 1.0, Z90 * 0.05, Z90 * 0.1, (0.0, 0.0), (0.05, 0.1)));
+    assert!((by_moments - single).amax() > 0.02 * single.amax(), "{by_moments} vs {single}");
+    // The box matters: a 10% interval designs another (cautious) gain than
+    // a point at the same median, which is the plain LQR design.
+    let point = gain(belief(0.3, 1.0, 0.0, 0.0, (0.05, 0.3), (0.05, 0.1)));
+    let boxed = gain(belief(0.3, 1.0, 0.03, 0.1, (0.0, 0.0), (0.0, 0.0)));
+    assert!((boxed - point).amax() > 0.01 * point.amax(), "{boxed} vs {point}");
+    let plain = |hm, hl| {
+        Controller::new(Stub(belief(0.3, 1.0, hm, hl, (0.0, 0.0), (0.0, 0.0))), Config { cautious: false, ..cfg })
+            .unwrap()
+            .gain()
+    };
+    assert_eq!(point, plain(0.0, 0.0));
+    assert_eq!(plain(0.03, 0.1), point);
+}
+
+#[test]
+fn a_redesign_is_due_when_the_median_leaves_the_interval_or_it_narrows() {
+    let cfg = Config::default();
+    let s = State::new(0.0, 0.0, 3.1, 0.0);
+    let mut c = Controller::new(Stub(belief(0.25, 0.7, 0.02, 0.05, (0.0, 0.0), (0.0, 0.0))), cfg).unwrap();
+    let step = |c: &mut Controller<f64, Stub>, e| {
+        c.identifier_mut().0 = e;
+        c.observe(&s, 0.0, &s).unwrap()
+    };
+    // The mean and std move a lot, the median and interval do not: no redesign.
+    assert!(!step(&mut c, belief(0.25, 0.7, 0.02, 0.05, (0.1, 0.5), (0.3, 0.9))));
+    // The median moves within the half-width (0.02 kg > 2% of 0.25): none.
+    assert!(!step(&mut c, belief(0.265, 0.7, 0.02, 0.05, (0.0, 0.0), (0.0, 0.0))));
+    // ... and past it: due.
+    assert!(step(&mut c, belief(0.275, 0.7, 0.02, 0.05, (0.0, 0.0), (0.0, 0.0))));
+    assert!((c.design_estimate().pole_mass_median - 0.275).abs() < 1e-15);
+    // The interval of l narrows to less than half its width: due.
+    assert!(!step(&mut c, belief(0.275, 0.7, 0.02, 0.03, (0.0, 0.0), (0.0, 0.0))));
+    assert!(step(&mut c, belief(0.275, 0.7, 0.02, 0.02, (0.0, 0.0), (0.0, 0.0))));
+    assert_eq!(c.redesigns(), 2);
+}

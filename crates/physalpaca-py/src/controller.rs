@@ -2,16 +2,17 @@
 //! `physalpaca-control`, adapting from the transitions the caller observes,
 //! so that a Python loop closes around any plant.
 
-use numpy::PyArray1;
+use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple};
 
 use physalpaca::State;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::physical::PhysicalEstimate;
+use physalpaca_control::identify::plausible;
 use physalpaca_control::{Config, Controller as CoreController, ControllerState, Fixed, Identifier};
 
-use crate::convert::{Arr, to_py1, transition, vec4};
+use crate::convert::{Arr, to_py1, to_py2, transition, vec4};
 use crate::errors::{IntoPyResult, InvalidInputError, StateError};
 use crate::estimator::{Held, pretrained_bound, pretrained_held};
 
@@ -44,10 +45,8 @@ impl Identifier<f64> for Source {
         match self {
             Self::Fixed(f) => Identifier::<f64>::estimate(f),
             Self::InverseLs(ls) => Identifier::estimate(ls),
-            Self::Estimator(e) => {
-                e.physical().and_then(Result::ok).filter(|p| p.pole_mass > 0.0 && p.pole_length > 0.0)
-            }
-            Self::Force(e) => e.physical().ok().filter(|p| p.pole_mass > 0.0 && p.pole_length > 0.0),
+            Self::Estimator(e) => e.physical().and_then(Result::ok).and_then(plausible),
+            Self::Force(e) => e.physical().ok().and_then(plausible),
         }
     }
     fn reset(&mut self) {
@@ -242,16 +241,28 @@ impl Controller {
         self.inner.mode().name()
     }
 
-    /// The estimate in use, `[m_p, l]` (the nominal guess until the
-    /// estimator has one).
+    /// The estimate in use, `[m_p, l]`: the estimator's median, the point
+    /// the law designs for (the mean for one hypothesis; the nominal guess
+    /// until the estimator has one).
     #[getter]
     fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let e = self.inner.estimate();
-        to_py1(py, &[e.pole_mass, e.pole_length])
+        to_py1(py, &[e.pole_mass_median, e.pole_length_median])
     }
 
-    /// Standard deviations of the estimate, `[std m_p, std l]` (zero for a
-    /// point estimate).
+    /// The 90% intervals of the estimate, `[[m_p low, m_p high], [l low,
+    /// l high]]`: the box the cautious design checks (a point for a point
+    /// estimate).
+    #[getter]
+    fn estimate_interval<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let e = self.inner.estimate();
+        let (m, l) = (e.pole_mass_interval, e.pole_length_interval);
+        to_py2(py, &[m.0, l.0, m.1, l.1], 2, 2)
+    }
+
+    /// Moment-matched standard deviations of the estimate, `[std m_p, std
+    /// l]` (zero for a point estimate; under a run-length mixture far wider
+    /// than the interval, see `Estimator.run`'s `params_std`).
     #[getter]
     fn estimate_std<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let e = self.inner.estimate();
@@ -296,8 +307,8 @@ impl Controller {
             "Controller(source={:?}, mode={:?}, estimate=[{:.4}, {:.4}], force_limit={})",
             self.inner.identifier().name(),
             self.inner.mode().name(),
-            e.pole_mass,
-            e.pole_length,
+            e.pole_mass_median,
+            e.pole_length_median,
             self.inner.config().force_limit
         )
     }

@@ -35,8 +35,14 @@ const READING: &str = "nominal-ls and the nominal block alone fit the Euler, D �
          drifts over; change detection restarts the belief at the change. The force-space block regresses the\n\
          same exact dynamics as inverse-ls with a prior, friction columns and change detection.";
 
+/// The median ± one standard deviation (for one hypothesis the median is
+/// the mean; for the run-length mixture the standard deviation is the
+/// moment-matched one, wider than the 90% interval).
 fn pm(e: &PhysicalEstimate<f64>) -> String {
-    format!("{:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}", e.pole_mass, e.pole_mass_std, e.pole_length, e.pole_length_std)
+    format!(
+        "{:>7.3} ± {:<6.3} {:>7.3} ± {:<6.3}",
+        e.pole_mass_median, e.pole_mass_std, e.pole_length_median, e.pole_length_std
+    )
 }
 
 fn ls(r: physalpaca::Result<PoleParams<f64>>) -> String {
@@ -55,7 +61,7 @@ fn onsets(alarms: &[u32]) -> String {
 }
 
 /// The scaled detector's alarms, then the force-space block's alarms and
-/// its read-outs with their 90% intervals.
+/// its read-outs (the medians) with their 90% intervals.
 fn print_alarms_and_force_space(scaled: &[u32], alarms: &[u32], reads: &[(u32, PhysicalEstimate<f64>)]) {
     println!("with an unknown noise scale (NoiseModel::scaled()): {}.", onsets(scaled));
     println!("\nthe force-space physics block (ForceSpaceEstimator, K = 16, no network): {}.", onsets(alarms));
@@ -63,7 +69,7 @@ fn print_alarms_and_force_space(scaled: &[u32], alarms: &[u32], reads: &[(u32, P
         let ((m0, m1), (l0, l1)) = (e.pole_mass_interval, e.pole_length_interval);
         println!(
             "  after step {k:>3}: m_p = {:.3} kg (90%: {m0:.3}–{m1:.3}), l = {:.3} m (90%: {l0:.3}–{l1:.3})",
-            e.pole_mass, e.pole_length
+            e.pole_mass_median, e.pole_length_median
         );
     }
 }

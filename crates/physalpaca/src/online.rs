@@ -93,7 +93,7 @@ pub trait OnlineEstimator<T: Real> {
     /// ```
     /// use physalpaca::{OnlineEstimator, PretrainedEstimator};
     /// let adaptive = PretrainedEstimator::<f64>::pretrained("adaptive")?;
-    /// println!("{}", adaptive.physical_estimate()?); // m_p = 0.300 ± 0.115 kg, l = ...
+    /// println!("{}", adaptive.physical_estimate()?); // m_p = 0.300 kg [0.110, 0.490], l = 1.000 m [0.491, 1.509]
     /// let alpaca = PretrainedEstimator::<f64>::pretrained("alpaca")?;
     /// assert!(alpaca.physical_estimate().unwrap_err().to_string().contains("physical block"));
     /// # Ok::<(), physalpaca::Error>(())
