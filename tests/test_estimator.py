@@ -75,6 +75,37 @@ def test_update_and_run_agree_and_shapes():
             assert np.isfinite(run["params_mean"]).all() and (run["params_std"] > 0).all()
 
 
+def test_an_update_reads_as_a_mapping_like_the_force_space_dict():
+    """`Update` answers `u[key]`, `keys()`, `in`, `len` and `dict(u)` with
+    `run`'s keys, so that code reads an `Estimator` and a
+    `ForceSpaceEstimator` update alike by key (the latter returns a dict
+    whose keys include all of these)."""
+    states, forces = rollout(T=3)
+    est = physalpaca.Estimator.pretrained("adaptive", max_hypotheses=4)
+    u = est.update(states[0], forces[0], states[1])
+    keys = u.keys()
+    assert sorted(keys) == sorted(est.run(states, forces).keys()) and len(u) == len(keys) == 15
+    as_dict = dict(u)
+    for key in keys:
+        assert key in u
+        value = getattr(u, key)
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(u[key], value)
+            np.testing.assert_array_equal(as_dict[key], value)
+        else:
+            assert u[key] == value == as_dict[key]
+    assert "friction" not in u
+    with pytest.raises(KeyError, match="params_median"):
+        u["params_medain"]
+    force = physalpaca.ForceSpaceEstimator(max_hypotheses=4).update(states[0], forces[0], states[1])
+    assert set(keys) <= set(force.keys())
+    # The read-out and the detector's keys mean the same there; `pred_*` are
+    # in the force space's two rows (its `pred_state` is the increment's).
+    for key in keys:
+        if not key.startswith("pred_"):
+            assert np.shape(force[key]) == np.shape(u[key]), key
+
+
 def test_parameter_intervals_are_the_beliefs_quantiles():
     states, forces = rollout(T=60)
     z90 = 1.6448536269514722

@@ -437,8 +437,55 @@ pub struct Update {
     dof: f64,
 }
 
+/// The fields of [`Update`], which it also answers as a mapping (`u["params_median"]`,
+/// `u.keys()`, `dict(u)`), as `ForceSpaceEstimator.update`'s dict does.
+const UPDATE_KEYS: [&str; 15] = [
+    "pred_mean",
+    "pred_cov",
+    "pred_lo",
+    "pred_hi",
+    "log_likelihood",
+    "params_mean",
+    "params_median",
+    "params_std",
+    "params_lo",
+    "params_hi",
+    "change_prob",
+    "run_length",
+    "change_detected",
+    "noise_scale",
+    "dof",
+];
+
 #[pymethods]
 impl Update {
+    /// The field names, as a dict's keys: generic code can read an
+    /// `Estimator` and a `ForceSpaceEstimator` update alike by `u[key]`.
+    fn keys(&self) -> Vec<&'static str> {
+        UPDATE_KEYS.to_vec()
+    }
+
+    /// `u[key]` is `getattr(u, key)`; a key that is not a field raises
+    /// `KeyError` naming the keys there are.
+    fn __getitem__<'py>(slf: &Bound<'py, Self>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+        if UPDATE_KEYS.contains(&key) {
+            slf.getattr(key)
+        } else {
+            Err(pyo3::exceptions::PyKeyError::new_err(format!(
+                "{key:?}: an Update has the keys {}",
+                UPDATE_KEYS.join(", ")
+            )))
+        }
+    }
+
+    fn __contains__(&self, key: &str) -> bool {
+        UPDATE_KEYS.contains(&key)
+    }
+
+    fn __len__(&self) -> usize {
+        UPDATE_KEYS.len()
+    }
+
     fn __repr__(&self, py: Python<'_>) -> String {
         let r = |a: &Py<PyArray1<f64>>| a.bind(py).repr().map_or_else(|_| "?".into(), |r| r.to_string());
         format!(
