@@ -192,8 +192,7 @@ def test_the_controller_reads_the_estimators_median_and_interval(name):
         force = ctl.act(state)
         nxt = plant.step(state, force) + 1e-3 * rng.standard_normal(4)
         ctl.observe(state, force, nxt)
-        step = est.update(state, force, nxt)
-        u = step if isinstance(step, dict) else {k: getattr(step, k) for k in ("params_median", "params_mean", "params_lo", "params_hi")}
+        u = est.update(state, force, nxt)  # a dict (force space) or an Update: both read by key
         np.testing.assert_array_equal(ctl.estimate, u["params_median"])
         np.testing.assert_array_equal(ctl.estimate_interval, np.stack([u["params_lo"], u["params_hi"]], axis=1))
         mean_outside += bool(np.any((u["params_mean"] < u["params_lo"]) | (u["params_mean"] > u["params_hi"])))
