@@ -248,7 +248,7 @@ fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     if !max.finite() {
         return max;
     }
-    max + values.fold(T::zero(), |acc, x| acc + (x - max).exp()).ln()
+    max + values.fold(T::zero(), |acc, x| acc + crate::scalar::exp_nonpositive(x - max)).ln()
 }
 
 impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior<T, N, K, D> {
@@ -431,7 +431,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
         let mut w = [T::zero(); K];
         for (wi, h) in w.iter_mut().zip(&self.hyps[..self.active]) {
-            *wi = (h.log_weight - norm).exp();
+            *wi = crate::scalar::exp_nonpositive(h.log_weight - norm);
         }
         (w, norm)
     }

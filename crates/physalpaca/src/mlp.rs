@@ -179,35 +179,61 @@ fn horner<const N: usize>(x: f64, c: [f64; N]) -> f64 {
     c[1..].iter().fold(c[0], |acc, &k| acc * x + k)
 }
 
-/// `tanh(x)` in `f64`, branch-free (a layer of them vectorizes), to within
-/// a few units in the last place of libm's: the rational approximation of
-/// Cephes' `tanh` for `|x| < 0.625`; above, `(1 − e)/(1 + e)` with
-/// `e = exp(−2|x|)` from Cephes' `exp` (its Padé form `2ⁿ (Q + xP)/(Q − xP)`),
-/// folded so that one division serves both branches. ±1 for `|x| ≥ 20`, NaN for
-/// NaN. Only IEEE `+ − × ÷` and bit operations: the same bits on every
-/// platform.
+/// `exp(t)` for `−745 < t ≤ 0` as `2ⁿ·u/d` (Cephes' `exp` in its Padé form
+/// `exp(r) = (Q + rP)/(Q − rP)`, `n = round(t / ln 2)`, `r = t − n ln 2`):
+/// returns `(2ⁿ, u, d)`, so that a caller can fold the division into its
+/// own. `t` must be at least −1022 ln 2 (2ⁿ normal); only IEEE `+ − × ÷` and
+/// bit operations.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-pub(crate) fn tanh_f64(x: f64) -> f64 {
+pub(crate) fn exp_pade_parts(t: f64) -> (f64, f64, f64) {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²: adding it rounds to an integer
-    let a = x.abs();
-    // |x| < 0.625: |x| + |x| z P(z) / Q(z), z = x².
-    let z = a * a;
-    let p = horner(z, [-9.643_991_794_250_523e-1, -9.928_772_310_019_186e1, -1.614_687_684_417_084_5e3]);
-    let q = horner(z, [1.0, 1.128_116_784_916_329_3e2, 2.235_488_390_601_004_6e3, 4.844_063_053_251_255e3]);
-    let (small_num, small_den) = (a * z * p, q);
-    // |x| ≥ 0.625: e = exp(−2a) = 2ⁿ exp(r), n = round(−2a / ln 2).
-    let t = -2.0 * a.min(20.0);
     let nm = t * core::f64::consts::LOG2_E + MAGIC;
     let n = nm - MAGIC;
     let r = t - n * 6.931_457_519_531_25e-1 - n * 1.428_606_820_309_417_2e-6;
     let rr = r * r;
     let px = r * horner(rr, [1.261_771_930_748_105_9e-4, 3.029_944_077_074_419_6e-2, 9.999_999_999_999_999e-1]);
     let qx = horner(rr, [3.001_985_051_386_644_5e-6, 2.524_483_403_496_841e-3, 2.272_655_482_081_550_3e-1, 2.0]);
-    // 2ⁿ for −58 ≤ n ≤ 0, from the low bits of nm (n in two's complement, 2⁵¹ + n).
+    // 2ⁿ for −1022 ≤ n ≤ 0, from the low bits of nm (n in two's complement, 2⁵¹ + n).
     let scale = f64::from_bits(nm.to_bits().wrapping_add(1023) << 52);
-    // exp(r) = (qx + px) / (qx − px), so (1 − e)/(1 + e) = (d − s·u)/(d + s·u).
-    let (u, d) = (qx + px, qx - px);
+    (scale, qx + px, qx - px)
+}
+
+/// `exp(t)` for `t ≤ 0` ([`exp_pade_parts`]): within a few units in the
+/// last place of libm's, several times faster, and the same bits on every
+/// platform. Below −700 (where `exp` is under 1e-304) it is 0, and NaN stays
+/// NaN. For positive `t` it is not `exp`.
+#[inline]
+pub(crate) fn exp_nonpositive(t: f64) -> f64 {
+    let (scale, u, d) = exp_pade_parts(t.max(-700.0));
+    let e = scale * (u / d);
+    if t >= -700.0 {
+        e
+    } else if t.is_nan() {
+        t
+    } else {
+        0.0
+    }
+}
+
+/// `tanh(x)` in `f64`, branch-free (a layer of them vectorizes), to within
+/// a few units in the last place of libm's: the rational approximation of
+/// Cephes' `tanh` for `|x| < 0.625`; above, `(1 − e)/(1 + e)` with
+/// `e = exp(−2|x|)` from Cephes' `exp` ([`exp_pade_parts`]),
+/// folded so that one division serves both branches. ±1 for `|x| ≥ 20`, NaN for
+/// NaN. Only IEEE `+ − × ÷` and bit operations: the same bits on every
+/// platform.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+pub(crate) fn tanh_f64(x: f64) -> f64 {
+    let a = x.abs();
+    // |x| < 0.625: |x| + |x| z P(z) / Q(z), z = x².
+    let z = a * a;
+    let p = horner(z, [-9.643_991_794_250_523e-1, -9.928_772_310_019_186e1, -1.614_687_684_417_084_5e3]);
+    let q = horner(z, [1.0, 1.128_116_784_916_329_3e2, 2.235_488_390_601_004_6e3, 4.844_063_053_251_255e3]);
+    let (small_num, small_den) = (a * z * p, q);
+    // |x| ≥ 0.625: e = exp(−2a) = 2ⁿ u/d, so (1 − e)/(1 + e) = (d − s·u)/(d + s·u).
+    let (scale, u, d) = exp_pade_parts(-2.0 * a.min(20.0));
     let (large_num, large_den) = (d - scale * u, d + scale * u);
     let small = a < 0.625;
     let (num, den, add) = if small { (small_num, small_den, a) } else { (large_num, large_den, 0.0) };
@@ -465,7 +491,7 @@ impl NetStore<f64> for Net64 {
 
 #[cfg(test)]
 mod tests {
-    use super::tanh_f64;
+    use super::{exp_nonpositive, tanh_f64};
 
     /// The dispatched f64 network reads the f32 copy widened: the same
     /// bits as the f64 copy, on each dispatched instruction set (called
@@ -514,5 +540,27 @@ mod tests {
             assert_eq!(tanh_f64(v).to_bits(), libm::tanh(v).to_bits(), "{v}");
         }
         assert!(tanh_f64(f64::NAN).is_nan());
+    }
+
+    /// Within 2 representable values of libm's exp over [−700, 0]; exactly
+    /// 1 at 0 (a settled run-length weight), 0 below −700 and at −∞, NaN
+    /// for NaN.
+    #[test]
+    fn exp_nonpositive_matches_libm() {
+        let mut worst = 0u64;
+        let mut t = -700.0;
+        while t <= 0.0 {
+            for v in [t, t * 1e-3, t * 1e-9] {
+                worst = worst.max(exp_nonpositive(v).to_bits().abs_diff(libm::exp(v).to_bits()));
+            }
+            t += 0.013_7;
+        }
+        assert!(worst <= 2, "{worst} values apart");
+        assert_eq!(exp_nonpositive(0.0).to_bits(), 1.0f64.to_bits());
+        assert_eq!(exp_nonpositive(-0.0).to_bits(), 1.0f64.to_bits());
+        for v in [-700.5, -1e4, f64::NEG_INFINITY] {
+            assert_eq!(exp_nonpositive(v).to_bits(), 0.0f64.to_bits(), "{v}");
+        }
+        assert!(exp_nonpositive(f64::NAN).is_nan());
     }
 }

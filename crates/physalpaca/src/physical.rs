@@ -106,12 +106,15 @@ pub fn t_quantile95<T: Real>(dof: T) -> T {
 
 /// The standard normal distribution function and density at `x`, from one
 /// exponential: `Φ(x) = 1 − φ(x)·(b₁t + … + b₅t⁵)`, `t = 1/(1 + 0.2316419·|x|)`
-/// (a classical polynomial fit, absolute error below 7.5e-8 everywhere).
+/// (a classical polynomial fit, absolute error below 7.5e-8 everywhere). The
+/// exponential is the crate's branch-free one
+/// ([`crate::scalar::exp_nonpositive`]): the quantile solver evaluates this
+/// for every component at each of its iterations.
 fn normal_cdf_pdf<T: Real>(x: T) -> (T, T) {
     let b = [0.319_381_530, -0.356_563_782, 1.781_477_937, -1.821_255_978, 1.330_274_429];
     let a = x.abs();
     let t = T::one() / (T::one() + T::lit(0.231_641_9) * a);
-    let pdf = T::lit(0.398_942_280_401_432_7) * (-T::lit(0.5) * x * x).exp();
+    let pdf = T::lit(0.398_942_280_401_432_7) * crate::scalar::exp_nonpositive(-T::lit(0.5) * x * x);
     let poly = t * b.iter().rev().fold(T::zero(), |acc, &bi| T::lit(bi) + t * acc);
     let tail = pdf * poly;
     (if x >= T::zero() { T::one() - tail } else { tail }, pdf)
@@ -139,57 +142,109 @@ fn t_matched_factor<T: Real>(dof: T) -> T {
 /// quantiles, `μ ± t₉₅(ν)·sqrt(var·(ν−2)/ν)` (`μ ± 1.645·sqrt(var)` for a
 /// Gaussian). No allocation.
 pub(crate) fn mixture_interval90<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> (T, T) {
-    let matched = |j| matched_component(comp(j));
     let z = T::lit(Z90);
-    (mixture_quantile(n, matched, T::lit(0.05), -z), mixture_quantile(n, matched, T::lit(0.95), z))
+    let [lo, hi] = mixture_quantiles(n, comp, [(T::lit(0.05), -z), (T::lit(0.95), z)]);
+    (lo, hi)
 }
 
 /// The median of the mixture of [`mixture_interval90`] (the same components,
 /// matched the same way): a component's own mean when there is one. No
 /// allocation.
 pub(crate) fn mixture_median<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> T {
-    mixture_quantile(n, |j| matched_component(comp(j)), T::lit(0.5), T::zero())
+    mixture_quantiles(n, comp, [(T::lit(0.5), T::zero())])[0]
+}
+
+/// [`mixture_interval90`] and [`mixture_median`] of the same components,
+/// each matched once for the three quantiles: the same numbers, bit for bit.
+pub(crate) fn mixture_interval90_median<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T, T)) -> ((T, T), T) {
+    let z = T::lit(Z90);
+    let [lo, hi, median] =
+        mixture_quantiles(n, comp, [(T::lit(0.05), -z), (T::lit(0.95), z), (T::lit(0.5), T::zero())]);
+    ((lo, hi), median)
+}
+
+/// Mixtures of up to this many components are matched into a table on the
+/// stack once per read-out; the quantile solver then reads the table at
+/// each of its distribution-function evaluations instead of matching every
+/// component again (a Student-t quantile, a square root and, for `l`, the
+/// delta method per component and evaluation). Larger mixtures are matched
+/// on the fly, with the same numbers.
+const MATCHED_TABLE: usize = 32;
+
+/// The quantiles `(p, z_p)` of the mixture of `comp`'s components, each
+/// matched ([`matched_component`]) once when `n` fits a table.
+fn mixture_quantiles<T: Real, const Q: usize>(
+    n: usize,
+    comp: impl Fn(usize) -> (T, T, T, T),
+    quantiles: [(T, T); Q],
+) -> [T; Q] {
+    if n <= MATCHED_TABLE {
+        let mut table = [Matched { w: T::zero(), mu: T::zero(), sd: T::one(), inv_sd: T::one() }; MATCHED_TABLE];
+        for (j, slot) in table.iter_mut().enumerate().take(n) {
+            *slot = matched_component(comp(j));
+        }
+        let table = &table;
+        quantiles.map(|(p, z)| mixture_quantile(n, |j| table[j], p, z))
+    } else {
+        let matched = |j| matched_component(comp(j));
+        quantiles.map(|(p, z)| mixture_quantile(n, matched, p, z))
+    }
+}
+
+/// A mixture component as the quantile solver reads it: a Gaussian of
+/// weight `w`, mean `mu` and standard deviation `sd` (> 0), with `1/sd`.
+/// A weight of at most 1e-9, which moves the distribution function by less
+/// than its own error, is held as 0.
+#[derive(Debug, Clone, Copy)]
+struct Matched<T> {
+    w: T,
+    mu: T,
+    sd: T,
+    inv_sd: T,
+}
+
+impl<T: Real> Matched<T> {
+    fn new(w: T, mu: T, sd: T) -> Self {
+        Self { w: if w > T::lit(1e-9) { w } else { T::zero() }, mu, sd, inv_sd: T::one() / sd }
+    }
 }
 
 /// `(w, μ, var, ν)` as the Gaussian `(w, μ, σ)` with the component's 90%
 /// quantiles (σ kept positive).
-fn matched_component<T: Real>((w, mu, var, dof): (T, T, T, T)) -> (T, T, T) {
+fn matched_component<T: Real>((w, mu, var, dof): (T, T, T, T)) -> Matched<T> {
     let tiny = T::default_epsilon();
-    (w, mu, (var.max(T::zero()).sqrt() * t_matched_factor(dof)).max(tiny * mu.abs() + tiny))
+    Matched::new(w, mu, (var.max(T::zero()).sqrt() * t_matched_factor(dof)).max(tiny * mu.abs() + tiny))
 }
 
 /// The `p` quantile of the mixture `Σ w_j N(μ_j, σ_j²)` of `n` components
-/// (`comp(j) = (w_j, μ_j, σ_j)`, weights normalized, `σ_j > 0`): Newton's
-/// method on the distribution function, kept inside the bracket that the
-/// components' own quantiles give (`z_p` is the standard normal quantile of
-/// `p`). No allocation.
-fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_p: T) -> T {
+/// (`comp(j)`, weights normalized): Newton's method on the distribution
+/// function, kept inside the bracket that the components' own quantiles
+/// give (`z_p` is the standard normal quantile of `p`). No allocation.
+fn mixture_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> Matched<T>, p: T, z_p: T) -> T {
     solve_quantile(n, comp, p, z_p).0
 }
 
 /// [`mixture_quantile`] and the number of distribution-function evaluations it took.
-fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_p: T) -> (T, usize) {
+fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> Matched<T>, p: T, z_p: T) -> (T, usize) {
     if n == 1 {
-        let (_, mu, sd) = comp(0);
-        return (mu + z_p * sd, 0);
+        let c = comp(0);
+        return (c.mu + z_p * c.sd, 0);
     }
     let (mut lo, mut hi) = (T::lit(f64::INFINITY), T::lit(f64::NEG_INFINITY));
     let (mut q, mut sd_min) = (T::zero(), T::lit(f64::INFINITY));
     let (mut heaviest, mut at_heaviest) = (T::zero(), T::zero());
-    // Components below this weight move F by less than its own error: skipped.
-    let negligible = T::lit(1e-9);
     for j in 0..n {
-        let (w, mu, sd) = comp(j);
-        if w <= negligible {
+        let c = comp(j);
+        if c.w == T::zero() {
             continue;
         }
-        let qj = mu + z_p * sd;
+        let qj = c.mu + z_p * c.sd;
         lo = lo.min(qj);
         hi = hi.max(qj);
-        q += w * qj;
-        sd_min = sd_min.min(sd);
-        if w > heaviest {
-            (heaviest, at_heaviest) = (w, qj);
+        q += c.w * qj;
+        sd_min = sd_min.min(c.sd);
+        if c.w > heaviest {
+            (heaviest, at_heaviest) = (c.w, qj);
         }
     }
     // A component with most of the weight (a settled run-length hypothesis)
@@ -204,16 +259,18 @@ fn solve_quantile<T: Real>(n: usize, comp: impl Fn(usize) -> (T, T, T), p: T, z_
     let mut evaluations = 0;
     for _ in 0..60 {
         evaluations += 1;
-        let (mut f, mut dens) = (-p, T::zero());
+        // Four partial sums, one per component modulo 4, so that the loop
+        // runs without a chain of dependent additions (and in vectors
+        // where the compiler can); a zero weight adds zero.
+        let (mut f, mut dens) = ([T::zero(); 4], [T::zero(); 4]);
         for j in 0..n {
-            let (w, mu, sd) = comp(j);
-            if w <= negligible {
-                continue;
-            }
-            let (cdf, pdf) = normal_cdf_pdf((q - mu) / sd);
-            f += w * cdf;
-            dens += w * pdf / sd;
+            let c = comp(j);
+            let (cdf, pdf) = normal_cdf_pdf((q - c.mu) * c.inv_sd);
+            f[j % 4] += c.w * cdf;
+            dens[j % 4] += c.w * pdf * c.inv_sd;
         }
+        let f = (f[0] + f[1]) + (f[2] + f[3]) - p;
+        let dens = (dens[0] + dens[1]) + (dens[2] + dens[3]);
         if f < T::zero() {
             lo = q;
         } else {
@@ -382,8 +439,8 @@ impl<T: Real> PhysicalEstimate<T> {
             let grad = Vector2::new(-t1 / (t0 * t0), T::one() / t0);
             (c.weight / total, t1 / t0, (grad.transpose() * c.cov * grad)[0], c.dof)
         };
-        (est.pole_mass_interval, est.pole_mass_median) = (mixture_interval90(n, mass), mixture_median(n, mass));
-        (est.pole_length_interval, est.pole_length_median) = (mixture_interval90(n, length), mixture_median(n, length));
+        (est.pole_mass_interval, est.pole_mass_median) = mixture_interval90_median(n, mass);
+        (est.pole_length_interval, est.pole_length_median) = mixture_interval90_median(n, length);
         est.checked()
     }
 
@@ -600,7 +657,7 @@ mod tests {
             [(0.999, 0.30, 0.001), (0.0005, 0.9, 0.2), (0.0005, -0.4, 0.2)],
         ] {
             for (p, z) in [(0.05, -Z90), (0.5, 0.0), (0.95, Z90)] {
-                let (q, evals) = solve_quantile(3, |j| comps[j], p, z);
+                let (q, evals) = solve_quantile(3, |j| Matched::new(comps[j].0, comps[j].1, comps[j].2), p, z);
                 let f: f64 = comps.iter().map(|&(w, mu, sd)| w * normal_cdf((q - mu) / sd)).sum();
                 assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
                 assert!(evals <= 16, "{evals} evaluations for {comps:?}, p = {p}");
@@ -615,7 +672,7 @@ mod tests {
             *c = (0.05 / 15.0, 0.30 - 0.004 * j as f64, 0.02 + 0.002 * j as f64);
         }
         for (p, z) in [(0.05, -Z90), (0.5, 0.0), (0.95, Z90)] {
-            let (q, evals) = solve_quantile(16, |j| comps[j], p, z);
+            let (q, evals) = solve_quantile(16, |j| Matched::new(comps[j].0, comps[j].1, comps[j].2), p, z);
             let f: f64 = comps.iter().map(|&(w, mu, sd)| w * normal_cdf((q - mu) / sd)).sum();
             assert!((f - p).abs() < 1e-6, "F(q) = {f} for p = {p}");
             assert!(evals <= 8, "{evals} evaluations for the settled mixture, p = {p}");

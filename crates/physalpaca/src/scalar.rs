@@ -4,8 +4,9 @@ use nalgebra::RealField;
 
 /// A floating-point scalar the crate computes in: `f32` or `f64`.
 ///
-/// All transcendental functions go through `libm` (nalgebra's `libm-force`),
-/// so a firmware build and the Python wheel compute the same bits.
+/// All transcendental functions go through `libm` (nalgebra's `libm-force`)
+/// or the crate's own IEEE-only forms ([`exp_nonpositive`], the network's
+/// `tanh`), so a firmware build and the Python wheel compute the same bits.
 pub trait Real: RealField + Copy + Persist {
     /// A literal from an `f64` constant (rounding for `f32`).
     fn lit(x: f64) -> Self;
@@ -96,4 +97,14 @@ pub(crate) fn check_all_finite<T: Real, R: nalgebra::Dim, C: nalgebra::Dim, S: n
 pub(crate) fn wrap_angle<T: Real>(a: T) -> T {
     let two_pi = T::two_pi();
     a - two_pi * ((a + T::pi()) / two_pi).floor()
+}
+
+/// `exp(x)` for `x ≤ 0` in `f64` and rounded once to `T`: the crate's
+/// branch-free exponential (within a few ulp of libm's, 0 below −700),
+/// for the run-length weights `exp(log w − max)` and the normal density of
+/// the read-out's quantiles, where libm's `exp` was the largest single cost
+/// of a K = 16 force-space step with its read-out
+/// (`cargo run --release -p physalpaca-benches --example force_readout`).
+pub(crate) fn exp_nonpositive<T: Real>(x: T) -> T {
+    T::lit(crate::mlp::exp_nonpositive(x.widen()))
 }
