@@ -178,6 +178,11 @@ fn mixture_quantiles<T: Real, const Q: usize>(
     comp: impl Fn(usize) -> (T, T, T, T),
     quantiles: [(T, T); Q],
 ) -> [T; Q] {
+    if n == 1 {
+        // One component: its own quantiles, as `solve_quantile` gives them.
+        let c = matched_component(comp(0));
+        return quantiles.map(|(_, z)| c.mu + z * c.sd);
+    }
     if n <= MATCHED_TABLE {
         let mut table = [Matched { w: T::zero(), mu: T::zero(), sd: T::one(), inv_sd: T::one() }; MATCHED_TABLE];
         for (j, slot) in table.iter_mut().enumerate().take(n) {
