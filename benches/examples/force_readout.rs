@@ -2,7 +2,8 @@
 //! K = 16 `ForceSpaceEstimator` over a noisy 1000-transition run, timing in
 //! turn the update alone, then each read-out that `run` and the controller
 //! make after it (the physical estimate with its medians and 90% intervals,
-//! the friction medians, the one-step prediction's 90% intervals):
+//! the friction medians, the one-step prediction's 90% intervals, the
+//! next state with its covariance):
 //!
 //! ```sh
 //! cargo run --release -p physalpaca-benches --example force_readout [rounds]
@@ -34,6 +35,7 @@ fn pass(data: &[Transition<f64>], part: usize) -> f64 {
             1 => acc += est.physical().map_or(0.0, |e| e.pole_mass_median + e.pole_mass_interval.0),
             2 => acc += est.friction().map_or(0.0, |f| f.cart_friction),
             3 => acc += est.prediction_interval90().map_or(0.0, |i| i[0].0),
+            4 => acc += est.predict(&t.next_state, t.force).map_or(0.0, |(s, _)| s[0]),
             _ => {}
         }
     }
@@ -52,7 +54,7 @@ fn main() {
             next_state: add_noise(&t.next_state, 1e-3, &mut rng),
         })
         .collect();
-    let names = ["update", "+ physical()", "+ friction()", "+ prediction_interval90()"];
+    let names = ["update", "+ physical()", "+ friction()", "+ prediction_interval90()", "+ predict()"];
     let mut times = vec![Vec::new(); names.len()];
     for _ in 0..rounds {
         for (part, t) in times.iter_mut().enumerate() {

@@ -5,7 +5,7 @@ use nalgebra::RealField;
 /// A floating-point scalar the crate computes in: `f32` or `f64`.
 ///
 /// All transcendental functions go through `libm` (nalgebra's `libm-force`)
-/// or the crate's own IEEE-only forms ([`exp_nonpositive`], the network's
+/// or the crate's own IEEE-only forms (`exp_nonpositive`, the network's
 /// `tanh`), so a firmware build and the Python wheel compute the same bits.
 pub trait Real: RealField + Copy + Persist {
     /// A literal from an `f64` constant (rounding for `f32`).
