@@ -313,18 +313,9 @@ impl<T: Real, I: Identifier<T>> Controller<T, I> {
             return Err(invalid("controller gain"));
         }
         for e in [state.current, state.design] {
-            let v = [
-                e.pole_mass,
-                e.pole_length,
-                e.pole_mass_std,
-                e.pole_length_std,
-                e.pole_mass_median,
-                e.pole_length_median,
-            ];
-            if !(v.iter().all(|x| x.finite() && *x >= T::zero())
-                && e.pole_mass > T::zero()
-                && e.pole_length > T::zero())
-            {
+            // What an identifier's estimate must be to be used, with spreads
+            // that are not negative.
+            if crate::identify::plausible(e).is_none() || e.pole_mass_std < T::zero() || e.pole_length_std < T::zero() {
                 return Err(invalid("controller estimate"));
             }
         }

@@ -54,6 +54,12 @@ fn a_restored_controller_continues_bit_for_bit() {
             let state: ControllerState<f64> = serde_json::from_value(v).unwrap();
             assert!(b.set_state(state).unwrap_err().to_string().contains("controller settings"));
             assert_eq!(b.state(), before);
+            // So is an estimate the design cannot use (a zero median length).
+            let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+            v["design"]["pole_length_median"] = 0.0.into();
+            let state: ControllerState<f64> = serde_json::from_value(v).unwrap();
+            assert!(b.set_state(state).unwrap_err().to_string().contains("controller estimate"));
+            assert_eq!(b.state(), before);
         })
         .unwrap()
         .join()
