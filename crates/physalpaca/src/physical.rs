@@ -172,18 +172,15 @@ pub(crate) fn mixture_interval90_median<T: Real>(n: usize, comp: impl Fn(usize) 
 const MATCHED_TABLE: usize = 32;
 
 /// The quantiles `(p, z_p)` of the mixture of `comp`'s components, each
-/// matched ([`matched_component`]) once when `n` fits a table.
+/// matched ([`matched_component`]) once when there are several and they fit
+/// a table.
 fn mixture_quantiles<T: Real, const Q: usize>(
     n: usize,
     comp: impl Fn(usize) -> (T, T, T, T),
     quantiles: [(T, T); Q],
 ) -> [T; Q] {
-    if n == 1 {
-        // One component: its own quantiles, as `solve_quantile` gives them.
-        let c = matched_component(comp(0));
-        return quantiles.map(|(_, z)| c.mu + z * c.sd);
-    }
-    if n <= MATCHED_TABLE {
+    // One component needs no table: `solve_quantile` reads it once.
+    if n > 1 && n <= MATCHED_TABLE {
         let mut table = [Matched { w: T::zero(), mu: T::zero(), sd: T::one(), inv_sd: T::one() }; MATCHED_TABLE];
         for (j, slot) in table.iter_mut().enumerate().take(n) {
             *slot = matched_component(comp(j));
