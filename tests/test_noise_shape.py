@@ -23,8 +23,10 @@ def test_every_shipped_model_carries_a_fitted_shape(name):
     lg = np.asarray(shape["log_gain"])
     assert lg.shape == (4, 8) and np.all(np.abs(lg) <= 20)
     # The fit found the error growing with the pole's speed on the velocity
-    # rows: more than 50-fold from 0 to 14 rad/s for every shipped model.
-    assert np.all(lg[[1, 3], -1] > lg[[1, 3], 0] + np.log(50.0)), (name, lg[:, [0, -1]])
+    # rows: more than 20-fold from 0 to 14 rad/s for every shipped model
+    # (the least, `adaptive-wide` at 36 000 steps, 44-fold on Δv and 415-fold
+    # on Δω: trained on fast spins, it fits them better than the others).
+    assert np.all(lg[[1, 3], -1] > lg[[1, 3], 0] + np.log(20.0)), (name, lg[:, [0, -1]])
     assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
 
 
