@@ -23,10 +23,17 @@ def test_every_shipped_model_carries_a_fitted_shape(name):
     lg = np.asarray(shape["log_gain"])
     assert lg.shape == (4, 8) and np.all(np.abs(lg) <= 20)
     # The fit found the error growing with the pole's speed on the velocity
-    # rows: more than 20-fold from 0 to 14 rad/s for every shipped model
-    # (the least, `adaptive-wide` at 36 000 steps, 44-fold on Δv and 415-fold
-    # on Δω: trained on fast spins, it fits them better than the others).
-    assert np.all(lg[[1, 3], -1] > lg[[1, 3], 0] + np.log(20.0)), (name, lg[:, [0, -1]])
+    # rows from 0 to 14 rad/s, for every shipped model: more than 20-fold on
+    # Δω and 2-fold on Δv (the least, `adaptive-wide`, fitted under its own
+    # unknown noise scale: 30-fold and 2.9-fold; trained on fast spins, it
+    # fits them better than the others, which grow 700- to 50 000-fold).
+    assert lg[3, -1] > lg[3, 0] + np.log(20.0), (name, lg[:, [0, -1]])
+    assert lg[1, -1] > lg[1, 0] + np.log(2.0), (name, lg[:, [0, -1]])
+    if physalpaca.Estimator.pretrained(name).noise == "scaled":
+        # Fitted under the model's own unknown scale, the shape carries no
+        # level of the training noise (fitted with known noise it had gains
+        # of 3-4 at rest on every row, which tilted the prior-to-noise ratio).
+        assert np.all(np.abs(lg[:, 0]) < np.log(1.5)), (name, lg[:, 0])
     assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
 
 

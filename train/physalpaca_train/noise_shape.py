@@ -15,7 +15,8 @@ recipe, ``export.config_from_metadata``), with runs of ``--steps``
 transitions and initial speeds of at least |v| ≤ 3, |ω| ≤ 10 so that the
 fast spins of long runs are seen (under the training excitation only; the
 held-out excitations of ``physalpaca_train.calibration`` stay unseen). The
-estimator runs with ``noise="known"``, K = 1 and no shape, and for
+estimator runs with the file's own noise model (``noise="known"`` or the
+unknown scale it was trained with), K = 1 and no shape, and for
 transitions ``START`` on, row i's standardized squared error
 ``z_i = e_i² / C_ii`` (C the predictive covariance) is regressed on |ω| by
 maximum likelihood: ``e_i ~ N(0, g_i(|ω|)·C_ii)``, i.e. the convex problem
@@ -132,7 +133,12 @@ def fit(path: Path, tasks: int = 128, steps: int = 300, seed: int = 17, log=prin
 
     meta = read_metadata(path)
     batch = fit_tasks(meta, tasks, steps, seed)
-    opts = dict(noise="known", max_hypotheses=1)
+    # The model's own noise model (the file's default): with an unknown
+    # noise scale the errors are standardized by the online scale, so the
+    # shape is the growth with |ω| alone, not the level of the training
+    # noise range (which the scale learns, and which in Σ_ε alone would
+    # change the prior-to-noise ratio the model was trained with).
+    opts = dict(max_hypotheses=1)
     est = physalpaca.Estimator.from_file(path, noise_shape="none", **opts)
     log_gain = np.zeros((4, len(KNOTS)))
     w, z = standardized_errors(est, batch)
