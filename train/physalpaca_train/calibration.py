@@ -378,6 +378,10 @@ def methods(q: float) -> dict:
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
         "adaptive-wide scaled": ("adaptive-wide", {**det, **sc}),
         "adaptive-wide K=1 scaled": ("adaptive-wide", sc),
+        # The scale plugged into the θ update: the prior of θ stays in θ's
+        # units whatever the noise (design §6), which the clean tables of
+        # `quality` favour (docs/quality.md, train/README.md).
+        "adaptive-wide plug-in": ("adaptive-wide", {**det, "noise": "plugin"}),
         "adaptive-friction known": ("adaptive-friction", {**det, **kn}),
         "adaptive-friction scaled": ("adaptive-friction", {**det, **sc}),
         "nominal-ls known": ("nominal-ls", {**det, **kn}),
@@ -1312,6 +1316,7 @@ def reading(res: dict, at, counts: dict) -> str:
     fr_sharp = lambda c: c.friction and c.sigma <= 3e-3  # noqa: E731
     rod = lambda c: c.rod  # noqa: E731
     sc, kn, q16, ws = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}", "adaptive-wide scaled"
+    wp = "adaptive-wide plug-in"
     k1k, k1s, k1q = "adaptive K=1 known", "adaptive K=1 scaled", f"adaptive K=1 scaled + q={q:g}"
     fa_met = [c.name for c, r in conds if r[sc]["false_alarms_per_1000"] <= TARGETS["fa"]]
     by, ranges = res["by_speed"], res["state_ranges"]
@@ -1538,7 +1543,10 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{span(vals(ws, 'false_alarms_per_1000', fr_low), f1)} alarms / 1000 (`{sc}`: "
         f"{span(vals(sc, 'false_alarms_per_1000', fr_low), f1)}) and is {span(vals(ws, f'mp@{n1}', fr), pct)} off in "
         f"m_p (`{sc}`: {span(vals(sc, f'mp@{n1}', fr), pct)}); on the frictionless point mass it is "
-        f"{span(vals(ws, f'mp@{n1}', plain), pct)} off (`{sc}`: {span(vals(sc, f'mp@{n1}', plain), pct)}).",
+        f"{span(vals(ws, f'mp@{n1}', plain), pct)} off (`{sc}`: {span(vals(sc, f'mp@{n1}', plain), pct)}). "
+        f"With the scale plugged into the θ update (`{wp}`): false alarms met in {met(wp, 'false_alarms_per_1000')}, "
+        f"one-step coverage in {met(wp, 'cov90')}, half-widths in {met(wp, 'hw')}, errors after {n1} in "
+        f"{met(wp, 'err')} (`{ws}`: {met(ws, 'cov90')}, {met(ws, 'hw')} and {met(ws, 'err')}).",
         f"- **Errors after {n1} ≤ 3% (5% with friction): met by `{sc}` on the point-mass conditions without "
         f"friction** ({span(vals(sc, f'mp@{n1}', plain), pct)} m_p, {span(vals(sc, f'l@{n1}', plain), pct)} l), "
         f"**missed with unmodelled friction** ({span(vals(sc, f'mp@{n1}', fr), pct)} m_p, signed median "
