@@ -416,6 +416,8 @@ def tracking_methods(q: float, hypotheses: int) -> dict:
                                                                            "noise": noise, **extra})
     out[f"adaptive-wide K={hypotheses} scaled, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
                                                                             "noise": "scaled"})
+    out[f"adaptive-wide K={hypotheses} plug-in, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
+                                                                             "noise": "plugin"})
     out[f"force-physics K={hypotheses} scaled"] = (FORCE, {"max_hypotheses": hypotheses})
     return out
 
@@ -1486,7 +1488,12 @@ def reading(res: dict, at, counts: dict) -> str:
         + " (a wider window sums more young hypotheses into change_prob = P(r ≤ w)).",
         f"- **Switch runs ({'met' if switch_met else 'missed'} at σ = 1e-2 by the shipped `{sc}`: "
         f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed; `{ws}`, trained over σ ∈ [1e-3, 1e-2]: "
-        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain']['missed'])}).** At σ = 1e-3 every tracking method "
+        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain']['missed'])}; with the scale plugged in, "
+        f"`adaptive-wide K={K} plug-in, plain`: {pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain']['missed'])}, "
+        f"{pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain'][f'mp@+{AFTER}'])} / "
+        f"{pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain'][f'l@+{AFTER}'])} (m_p / l) off {AFTER} after, "
+        f"against {pct(noisy_sw[f'adaptive-wide K={K} scaled, plain'][f'mp@+{AFTER}'])} / "
+        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain'][f'l@+{AFTER}'])}).** At σ = 1e-3 every tracking method "
         f"(plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, K = 16) detects with median delay "
         f"{span([m['median_delay'] for m in tracking.values()], f0)} "
         f"(the first transition with the new pole is delay 0), misses {span([m['missed'] for m in tracking.values()], pct)} "

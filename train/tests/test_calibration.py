@@ -94,7 +94,8 @@ def test_switch_drift_and_sweep_report_what_the_page_shows(quick):
         assert check["defaults"][key] == calibration.DEFAULTS[key]
     assert check["best"]["tasks"] == res["tasks"]
     tracked = calibration.tracking_methods(res["q"], calibration.K)
-    assert len(tracked) == 8 and f"force-physics K={calibration.K} scaled" in tracked
+    assert len(tracked) == 9 and f"force-physics K={calibration.K} scaled" in tracked
+    assert f"adaptive-wide K={calibration.K} plug-in, plain" in tracked
     assert set(res["switch"]) == set(tracked) | set(calibration.inverse_ls_variants())
     assert len(res["drift"]) == 2 * len(tracked)
     # The force-space rows are judged on their own 2-dimensional predictive.
