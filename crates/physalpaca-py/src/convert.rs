@@ -129,9 +129,22 @@ where
     runs.into_iter().enumerate().map(|(i, r)| r.map_err(|(k, e)| at_step(py, Some(i), k, e))).collect()
 }
 
+/// The slices `part(run)` of every run, one after the other, copied in
+/// parallel (rayon) into one zeroed array, whose pages are touched first by
+/// the copying threads. Every run holds the same number of entries.
+pub fn concat<R: Sync, T: Copy + Default + Send + Sync>(runs: &[R], part: impl Fn(&R) -> &[T] + Sync) -> Vec<T> {
+    use rayon::prelude::*;
+    let each = runs.first().map_or(0, |r| part(r).len());
+    let mut all = vec![T::default(); each * runs.len()];
+    if each > 0 {
+        all.par_chunks_mut(each).zip(runs.par_iter()).for_each(|(to, r)| to.copy_from_slice(part(r)));
+    }
+    all
+}
+
 /// Declares a run's output struct (`name`) from one table of its fields:
 /// the field, its element type, the key of `run`'s dict and the shape of
-/// one step's entry; the capacity, `extend` and `into_dict` follow from it.
+/// one step's entry; the capacity, `concat` and `into_dict` follow from it.
 macro_rules! run_out {
     ($name:ident; $($field:ident: $ty:ty => $key:literal [$($dim:expr),*];)*) => {
         /// The per-step outputs of a run, flat (row-major per step).
@@ -144,8 +157,11 @@ macro_rules! run_out {
                 Self { $($field: Vec::with_capacity(<[usize]>::iter(&[$($dim),*]).product::<usize>() * t),)* }
             }
 
-            fn extend(&mut self, other: Self) {
-                $(self.$field.extend(other.$field);)*
+            /// The tasks' outputs in task order (`run_batch`), each field
+            /// copied into one array in parallel: a serial copy, and the page
+            /// faults of its fresh array, held 2 cores to 1.75x one core.
+            fn concat(runs: &[Self]) -> Self {
+                Self { $($field: crate::convert::concat(runs, |r| &r.$field),)* }
             }
 
             /// The dict of `run` (`lead = [T]`) or `run_batch` (`lead = [N, T]`).

@@ -866,11 +866,7 @@ impl Estimator {
     fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
         let (s, f, n, t) = read_batch(&states, &forces)?;
         let runs = run_tasks(py, &self.inner, (&s, &f, n, t), |e, s, f| run_task(&mut **e, s, f))?;
-        let mut all = RunOut::with_capacity(n * t);
-        for out in runs {
-            all.extend(out);
-        }
-        all.into_dict(py, &[n, t])
+        py.detach(|| RunOut::concat(&runs)).into_dict(py, &[n, t])
     }
 
     /// `(Phi (4, N), b (4,))`: the model's features at `state`, `force`.

@@ -457,11 +457,7 @@ impl ForceSpaceEstimator {
     fn run_batch<'py>(&self, py: Python<'py>, states: Arr<'py>, forces: Arr<'py>) -> PyResult<Bound<'py, PyDict>> {
         let (s, f, n, t) = read_batch(&states, &forces)?;
         let runs = run_tasks(py, &self.inner, (&s, &f, n, t), |e, s, f| run_task(&mut **e, s, f))?;
-        let mut all = ForceRunOut::with_capacity(n * t);
-        for out in runs {
-            all.extend(out);
-        }
-        all.into_dict(py, &[n, t])
+        py.detach(|| ForceRunOut::concat(&runs)).into_dict(py, &[n, t])
     }
 
     /// The current belief `(mean (P,), cov (P, P))` of
