@@ -16,7 +16,8 @@ mod format;
 
 #[allow(unused_imports)] // `format` reads them through `super`
 use contract::{
-    Activation, FloorExpr, Layer, Model, NoiseShape, PhysicalFloor, SHAPE_KNOTS, ShapeExpr, TrainedNoise, Variant,
+    Activation, FloorExpr, Layer, Model, NoiseShape, PhysicalFloor, RunNoise, SHAPE_KNOTS, ShapeExpr, TrainedNoise,
+    Variant,
 };
 
 use std::fmt::Write as _;
@@ -95,7 +96,8 @@ fn main() {
             "        {name:?} => Some(Model {{ variant: {}, activation: {}, \
              dt: {:?}, m_c: {:?}, g: {:?}, l_est: {:?}, layers: [{layers}], \
              input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-             noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, physical_floor: {}, metadata: {:?} }}),",
+             noise_cov: {:?}, theta_guess: {:?}, noise: {}, run_noise: RunNoise::{}, noise_shape: {}, physical_floor: {}, \
+             metadata: {:?} }}),",
             variant_path(m.variant),
             activation_path(m.activation),
             m.dt,
@@ -107,6 +109,7 @@ fn main() {
             m.noise_cov,
             m.theta_guess,
             noise_path(m.noise),
+            m.run_noise.ident(),
             ShapeExpr(&m.noise_shape, "NoiseShape"),
             FloorExpr(&m.physical_floor, "PhysicalFloor"),
             m.metadata

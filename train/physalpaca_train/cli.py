@@ -39,6 +39,7 @@ DELEGATED = {
     "force-space": ("physalpaca_train.force_space", "every estimator under lag and Coulomb friction: force_space.md"),
     "noise-shape": ("physalpaca_train.noise_shape", "fit a model's state-dependent noise into its file"),
     "physical-floor": ("physalpaca_train.physical_floor", "fit a model's systematic m_p and l error into its file"),
+    "noise-form": ("physalpaca_train.noise_form", "choose how a learned noise scale runs (conjugate or plug-in)"),
     "recipe-check": ("physalpaca_train.recipe_check", "trained files side by side: clean tables and held-out targets"),
 }
 

@@ -43,8 +43,10 @@ OPTIONAL_RECIPE_KEYS = ("noise_model", "scale_prior", "task_options")
 #: Written after training, each the estimator's default (docs/weights.md):
 #: ``noise_shape`` by ``physalpaca-train noise-shape`` (the fitted
 #: state-dependent noise), ``physical_floor`` by ``physalpaca-train
-#: physical-floor`` (the fitted systematic error of the physical read-out).
-OPTIONAL_FITTED_KEYS = ("noise_shape", "physical_floor")
+#: physical-floor`` (the fitted systematic error of the physical read-out),
+#: ``run_noise_model`` by ``physalpaca-train noise-form`` (how a learned
+#: noise scale runs: the trained conjugate form or plugged in).
+OPTIONAL_FITTED_KEYS = ("noise_shape", "physical_floor", "run_noise_model")
 OPTIONAL_METADATA_KEYS = OPTIONAL_COUNT_KEYS + OPTIONAL_RECIPE_KEYS + OPTIONAL_FITTED_KEYS
 #: TrainConfig fields recorded under ``task_options`` when not the default.
 TASK_OPTIONS = ("horizon", "max_context", "noise_std_range", "friction_zero_prob", "initial_speed",
@@ -245,6 +247,9 @@ def read_metadata(path) -> dict:
                            "when scaled")
     if "scale_prior" in obj and sorted(obj["scale_prior"]) != ["discount", "rate", "shape"]:
         raise WeightsError(f"metadata scale_prior must be {{shape, rate, discount}}, got {obj['scale_prior']!r}")
+    if "run_noise_model" in obj and (model != "scaled" or obj["run_noise_model"].get("model") not in ("scaled", "plugin")):
+        raise WeightsError(f"metadata run_noise_model must be {{model: scaled or plugin, ...}} on a file trained with "
+                           f"noise_model scaled, got {obj['run_noise_model']!r} on {model!r}")
     unknown = set(obj.get("task_options", {})) - set(TASK_OPTIONS)
     if unknown:
         raise WeightsError(f"metadata task_options: unknown {sorted(unknown)}")

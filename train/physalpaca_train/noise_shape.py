@@ -211,13 +211,13 @@ def fit_args(argv: list) -> list:
     return out
 
 
-def fit_parser(command: str, doc: str, steps: int, seed: int) -> argparse.ArgumentParser:
+def fit_parser(command: str, doc: str, steps: int, seed: int, tasks: int = 128) -> argparse.ArgumentParser:
     """The arguments of a ``physalpaca-train`` command that fits a key into a
-    weights file (``noise-shape``, ``physical-floor``): the file, the fit's
+    weights file (``noise-shape``, ``physical-floor``, ``noise-form``): the file, the fit's
     rollouts and seed, ``--dry-run`` and ``--plot``."""
     p = argparse.ArgumentParser(prog=f"physalpaca-train {command}", description=doc.split("\n\n")[0])
     p.add_argument("--weights", type=Path, required=True, help="the .safetensors file to fit (and write)")
-    p.add_argument("--tasks", type=int, default=128, help="rollouts of the fit (default 128)")
+    p.add_argument("--tasks", type=int, default=tasks, help=f"rollouts of the fit (default {tasks})")
     p.add_argument("--steps", type=int, default=steps, help=f"transitions per rollout (default {steps})")
     p.add_argument("--seed", type=int, default=seed)
     p.add_argument("--dry-run", action="store_true", help="print the fit, write nothing to the file")

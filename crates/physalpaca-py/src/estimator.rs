@@ -1009,8 +1009,9 @@ impl Estimator {
     fn noise_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         self.est().noise_cov().to_pyarray(py)
     }
-    /// The observation-noise model: `"known"` (the model's Σ_ε) or
-    /// `"scaled"` (an unknown scale, Student-t predictive).
+    /// The observation-noise model: `"known"` (the model's Σ_ε),
+    /// `"scaled"` (an unknown scale, Student-t predictive) or `"plugin"`
+    /// (the same scale plugged into the θ update).
     #[getter]
     fn noise(&self) -> &'static str {
         match self.est().noise_model() {

@@ -35,7 +35,8 @@ use crate::posterior::{NoiseModel, Posterior, Prediction};
 use crate::scalar::{check_all_finite, check_finite};
 use crate::simd::KernelPath;
 use crate::weights::{
-    BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS, TrainedNoise, Variant,
+    BUILTIN, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, RunNoise, SHAPE_KNOTS, TrainedNoise,
+    Variant,
 };
 use crate::{Error, Real, Result, State};
 
@@ -266,9 +267,14 @@ impl<T: NetScalar, S: AsRef<[f32]>, M, const K: usize> Estimator<T, S, M, K> {
         } else {
             Belief::Net(run_length_belief(mean, cov, noise, config)?)
         };
-        // The noise model the file was meta-trained with is the default.
+        // The noise model the file was meta-trained with is the default, its
+        // scale plugged in where the file says so (`run_noise_model`).
         if let TrainedNoise::Scaled { shape, rate, discount } = model.noise {
-            let recorded = NoiseModel::Scaled { shape: T::lit(shape), rate: T::lit(rate), discount: T::lit(discount) };
+            let (shape, rate, discount) = (T::lit(shape), T::lit(rate), T::lit(discount));
+            let recorded = match model.run_noise {
+                RunNoise::AsTrained => NoiseModel::Scaled { shape, rate, discount },
+                RunNoise::PlugIn => NoiseModel::PlugIn { shape, rate, discount },
+            };
             on_belief!(&mut belief, p => p.set_noise_model(recorded))?;
         }
         let net = T::Store::new(&Self::borrow_mlp(&model));

@@ -221,6 +221,49 @@ fn the_recorded_likelihood_is_the_estimators_noise_model() {
 }
 
 #[test]
+fn a_recorded_plug_in_form_is_the_default_and_only_on_a_learned_scale() {
+    use physalpaca::posterior::NoiseModel;
+    use physalpaca::weights::RunNoise;
+    let v = "adaptive";
+    let t = tensors(v, 5);
+    let mut m = metadata(v);
+    m["noise_model"] = json!("scaled");
+    m["scale_prior"] = json!({"shape": 3.0, "rate": 2.5, "discount": 0.9});
+    let as_trained = weights::from_bytes(&encode(&t, &m, "F32")).unwrap();
+    assert_eq!(as_trained.run_noise, RunNoise::AsTrained);
+    m["run_noise_model"] = json!({"model": "plugin", "command": "physalpaca-train noise-form --weights x",
+                                  "log_score": {"scaled": 3.1, "plugin": 3.2}});
+    let plug = weights::from_bytes(&encode(&t, &m, "F32")).unwrap();
+    assert_eq!(plug.run_noise, RunNoise::PlugIn);
+    let est = Estimator::<f64, _, _>::new(plug.clone()).unwrap();
+    assert_eq!(est.noise_model(), NoiseModel::PlugIn { shape: 3.0, rate: 2.5, discount: 0.9 });
+    // The compiled-in form carries it too.
+    let mut src = String::new();
+    weights::write_static_model(&plug, "plug", &mut src).unwrap();
+    assert!(src.contains("run_noise: ::physalpaca::weights::RunNoise::PlugIn"), "{src:.200}");
+    for (value, needle) in [
+        (json!("plugin"), "must be an object"),
+        (json!({"model": "laplace"}), "unknown run_noise_model.model `laplace` (expected scaled or plugin)"),
+        (json!({"model": 3}), "needs `model`"),
+        (json!({"command": "x"}), "needs `model`"),
+        (json!({"model": "plugin", "command": 1}), "`run_noise_model.command` must be a string"),
+        (json!({"model": "plugin", "log_score": 1}), "`run_noise_model.log_score` must be an object"),
+        (json!({"model": "plugin", "wind": 1}), "unknown key `wind` in metadata `run_noise_model`"),
+    ] {
+        let mut bad = m.clone();
+        bad["run_noise_model"] = value;
+        refused(&encode(&t, &bad, "F32"), needle);
+    }
+    // A file trained with known noise has no scale to plug in.
+    let mut known = metadata(v);
+    known["run_noise_model"] = json!({"model": "plugin"});
+    refused(&encode(&t, &known, "F32"), "`run_noise_model` needs noise_model `scaled`");
+    // The conjugate form, recorded as chosen, is the trained one.
+    m["run_noise_model"] = json!({"model": "scaled"});
+    assert_eq!(weights::from_bytes(&encode(&t, &m, "F32")).unwrap().run_noise, RunNoise::AsTrained);
+}
+
+#[test]
 fn refuses_truncated_and_hostile_files() {
     let good = valid("alpaca");
     // Every prefix of the file is refused, none panics.

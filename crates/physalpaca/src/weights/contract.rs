@@ -134,6 +134,33 @@ pub enum TrainedNoise {
     },
 }
 
+/// How an estimator built from a model runs a learned noise scale by
+/// default: the metadata's optional `run_noise_model` key, chosen after
+/// training by `physalpaca-train noise-form` on tuning runs
+/// (`docs/weights.md`). Only a model trained with
+/// [`TrainedNoise::Scaled`] may plug its scale in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RunNoise {
+    /// The likelihood the model was trained with (no `run_noise_model` key,
+    /// or its `model` `"scaled"`).
+    #[default]
+    AsTrained,
+    /// The trained scale prior, plugged into the θ update
+    /// ([`crate::posterior::NoiseModel::PlugIn`]; `"plugin"`).
+    PlugIn,
+}
+
+impl RunNoise {
+    /// The variant's identifier, for the generated code of a compiled-in
+    /// model (`build.rs`, [`super::write_static_model`]).
+    pub(crate) const fn ident(self) -> &'static str {
+        match self {
+            Self::AsTrained => "AsTrained",
+            Self::PlugIn => "PlugIn",
+        }
+    }
+}
+
 /// Knots of a [`NoiseShape`].
 pub const SHAPE_KNOTS: usize = 8;
 
@@ -269,6 +296,8 @@ pub struct Model<S, M> {
     pub theta_guess: [f32; 2],
     /// The likelihood of the meta-loss, and so the estimator's default noise model.
     pub noise: TrainedNoise,
+    /// Whether the estimator's default plugs the learned scale in instead.
+    pub run_noise: RunNoise,
     /// The state-dependent noise fitted to the model, if any (the
     /// estimator's default: [`NoiseShape`]).
     pub noise_shape: Option<NoiseShape>,

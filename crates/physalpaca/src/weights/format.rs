@@ -19,7 +19,7 @@ use safetensors::{Dtype, SafeTensors};
 use serde_json::{Map, Value};
 
 use super::{
-    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, SHAPE_KNOTS,
+    Activation, FORMAT_VERSION, HIDDEN, INPUT, Layer, Model, N_PHI, NoiseShape, PhysicalFloor, RunNoise, SHAPE_KNOTS,
     TrainedNoise, Variant,
 };
 
@@ -52,7 +52,7 @@ const META_KEYS: [&str; 19] = [
 /// Metadata keys a file may have: the first two recorded by distributed
 /// training, the others by a recipe that leaves the defaults
 /// (`docs/weights.md`).
-const OPTIONAL_META_KEYS: [&str; 7] = [
+const OPTIONAL_META_KEYS: [&str; 8] = [
     "world_size",
     "effective_batch_tasks",
     "noise_model",
@@ -60,6 +60,7 @@ const OPTIONAL_META_KEYS: [&str; 7] = [
     "task_options",
     "noise_shape",
     "physical_floor",
+    "run_noise_model",
 ];
 
 /// The integer-valued optional keys.
@@ -89,6 +90,7 @@ struct Meta {
     g: f64,
     l_est: f64,
     noise: TrainedNoise,
+    run_noise: RunNoise,
     noise_shape: Option<NoiseShape>,
     physical_floor: Option<PhysicalFloor>,
 }
@@ -218,6 +220,7 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
     }
     text(m, "command")?;
     let noise = check_noise(m)?;
+    let run_noise = check_run_noise(m, noise)?;
     if let Some(t) = m.get("task_options") {
         let t = t.as_object().ok_or("metadata `task_options` must be an object")?;
         for (key, v) in t {
@@ -234,6 +237,7 @@ fn check_meta(m: &Map<String, Value>) -> Result<Meta, String> {
     let physical_floor = check_floor(m, variant)?;
     Ok(Meta {
         noise,
+        run_noise,
         noise_shape,
         physical_floor,
         variant,
@@ -333,6 +337,37 @@ fn check_noise(m: &Map<String, Value>) -> Result<TrainedNoise, String> {
         ("scaled", None) => Err("metadata `noise_model` `scaled` needs `scale_prior`".into()),
         (other, _) => Err(format!("unknown noise_model `{other}` (expected one of known, scaled)")),
     }
+}
+
+/// The run-time form of a learned scale: `run_noise_model`
+/// {`model`: `"scaled"` or `"plugin"`, `command`, `log_score`}, only on a
+/// model trained with `noise_model` `scaled`.
+fn check_run_noise(m: &Map<String, Value>, noise: TrainedNoise) -> Result<RunNoise, String> {
+    let Some(v) = m.get("run_noise_model") else { return Ok(RunNoise::AsTrained) };
+    let o = v.as_object().ok_or("metadata `run_noise_model` must be an object {model, command, log_score}")?;
+    for key in o.keys() {
+        if !["model", "command", "log_score"].contains(&key.as_str()) {
+            return Err(format!(
+                "unknown key `{key}` in metadata `run_noise_model` (expected model, command, log_score)"
+            ));
+        }
+    }
+    if o.get("command").is_some_and(|c| !c.is_string()) {
+        return Err("metadata `run_noise_model.command` must be a string".into());
+    }
+    if o.get("log_score").is_some_and(|s| !s.is_object()) {
+        return Err("metadata `run_noise_model.log_score` must be an object".into());
+    }
+    let form = match o.get("model").and_then(Value::as_str) {
+        Some("scaled") => RunNoise::AsTrained,
+        Some("plugin") => RunNoise::PlugIn,
+        Some(other) => return Err(format!("unknown run_noise_model.model `{other}` (expected scaled or plugin)")),
+        None => return Err("metadata `run_noise_model` needs `model` (a string: scaled or plugin)".into()),
+    };
+    if !matches!(noise, TrainedNoise::Scaled { .. }) {
+        return Err("metadata `run_noise_model` needs noise_model `scaled` (a learned scale to run)".into());
+    }
+    Ok(form)
 }
 
 /// The header cap and the first look at a file, before the framing is
@@ -440,6 +475,7 @@ pub fn parse(bytes: &[u8]) -> Result<Model<Vec<f32>, String>, String> {
         noise_cov,
         theta_guess,
         noise: meta.noise,
+        run_noise: meta.run_noise,
         noise_shape: meta.noise_shape,
         physical_floor: meta.physical_floor,
         metadata: meta_json.to_string(),

@@ -115,12 +115,14 @@ pub fn write_static_model<S: AsRef<[f32]>, M: AsRef<str>>(
     writeln!(
         out,
         "], input_mean: {:?}, input_std: {:?}, prior_mean: &{id}_PRIOR_MEAN, prior_cov: &{id}_PRIOR_COV, \
-         noise_cov: {:?}, theta_guess: {:?}, noise: {}, noise_shape: {}, physical_floor: {}, metadata: {:?} }}\n}}",
+         noise_cov: {:?}, theta_guess: {:?}, noise: {}, run_noise: ::physalpaca::weights::RunNoise::{}, noise_shape: {}, \
+         physical_floor: {}, metadata: {:?} }}\n}}",
         model.input_mean,
         model.input_std,
         model.noise_cov,
         model.theta_guess,
         NoisePath(model.noise),
+        model.run_noise.ident(),
         ShapeExpr(&model.noise_shape, "::physalpaca::weights::NoiseShape"),
         FloorExpr(&model.physical_floor, "::physalpaca::weights::PhysicalFloor"),
         model.metadata.as_ref()
