@@ -385,7 +385,8 @@ def test_the_force_space_medians_stay_inside_the_interval_where_the_mean_leaves_
     plant = physalpaca.CartPole(*truth, substeps=4, cart_friction=friction[0], pivot_damping=friction[1])
     clean = plant.rollout([0.0, 0.0, 0.2, 0.0], forces)
     states = clean + 1e-3 * rng.standard_normal(clean.shape)
-    est = physalpaca.ForceSpaceEstimator(max_hypotheses=16)
+    # The shared default hazard 0.01 (the physics block's own 0.001 gives the fresh hypotheses a tenth of the weight).
+    est = physalpaca.ForceSpaceEstimator(max_hypotheses=16, hazard=0.01)
     out = est.run(states, forces)
     med, mean, lo, hi = (out[k][100:] for k in ("params_median", "params_mean", "params_lo", "params_hi"))
     assert ((lo <= med) & (med <= hi)).all()
@@ -550,3 +551,25 @@ def _plain_run(seed=12, steps=120):
     forces = 4.0 * np.sin(1.3 * t) + 3.0 * np.sin(3.1 * t + 1.0)
     states = plant.rollout([0.0, 0.0, 2.0, 0.0], forces) + rng.normal(0.0, 3e-3, (steps + 1, 4))
     return states, forces
+
+
+def test_the_physics_block_runs_its_chosen_hazard_by_default(data):
+    # FORCE_HAZARD = 0.001 for the physics block (chosen by train/scripts/force_choose_hazard.py's rule);
+    # a learned basis keeps the shared default 0.01. A switch mid-run makes the hazard matter.
+    states, forces = data
+    plant = physalpaca.CartPole(pole_mass=0.45, pole_length=0.7, dt=DT, substeps=4)
+    tail = plant.rollout(states[-1], forces[:60])[1:]
+    states, forces = np.concatenate([states, tail]), np.concatenate([forces, forces[:60]])
+
+    def probs(**kw):
+        return physalpaca.ForceSpaceEstimator(max_hypotheses=16, **kw).run(states, forces)["change_prob"]
+
+    default = probs()
+    np.testing.assert_array_equal(default, probs(hazard=0.001))
+    assert np.max(np.abs(default - probs(hazard=0.01))) > 1e-3
+    np.testing.assert_array_equal(physalpaca.Estimator.pretrained("force-physics", max_hypotheses=16)
+                                  .run(states, forces)["change_prob"], default)
+    learned = physalpaca.ForceSpaceEstimator(basis="force-learned", max_hypotheses=16)
+    learned_01 = physalpaca.ForceSpaceEstimator(basis="force-learned", max_hypotheses=16, hazard=0.01)
+    np.testing.assert_array_equal(learned.run(states, forces)["change_prob"],
+                                  learned_01.run(states, forces)["change_prob"])

@@ -15,7 +15,7 @@ use physalpaca::force_basis::{
     BUILTIN_BASES, DEFAULT_LEARNED_PROCESS_NOISE, ForceBasis, LearnedForceEstimator as Learned,
 };
 use physalpaca::force_space::{
-    DEFAULT_PROCESS_NOISE, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, PoleRow, Smoothing,
+    DEFAULT_PROCESS_NOISE, FORCE_HAZARD, ForceEstimator, ForceSpaceEstimator as Core, PHYSICS_NAME, PoleRow, Smoothing,
 };
 use physalpaca::nominal::NominalModel;
 use physalpaca::posterior::NoiseModel;
@@ -265,9 +265,11 @@ fn smoothing_name(s: Smoothing) -> &'static str {
 /// with a `basis`), `cart_mass`, `gravity`, `dt`,
 /// and the options of `Estimator.pretrained` except `noise_shape` and
 /// `physical_floor`:
-/// `max_hypotheses`, `hazard`, `window`, `threshold`, `forgetting`,
+/// `max_hypotheses`, `hazard` (default 0.001, the core's `FORCE_HAZARD`,
+/// chosen for the physics block by a stated rule; with a `basis` 0.01),
+/// `window`, `threshold`, `forgetting`,
 /// `noise` (default `"scaled"`), `scale_shape`, `scale_rate`,
-/// `scale_discount`, `process_noise` (default 3e-9, the core's
+/// `scale_discount`, `process_noise` (default 1e-10, the core's
 /// `DEFAULT_PROCESS_NOISE`; with a `basis` 3e-7,
 /// `DEFAULT_LEARNED_PROCESS_NOISE`), `kernels`.
 #[pyclass(module = "physalpaca")]
@@ -374,6 +376,9 @@ impl ForceSpaceEstimator {
         let mut o = Options::from_kwargs(options)?;
         if !options.is_some_and(|o| o.contains("process_noise").unwrap_or(false)) {
             o.process_noise = if basis.is_some() { DEFAULT_LEARNED_PROCESS_NOISE } else { DEFAULT_PROCESS_NOISE };
+        }
+        if basis.is_none() && !options.is_some_and(|o| o.contains("hazard").unwrap_or(false)) {
+            o.config.hazard = FORCE_HAZARD;
         }
         let model = NominalModel::new(cart_mass, gravity, 1.0, dt).py()?;
         let basis = basis

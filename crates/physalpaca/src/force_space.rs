@@ -136,6 +136,16 @@ pub const FORCE_NOISE_COV: [f64; 4] = [1.39e-3, 0.0, 0.0, 1.20e-3];
 /// rows, 3e-9 with [`Smoothing::Whiten`] alone.
 pub const DEFAULT_PROCESS_NOISE: f64 = 1e-10;
 
+/// The hazard of the physics block's detector, [`ForceSpaceEstimator::default_change_config`]:
+/// chosen by a rule fixed before the run (`train/scripts/force_choose_hazard.py`,
+/// on tuning runs of their own seed, not the evaluation's): among the hazards
+/// 0.03, 0.01, 0.003, 0.001 and 3e-4 whose K = 16 runs meet the detection
+/// targets with a margin, the one whose 36 parameter-coverage cells lie
+/// closest to [0.80, 0.95] (ties to the larger). Distances 0.600, 0.400,
+/// 0.375, 0.350, 0.350; every hazard met the margins. The window and the
+/// threshold are [`ChangeConfig::default`]'s.
+pub const FORCE_HAZARD: f64 = 0.001;
+
 /// The transitions the cart row is summed over under [`Smoothing::Integral`].
 pub const CART_WINDOW: usize = 8;
 
@@ -813,9 +823,15 @@ impl<T: Real, const K: usize> ForceSpaceEstimator<T, K> {
     /// of [`Self::standard_prior`], [`FORCE_NOISE_COV`] under an unknown
     /// scale ([`NoiseModel::scaled`]), process noise
     /// [`DEFAULT_PROCESS_NOISE`] in the scale's units, [`Smoothing::Compensated`], [`PoleRow::Quadrature`] and
-    /// [`ChangeConfig::default`].
+    /// [`Self::default_change_config`].
     pub fn standard() -> Result<Self> {
-        Self::standard_with(ChangeConfig::default())
+        Self::standard_with(Self::default_change_config())
+    }
+
+    /// The physics block's detector settings: [`ChangeConfig::default`]
+    /// with the hazard [`FORCE_HAZARD`].
+    pub fn default_change_config() -> ChangeConfig<T> {
+        ChangeConfig { hazard: T::lit(FORCE_HAZARD), ..ChangeConfig::default() }
     }
 
     /// [`Self::standard`] with the change-detection settings `config`.
@@ -1344,6 +1360,32 @@ pub fn force_prior_from_ranges<T: Real>(
 mod tests {
     use super::*;
     use crate::excitation::Rng;
+
+    /// The physics block's defaults run [`FORCE_HAZARD`], by itself and by
+    /// name, and that hazard matters on a run with a switch.
+    #[test]
+    fn the_default_detector_runs_the_chosen_hazard() {
+        let change = |hazard: f64| ChangeConfig { hazard, ..ChangeConfig::default() };
+        let mut by_default = ForceSpaceEstimator::<f64, 16>::standard().unwrap();
+        let mut named = crate::pretrained::PretrainedForce::<f64, 16>::by_name(PHYSICS_NAME).unwrap();
+        let mut chosen = ForceSpaceEstimator::<f64, 16>::standard_with(change(FORCE_HAZARD)).unwrap();
+        let mut shared = ForceSpaceEstimator::<f64, 16>::standard_with(change(0.01)).unwrap();
+        let mut rng = Rng::new(9);
+        let mut s = State::new(0.0, 0.0, 0.4, 0.0);
+        let mut largest_gap = 0.0f64;
+        for k in 0..120 {
+            let params = if k < 60 { CartPoleParams::new(0.2, 1.2) } else { CartPoleParams::new(0.45, 0.6) };
+            let plant = CartPole::new(params.unwrap(), 0.05, 4).unwrap();
+            let f = 6.0 * (0.5 * f64::from(k)).sin() + rng.uniform_in(-2.0, 2.0);
+            let n = plant.step(&s, f).unwrap();
+            let a = by_default.update(&s, f, &n).unwrap();
+            assert_eq!(a, named.update(&s, f, &n).unwrap(), "step {k}");
+            assert_eq!(a, chosen.update(&s, f, &n).unwrap(), "step {k}");
+            largest_gap = largest_gap.max((a.change_prob - shared.update(&s, f, &n).unwrap().change_prob).abs());
+            s = n;
+        }
+        assert!(largest_gap > 1e-3, "{largest_gap}");
+    }
 
     /// A random transition of step `dt` up to fast spins (|ω| ≤ 10 rad/s),
     /// cart speeds up to `v_max`.

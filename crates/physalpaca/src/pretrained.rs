@@ -233,9 +233,16 @@ impl<T: Real, const K: usize> PretrainedForce<T, K> {
         core::iter::once(PHYSICS_NAME).chain(crate::force_basis::BUILTIN_BASES.iter().map(|(n, _)| *n))
     }
 
-    /// The estimator `name` with the default change-detection settings.
+    /// The estimator `name` with its default change-detection settings
+    /// ([`ForceSpaceEstimator::default_change_config`] for `"force-physics"`,
+    /// [`ChangeConfig::default`] with a learned basis).
     pub fn by_name(name: &str) -> Result<Self> {
-        Self::by_name_with(name, ChangeConfig::default())
+        let config = if name == PHYSICS_NAME {
+            ForceSpaceEstimator::<T, K>::default_change_config()
+        } else {
+            ChangeConfig::default()
+        };
+        Self::by_name_with(name, config)
     }
 
     /// The estimator `name` with the given change-detection settings; an
