@@ -65,14 +65,15 @@ def test_unknown_noise_scale_covers_where_the_trained_gaussian_does_not(quick):
 
 def test_the_mixtures_own_intervals_cover_where_its_moments_over_cover(quick):
     """With K = 16 the force-space block's young hypotheses predict far off
-    with small weights: the moment-matched ± 1.645 sd covers 0.96-0.99 of the
-    rows (quick run), its own intervals (pred_lo, pred_hi) 0.90-0.92, as its
-    K = 1 intervals do (0.89-0.91)."""
+    with small weights: the moment-matched ± 1.645 sd covers 0.92-0.96 of the
+    rows (quick run, at the physics block's hazard 0.001; 0.96-0.99 at 0.01),
+    its own intervals (pred_lo, pred_hi) 0.89-0.91, as its K = 1 intervals do
+    (0.90-0.91, where the two agree within 0.002)."""
     _, res, _ = quick
     for c in res["conditions"]:
         row, one = c["rows"][calibration.FORCE_ROW], c["rows"]["force-physics K=1 scaled"]
         assert 0.85 <= row["cov90_z"] <= 0.95 and 0.85 <= one["cov90_z"] <= 0.95, c["name"]
-        assert row["cov90_mm"] > row["cov90_z"] + 0.03, c["name"]
+        assert row["cov90_mm"] > row["cov90_z"] + 0.02, c["name"]
         assert abs(one["cov90_mm"] - one["cov90_z"]) < 0.01, c["name"]
 
 
