@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .noise_shape import fit_parser, fit_tasks, record_fit
+from .noise_shape import fit_metadata, fit_parser, fit_tasks, record_fit
 
 #: Run-length hypotheses of the runs (the change-detecting estimator's).
 HYPOTHESES = 16
@@ -88,10 +88,7 @@ def choose(per_task: dict) -> dict:
 
 def plot(per_task: dict, path: Path, name: str) -> Path:
     """Each task's gain of the plug-in form, sorted, with the rule's band."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import _save, plt  # plots sets the headless backend first
 
     gain = np.sort(per_task["plugin"] - per_task["scaled"])
     se = gain.std(ddof=1) / np.sqrt(len(gain))
@@ -104,11 +101,7 @@ def plot(per_task: dict, path: Path, name: str) -> Path:
     ax.set_ylabel("plug-in minus conjugate log score (nats/step)")
     ax.set_title(f"{name}: noise form ({len(gain)} training-distribution tasks)")
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 def main(argv=None) -> int:
@@ -118,14 +111,7 @@ def main(argv=None) -> int:
         p.error(f"--tasks must be >= 2 (the rule needs a standard error), got {args.tasks}")
     if args.steps <= START:
         p.error(f"--steps must be > {START}, got {args.steps}")
-    if not args.weights.is_file():
-        p.error(f"--weights {args.weights}: no such file")
-    from .export import WeightsError, read_metadata
-
-    try:
-        meta = read_metadata(args.weights)
-    except (WeightsError, ValueError, OSError) as e:
-        p.error(f"--weights {args.weights}: not a weights file ({e})")
+    meta = fit_metadata(p, args.weights)
     if meta.get("noise_model", "known") != "scaled":
         p.error(f"--weights {args.weights}: trained with noise_model {meta.get('noise_model', 'known')!r}; "
                 "only a model trained with --noise-model scaled has a learned scale to run")

@@ -225,6 +225,20 @@ def fit_parser(command: str, doc: str, steps: int, seed: int, tasks: int = 128) 
     return p
 
 
+def fit_metadata(p: argparse.ArgumentParser, path: Path) -> dict:
+    """The metadata of the ``--weights`` file a fit command was given; a
+    missing file or one that is not a weights file ends the command with a
+    usage error that names ``--weights``."""
+    from .export import WeightsError, read_metadata
+
+    if not path.is_file():
+        p.error(f"--weights {path}: no such file")
+    try:
+        return read_metadata(path)
+    except (WeightsError, ValueError, OSError) as e:
+        p.error(f"--weights {path}: not a weights file ({e})")
+
+
 def record_fit(command: str, key: str, value: dict, args: argparse.Namespace, argv) -> None:
     """Records the fit's own command line in ``value`` and, unless
     ``--dry-run``, writes it as the fitted key ``key`` of ``--weights``."""

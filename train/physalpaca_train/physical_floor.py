@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .noise_shape import fit_parser, record_fit
+from .noise_shape import fit_metadata, fit_parser, record_fit
 from .plots import Z90
 
 #: Run-length hypotheses of the fit (the change-detecting estimator's).
@@ -130,10 +130,7 @@ def fit(path: Path, tasks: int = 128, steps: int = 1000, seed: int = 29, log=pri
 
 def figure(path: Path, name: str, out: dict, truth: np.ndarray, floor: list, size: tuple) -> Path:
     """Coverage of the 90% intervals over n, with and without the floor."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import _save, plt  # plots sets the headless backend first
 
     n = np.arange(1, out["params_mean"].shape[1] + 1)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
@@ -148,11 +145,7 @@ def figure(path: Path, name: str, out: dict, truth: np.ndarray, floor: list, siz
     axes[0].set_ylabel("90% interval coverage")
     axes[0].legend(loc="lower left", fontsize=8)
     fig.suptitle(f"{name}: physical floor fit ({size[0]} training-distribution tasks × {size[1]} transitions)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=120)
 
 
 def main(argv=None) -> int:
@@ -162,14 +155,7 @@ def main(argv=None) -> int:
         p.error(f"--tasks must be >= 1, got {args.tasks}")
     if args.steps < 2 * LATE_EVERY:
         p.error(f"--steps must be >= {2 * LATE_EVERY} (the fit counts the late part of each run), got {args.steps}")
-    if not args.weights.is_file():
-        p.error(f"--weights {args.weights}: no such file")
-    from .export import WeightsError, read_metadata
-
-    try:
-        variant = read_metadata(args.weights)["variant"]
-    except (WeightsError, ValueError, OSError) as e:
-        p.error(f"--weights {args.weights}: not a weights file ({e})")
+    variant = fit_metadata(p, args.weights)["variant"]
     if not variant.startswith("adaptive"):
         p.error(f"--weights {args.weights}: variant {variant!r} has no physical block")
     floor = fit(args.weights, args.tasks, args.steps, args.seed, plot=args.plot)

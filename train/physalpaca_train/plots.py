@@ -51,9 +51,11 @@ def color(name: str) -> str:
     return "tab:gray"
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, dpi: int = DPI) -> Path:
+    """Writes ``fig`` to ``path`` (its folder made if missing) and closes it."""
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
