@@ -229,13 +229,15 @@ def fit_metadata(p: argparse.ArgumentParser, path: Path) -> dict:
     """The metadata of the ``--weights`` file a fit command was given; a
     missing file or one that is not a weights file ends the command with a
     usage error that names ``--weights``."""
+    from safetensors import SafetensorError
+
     from .export import WeightsError, read_metadata
 
     if not path.is_file():
         p.error(f"--weights {path}: no such file")
     try:
         return read_metadata(path)
-    except (WeightsError, ValueError, OSError) as e:
+    except (WeightsError, SafetensorError, ValueError, OSError) as e:
         p.error(f"--weights {path}: not a weights file ({e})")
 
 

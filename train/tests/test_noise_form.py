@@ -77,3 +77,15 @@ def test_the_shipped_scaled_file_records_its_choice():
     assert physalpaca.Estimator.pretrained("adaptive-wide").noise == form["model"]
     s = form["log_score"]
     assert (form["model"] == "plugin") == (s["gain"] > noise_form.MARGIN * s["gain_se"])
+
+
+@pytest.mark.parametrize("command", ["noise-form", "physical-floor"])
+def test_a_file_that_is_not_a_weights_file_is_a_usage_error(tmp_path, capsys, command):
+    from physalpaca_train import physical_floor
+
+    bad = tmp_path / "notes.safetensors"
+    bad.write_text("# not a safetensors file\n")
+    main = noise_form.main if command == "noise-form" else physical_floor.main
+    with pytest.raises(SystemExit):
+        main(["--weights", str(bad), "--dry-run"])
+    assert f"--weights {bad}: not a weights file" in capsys.readouterr().err
