@@ -113,28 +113,54 @@ def prefix_innovations(Phi: torch.Tensor, b: torch.Tensor, y: torch.Tensor, K: i
     return (w * w).reshape(N, K, 4).sum(-1)
 
 
-#: Tasks per group in ``context_innovations``.
-INNOVATION_GROUP = 8
+#: Transitions per block of ``context_innovations``' recursion.
+INNOVATION_BLOCK = 10
 
 
 def context_innovations(Phi: torch.Tensor, b: torch.Tensor, y: torch.Tensor, tau: np.ndarray,
-                        prior_mean: torch.Tensor, prior_cov: torch.Tensor, noise_var: torch.Tensor) -> torch.Tensor:
-    """``prefix_innovations`` (N, max τ) of each task's context, zero past τ_n.
+                        prior_mean: torch.Tensor, prior_cov: torch.Tensor, noise_var: torch.Tensor,
+                        block: int = INNOVATION_BLOCK) -> torch.Tensor:
+    """``z_kᵀz_k`` (N, max τ) of each task's context transitions k < τ_n, zero past τ_n:
+    the values of ``prefix_innovations`` (equal to rounding; a test checks them).
 
-    For speed only: the tasks, sorted by τ, go in groups of ``INNOVATION_GROUP``,
-    each with the K of its largest τ (the cost grows as K³; this is ~3× faster
-    at N = 32, T_ctx = 50 than one K for all). Each task's values are its own.
+    For speed: a Kalman recursion over blocks of ``block`` transitions.
+    Within a block the argument of ``prefix_innovations`` holds on the
+    block's targets given the posterior after the blocks before (a Cholesky
+    of 4·block rows, not of 4·τ); after it, the posterior takes the block's
+    update, ``μ += Gᵀw``, ``P −= GᵀG`` with ``G = L⁻¹AP``. A transition past
+    τ_n enters with zero rows and unit noise: it adds nothing and is 0.
+    The cost grows as τ·block² + τ·P² instead of τ³: at N = 32, τ ≤ 50 the
+    scaled loss's training step is about 2× faster (train/README.md).
     """
     tau = np.asarray(tau)
-    N = len(tau)
+    N, _, _, P = Phi.shape
     K = int(tau.max()) if N else 0
-    order = np.argsort(tau, kind="stable")
+    if K == 0:
+        return torch.zeros(N, 0, dtype=Phi.dtype, device=Phi.device)
+    if block < 1:
+        raise ValueError(f"block must be at least 1, got {block}")
+    tau_t = torch.as_tensor(tau, device=Phi.device)
+    mean = prior_mean.expand(N, P)
+    cov = prior_cov.expand(N, P, P)
     parts = []
-    for idx in np.array_split(order, max(1, -(-N // INNOVATION_GROUP))):
-        k = int(tau[idx].max()) if len(idx) else 0
-        z2 = prefix_innovations(Phi[idx], b[idx], y[idx], k, prior_mean, prior_cov, noise_var)
-        parts.append(torch.nn.functional.pad(z2, (0, K - k)))
-    return torch.cat(parts)[np.argsort(order)]
+    for s in range(0, K, block):
+        c = min(block, K - s)
+        seen = (torch.arange(s, s + c, device=Phi.device)[None, :] < tau_t[:, None]).to(Phi.dtype)  # (N, c)
+        rows = seen[..., None].expand(N, c, 4).reshape(N, 4 * c)
+        A = Phi[:, s:s + c].reshape(N, 4 * c, P) * rows[..., None]
+        e = ((y[:, s:s + c] - b[:, s:s + c]).reshape(N, 4 * c) - (A @ mean[..., None])[..., 0]) * rows
+        AP = A @ cov
+        S = AP @ A.mT + torch.diag_embed(noise_var.repeat(c) * rows + (1.0 - rows))
+        L, info = torch.linalg.cholesky_ex(S)
+        if bool(info.any()):
+            raise torch.linalg.LinAlgError("the covariance of the context targets is not positive definite")
+        w = torch.linalg.solve_triangular(L, e[..., None], upper=False)
+        parts.append((w * w).reshape(N, c, 4).sum(-1))
+        if s + c < K:
+            G = torch.linalg.solve_triangular(L, AP, upper=False)
+            mean = mean + (G.mT @ w)[..., 0]
+            cov = cov - G.mT @ G
+    return torch.cat(parts, 1)
 
 
 def scale_statistics(z2: torch.Tensor, tau: torch.Tensor, shape: float, rate: float,

@@ -13,8 +13,8 @@ from scipy import stats
 from conftest import make_model
 from physalpaca_train import export
 from physalpaca_train.data import sample_tasks
-from physalpaca_train.loss import (alpaca_loss, draw_context_sizes, nig_log_density, score_tasks, student_t_nll,
-                                   whiten)
+from physalpaca_train.loss import (alpaca_loss, context_innovations, draw_context_sizes, nig_log_density,
+                                   prefix_innovations, score_tasks, student_t_nll, whiten)
 from physalpaca_train.model import closed_form_posterior
 from physalpaca_train.variants import VARIANTS
 
@@ -103,6 +103,37 @@ def test_parameter_term_is_the_nig_marginal_of_theta_nom():
     q = sc.query.numpy()
     nll = np.mean((sc.nll_t.numpy() * q).sum(1) / q.sum(1))
     assert math.isclose(float(terms.nll), nll, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("block", [1, 3, 10, 64])
+def test_the_block_recursion_of_the_innovations_is_the_joint_form(block):
+    """``context_innovations`` (a Kalman recursion over blocks) gives each task's
+    ``prefix_innovations`` (one Cholesky of all its context targets), value and
+    gradient, for τ = 0, blocks that end inside and past a context, and one block
+    for all; zero past τ."""
+    rng = np.random.default_rng(7)
+    N, T, P = 9, 30, 6
+    Phi = torch.tensor(0.4 * rng.normal(size=(N, T, 4, P)), requires_grad=True)
+    b, y = torch.tensor(0.1 * rng.normal(size=(N, T, 4))), torch.tensor(rng.normal(size=(N, T, 4)))
+    mu0 = torch.tensor(rng.normal(size=P))
+    P0 = torch.tensor(_spd(rng, P, 1)[0])
+    noise = torch.tensor([0.05, 0.2, 0.03, 0.4])
+    tau = np.array([0, 1, 4, 10, 11, 17, 23, 29, 30])
+    z = context_innovations(Phi, b, y, tau, mu0, P0, noise, block=block)
+    assert z.shape == (N, tau.max())
+    weights = torch.tensor(rng.uniform(0.5, 1.5, size=z.shape))
+    (grad,) = torch.autograd.grad((z * weights).sum(), Phi)
+    for n, k in enumerate(tau):
+        want = prefix_innovations(Phi[n:n + 1], b[n:n + 1], y[n:n + 1], int(k), mu0, P0, noise)[0]
+        np.testing.assert_allclose(z[n, :k].detach().numpy(), want.detach().numpy(), rtol=1e-10, atol=1e-12)
+        assert (z[n, k:] == 0).all()
+        if k == 0:
+            assert (grad[n] == 0).all()
+            continue
+        (g,) = torch.autograd.grad((want * weights[n, :k]).sum(), Phi)
+        np.testing.assert_allclose(grad[n].numpy(), g[n].numpy(), rtol=1e-9, atol=1e-11)
+    with pytest.raises(ValueError, match="block"):
+        context_innovations(Phi, b, y, tau, mu0, P0, noise, block=0)
 
 
 def test_scaled_loss_has_finite_gradients_and_differs_from_known():
