@@ -555,7 +555,7 @@ def _plain_run(seed=12, steps=120):
 
 def test_the_physics_block_runs_its_chosen_hazard_by_default(data):
     # FORCE_HAZARD = 0.001 for the physics block (chosen by train/scripts/force_choose_hazard.py's rule);
-    # a learned basis keeps the shared default 0.01. A switch mid-run makes the hazard matter.
+    # a learned basis keeps the shared default 0.01 (which the same rule picks for it). A switch mid-run makes the hazard matter.
     states, forces = data
     plant = physalpaca.CartPole(pole_mass=0.45, pole_length=0.7, dt=DT, substeps=4)
     tail = plant.rollout(states[-1], forces[:60])[1:]

@@ -304,7 +304,7 @@ class _ForceSpaceOptions(TypedDict, total=False):
     """The keyword options of `ForceSpaceEstimator` (those of `Estimator.pretrained` without `noise_shape` and `physical_floor`)."""
 
     max_hypotheses: int
-    hazard: float  # default 0.001 for the physics block (chosen by a stated rule), 0.01 with a basis
+    hazard: float  # default 0.001 for the physics block, 0.01 with a learned basis (each chosen by a stated rule)
     window: int
     threshold: float
     forgetting: float

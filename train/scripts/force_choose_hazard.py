@@ -2,7 +2,7 @@
 
     python train/scripts/force_choose_hazard.py [hazard ...] [option=value ...]
 
-Runs `ForceSpaceEstimator(max_hypotheses=16, hazard=h, **options)` on the tuning tasks only (no-change: seed 16023,
+Runs `ForceSpaceEstimator(max_hypotheses=16, hazard=h, **options)` (e.g. `basis=force-learned`) on the tuning tasks only (no-change: seed 16023,
 not the evaluation's 16016 or the power check's 16117; 40 tasks of 1000 steps; sines+steps at sigma 1e-3, 3e-3 and
 1e-2, with and without friction; switch: 40 runs each at sigma 1e-3 and 1e-2 with seeds 16024 and 16025, not the
 evaluation's 16016 and 16017) and prints per hazard the no-change conditions' 90% coverage of m_p and l after 20, 100
@@ -19,7 +19,7 @@ import numpy as np
 import physalpaca
 from physalpaca_train import calibration as C
 
-opts = {k: (v if k in ("smoothing", "noise", "pole_row", "process_noise_units") else float(v))
+opts = {k: (v if k in ("smoothing", "noise", "pole_row", "process_noise_units", "basis") else float(v))
         for k, v in (a.split("=", 1) for a in sys.argv[1:] if "=" in a)}
 hazards = sorted((float(a) for a in sys.argv[1:] if "=" not in a), reverse=True) or [0.03, 0.01, 3e-3, 1e-3, 3e-4]
 base = C.base_draws(16023, "sines+steps", 40, 1000)
