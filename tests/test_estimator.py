@@ -18,7 +18,7 @@ WEIGHTS = Path(__file__).resolve().parents[1] / "crates" / "physalpaca" / "weigh
 # The shipped set, pinned on purpose (the bindings' tests do not import the
 # training package, whose variants.SHIPPED is the list everything else uses):
 # adding or dropping an embedded model must change this line too.
-SHIPPED = ["adaptive", "adaptive-friction", "adaptive-orth", "adaptive-wide", "alpaca", "residual"]
+SHIPPED = ["adaptive", "adaptive-friction", "adaptive-orth", "alpaca", "residual"]
 
 
 def rollout(m_p=0.3, l=0.9, T=40, seed=0, noise=1e-3):

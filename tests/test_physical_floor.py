@@ -9,7 +9,7 @@ import physalpaca
 import pytest
 
 Z90 = 1.6448536269514722
-FLOORED = ("adaptive", "adaptive-orth", "adaptive-friction", "adaptive-wide")
+FLOORED = ("adaptive", "adaptive-orth", "adaptive-friction")
 
 
 def rollout(seed=3, T=120):

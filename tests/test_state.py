@@ -77,7 +77,7 @@ def test_every_source_pickles():
     `nominal-ls`, with their settings."""
     states, forces = switch_run(T=60, change=60)
     for est in (
-        Estimator.from_file(WEIGHTS / "adaptive-wide.safetensors", max_hypotheses=4),
+        Estimator.from_file(WEIGHTS / "adaptive-orth.safetensors", max_hypotheses=4),
         Estimator.nominal(cart_mass=1.2, max_hypotheses=16),
         Estimator.pretrained("nominal-ls"),
         Estimator.pretrained("alpaca", forgetting=0.98),
@@ -205,7 +205,7 @@ def test_estimators_travel_through_multiprocessing():
 
 
 @pytest.mark.parametrize("make", [
-    lambda: physalpaca.Controller.pretrained("adaptive-wide", max_hypotheses=16, noise="scaled"),
+    lambda: physalpaca.Controller.pretrained("adaptive", max_hypotheses=16, noise="plugin"),
     lambda: physalpaca.Controller.inverse_ls(friction=True, force_limit=8.0),
     lambda: physalpaca.Controller.fixed(0.3, 0.6),
 ])

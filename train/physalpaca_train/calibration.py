@@ -114,8 +114,8 @@ Q_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2)
 K = 16
 #: The rows whose alarms and errors are split by |ω| (sines+steps, σ = 1e-3).
 SPEED_ROWS = ("adaptive known, no shape", "adaptive scaled, no shape", "adaptive known", "adaptive scaled")
-#: The model whose detector the sweep tunes: the generalist trained on wide tasks.
-SWEEP_MODEL = "adaptive-wide"
+#: The model whose detector the sweep tunes: the default model.
+SWEEP_MODEL = "adaptive"
 #: The hazard/threshold/window grid of the detector sweep.
 SWEEP = {"hazard": (1e-3, 1e-2, 3e-2), "threshold": (0.5, 0.9, 0.99), "window": (1, 3, 10)}
 #: The sweep's no-change runs (sines+steps, σ = 1e-3; name → with friction)
@@ -321,13 +321,12 @@ FORCE_INTEGRAL = "force-physics scaled, integral filter, q=3e-7 absolute"
 FORCE_WHITEN = "force-physics scaled, whitened rows, q=3e-9"
 NO_SHAPE_KNOWN = "adaptive known, no shape"
 NO_SHAPE = "adaptive scaled, no shape"
-NO_SHAPE_WIDE = "adaptive-wide scaled, no shape"
 #: Rows without the fitted physical floor (docs/design.md#physical-read-out):
 #: the belief's spread alone; every other adaptive row has the model's floor.
 NO_FLOOR = "adaptive scaled, no floor"
 NO_FLOOR_K1 = "adaptive K=1 known, no floor"
 #: The models whose fitted floor the page states.
-FLOOR_MODELS = ("adaptive", "adaptive-friction", "adaptive-wide")
+FLOOR_MODELS = ("adaptive", "adaptive-orth", "adaptive-friction")
 
 
 #: Tasks per condition of the power check: the force-space rows, which are cheap, on this many other tasks, so
@@ -373,15 +372,12 @@ def methods(q: float) -> dict:
         "adaptive scaled": ("adaptive", {**det, **sc}),
         NO_SHAPE_KNOWN: ("adaptive", {**det, **kn, **flat}),
         NO_SHAPE: ("adaptive", {**det, **sc, **flat}),
-        NO_SHAPE_WIDE: ("adaptive-wide", {**det, **sc, **flat}),
         NO_FLOOR: ("adaptive", {**det, **sc, **bare}),
         f"adaptive scaled + q={q:g}": ("adaptive", {**det, **sc, "process_noise": q}),
-        "adaptive-wide scaled": ("adaptive-wide", {**det, **sc}),
-        "adaptive-wide K=1 scaled": ("adaptive-wide", sc),
         # The scale plugged into the θ update: the prior of θ stays in θ's
         # units whatever the noise (design §6), which the clean tables of
         # `quality` favour (docs/quality.md, train/README.md).
-        "adaptive-wide plug-in": ("adaptive-wide", {**det, "noise": "plugin"}),
+        "adaptive plug-in": ("adaptive", {**det, "noise": "plugin"}),
         "adaptive-friction known": ("adaptive-friction", {**det, **kn}),
         "adaptive-friction scaled": ("adaptive-friction", {**det, **sc}),
         "nominal-ls known": ("nominal-ls", {**det, **kn}),
@@ -414,10 +410,7 @@ def tracking_methods(q: float, hypotheses: int) -> dict:
                             (f"q = {q:g}", {"process_noise": q})):
             out[f"adaptive K={hypotheses} {noise}, {what}"] = ("adaptive", {"max_hypotheses": hypotheses,
                                                                            "noise": noise, **extra})
-    out[f"adaptive-wide K={hypotheses} scaled, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
-                                                                            "noise": "scaled"})
-    out[f"adaptive-wide K={hypotheses} plug-in, plain"] = ("adaptive-wide", {"max_hypotheses": hypotheses,
-                                                                             "noise": "plugin"})
+    out[f"adaptive K={hypotheses} plug-in, plain"] = ("adaptive", {"max_hypotheses": hypotheses, "noise": "plugin"})
     out[f"force-physics K={hypotheses} scaled"] = (FORCE, {"max_hypotheses": hypotheses})
     return out
 
@@ -933,11 +926,14 @@ def speed_section(runs: dict, states: np.ndarray) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", by
 
 
-def state_ranges(bases: dict) -> tuple[str, dict]:
+def state_ranges(bases: dict, weights: Path = DEFAULT_WEIGHTS) -> tuple[str, dict]:
     """|v| and |ω| percentiles (50, 99, 100) of each family's noise-free rollouts
-    against 64 training tasks (``data.sample_tasks``, σ = 1e-3): the table and
-    the numbers."""
-    train = sample_tasks(TrainConfig(), np.random.default_rng(0), 64)
+    against 64 training tasks of the default model (``data.sample_tasks`` with
+    the configuration its file records): the table and the numbers."""
+    from .export import config_from_metadata, read_metadata
+
+    cfg = config_from_metadata(read_metadata(Path(weights) / "adaptive.safetensors"))
+    train = sample_tasks(cfg, np.random.default_rng(0), 64)
     stats = {}
     for name, s in {TRAINING: train.states, **bases}.items():
         v, w = np.abs(s[..., 1]), np.abs(s[..., 3])
@@ -1140,7 +1136,7 @@ def main(argv=None) -> int:
         res["figures"] = {k: p.relative_to(out_dir).as_posix() for k, p in figs.items()}
     with stage("write"):
         speed_md, res["by_speed"] = speed_section(*speed_runs)
-        ranges_md, res["state_ranges"] = state_ranges({f: caches[f][(f, False, False)] for f in FAMILIES})
+        ranges_md, res["state_ranges"] = state_ranges({f: caches[f][(f, False, False)] for f in FAMILIES}, args.weights)
         res["stages"] = dict(stages)
         res["wall_s"] = time.perf_counter() - t0
         text = write_markdown(res, at, speed_md, ranges_md)
@@ -1317,8 +1313,7 @@ def reading(res: dict, at, counts: dict) -> str:
     fr_low = lambda c: c.friction and c.sigma == SIGMAS[0]  # noqa: E731
     fr_sharp = lambda c: c.friction and c.sigma <= 3e-3  # noqa: E731
     rod = lambda c: c.rod  # noqa: E731
-    sc, kn, q16, ws = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}", "adaptive-wide scaled"
-    wp = "adaptive-wide plug-in"
+    sc, kn, q16, wp = "adaptive scaled", "adaptive known", f"adaptive scaled + q={q:g}", "adaptive plug-in"
     k1k, k1s, k1q = "adaptive K=1 known", "adaptive K=1 scaled", f"adaptive K=1 scaled + q={q:g}"
     fa_met = [c.name for c, r in conds if r[sc]["false_alarms_per_1000"] <= TARGETS["fa"]]
     by, ranges = res["by_speed"], res["state_ranges"]
@@ -1358,6 +1353,13 @@ def reading(res: dict, at, counts: dict) -> str:
     ils_rod = vals("inverse-ls", f"mp_bias@{n1}", rod)
     F, Fns, Fq0, Fp = FORCE_ROW, "force-physics scaled, no smoothing", "force-physics scaled, q=0", "force-physics plug-in"
     Fb, Fm, Fi, Fw = FORCE_BINOMIAL, FORCE_MIDPOINT, FORCE_INTEGRAL, FORCE_WHITEN
+
+    def err_in(label, pred):
+        """'met of measured' conditions selected by ``pred`` where m_p and l after n1 are within the target."""
+        sel = [(c, r[label]) for c, r in conds if pred(c) and label in r]
+        ok = sum(all(m[f"{p}@{n1}"] <= TARGETS["err_friction" if c.friction else "err"] for p in ("mp", "l"))
+                 for c, m in sel)
+        return f"{ok} of {len(sel)}"
 
     def in_band(label, p):
         cells = [r[label][f"{p}_cover@{k}"] for c, r in conds for k in at if label in r]
@@ -1438,8 +1440,8 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{met(k1s, 'cov90_z')}, `nominal-ls scaled` in {met('nominal-ls scaled', 'cov90_z')}. The trained Gaussian does not: "
         f"`{kn}` {met(kn, 'cov90_z')} ({span(vals(kn, 'cov90_z'))}; {span(vals(kn, 'cov90_z', noisy))} at σ = 1e-2, "
         f"where the scaled model estimates the noise scale at {span(vals(sc, 'noise_scale', noisy), lambda x: f'{x:.0f}×')} "
-        "the trained Σ_ε). `adaptive` and `adaptive-friction` were trained at σ = 1e-3 only, and a fixed Σ_ε cannot follow a "
-        f"larger noise. Without a noise scale the σ = 1e-2 runs fall apart altogether: `{kn}` raises "
+        "the trained Σ_ε). Both were trained over σ ∈ [1e-3, 1e-2] with the scale, and run with a fixed Σ_ε a model "
+        f"cannot follow the noise of the task at hand. Without a noise scale the σ = 1e-2 runs fall apart altogether: `{kn}` raises "
         f"{span(vals(kn, 'false_alarms_per_1000', noisy), f0)} alarms / 1000 and its errors after "
         f"{n1} transitions are {span(vals(kn, f'mp@{n1}', noisy), pct)} (m_p), the belief restarting again and again "
         f"(`{k1k}`, which cannot restart, is {span(vals(k1k, f'mp@{n1}', noisy), pct)} off); "
@@ -1463,7 +1465,7 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{alarms_fast(sc)} alarms / 1000 fast transitions (without: {alarms_fast(ns)}). Under the held-out excitations "
         f"the pole spins {'faster than in training' if faster else 'not faster than in training in every family'} "
         f"(99th percentile of |ω| {spins}, against {f1(ranges[TRAINING]['w'][1])} rad/s). What the shape cannot absorb "
-        "are model errors that do not follow |ω|: unmodelled friction (for models trained without it) and the unknown "
+        "are model errors that do not follow |ω|: friction beyond what the features learned and the unknown "
         "cart mass of the rod.",
         f"- **Detector settings** (sweep, `{SWEEP_MODEL} scaled`, on tuning runs of their own seed, {res['sweep_tasks']} per "
         "set: no-change runs of sines+steps at σ = 1e-3 without and with friction, switch runs at σ = 1e-3 and 1e-2; "
@@ -1487,13 +1489,12 @@ def reading(res: dict, at, counts: dict) -> str:
                     for k, xs in factor_means.items())
         + " (a wider window sums more young hypotheses into change_prob = P(r ≤ w)).",
         f"- **Switch runs ({'met' if switch_met else 'missed'} at σ = 1e-2 by the shipped `{sc}`: "
-        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed; `{ws}`, trained over σ ∈ [1e-3, 1e-2]: "
-        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain']['missed'])}; with the scale plugged in, "
-        f"`adaptive-wide K={K} plug-in, plain`: {pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain']['missed'])}, "
-        f"{pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain'][f'mp@+{AFTER}'])} / "
-        f"{pct(noisy_sw[f'adaptive-wide K={K} plug-in, plain'][f'l@+{AFTER}'])} (m_p / l) off {AFTER} after, "
-        f"against {pct(noisy_sw[f'adaptive-wide K={K} scaled, plain'][f'mp@+{AFTER}'])} / "
-        f"{pct(noisy_sw[f'adaptive-wide K={K} scaled, plain'][f'l@+{AFTER}'])}).** At σ = 1e-3 every tracking method "
+        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain']['missed'])} missed; with the scale plugged in, "
+        f"`adaptive K={K} plug-in, plain`: {pct(noisy_sw[f'adaptive K={K} plug-in, plain']['missed'])}, "
+        f"{pct(noisy_sw[f'adaptive K={K} plug-in, plain'][f'mp@+{AFTER}'])} / "
+        f"{pct(noisy_sw[f'adaptive K={K} plug-in, plain'][f'l@+{AFTER}'])} (m_p / l) off {AFTER} after, "
+        f"against {pct(noisy_sw[f'adaptive K={K} scaled, plain'][f'mp@+{AFTER}'])} / "
+        f"{pct(noisy_sw[f'adaptive K={K} scaled, plain'][f'l@+{AFTER}'])}).** At σ = 1e-3 every tracking method "
         f"(plain, λ = {FORGETTING:g}, q = {q:g}; known and scaled, K = 16) detects with median delay "
         f"{span([m['median_delay'] for m in tracking.values()], f0)} "
         f"(the first transition with the new pole is delay 0), misses {span([m['missed'] for m in tracking.values()], pct)} "
@@ -1535,8 +1536,8 @@ def reading(res: dict, at, counts: dict) -> str:
         f"{span(vals(sc, 'noise_scale', noisy), f0)}× Σ_ε's at σ = 1e-2), and with unmodelled friction or the rod the "
         f"bias is larger than the floor of the training tasks (`{sc}` m_p at {T}: "
         f"{span(vals(sc, f'mp_cover@{T}', fr))} with friction, {span(vals(sc, f'mp_cover@{T}', rod))} for the rod; "
-        f"`adaptive-friction scaled`, trained with friction, {span(vals('adaptive-friction scaled', f'mp_cover@{T}', fr))}"
-        f" with friction). Process noise q = {q:g}, the other remedy, lifts `{k1q}` to "
+        f"`adaptive-friction scaled`, trained with friction in every task, "
+        f"{span(vals('adaptive-friction scaled', f'mp_cover@{T}', fr))} with friction). Process noise q = {q:g}, the other remedy, lifts `{k1q}` to "
         f"{span(vals(k1q, f'mp_cover@{T}', plain))} at {T}, but early it over-covers "
         f"({span(vals(k1q, 'mp_cover@20', plain))} at 20), and it widens the belief itself (predictions and alarms "
         f"included), where the floor widens only the read-out. With K = 16, q moves `{sc}`'s m_p coverage at {T} by "
@@ -1544,24 +1545,20 @@ def reading(res: dict, at, counts: dict) -> str:
         f"- **Half-widths ≤ 5% after {n1} at σ ≤ 3e-3:** K = 1 `{k1k}` {met(k1k, 'hw')}, `{k1s}` {met(k1s, 'hw')}; "
         f"K = 16 {met(sc, 'hw')} (`{sc}` m_p {span(vals(sc, f'mp_hw@{n1}', lambda c: c.sigma <= 3e-3), pct)}); "
         "the floor included.",
-        f"- **`{ws}` (trained on wide tasks, scaled likelihood) against `{sc}`:** false alarms met in "
-        f"{met(ws, 'false_alarms_per_1000')} against {met(sc, 'false_alarms_per_1000')}, errors after {n1} in "
-        f"{met(ws, 'err')} against {met(sc, 'err')}; with unmodelled friction at σ = 1e-3 it raises "
-        f"{span(vals(ws, 'false_alarms_per_1000', fr_low), f1)} alarms / 1000 (`{sc}`: "
-        f"{span(vals(sc, 'false_alarms_per_1000', fr_low), f1)}) and is {span(vals(ws, f'mp@{n1}', fr), pct)} off in "
-        f"m_p (`{sc}`: {span(vals(sc, f'mp@{n1}', fr), pct)}); on the frictionless point mass it is "
-        f"{span(vals(ws, f'mp@{n1}', plain), pct)} off (`{sc}`: {span(vals(sc, f'mp@{n1}', plain), pct)}). "
-        f"With the scale plugged into the θ update (`{wp}`): false alarms met in {met(wp, 'false_alarms_per_1000')}, "
-        f"one-step coverage in {met(wp, 'cov90')}, half-widths in {met(wp, 'hw')}, errors after {n1} in "
-        f"{met(wp, 'err')} (`{ws}`: {met(ws, 'cov90')}, {met(ws, 'hw')} and {met(ws, 'err')}).",
-        f"- **Errors after {n1} ≤ 3% (5% with friction): met by `{sc}` on the point-mass conditions without "
-        f"friction** ({span(vals(sc, f'mp@{n1}', plain), pct)} m_p, {span(vals(sc, f'l@{n1}', plain), pct)} l), "
-        f"**missed with unmodelled friction** ({span(vals(sc, f'mp@{n1}', fr), pct)} m_p, signed median "
-        f"{span(vals(sc, f'mp_bias@{n1}', fr), signed)}: a model trained without friction puts it into θ, in either "
-        f"direction, and up to {pct(max(vals(sc, 'invalid@20', fr), default=0.0))} of the read-outs after 20 "
-        "transitions are non-physical) — `adaptive-friction "
-        f"scaled`, trained with friction, gets {span(vals('adaptive-friction scaled', f'mp@{n1}', fr), pct)} there "
-        f"and meets the target in {met('adaptive-friction scaled', 'err')} conditions — **and for the rod** "
+        f"- **The scale plugged into the θ update (`{wp}`, design §6) against the conjugate form (`{sc}`, the "
+        f"file's recorded form):** false alarms met in {met(wp, 'false_alarms_per_1000')} against "
+        f"{met(sc, 'false_alarms_per_1000')}, one-step coverage in {met(wp, 'cov90')} against {met(sc, 'cov90')}, "
+        f"half-widths in {met(wp, 'hw')} against {met(sc, 'hw')}, errors after {n1} in {met(wp, 'err')} against "
+        f"{met(sc, 'err')}; on the frictionless point mass {span(vals(wp, f'mp@{n1}', plain), pct)} off in m_p "
+        f"(`{sc}`: {span(vals(sc, f'mp@{n1}', plain), pct)}).",
+        f"- **Errors after {n1} ≤ 3% (5% with friction), `{sc}`: met in {err_in(sc, plain)} point-mass conditions "
+        f"without friction** ({span(vals(sc, f'mp@{n1}', plain), pct)} m_p, {span(vals(sc, f'l@{n1}', plain), pct)} l), "
+        f"**in {err_in(sc, fr)} with unmodelled friction** ({span(vals(sc, f'mp@{n1}', fr), pct)} m_p, signed median "
+        f"{span(vals(sc, f'mp_bias@{n1}', fr), signed)}; up to {pct(max(vals(sc, 'invalid@20', fr), default=0.0))} "
+        "of the read-outs after 20 transitions are non-physical) — `adaptive-friction "
+        f"scaled`, trained with friction in every task, gets {span(vals('adaptive-friction scaled', f'mp@{n1}', fr), pct)} "
+        f"there and meets the target in {met('adaptive-friction scaled', 'err')} conditions — **and in {err_in(sc, rod)} "
+        "for the rod** "
         f"(m_p: `{sc}` {span(vals(sc, f'mp@{n1}', rod), pct)}, `adaptive-friction scaled` "
         f"{span(vals('adaptive-friction scaled', f'mp@{n1}', rod), pct)}): the estimators assume m_c = 1 kg, and no "
         "point mass (m_p, l) on that cart reproduces a cart heavier by m/4. `inverse-ls` then reads the whole "

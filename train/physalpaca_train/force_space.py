@@ -166,7 +166,6 @@ def methods() -> dict:
     table: dict = {
         ADAPTIVE: ("adaptive", det),
         "adaptive-friction scaled": ("adaptive-friction", det),
-        "adaptive-wide scaled": ("adaptive-wide", det),
     }
     for label, options in inverse_ls_variants().items():
         if options is not None:

@@ -24,7 +24,6 @@ COLORS = {
     "adaptive": "tab:purple",
     "adaptive-orth": "tab:pink",
     "adaptive-friction": "tab:brown",
-    "adaptive-wide": "darkviolet",
     "adaptive + detection": "tab:red",
     "adaptive + forgetting": "tab:olive",
     "nominal-ls": "tab:blue",

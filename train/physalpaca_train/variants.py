@@ -65,24 +65,39 @@ NOISE_STD: Dict[str, float] = {s: sc.noise_std for s, sc in SCENARIO_TABLE.items
 
 
 class Shipped(NamedTuple):
-    """What a shipped model was trained as."""
+    """What a shipped model was trained as: the variant, the scenario and the
+    flags of ``fit`` beyond them (``fit_args``)."""
 
     variant: str
     scenario: str
+    fit_args: Tuple[str, ...] = ()
+
+    def command(self, name: str) -> str:
+        """The ``physalpaca-train fit`` command that trains shipped model ``name``."""
+        return " ".join(["physalpaca-train fit", "--variant", self.variant, "--scenario", self.scenario,
+                         *self.fit_args, "--out", f"crates/physalpaca/weights/{name}.safetensors"])
+
+
+#: The recipe of every shipped model (issue #16; train/README.md, "The shipped
+#: recipe"): tasks with friction (each coefficient exactly 0 with probability
+#: ``zero``), σ log-uniform in [1e-3, 1e-2], initial |v| ≤ 3, |ω| ≤ 10, the
+#: scaled-noise likelihood, 32 tasks per step, 72 000 steps.
+def wide(zero: float = 0.25) -> Tuple[str, ...]:
+    """``fit``'s flags of the shipped recipe, with friction-free share ``zero``."""
+    return ("--noise-std-range", "1e-3", "1e-2", "--friction-zero-prob", f"{zero:g}", "--initial-speed", "3", "10",
+            "--noise-model", "scaled", "--batch-tasks", "32", "--iters", "72000")
 
 
 #: The shipped models, ``crates/physalpaca/weights/<name>.safetensors``
 #: (embedded in the wheel, ``Estimator.pretrained(name)``): every variant
-#: trained on ``clean``, ``adaptive`` trained on ``friction``, and
-#: ``adaptive-wide``: ``adaptive`` trained on the wide tasks of issue #16
-#: (friction drawn with zeros, σ log-uniform in [1e-3, 1e-2], fast initial
-#: speeds) with the scaled-noise likelihood, which it records, so that it
-#: runs with ``noise="scaled"`` by default.
+#: under the shipped recipe, and ``adaptive-friction``: ``adaptive`` with
+#: friction in every task. Each records the scaled likelihood, so it runs
+#: with ``noise="scaled"`` by default.
 SHIPPED: Dict[str, Shipped] = {
-    **{v: Shipped(v, "clean") for v in VARIANTS},
-    "adaptive-friction": Shipped("adaptive", "friction"),
-    "adaptive-wide": Shipped("adaptive", "friction"),
+    **{v: Shipped(v, "friction", wide()) for v in VARIANTS},
+    "adaptive-friction": Shipped("adaptive", "friction", wide(zero=0.0)),
 }
+
 
 #: The repository root of the checkout this package is installed from (editable).
 REPO = Path(__file__).resolve().parents[2]

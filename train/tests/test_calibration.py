@@ -95,8 +95,8 @@ def test_switch_drift_and_sweep_report_what_the_page_shows(quick):
         assert check["defaults"][key] == calibration.DEFAULTS[key]
     assert check["best"]["tasks"] == res["tasks"]
     tracked = calibration.tracking_methods(res["q"], calibration.K)
-    assert len(tracked) == 9 and f"force-physics K={calibration.K} scaled" in tracked
-    assert f"adaptive-wide K={calibration.K} plug-in, plain" in tracked
+    assert len(tracked) == 8 and f"force-physics K={calibration.K} scaled" in tracked
+    assert f"adaptive K={calibration.K} plug-in, plain" in tracked
     assert set(res["switch"]) == set(tracked) | set(calibration.inverse_ls_variants())
     assert len(res["drift"]) == 2 * len(tracked)
     # The force-space rows are judged on their own 2-dimensional predictive.
@@ -174,27 +174,27 @@ def test_the_same_seed_draws_the_same_tasks_and_another_seed_does_not():
 
 
 def test_recipe_check_gives_the_pages_numbers_for_a_shipped_file(quick, tmp_path):
-    """``physalpaca-train recipe-check`` on the shipped ``adaptive-wide`` (whose
+    """``physalpaca-train recipe-check`` on the shipped ``adaptive`` (whose
     recorded noise model is the scaled one) reproduces, value for value, the
-    ``adaptive-wide scaled`` rows and the ``adaptive-wide`` switch rows of a
+    ``adaptive scaled`` rows and the ``adaptive`` K = 16 switch rows of a
     calibration run with the same tasks; and its clean tables are quality's."""
     from physalpaca_train import recipe_check
     from physalpaca_train.variants import weights_path
 
     _, res, _ = quick
-    path = weights_path("adaptive-wide")
+    path = weights_path("adaptive")
     out = tmp_path / "check.md"
     n, T = calibration.QUICK["tasks"], calibration.QUICK["steps"]
     assert recipe_check.main(["--weights", str(path), "--tasks", str(n), "--steps", str(T), "--clean-tasks", "8",
                               "--out", str(out)]) == 0
-    got = json.loads(out.with_suffix(".json").read_text())["results"]["adaptive-wide"]
+    got = json.loads(out.with_suffix(".json").read_text())["results"]["adaptive"]
     for mine, page in zip(got["held_out"]["conditions"], res["conditions"]):
         assert mine["condition"] == page["condition"]
-        row, want = mine["rows"]["adaptive-wide"], page["rows"]["adaptive-wide scaled"]
+        row, want = mine["rows"]["adaptive"], page["rows"]["adaptive scaled"]
         for key, value in row.items():
             assert value == pytest.approx(want[key], rel=1e-12, abs=1e-12, nan_ok=True), (page["name"], key)
     for sigma, page in (("0.001", res["switch"]), ("0.01", res["switch_noisy"])):
-        want = page["adaptive-wide K=16 scaled, plain"]
+        want = page["adaptive K=16 scaled, plain"]
         for key, value in got["held_out"]["switch"][sigma].items():
             assert value == pytest.approx(want[key], rel=1e-12, abs=1e-12, nan_ok=True), (sigma, key)
     batch = quality.in_range_tasks(8)
@@ -202,7 +202,7 @@ def test_recipe_check_gives_the_pages_numbers_for_a_shipped_file(quick, tmp_path
     want = quality.evaluate_variant(physalpaca.Estimator.from_file(path), batch, scale)
     assert got["clean"]["in-range"] == pytest.approx(want, rel=1e-12, nan_ok=True)
     text = out.read_text()
-    assert "| `adaptive-wide` |" in text and f"{n} tasks per held-out condition" in text
+    assert "| `adaptive` |" in text and f"{n} tasks per held-out condition" in text
 
 
 def test_the_compensated_rows_survive_every_switch_of_the_calibration_seed():

@@ -8,9 +8,17 @@ import numpy as np
 import physalpaca
 import pytest
 
+from conftest import make_model
 from physalpaca_train import export, noise_form
 from physalpaca_train.variants import weights_path
 
+
+def _known_noise_file(tmp_path):
+    """A file trained with known noise (none ships: every shipped model learns the scale)."""
+    path = tmp_path / "known.safetensors"
+    export.save(make_model("adaptive"), path)
+    assert export.read_metadata(path).get("noise_model", "known") == "known"
+    return path
 
 def test_the_rule_needs_a_gain_of_more_than_the_margin():
     rng = np.random.default_rng(3)
@@ -29,7 +37,7 @@ def test_the_rule_needs_a_gain_of_more_than_the_margin():
 
 
 def test_the_scores_are_the_estimators_log_predictive():
-    path = weights_path("adaptive-wide")
+    path = weights_path("adaptive")
     per_task = noise_form.scores(path, tasks=3, steps=60, seed=5)
     batch = noise_form.fit_tasks(export.read_metadata(path), 3, 60, 5)
     for form in noise_form.FORMS:
@@ -42,7 +50,7 @@ def test_the_scores_are_the_estimators_log_predictive():
 
 
 def test_the_written_form_is_the_estimators_default(tmp_path):
-    src = weights_path("adaptive-wide")
+    src = weights_path("adaptive")
     dst = tmp_path / "wide.safetensors"
     dst.write_bytes(src.read_bytes())
     export.write_fitted(dst, "run_noise_model", {"model": "plugin", "command": "test"})
@@ -57,24 +65,23 @@ def test_the_written_form_is_the_estimators_default(tmp_path):
         export.read_metadata(dst)
     with pytest.raises(physalpaca.WeightsError, match="run_noise_model.model `laplace`"):
         physalpaca.Estimator.from_file(dst)
-    known = tmp_path / "adaptive.safetensors"
-    known.write_bytes(weights_path("adaptive").read_bytes())
+    known = _known_noise_file(tmp_path)
     export.write_fitted(known, "run_noise_model", {"model": "plugin"})
     with pytest.raises(physalpaca.WeightsError, match="needs noise_model `scaled`"):
         physalpaca.Estimator.from_file(known)
 
 
-def test_the_command_refuses_a_file_without_a_learned_scale(capsys):
+def test_the_command_refuses_a_file_without_a_learned_scale(capsys, tmp_path):
     with pytest.raises(SystemExit):
-        noise_form.main(["--weights", str(weights_path("adaptive")), "--dry-run"])
+        noise_form.main(["--weights", str(_known_noise_file(tmp_path)), "--dry-run"])
     assert "only a model trained with --noise-model scaled" in capsys.readouterr().err
 
 
 def test_the_shipped_scaled_file_records_its_choice():
-    meta = export.read_metadata(weights_path("adaptive-wide"))
+    meta = export.read_metadata(weights_path("adaptive"))
     form = meta["run_noise_model"]
-    assert form["command"].startswith("physalpaca-train noise-form --weights ") and "adaptive-wide" in form["command"]
-    assert physalpaca.Estimator.pretrained("adaptive-wide").noise == form["model"]
+    assert form["command"].startswith("physalpaca-train noise-form --weights ") and "adaptive." in form["command"]
+    assert physalpaca.Estimator.pretrained("adaptive").noise == form["model"]
     s = form["log_score"]
     assert (form["model"] == "plugin") == (s["gain"] > noise_form.MARGIN * s["gain_se"])
 

@@ -61,7 +61,7 @@ def test_writing_a_shape_keeps_the_tensors_and_the_other_keys(tmp_path):
 
 
 def test_every_shipped_shape_records_its_command():
-    for name in ("alpaca", "residual", "adaptive", "adaptive-orth", "adaptive-friction", "adaptive-wide"):
+    for name in ("alpaca", "residual", "adaptive", "adaptive-orth", "adaptive-friction"):
         meta = export.read_metadata(weights_path(name))
         cmd = meta["noise_shape"]["command"]
         assert cmd.startswith("physalpaca-train noise-shape --weights ") and f"{name}.safetensors" in cmd, cmd

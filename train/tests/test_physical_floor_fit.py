@@ -73,7 +73,7 @@ def test_writing_a_floor_keeps_the_tensors_and_the_other_keys(tmp_path):
 
 
 def test_every_shipped_floor_records_its_command():
-    for name in ("adaptive", "adaptive-orth", "adaptive-friction", "adaptive-wide"):
+    for name in ("adaptive", "adaptive-orth", "adaptive-friction"):
         cmd = export.read_metadata(weights_path(name))["physical_floor"]["command"]
         assert cmd.startswith("physalpaca-train physical-floor --weights ") and f"{name}.safetensors" in cmd, cmd
     for name in ("alpaca", "residual"):

@@ -27,12 +27,14 @@ def test_each_shipped_file_is_its_variant_trained_on_its_scenario_with_the_defau
     path = weights_path(name)
     meta = export.read_metadata(path)
     shipped = SHIPPED[name]
-    assert (meta["variant"], meta["scenario"]) == shipped
+    assert (meta["variant"], meta["scenario"]) == shipped[:2]
+    # The file was trained by the shipped recipe (variants.SHIPPED), word for word.
+    assert meta["command"] == shipped.command(name)
     # The metadata keys alone rebuild the whole recipe that the recorded
     # command trains: the task options, the likelihood and the loss weights.
     recorded = config_from_command(meta["command"], world_size=meta.get("world_size", 1))
     assert export.config_from_metadata(meta) == recorded
-    assert (recorded.variant, recorded.scenario) == shipped
+    assert (recorded.variant, recorded.scenario) == shipped[:2]
     top = SCENARIO_TABLE[shipped.scenario].noise_std if recorded.noise_std_range is None else recorded.noise_std_range[1]
     assert meta["noise_std"] == top
     with safe_open(str(path), framework="np") as f:

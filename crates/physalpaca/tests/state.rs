@@ -120,7 +120,7 @@ fn k1_and_k16_continue_bit_for_bit_through_postcard() {
 fn k16_continues_bit_for_bit_through_serde_json() {
     big_stack(|| {
         let scaled = || {
-            let mut e = ChangeDetectingEstimator::<f64>::pretrained("adaptive-wide").unwrap();
+            let mut e = ChangeDetectingEstimator::<f64>::pretrained("adaptive").unwrap();
             e.set_noise_model(NoiseModel::scaled()).unwrap();
             e.set_process_noise(1e-4).unwrap();
             e
