@@ -55,7 +55,9 @@ def ablation_lambda_section(rows: dict) -> str:
     out = ["Measured by this run on the `clean` tasks above, through the Rust estimator. The fits are `adaptive` "
            "with only λ_param changed (12 000 iterations, seed 0; `train/ablation/*.safetensors`, fitted by "
            "`python -m physalpaca_train.ablation --lambdas 0 0.3 1` into `train/runs/ablation/`, about 7–12 minutes "
-           "each, see `docs/ablation_lambda.md`); λ_param = 0.1 is the shipped `adaptive`.", "",
+           "each, see `docs/ablation_lambda.md`); λ_param = 0.1 is the report-recipe `adaptive` (shipped until the wide "
+           "retrain of issue #16; its command in the file). All four are trained on the report's clean tasks, not the "
+           "shipped recipe.", "",
            "| λ_param | NLL@20 | nRMSE@20 | cov90 | m_p@10 | m_p@20 | m_p@50 | l@10 | l@20 | l@50 | "
            "m_p 90% cover @20 | l 90% cover @20 |",
            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -274,12 +274,11 @@ def named_switch(weights: Path, long_horizon: int):
     return t_change, runs, {k: is_detector(s) for k, s in specs.items()}
 
 
-#: λ_param → weights of the ablation fits (``adaptive``, 12 000 iterations,
-#: seed 0, only λ_param differs; the default λ = 0.1 is the shipped
-#: ``adaptive``, whose outputs equal those of its ablation refit, read
-#: without its physical floor as the refits are).
-ABLATION_LAMBDAS = {lam: None if lam == DEFAULT_LAMBDA_PARAM else
-                    weights_path(f"adaptive-lambda{lam:g}", ABLATION_DIR) for lam in (0.0, DEFAULT_LAMBDA_PARAM, 0.3, 1.0)}
+#: λ_param → weights of the ablation fits (``adaptive`` on the report's clean
+#: tasks, 12 000 iterations, seed 0, only λ_param differs; λ = 0.1, the
+#: default, is the file shipped as ``adaptive`` until the wide retrain of
+#: issue #16, without its fitted noise shape and floor, as the refits are).
+ABLATION_LAMBDAS = {lam: weights_path(f"adaptive-lambda{lam:g}", ABLATION_DIR) for lam in (0.0, DEFAULT_LAMBDA_PARAM, 0.3, 1.0)}
 
 
 def ablation_lambda(weights: Path, n: int, horizon: int) -> dict:
@@ -292,13 +291,11 @@ def ablation_lambda(weights: Path, n: int, horizon: int) -> dict:
     truth = batch.params[:, :2]
     rows = {}
     for lam, path in ABLATION_LAMBDAS.items():
-        if path is not None and not path.exists():
+        if not path.exists():
             tqdm.write(f"{PROG}: {path} not found (install train/ editable from a checkout); λ_param = {lam:g} skipped",
                        file=sys.stderr)
             continue
-        # The refits carry no physical floor: the shipped file is read without its own, like with like.
-        est = (estimator("adaptive", weights, physical_floor="none") if path is None
-               else physalpaca.Estimator.from_file(path))
+        est = physalpaca.Estimator.from_file(path)
         run = quality.run_estimator(est, batch.states, batch.forces)
         m = quality.metrics(y, run, truth, scale)
         m.update(param_coverage(run, truth, PARAM_AT))

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from physalpaca_train import cli, plots, reproduce_stages
+from physalpaca_train import cli, export, plots, reproduce_stages
 from physalpaca_train.variants import SHIPPED
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -73,8 +73,9 @@ def test_markdown_shows_the_json_numbers_and_the_run(tiny):
     assert len(res["claims"]) >= 5 and all(len(c) == 3 for c in res["claims"])
     lam = res["ablation_lambda"]
     assert set(lam) == {"0", "0.1", "0.3", "1"}
-    # λ = 0.1 is the shipped adaptive on the same clean tasks.
-    assert lam["0.1"]["nll@20"] == res["scenarios"]["clean"]["rows"]["adaptive"]["nll@20"]
+    # λ = 0.1 is the report-recipe adaptive, not the shipped (wide) one, on the same clean tasks.
+    assert lam["0.1"]["nll@20"] != res["scenarios"]["clean"]["rows"]["adaptive"]["nll@20"]
+    assert export.read_metadata(reproduce_stages.ABLATION_LAMBDAS[0.1])["scenario"] == "clean"
     assert f"| 0 | {lam['0']['nll@20']:.3f} |" in md
 
 
