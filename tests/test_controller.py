@@ -61,7 +61,8 @@ def test_adaptive_controller_swings_up_a_short_pole_the_fixed_one_cannot():
 
 
 def test_properties_and_reset():
-    ctl = physalpaca.Controller.pretrained("adaptive", force_limit=5.0)
+    # Known noise: a Gaussian belief (the learned scale's Student-t has its own quantiles).
+    ctl = physalpaca.Controller.pretrained("adaptive", force_limit=5.0, noise="known")
     assert ctl.mode == "swing-up" and ctl.force_limit == 5.0 and ctl.source == "adaptive"
     prior, prior_std = ctl.estimate.copy(), ctl.estimate_std.copy()
     assert prior.shape == (2,) and np.all(prior_std > 0)

@@ -110,7 +110,7 @@ def test_parameter_intervals_are_the_beliefs_quantiles():
     states, forces = rollout(T=60)
     z90 = 1.6448536269514722
     # One Gaussian belief (K = 1, known noise): mean ± 1.645 std, as the update reports it.
-    est = physalpaca.Estimator.pretrained("adaptive")
+    est = physalpaca.Estimator.pretrained("adaptive", noise="known")
     run = est.run(states, forces)
     mean, std = run["params_mean"], run["params_std"]
     np.testing.assert_allclose(run["params_lo"], mean - z90 * std, rtol=1e-12, atol=1e-15)
@@ -177,7 +177,8 @@ def test_prediction_intervals_are_the_predictives_quantiles():
 
 def test_first_prediction_is_the_prior_predictive():
     states, forces = rollout(T=3)
-    est = physalpaca.Estimator.pretrained("adaptive")
+    # The Gaussian prior predictive (known noise; the learned scale's is a Student-t: test_noise_scale.py).
+    est = physalpaca.Estimator.pretrained("adaptive", noise="known")
     Phi, b = est.features(states[0], forces[0])
     mu0, P0 = est.prior()
     assert Phi.shape == (4, 34) and b.shape == (4,)

@@ -37,7 +37,7 @@ def test_the_scale_is_learned_and_the_intervals_stay_honest_at_ten_times_the_tra
     hits_known, hits_scaled, n = 0, 0, 0
     for seed in range(6):
         states, forces = rollout(T=150, seed=10 + seed, noise=1e-2)
-        known = physalpaca.Estimator.pretrained("adaptive").run(states, forces)
+        known = physalpaca.Estimator.pretrained("adaptive", noise="known").run(states, forces)
         scaled = physalpaca.Estimator.pretrained("adaptive", noise="scaled").run(states, forces)
         y = np.diff(states, axis=0)
         for out, name in ((known, "known"), (scaled, "scaled")):
@@ -48,7 +48,8 @@ def test_the_scale_is_learned_and_the_intervals_stay_honest_at_ten_times_the_tra
             else:
                 hits_scaled += hits
         n += z.size
-        # The trained Σ_ε is for σ = 1e-3: the scale must come out far above 1.
+        # The trained Σ_ε is the base of a scale learned over σ ∈ [1e-3, 1e-2] (about σ = 2.5e-3
+        # on the position rows): at σ = 1e-2 the scale must come out far above 1.
         assert scaled["noise_scale"][-1] > 10.0
         assert np.all(np.isinf(known["dof"])) and np.all(known["noise_scale"] == 1.0)
     cov_known, cov_scaled = hits_known / n, hits_scaled / n
@@ -59,13 +60,19 @@ def test_the_scale_is_learned_and_the_intervals_stay_honest_at_ten_times_the_tra
     assert 0.75 < cov_scaled < 0.99, cov_scaled
 
 
-def test_known_noise_is_the_default_and_unchanged():
+def test_the_recorded_noise_model_is_the_default_and_known_noise_an_option():
     states, forces = rollout(T=30, seed=2)
-    a = physalpaca.Estimator.pretrained("adaptive").run(states, forces)
-    b = physalpaca.Estimator.pretrained("adaptive", noise="known", process_noise=0.0).run(states, forces)
+    # Every shipped model was trained with the scale and records it (run as trained: noise-form's choice).
+    est = physalpaca.Estimator.pretrained("adaptive")
+    assert est.noise == "scaled" and est.metadata["noise_model"] == "scaled"
+    a = est.run(states, forces)
+    b = physalpaca.Estimator.pretrained("adaptive", noise="scaled").run(states, forces)
     for key in a:
         np.testing.assert_array_equal(a[key], b[key])
-    assert physalpaca.Estimator.pretrained("adaptive").noise == "known"
+    known = physalpaca.Estimator.pretrained("adaptive", noise="known")
+    assert known.noise == "known"
+    c = known.run(states, forces)
+    assert np.all(np.isinf(c["dof"])) and np.all(c["noise_scale"] == 1.0) and np.all(np.isfinite(a["dof"]))
 
 
 def test_process_noise_keeps_the_parameter_intervals_open():
