@@ -130,7 +130,9 @@ def context_innovations(Phi: torch.Tensor, b: torch.Tensor, y: torch.Tensor, tau
     update, ``μ += Gᵀw``, ``P −= GᵀG`` with ``G = L⁻¹AP``. A transition past
     τ_n enters with zero rows and unit noise: it adds nothing and is 0.
     The cost grows as τ·block² + τ·P² instead of τ³: at N = 32, τ ≤ 50 the
-    scaled loss's training step is about 2× faster (train/README.md).
+    scaled loss's training step (loss and backward) took 1.38× less time
+    (``train/scripts/bench_scaled_loss.py``, median of 3 rounds, at 54efc31
+    on a host loaded by two fits).
     """
     tau = np.asarray(tau)
     N, _, _, P = Phi.shape
