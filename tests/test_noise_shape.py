@@ -22,18 +22,21 @@ def test_every_shipped_model_carries_a_fitted_shape(name):
     assert shape["knots"][0] == 0.0 and np.all(np.diff(shape["knots"]) > 0) and len(shape["knots"]) == 8
     lg = np.asarray(shape["log_gain"])
     assert lg.shape == (4, 8) and np.all(np.abs(lg) <= 20)
-    # The fit found the error growing with the pole's speed on the velocity
-    # rows from 0 to 14 rad/s, for every shipped model: more than 20-fold on
-    # Δω and 2-fold on Δv (the least, `adaptive-wide`, fitted under its own
-    # unknown noise scale: 30-fold and 2.9-fold; trained on fast spins, it
-    # fits them better than the others, which grow 700- to 50 000-fold).
-    assert lg[3, -1] > lg[3, 0] + np.log(20.0), (name, lg[:, [0, -1]])
+    # The fit found the error growing with the pole's speed on both velocity
+    # rows from 0 to 14 rad/s, for every shipped model: more than 2-fold.
     assert lg[1, -1] > lg[1, 0] + np.log(2.0), (name, lg[:, [0, -1]])
-    if physalpaca.Estimator.pretrained(name).noise == "scaled":
-        # Fitted under the model's own unknown scale, the shape carries no
+    assert lg[3, -1] > lg[3, 0] + np.log(2.0), (name, lg[:, [0, -1]])
+    if physalpaca.Estimator.pretrained(name).noise != "known":
+        # Fitted under the model's own unknown scale (conjugate or plug-in), the shape carries no
         # level of the training noise (fitted with known noise it had gains
         # of 3-4 at rest on every row, which tilted the prior-to-noise ratio).
+        # Trained on fast spins (the shipped recipe), the features fit them:
+        # Δω grows 3- to 30-fold (adaptive-friction the least).
         assert np.all(np.abs(lg[:, 0]) < np.log(1.5)), (name, lg[:, 0])
+    else:
+        # Trained by the report's recipe on slow states only, the features
+        # miss fast spins: Δω grows more than 100-fold (400- to 4000-fold).
+        assert lg[3, -1] > lg[3, 0] + np.log(100.0), (name, lg[:, [0, -1]])
     assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
 
 

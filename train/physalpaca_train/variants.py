@@ -73,9 +73,10 @@ class Shipped(NamedTuple):
     fit_args: Tuple[str, ...] = ()
 
     def command(self, name: str) -> str:
-        """The ``physalpaca-train fit`` command that trains shipped model ``name``."""
-        return " ".join(["physalpaca-train fit", "--variant", self.variant, "--scenario", self.scenario,
-                         *self.fit_args, "--out", f"crates/physalpaca/weights/{name}.safetensors"])
+        """The ``physalpaca-train fit`` command that trains shipped model ``name``
+        (``--scenario`` left out where it is ``fit``'s default, ``clean``)."""
+        scenario = () if self.scenario == "clean" else ("--scenario", self.scenario)
+        return " ".join(["physalpaca-train fit", "--variant", self.variant, *scenario, *self.fit_args, "--out", f"crates/physalpaca/weights/{name}.safetensors"])
 
 
 #: The recipe of every shipped model (issue #16; train/README.md, "The shipped
@@ -92,10 +93,13 @@ def wide(zero: float = 0.25) -> Tuple[str, ...]:
 #: (embedded in the wheel, ``Estimator.pretrained(name)``): every variant
 #: under the shipped recipe, and ``adaptive-friction``: ``adaptive`` with
 #: friction in every task. Each records the scaled likelihood, so it runs
-#: with ``noise="scaled"`` by default.
+#: with ``noise="scaled"`` by default. ``residual`` is not refitted yet: it is
+#: still the report's recipe (clean tasks at σ = 1e-3, 12 000 steps, the known
+#: noise), until its wide fit runs (issue #16).
 SHIPPED: Dict[str, Shipped] = {
     **{v: Shipped(v, "friction", wide()) for v in VARIANTS},
     "adaptive-friction": Shipped("adaptive", "friction", wide(zero=0.0)),
+    "residual": Shipped("residual", "clean"),
 }
 
 
