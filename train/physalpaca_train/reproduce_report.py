@@ -78,9 +78,11 @@ def ablation_lambda_section(rows: dict) -> str:
 
 SCENARIO_TEXT = {
     "clean": "held-out tasks from the training ranges, σ = 1e-3 (the quality table's in-range set)",
-    "noisy": "training ranges, observation noise σ = 1e-2 (the shipped models were trained at σ = 1e-3)",
+    "noisy": "training ranges, observation noise σ = 1e-2 (the top of the shipped recipe's σ range; the report's "
+             "recipe, `residual` and the λ_param ablation, trained at σ = 1e-3)",
     "friction": "training ranges with cart friction b_c ∈ [0, 1] N·s/m and pivot damping b_p ∈ [0, 0.05] N·m·s/rad "
-                "per task, unknown to the nominal model; `adaptive-friction` was trained on this scenario",
+                "per task, unknown to the nominal model; the shipped recipe trains on it (`adaptive-friction` with friction in "
+                "every task, the others with each coefficient zero a quarter of the time)",
     "switch": "(m_p, l) redrawn once at mid-rollout (both move ≥ 25%, training ranges); all metrics count from the "
               "change (NLL@n: the prediction after n new-parameter transitions; errors: of the new parameters); "
               "false alarms on as many rollouts without a change",

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from physalpaca_train import cli, export, plots, reproduce_stages
+from physalpaca_train import cli, export, plots, reproduce_report, reproduce_stages
 from physalpaca_train.variants import SHIPPED
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -67,7 +67,7 @@ def test_every_scenario_has_its_rows_and_the_metrics_that_fit_the_horizon(tiny):
 def test_markdown_shows_the_json_numbers_and_the_run(tiny):
     _, res, md = tiny
     a = res["scenarios"]["clean"]["rows"]["adaptive"]
-    assert f"| {a['nll@5']:.3f} |" in md and f"{100 * a['mp@20']:.1f}%" in md
+    assert f"| {a['nll@5']:.3f} |" in md and f"| {reproduce_report.pct(a['mp@20'])} |" in md
     assert res["command"].startswith("physalpaca-train reproduce --out") and res["command"] in md
     assert res["wall_s"] > 0 and f"{res['wall_s']:.0f} s wall" in md
     assert len(res["claims"]) >= 5 and all(len(c) == 3 for c in res["claims"])

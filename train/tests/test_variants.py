@@ -41,5 +41,7 @@ def test_each_shipped_file_is_its_variant_trained_on_its_scenario_with_the_defau
         assert f.get_tensor("prior_mean").shape == (n_params(shipped.variant),)
     est = physalpaca.Estimator.pretrained(name)
     assert est.variant == shipped.variant and est.dim == n_params(shipped.variant)
-    # The estimator runs with the likelihood the model was trained with.
-    assert est.noise == recorded.noise_model
+    # The estimator runs with the likelihood the model was trained with, in
+    # the form the file records (a scaled-likelihood file: conjugate or plug-in).
+    ran = meta.get("run_noise_model", {}).get("model", "scaled") if recorded.noise_model == "scaled" else "known"
+    assert recorded.noise_model in ("known", "scaled") and est.noise == ran
