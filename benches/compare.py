@@ -4,7 +4,10 @@
 (b) ``Estimator.run`` over the whole trajectory,
 (c) the same step in NumPy, written here (same network from the same
     weights, same posterior update),
-(d) the same step in PyTorch eager (float64, one thread).
+(d) the same step in PyTorch eager (float64, one thread),
+
+all with Σ_ε known (the wheel told `noise="known"`: the shipped models run an
+unknown noise scale by default).
 
 First all four run over the same trajectory from the prior and must agree
 (predictive mean and covariance, log likelihood, final posterior); then each
@@ -178,14 +181,14 @@ class TorchStep:
 def check_agreement(path: Path, w, meta, states, forces) -> None:
     """(a)–(d) from the prior over the same trajectory; raises on a mismatch."""
     n = len(forces)
-    a = physalpaca.Estimator.from_file(path)
+    a = physalpaca.Estimator.from_file(path, noise="known")
     ups = [a.update(states[k], forces[k], states[k + 1]) for k in range(n)]
     ra = {
         "pred_mean": np.array([u.pred_mean for u in ups]),
         "pred_cov": np.array([u.pred_cov for u in ups]),
         "log_likelihood": np.array([u.log_likelihood for u in ups]),
     }
-    b = physalpaca.Estimator.from_file(path)
+    b = physalpaca.Estimator.from_file(path, noise="known")
     rb = b.run(states, forces)
     results = {"(a) update": (ra, a.posterior()[0]), "(b) run": (rb, b.posterior()[0])}
     for name, cls in (("(c) numpy", NumpyStep), ("(d) torch", TorchStep)):
@@ -247,7 +250,7 @@ def main() -> None:
     T = args.steps
 
     def fresh(kernels: str = "auto"):
-        return lambda: physalpaca.Estimator.from_file(args.weights, kernels=kernels)
+        return lambda: physalpaca.Estimator.from_file(args.weights, kernels=kernels, noise="known")
 
     def loop_update(est):
         for k in range(T):

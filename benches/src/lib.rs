@@ -22,12 +22,19 @@ pub fn random_model(variant: Variant) -> OwnedModel {
 }
 
 /// The shipped model of `variant` if the build embedded one, else
-/// [`random_model`]; the flag says which.
+/// [`random_model`]; the flag says which. Its likelihood is set to Σ_ε
+/// known, whatever the file records (the shipped models run an unknown
+/// noise scale by default): the step the nalgebra [`peer::Peer`] computes
+/// and the recorded tables timed. A bench that times the scaled step sets
+/// `NoiseModel::scaled()` itself (`step_loop`'s `STEP_LOOP_NOISE=scaled`).
 pub fn model(variant: Variant) -> (OwnedModel, bool) {
-    match weights::builtin(variant.name()) {
+    let (mut m, shipped) = match weights::builtin(variant.name()) {
         Some(m) => (m.to_owned_model(), true),
         None => (random_model(variant), false),
-    }
+    };
+    m.noise = weights::TrainedNoise::Known;
+    m.run_noise = weights::RunNoise::AsTrained;
+    (m, shipped)
 }
 
 /// A transition `state —force→ next_state`.
