@@ -31,11 +31,11 @@ def test_every_shipped_model_carries_a_fitted_shape(name):
         # level of the training noise (fitted with known noise it had gains
         # of 3-4 at rest on every row, which tilted the prior-to-noise ratio).
         # Trained on fast spins (the shipped recipe), the features fit them:
-        # Δω grows 3- to 30-fold (adaptive-friction the least).
+        # Δω grows 3- to 36-fold (adaptive-friction the least, adaptive-orth the most).
         assert np.all(np.abs(lg[:, 0]) < np.log(1.5)), (name, lg[:, 0])
     else:
         # Trained by the report's recipe on slow states only, the features
-        # miss fast spins: Δω grows more than 100-fold (400- to 4000-fold).
+        # miss fast spins: Δω grows more than 100-fold (`residual`: 0.48 to 3887).
         assert lg[3, -1] > lg[3, 0] + np.log(100.0), (name, lg[:, [0, -1]])
     assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
 
