@@ -8,7 +8,8 @@
 //!
 //! Arguments: variant, K (1, 4, 16, 32), scalar (f32 with K = 1 or 16, f64), steps. With
 //! `STEP_LOOP_NOISE=scaled` in the environment the estimator runs with an
-//! unknown noise scale (`NoiseModel::scaled()`), otherwise with the known
+//! unknown noise scale (`NoiseModel::scaled()`), with `STEP_LOOP_NOISE=plugin`
+//! with that scale plugged into the θ update (`NoiseModel::plug_in()`), otherwise with the known
 //! noise of the model. `STEP_LOOP_KERNELS=portable` (or `avx2`, `avx512`)
 //! forces a kernel path; valgrind hides AVX-512 from the program, so
 //! under callgrind the default is the AVX2 path. `STEP_LOOP_SHAPE=none`
@@ -31,8 +32,11 @@ fn run<T: NetScalar, const K: usize>(m: OwnedModel, steps: usize) -> f64 {
         let path = physalpaca::simd::KernelPath::from_name(&name).expect("STEP_LOOP_KERNELS: a kernel path name");
         est.set_kernel_path(path).expect("a supported kernel path");
     }
-    if std::env::var("STEP_LOOP_NOISE").is_ok_and(|v| v == "scaled") {
-        est.set_noise_model(NoiseModel::scaled()).expect("valid noise model");
+    match std::env::var("STEP_LOOP_NOISE").as_deref() {
+        Ok("scaled") => est.set_noise_model(NoiseModel::scaled()).expect("valid noise model"),
+        Ok("plugin") => est.set_noise_model(NoiseModel::plug_in()).expect("valid noise model"),
+        Ok(other) => panic!("STEP_LOOP_NOISE: scaled or plugin, not {other:?}"),
+        Err(_) => {}
     }
     if std::env::var("STEP_LOOP_SHAPE").is_ok_and(|v| v == "none") {
         est.set_noise_shape(None).expect("None is always accepted");
