@@ -16,7 +16,18 @@ use crate::{Error, Real, Result};
 /// estimator reached ŝ = 1e-312 and overflowed after 18 774 steps; now
 /// `tests/force_space.rs` runs 10⁵ such steps). 1e-6 of Σ_ε is a sensor a
 /// thousand times quieter than the one Σ_ε states; above it nothing changes.
+/// The plug-in form's `ŝ` (its step noise `ŝ·Σ_ε`) has the same floor:
+/// there a young hypothesis, whose own predictive `ΦPΦᵀ` dominates `S`,
+/// adds about `ŝ·eᵀ(ΦPΦᵀ)⁻¹e` to `b`, so ŝ = 0 attracts on data without
+/// sensor noise (`adaptive-orth` with K = 16 went non-finite after 298
+/// steps of a clean rollout; `tests/plugin_floor.rs` now runs such data).
 pub const SCALE_FLOOR: f64 = 1e-6;
+
+/// `ŝ = b/a`, floored at [`SCALE_FLOOR`]: the plug-in form's scale.
+fn plugged_point<T: Real>(scale: Scale<T>) -> T {
+    let (point, floor) = (scale.point(), T::lit(SCALE_FLOOR));
+    if point > floor { point } else { floor }
+}
 
 /// The belief `N(μ, P)` over θ ∈ R^N from observations of dimension `D`
 /// (default 4, the state increment), with its prior, its noise model
@@ -222,7 +233,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
     /// `None` (use `noise` as it is) otherwise.
     pub(crate) fn step_noise(&self, scale: Scale<T>, noise: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
         match self.noise_model {
-            NoiseModel::PlugIn { .. } => Some(noise * scale.point()),
+            NoiseModel::PlugIn { .. } => Some(noise * plugged_point(scale)),
             _ => None,
         }
     }
@@ -244,7 +255,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
             NoiseModel::PlugIn { .. } => {
                 // The kernel whitened with S = ΦPΦᵀ + ŝΣ_ε; the statistics
                 // and the t density take S/ŝ (the conjugate form's scale).
-                let point = scale.point();
+                let point = plugged_point(scale);
                 let z2 = prepared.z.norm_squared() * point;
                 let half_log_det = prepared.half_log_det - T::lit(D as f64 * 0.5) * point.ln();
                 let mut prediction = prepared.update.prediction;
