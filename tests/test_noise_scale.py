@@ -129,3 +129,21 @@ def test_alarms_are_onsets():
         assert np.all(np.diff(onsets) > 3), onsets  # at least window + 1 apart
         above = out["change_prob"] > 0.9
         assert above.sum() > len(onsets) or len(onsets) == 0
+
+
+@pytest.mark.parametrize("name", ["adaptive-orth", "adaptive-friction", "alpaca"])
+def test_the_plug_in_default_runs_a_noise_free_rollout_with_change_detection(name):
+    # The plug-in form's scale is floored (design §6): on a clean rollout a
+    # young hypothesis drove it to zero, and adaptive-orth's K = 16 update
+    # went non-finite at step 298 of this rollout.
+    rng = np.random.default_rng(1)
+    plant = physalpaca.CartPole(pole_mass=0.3, pole_length=0.8, dt=0.05, substeps=4)
+    t = 0.05 * np.arange(1000)
+    forces = np.clip(sum(a * np.sin(w * t + p) for a, w, p in
+                         zip(rng.uniform(1, 3, 5), rng.uniform(0.5, 6, 5), rng.uniform(0, 6.3, 5))), -10.0, 10.0)
+    states = plant.rollout([0.0, 0.0, 0.3, 0.0], forces)
+    est = physalpaca.Estimator.pretrained(name, max_hypotheses=16)
+    assert est.noise == "plugin"
+    out = est.run(states, forces)
+    assert np.all(np.isfinite(out["log_likelihood"])) and np.all(out["noise_scale"] > 0)
+    assert np.all(np.isfinite(out["pred_mean"])) and np.all(np.isfinite(out["pred_cov"]))
