@@ -31,7 +31,8 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from ab_step_loop import ROOT, build  # noqa: E402 (the same directory: the same build)
+
 FORMS = {"known": None, "scaled": "scaled", "plugin": "plugin"}
 
 
@@ -52,10 +53,7 @@ def main() -> int:
     env = dict(os.environ)
     env.pop("RUSTFLAGS", None)
     print("building step_loop ...", file=sys.stderr)
-    subprocess.run(["cargo", "build", "--release", "--quiet", "-p", "physalpaca-benches", "--example", "step_loop"],
-                   cwd=ROOT, env=env, check=True)
-    target = Path(env.get("CARGO_TARGET_DIR", ROOT / "target"))
-    binary = target / "release" / "examples" / "step_loop"
+    binary = build(ROOT, Path(env.get("CARGO_TARGET_DIR", ROOT / "target")))
     forms = {f: FORMS[f] for f in dict.fromkeys(["known", *a.forms])}
     for k in a.k:
         times: dict[str, list[float]] = {form: [] for form in forms}

@@ -23,8 +23,9 @@ use crate::{Error, Real, Result};
 /// steps of a clean rollout; `tests/plugin_floor.rs` now runs such data).
 pub const SCALE_FLOOR: f64 = 1e-6;
 
-/// `ŝ = b/a`, floored at [`SCALE_FLOOR`]: the plug-in form's scale.
-fn plugged_point<T: Real>(scale: Scale<T>) -> T {
+/// `ŝ = b/a`, floored at [`SCALE_FLOOR`]: the scale that turns absolute
+/// process noise into the belief's units, and the plug-in form's scale.
+fn floored_point<T: Real>(scale: Scale<T>) -> T {
     let (point, floor) = (scale.point(), T::lit(SCALE_FLOOR));
     if point > floor { point } else { floor }
 }
@@ -218,11 +219,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
         let q = match self.noise_model {
             _ if !self.has_q => None,
             NoiseModel::Scaled { .. } if self.q_scaled => Some(self.process_noise),
-            NoiseModel::Scaled { .. } => {
-                let point = scale.point();
-                let floor = T::lit(SCALE_FLOOR);
-                Some(self.process_noise / if point > floor { point } else { floor })
-            }
+            NoiseModel::Scaled { .. } => Some(self.process_noise / floored_point(scale)),
             NoiseModel::Known | NoiseModel::PlugIn { .. } => Some(self.process_noise),
         };
         (scale, q)
@@ -233,7 +230,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
     /// `None` (use `noise` as it is) otherwise.
     pub(crate) fn step_noise(&self, scale: Scale<T>, noise: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
         match self.noise_model {
-            NoiseModel::PlugIn { .. } => Some(noise * plugged_point(scale)),
+            NoiseModel::PlugIn { .. } => Some(noise * floored_point(scale)),
             _ => None,
         }
     }
@@ -255,7 +252,7 @@ impl<T: Real, const N: usize, const D: usize> Posterior<T, N, D> {
             NoiseModel::PlugIn { .. } => {
                 // The kernel whitened with S = ΦPΦᵀ + ŝΣ_ε; the statistics
                 // and the t density take S/ŝ (the conjugate form's scale).
-                let point = plugged_point(scale);
+                let point = floored_point(scale);
                 let z2 = prepared.z.norm_squared() * point;
                 let half_log_det = prepared.half_log_det - T::lit(D as f64 * 0.5) * point.ln();
                 let mut prediction = prepared.update.prediction;
