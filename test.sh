@@ -16,6 +16,13 @@ for component in rustfmt clippy; do
 done
 command -v gcc >/dev/null || { echo "gcc not found: the no_std check links the core into a C program" >&2; exit 1; }
 cargo --version
+# Disk: a clean-clone run stopped in the wheel build with "No space left on
+# device" (exit 101, 699 s in). Incremental caches and full debug info are
+# most of a debug target folder and serve no test: both are off here unless
+# the caller sets them. What is free is printed, so a failure can be read.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
+export CARGO_PROFILE_DEV_DEBUG="${CARGO_PROFILE_DEV_DEBUG:-line-tables-only}"
+df -h . | tail -n 1 | awk '{print "disk: " $4 " free of " $2}'
 
 step "cargo fmt --check"
 cargo fmt --all --check
@@ -177,4 +184,5 @@ step "pytest: training package (tiny fits, loss, export)"
 step "mypy.stubtest physalpaca._core"
 .venv/bin/python -m mypy.stubtest physalpaca._core
 
+df -h . | tail -n 1 | awk '{print "disk at the end: " $4 " free of " $2}'
 step "all tests passed"
