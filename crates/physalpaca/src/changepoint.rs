@@ -29,7 +29,7 @@ use nalgebra::{RealField, SMatrix, SVector};
 use crate::physical::{Component, PhysicalEstimate};
 use crate::posterior::kernel::{self, Features, Moments};
 use crate::posterior::lanes::{self, LaneMoments, Lanes};
-use crate::posterior::{NoiseModel, Posterior, Prediction, Scale, q_slice};
+use crate::posterior::{HoldsPrediction, NoiseModel, Posterior, Prediction, Scale, q_slice};
 use crate::scalar::check_all_finite;
 use crate::simd::{self, Isa, Kernel, KernelPath};
 use crate::{Error, Real, Result};
@@ -188,6 +188,8 @@ pub struct RunLengthPosterior<T: Real, const N: usize, const K: usize, const D: 
     /// `W` (N × D) of every hypothesis, `scratch[k][i][h]`.
     scratch: [[Lanes<T, K>; N]; D],
     fresh_scratch: SMatrix<T, N, D>,
+    /// The per-step buffers of the K > 1 update.
+    work: Work<T, N, K, D>,
     /// Observations since the start (or reset): the run length of "no
     /// change at all".
     steps: u64,
@@ -251,6 +253,27 @@ fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
     max + values.fold(T::zero(), |acc, x| acc + crate::scalar::exp_nonpositive(x - max)).ln()
 }
 
+/// `ln Σ exp(x_i)` over `x` (at most K values) and each term's share
+/// `exp(x_i) / Σ exp(x_j)` (zero after `x.len()`), with one `exp` per term:
+/// the terms of the sum are the unnormalized weights. (Two passes, the sum
+/// and then `exp(x_i − ln Σ)`, were 2.5% of a K = 32 step.)
+fn normalized<T: Real, const K: usize>(x: &[T]) -> ([T; K], T) {
+    let max = x.iter().copied().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
+    let mut w = [T::zero(); K];
+    let mut sum = T::zero();
+    for (wi, &xi) in w.iter_mut().zip(x) {
+        *wi = crate::scalar::exp_nonpositive(xi - max);
+        sum += *wi;
+    }
+    if !max.finite() {
+        return (w, max);
+    }
+    for wi in &mut w[..x.len()] {
+        *wi /= sum;
+    }
+    (w, max + sum.ln())
+}
+
 impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior<T, N, K, D> {
     /// A detector whose every hypothesis starts from `prior` (its mean,
     /// covariance, noise and forgetting factor).
@@ -268,6 +291,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             active: 1,
             scratch: [[[T::zero(); K]; N]; D],
             fresh_scratch: SMatrix::zeros(),
+            work: Work::new(),
             steps: 0,
             since_onset: u64::MAX,
             armed: true,
@@ -428,12 +452,8 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// of their unnormalized weights (one pass of `exp` for both; the
     /// update needs both, and `exp` is a large share of a K = 16 step).
     fn weights_and_norm(&self) -> ([T; K], T) {
-        let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
-        let mut w = [T::zero(); K];
-        for (wi, h) in w.iter_mut().zip(&self.hyps[..self.active]) {
-            *wi = crate::scalar::exp_nonpositive(h.log_weight - norm);
-        }
-        (w, norm)
+        let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
+        normalized(&log_w[..self.active])
     }
 
     /// `P(r ≤ window)`, the probability that a change happened within the
@@ -798,10 +818,13 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
             pred.cov *= self.prior.pred_factor(scale);
             return Ok(pred);
         }
-        let step = self.time_updated(noise);
+        // Not the update's path (`&self`): the buffers are this call's own.
+        let mut step = Work::new();
+        step.time_update(&self.prior, &self.hyps[..self.active], noise);
         let m = step.moments(&self.means, &self.covs, self.inflate());
         let mut c = [[[T::zero(); K]; N]; D];
-        let (mut preds, _, fail) = lanes::predict::<I, T, N, K, D>(&m, &f, &mut c, self.active);
+        let mut preds = [Prediction::zeros(); K];
+        let (_, fail) = lanes::predict::<I, T, N, K, D, _>(&m, &f, &mut c, self.active, &mut preds);
         if let Some(e) = lanes::first_error(&fail, self.active) {
             return Err(e);
         }
@@ -811,46 +834,17 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         Ok(Self::moment_match(&preds[..self.active], &w[..self.active]))
     }
 
-    /// The time update of every live hypothesis: its statistics, its
-    /// process noise in the belief's units and its noise covariance, as
-    /// lanes (the lanes after `active` hold the prior's, so that they stay
-    /// well conditioned).
-    fn time_updated(&self, noise: &SMatrix<T, D, D>) -> TimeUpdated<T, N, K, D> {
-        let mut t = TimeUpdated {
-            scales: [self.hyps[0].scale; K],
-            q: None,
-            noise: core::array::from_fn(|k| core::array::from_fn(|l| [noise[(k, l)]; K])),
-        };
-        for j in 0..self.active {
-            let (scale, q) = self.prior.time_update(self.hyps[j].scale);
-            t.scales[j] = scale;
-            if let Some(q) = q {
-                let lanes = t.q.get_or_insert([[T::zero(); K]; N]);
-                for i in 0..N {
-                    lanes[i][j] = q[i];
-                }
-            }
-            if let Some(plugged) = self.prior.step_noise(scale, noise) {
-                for k in 0..D {
-                    for l in 0..D {
-                        t.noise[k][l][j] = plugged[(k, l)];
-                    }
-                }
-            }
-        }
-        t
-    }
-
-    fn moment_match(preds: &[Prediction<T, D>], w: &[T]) -> Prediction<T, D> {
+    fn moment_match<P: HoldsPrediction<T, D>>(preds: &[P], w: &[T]) -> Prediction<T, D> {
         if preds.len() == 1 {
-            return preds[0];
+            return *preds[0].prediction();
         }
         let mut mean = SVector::zeros();
         for (p, &wi) in preds.iter().zip(w) {
-            mean += p.mean * wi;
+            mean += p.prediction().mean * wi;
         }
         let mut cov = SMatrix::zeros();
         for (p, &wi) in preds.iter().zip(w) {
+            let p = p.prediction();
             let d = p.mean - mean;
             cov += (p.cov + d * d.transpose()) * wi;
         }
@@ -859,10 +853,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
 
     /// The degrees of freedom of a prediction from time-updated statistics.
     fn dof(&self, scale: Scale<T>) -> T {
-        match self.prior.noise_model() {
-            NoiseModel::Known => T::lit(f64::INFINITY),
-            NoiseModel::Scaled { .. } | NoiseModel::PlugIn { .. } => T::lit(2.0) * scale.shape,
-        }
+        dof_of(&self.prior, scale)
     }
 
     /// The alarm onset for the new `change_prob`, and the detector's
@@ -932,14 +923,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// the slot's lanes, so that the commit of all lanes turns it into the
     /// prior updated with this observation (the bits of `kernel::commit`
     /// on the prior).
-    fn place_fresh(
-        &mut self,
-        slot: usize,
-        log_weight: T,
-        fresh: &Fresh<T, N, D>,
-        z: &mut [Lanes<T, K>; D],
-        q: Option<&mut [Lanes<T, K>; N]>,
-    ) {
+    fn place_fresh(&mut self, slot: usize, log_weight: T, fresh: &Fresh<T, N, D>) {
         let (m0, p0) = (*self.prior.prior_mean(), *self.prior.prior_cov());
         for j in 0..N {
             self.means[j][slot] = m0[j];
@@ -950,19 +934,21 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
                 self.scratch[k][j][slot] = self.fresh_scratch[(j, k)];
             }
         }
+        let w = &mut self.work;
         for k in 0..D {
-            z[k][slot] = fresh.z[k];
+            w.z[k][slot] = fresh.z[k];
         }
-        if let (Some(q), Some(fq)) = (q, fresh.q.as_ref()) {
+        if let (true, Some(fq)) = (w.has_q, fresh.q.as_ref()) {
             for i in 0..N {
-                q[i][slot] = fq[i];
+                w.q[i][slot] = fq[i];
             }
         }
         self.hyps[slot] = Meta { scale: fresh.scale, run_length: 0, log_weight };
     }
 
     /// Phase 1 of [`Self::update`] for the live hypotheses: predictions,
-    /// log densities and updates, nothing written but the scratch.
+    /// log densities and updates into `self.work`, nothing written but the
+    /// scratch and the work buffers.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn prepare_grown<I: Isa>(
@@ -970,32 +956,36 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         f: &Features<'_, T, D>,
         y: &SVector<T, D>,
         noise: &SMatrix<T, D, D>,
-    ) -> Result<Grown<T, N, K, D>> {
-        let step = self.time_updated(noise);
-        let m = step.moments(&self.means, &self.covs, self.inflate());
-        let (prepared, fail) = lanes::prepare::<I, T, N, K, D>(&m, f, y, &mut self.scratch, self.active);
-        if let Some(e) = lanes::first_error(&fail, self.active) {
+    ) -> Result<()> {
+        let inflate = self.inflate();
+        let (live, w) = (self.active, &mut self.work);
+        w.time_update(&self.prior, &self.hyps[..live], noise);
+        let m =
+            LaneMoments { mean: &self.means, cov: &self.covs, inflate, q: w.has_q.then_some(&w.q), noise: &w.noise };
+        let fail = lanes::prepare::<I, T, N, K, D>(&m, f, y, &mut self.scratch, live, &mut w.prepared);
+        if let Some(e) = lanes::first_error(&fail, live) {
             return Err(e);
         }
-        let mut g = Grown {
-            preds: [Prediction::zeros(); K],
-            dofs: [T::zero(); K],
-            ll: [T::zero(); K],
-            z: [[T::zero(); K]; D],
-            scales: step.scales,
-            q: step.q,
-        };
-        for j in 0..self.active {
-            let (upd, new_scale) = self.prior.observe(&prepared[j], step.scales[j]);
-            g.preds[j] = upd.prediction;
-            g.dofs[j] = self.dof(step.scales[j]);
-            g.ll[j] = upd.log_likelihood;
+        for j in 0..live {
+            let (upd, new_scale) = self.prior.observe(&w.prepared[j], w.scales[j]);
+            w.prepared[j].update = upd;
+            w.dofs[j] = dof_of(&self.prior, w.scales[j]);
             for k in 0..D {
-                g.z[k][j] = prepared[j].z[k];
+                w.z[k][j] = w.prepared[j].z[k];
             }
-            g.scales[j] = new_scale;
+            w.observed[j] = new_scale;
         }
-        Ok(g)
+        Ok(())
+    }
+
+    /// Phase 2's arithmetic: the lanes `..live` absorb the observation
+    /// (`W` in the scratch, `z` and Q in the work buffers).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn commit_lanes<I: Isa>(&mut self, inflate: T, live: usize) {
+        let w = &self.work;
+        let q = w.has_q.then_some(&w.q);
+        lanes::commit::<I, T, N, K, D>(&mut self.means, &mut self.covs, inflate, q, &self.scratch, &w.z, live);
     }
 
     /// The fresh hypothesis of this step, nothing written but its scratch.
@@ -1101,19 +1091,20 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         let (w_before, old_norm) = self.weights_and_norm();
         // Phase 1, nothing written but the scratch: every hypothesis'
         // prediction and update.
-        let Grown { preds, dofs, ll, mut z, scales, mut q } = self.prepare_grown::<I>(&f, y, &noise)?;
-        let dof = dofs[self.map_index()];
-        let prediction = Self::moment_match(&preds[..self.active], &w_before[..self.active]);
+        self.prepare_grown::<I>(&f, y, &noise)?;
+        let dof = self.work.dofs[self.map_index()];
+        let prediction = Self::moment_match(&self.work.prepared[..self.active], &w_before[..self.active]);
         let log_w: [T; K] = core::array::from_fn(|j| self.hyps[j].log_weight);
+        let ll: [T; K] = core::array::from_fn(|j| self.work.prepared[j].update.log_likelihood);
         let joint = |j: usize| ll[j] + log_w[j];
         let evidence = log_sum_exp((0..self.active).map(joint));
         let log_likelihood = evidence - old_norm;
-        if !(log_likelihood.finite() && scales[..self.active].iter().all(|s| s.rate.finite())) {
+        if !(log_likelihood.finite() && self.work.observed[..self.active].iter().all(|s| s.rate.finite())) {
             return Err(Error::NumericalFailure { during: "run-length update" });
         }
-        let record = |last: &mut LastPrediction<T, K, D>, active: usize| {
+        let record = |last: &mut LastPrediction<T, K, D>, work: &Work<T, N, K, D>, active: usize| {
             for j in 0..active {
-                last.set(j, w_before[j], &preds[j], dofs[j]);
+                last.set(j, w_before[j], &work.prepared[j].update.prediction, work.dofs[j]);
             }
             last.count = active;
         };
@@ -1121,10 +1112,10 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         // hypothesis as no change, so no second one is spawned.
         if self.steps == 0 {
             self.steps += 1;
-            lanes::commit::<I, T, N, K, D>(&mut self.means, &mut self.covs, inflate, q.as_ref(), &self.scratch, &z, 1);
-            record(&mut self.last, self.active);
+            self.commit_lanes::<I>(inflate, 1);
+            record(&mut self.last, &self.work, self.active);
             let h = &mut self.hyps[0];
-            h.scale = scales[0];
+            h.scale = self.work.observed[0];
             h.run_length = h.run_length.saturating_add(1);
             let w = self.weights();
             let change_prob = self.change_prob_with(&w);
@@ -1152,11 +1143,11 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         }
         // Phase 2: commit. The fresh hypothesis takes a free slot, or the
         // slot of the least probable grown one (which is then not updated).
-        record(&mut self.last, self.active);
+        record(&mut self.last, &self.work, self.active);
         self.steps += 1;
         for j in 0..self.active {
             let h = &mut self.hyps[j];
-            h.scale = scales[j];
+            h.scale = self.work.observed[j];
             h.run_length = h.run_length.saturating_add(1);
             h.log_weight = grown[j];
         }
@@ -1166,22 +1157,14 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
         } else {
             (1..K).fold(0, |best, j| if grown[j] < grown[best] { j } else { best })
         };
-        self.place_fresh(slot, fresh_weight, &fresh, &mut z, q.as_mut());
-        lanes::commit::<I, T, N, K, D>(
-            &mut self.means,
-            &mut self.covs,
-            inflate,
-            q.as_ref(),
-            &self.scratch,
-            &z,
-            self.active,
-        );
-        // Renormalize in log space so the weights cannot drift to ±∞.
-        let norm = log_sum_exp(self.hyps[..self.active].iter().map(|h| h.log_weight));
+        self.place_fresh(slot, fresh_weight, &fresh);
+        self.commit_lanes::<I>(inflate, self.active);
+        // Renormalize in log space so the weights cannot drift to ±∞; the
+        // same pass gives the normalized weights.
+        let (w, norm) = self.weights_and_norm();
         for h in &mut self.hyps[..self.active] {
             h.log_weight -= norm;
         }
-        let w = self.weights();
         let change_prob = self.change_prob_with(&w);
         let change_detected = self.onset(change_prob);
         Ok(Step {
@@ -1239,30 +1222,84 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> Kernel for Predict
     }
 }
 
-/// Phase 1 of an update for the live hypotheses (lanes: `z[k][h]`,
-/// `q[i][h]`).
-struct Grown<T: Real, const N: usize, const K: usize, const D: usize> {
-    preds: [Prediction<T, D>; K],
-    /// Each prediction's degrees of freedom.
-    dofs: [T; K],
-    ll: [T; K],
-    z: [Lanes<T, K>; D],
-    scales: [Scale<T>; K],
-    q: Option<[Lanes<T, K>; N]>,
+/// The degrees of freedom of a prediction from time-updated statistics.
+fn dof_of<T: Real, const N: usize, const D: usize>(prior: &Posterior<T, N, D>, scale: Scale<T>) -> T {
+    match prior.noise_model() {
+        NoiseModel::Known => T::lit(f64::INFINITY),
+        NoiseModel::Scaled { .. } | NoiseModel::PlugIn { .. } => T::lit(2.0) * scale.shape,
+    }
 }
 
-/// The time update of the hypotheses, as lanes.
-struct TimeUpdated<T: Real, const N: usize, const K: usize, const D: usize> {
+/// The buffers of a K > 1 update, as lanes where the kernels read them. Not
+/// part of the state: a step writes each entry of the live hypotheses
+/// before it reads it (the lanes after `active` hold numbers of no
+/// meaning). They live in the posterior, not on the stack, so that no step
+/// returns them by value: at K = 32 moving such results (`memmove`) was
+/// 3.7% of the step.
+#[derive(Debug, Clone, Copy)]
+struct Work<T: Real, const N: usize, const K: usize, const D: usize> {
     /// Each hypothesis' time-updated statistics.
     scales: [Scale<T>; K],
-    /// The diagonal of Q in the belief's units, `q[i][h]`; `None`: no
-    /// process noise.
-    q: Option<[Lanes<T, K>; N]>,
-    /// Each hypothesis' noise covariance, `noise[k][l][h]`.
+    /// The diagonal of Q in the belief's units, `q[i][h]`, if `has_q`.
+    q: [Lanes<T, K>; N],
+    has_q: bool,
+    /// Each hypothesis' noise covariance, `noise[k][l][h]` (every lane).
     noise: [[Lanes<T, K>; D]; D],
+    /// Each hypothesis' prepared update; after `observe` its `update` is the
+    /// one under the hypothesis' own likelihood (Student-t or Gaussian).
+    prepared: [kernel::Prepared<T, D>; K],
+    /// Each prediction's degrees of freedom.
+    dofs: [T; K],
+    /// The whitened innovations, `z[k][h]`, for the commit.
+    z: [Lanes<T, K>; D],
+    /// Each hypothesis' statistics after this observation.
+    observed: [Scale<T>; K],
 }
 
-impl<T: Real, const N: usize, const K: usize, const D: usize> TimeUpdated<T, N, K, D> {
+impl<T: Real, const N: usize, const K: usize, const D: usize> Work<T, N, K, D> {
+    fn new() -> Self {
+        let zero = Scale { shape: T::one(), rate: T::one() };
+        Self {
+            scales: [zero; K],
+            q: [[T::zero(); K]; N],
+            has_q: false,
+            noise: [[[T::zero(); K]; D]; D],
+            prepared: [kernel::Prepared::zeros(); K],
+            dofs: [T::zero(); K],
+            z: [[T::zero(); K]; D],
+            observed: [zero; K],
+        }
+    }
+
+    /// The time update of the live hypotheses `hyps`: their statistics,
+    /// their process noise in the belief's units and their noise
+    /// covariances (every lane's starts as `noise`, so that the lanes after
+    /// the live ones stay well conditioned; the dead lanes of Q are 0).
+    fn time_update(&mut self, prior: &Posterior<T, N, D>, hyps: &[Meta<T>], noise: &SMatrix<T, D, D>) {
+        self.noise = core::array::from_fn(|k| core::array::from_fn(|l| [noise[(k, l)]; K]));
+        self.has_q = false;
+        for (j, h) in hyps.iter().enumerate() {
+            let (scale, q) = prior.time_update(h.scale);
+            self.scales[j] = scale;
+            if let Some(q) = q {
+                if !self.has_q {
+                    self.q = [[T::zero(); K]; N];
+                    self.has_q = true;
+                }
+                for i in 0..N {
+                    self.q[i][j] = q[i];
+                }
+            }
+            if let Some(plugged) = prior.step_noise(scale, noise) {
+                for k in 0..D {
+                    for l in 0..D {
+                        self.noise[k][l][j] = plugged[(k, l)];
+                    }
+                }
+            }
+        }
+    }
+
     /// The lanes' moments for the kernels: the beliefs `mean`, `cov` after
     /// this time update and the inflation `1/λ`.
     fn moments<'a>(
@@ -1271,7 +1308,7 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> TimeUpdated<T, N, 
         cov: &'a [[Lanes<T, K>; N]; N],
         inflate: T,
     ) -> LaneMoments<'a, T, N, K, D> {
-        LaneMoments { mean, cov, inflate, q: self.q.as_ref(), noise: &self.noise }
+        LaneMoments { mean, cov, inflate, q: self.has_q.then_some(&self.q), noise: &self.noise }
     }
 }
 

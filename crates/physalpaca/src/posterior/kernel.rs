@@ -31,6 +31,7 @@ pub(crate) struct Moments<'a, T, const D: usize> {
 
 /// What [`prepare`] decided, for [`commit`] and for a density other than
 /// the Gaussian one.
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct Prepared<T: Real, const D: usize> {
     /// The Gaussian prediction and log density.
     pub(crate) update: Update<T, D>,
@@ -38,6 +39,26 @@ pub(crate) struct Prepared<T: Real, const D: usize> {
     pub(crate) z: SVector<T, D>,
     /// `ln |L|`, half the log determinant of the predictive covariance.
     pub(crate) half_log_det: T,
+}
+
+impl<T: Real, const D: usize> Prepared<T, D> {
+    /// All zeros (a buffer's content before a step writes it).
+    pub(crate) fn zeros() -> Self {
+        Self {
+            update: Update { prediction: Prediction::zeros(), log_likelihood: T::zero() },
+            z: SVector::zeros(),
+            half_log_det: T::zero(),
+        }
+    }
+}
+
+impl<T: Real, const D: usize> super::HoldsPrediction<T, D> for Prepared<T, D> {
+    fn prediction(&self) -> &Prediction<T, D> {
+        &self.update.prediction
+    }
+    fn prediction_mut(&mut self) -> &mut Prediction<T, D> {
+        &mut self.update.prediction
+    }
 }
 
 /// The errors of [`predict`] and [`prepare`], in the order they are

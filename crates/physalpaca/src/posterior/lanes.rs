@@ -26,10 +26,10 @@
 //! ignored.
 
 use super::kernel::{self, Features, Prepared};
-use super::{Prediction, Update, gaussian_log_density, half_log_det};
+use super::{HoldsPrediction, gaussian_log_density, half_log_det};
 use crate::simd::{Isa, MAX_ROWS};
 use crate::{Error, Real};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
 /// K lanes of one entry.
 pub(crate) type Lanes<T, const K: usize> = [T; K];
@@ -115,16 +115,21 @@ fn product<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
 }
 
 /// [`kernel::predict`] for every lane: writes `c = (P/λ + Q) Φᵀ` into
-/// `c[k][i][h]` and returns each lane's prediction, the bound
-/// `max_i P_ii (+ max q)` of its entries, and whether it failed.
+/// `c[k][i][h]` and each lane's prediction into `preds[h]` (every entry of
+/// every lane), and returns the bound `max_i P_ii (+ max q)` of each
+/// lane's entries and whether it failed.
 #[allow(clippy::inline_always, clippy::needless_range_loop)]
 #[inline(always)]
-pub(crate) fn predict<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
+pub(crate) fn predict<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, P>(
     m: &LaneMoments<'_, T, N, K, D>,
     f: &Features<'_, T, D>,
     c: &mut [[Lanes<T, K>; N]; D],
     live: usize,
-) -> ([Prediction<T, D>; K], Lanes<T, K>, [Failure; K]) {
+    preds: &mut [P; K],
+) -> (Lanes<T, K>, [Failure; K])
+where
+    P: HoldsPrediction<T, D>,
+{
     let phi = &f.phi[..D * N];
     let phi_rows = phi.as_chunks::<D>().0;
     let (cov, mean) = (m.cov, m.mean);
@@ -189,10 +194,9 @@ pub(crate) fn predict<I: Isa, T: Real, const N: usize, const K: usize, const D: 
             }
         }
     }
-    let mut preds = [Prediction::<T, D>::zeros(); K];
     let mut fail = [Failure::None; K];
     for h in 0..K {
-        let p = &mut preds[h];
+        let p = preds[h].prediction_mut();
         for k in 0..D {
             p.mean[k] = pred[k][h];
             for l in 0..D {
@@ -211,7 +215,7 @@ pub(crate) fn predict<I: Isa, T: Real, const N: usize, const K: usize, const D: 
             fail[h] = Failure::Predict;
         }
     }
-    (preds, cov_max, fail)
+    (cov_max, fail)
 }
 
 /// Marks the top of a loop over rows whose body is a loop over the lanes
@@ -238,8 +242,11 @@ fn madd_lanes<I: Isa, T: Real, const D: usize>(acc: &mut [[T; MAX_ROWS]; D], v: 
 }
 
 /// [`kernel::prepare`] for every lane: leaves `W = (P/λ + Q) Φᵀ L⁻ᵀ` in `w`
-/// (`w[k][i][h]`) and returns each lane's prepared update and failure (a
-/// failed lane's `Prepared` is meaningless). Nothing but `w` is written.
+/// (`w[k][i][h]`), each lane's prepared update in `out` and returns each
+/// lane's failure (a failed lane's `out` is meaningless). Nothing but `w`
+/// and `out` is written. `out` is the caller's, not a returned array: at
+/// K = 32 the by-value results of this and of [`predict`] were moved with
+/// `memmove`, 3.7% of the step.
 #[allow(clippy::inline_always, clippy::needless_range_loop)]
 #[inline(always)]
 pub(crate) fn prepare<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
@@ -248,18 +255,20 @@ pub(crate) fn prepare<I: Isa, T: Real, const N: usize, const K: usize, const D: 
     y: &SVector<T, D>,
     w: &mut [[Lanes<T, K>; N]; D],
     live: usize,
-) -> ([Prepared<T, D>; K], [Failure; K]) {
-    let (preds, cov_max, mut fail) = predict::<I, T, N, K, D>(m, f, w, live);
+    out: &mut [Prepared<T, D>; K],
+) -> [Failure; K] {
+    let (cov_max, mut fail) = predict::<I, T, N, K, D, _>(m, f, w, live, out);
+    let preds = |h: usize| &out[h].update.prediction;
     // The D × D factors, per lane (the scalar kernel's own functions).
     let mut lneg = [[[T::zero(); K]; D]; D];
     let mut inv = [[T::one(); K]; D];
     let mut z = [[T::zero(); K]; D];
-    let mut ls = [SMatrix::<T, D, D>::identity(); K];
+    let mut hld = [T::zero(); K];
     for h in 0..live {
         if fail[h] != Failure::None {
             continue;
         }
-        let Some(l) = kernel::cholesky(&preds[h].cov) else {
+        let Some(l) = kernel::cholesky(&preds(h).cov) else {
             fail[h] = Failure::Indefinite;
             continue;
         };
@@ -267,7 +276,7 @@ pub(crate) fn prepare<I: Isa, T: Real, const N: usize, const K: usize, const D: 
         for (k, x) in inv_h.iter_mut().enumerate() {
             *x = l[(k, k)].recip();
         }
-        let zh = kernel::forward(&l, &inv_h, &(y - preds[h].mean));
+        let zh = kernel::forward(&l, &inv_h, &(y - preds(h).mean));
         for k in 0..D {
             inv[k][h] = inv_h[k];
             z[k][h] = zh[k];
@@ -275,29 +284,26 @@ pub(crate) fn prepare<I: Isa, T: Real, const N: usize, const K: usize, const D: 
                 lneg[k][j][h] = -l[(k, j)];
             }
         }
-        ls[h] = l;
+        hld[h] = half_log_det(&l);
     }
     let (w_max, ok) = whiten::<I, T, N, K, D>(m, w, &lneg, &inv, &z, live);
-    let mut out: [Prepared<T, D>; K] = core::array::from_fn(|_| Prepared {
-        update: Update { prediction: Prediction::zeros(), log_likelihood: T::zero() },
-        z: SVector::zeros(),
-        half_log_det: T::zero(),
-    });
     for h in 0..live {
         if fail[h] != Failure::None {
             continue;
         }
         let zh = SVector::<T, D>::from_fn(|k, _| z[k][h]);
         let bound = cov_max[h] * m.inflate + T::lit(D as f64) * w_max[h] * w_max[h];
-        let hld = half_log_det(&ls[h]);
-        let log_likelihood = gaussian_log_density::<T, D>(zh.norm_squared(), hld);
+        let log_likelihood = gaussian_log_density::<T, D>(zh.norm_squared(), hld[h]);
         if !(ok[h] && bound.finite() && zh.iter().all(|x| x.finite()) && log_likelihood.finite()) {
             fail[h] = Failure::Update;
             continue;
         }
-        out[h] = Prepared { update: Update { prediction: preds[h], log_likelihood }, z: zh, half_log_det: hld };
+        let o = &mut out[h];
+        o.update.log_likelihood = log_likelihood;
+        o.z = zh;
+        o.half_log_det = hld[h];
     }
-    (out, fail)
+    fail
 }
 
 /// Columns of `c` (in `w`) become columns of `W = c L⁻ᵀ`, for the blocks

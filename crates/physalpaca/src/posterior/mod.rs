@@ -59,6 +59,23 @@ pub struct Prediction<T: Real, const D: usize = 4> {
     pub cov: SMatrix<T, D, D>,
 }
 
+/// An entry of a buffer that holds a prediction (a prediction, or a
+/// prepared update), so that the lane kernels write predictions in place
+/// (`posterior::lanes::predict`) and the mixture reads them there.
+pub(crate) trait HoldsPrediction<T: Real, const D: usize> {
+    fn prediction(&self) -> &Prediction<T, D>;
+    fn prediction_mut(&mut self) -> &mut Prediction<T, D>;
+}
+
+impl<T: Real, const D: usize> HoldsPrediction<T, D> for Prediction<T, D> {
+    fn prediction(&self) -> &Self {
+        self
+    }
+    fn prediction_mut(&mut self) -> &mut Self {
+        self
+    }
+}
+
 impl<T: Real, const D: usize> Prediction<T, D> {
     /// An all-zero prediction (a placeholder before the first step).
     pub(crate) fn zeros() -> Self {
