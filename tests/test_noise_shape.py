@@ -26,17 +26,18 @@ def test_every_shipped_model_carries_a_fitted_shape(name):
     # rows from 0 to 14 rad/s, for every shipped model: more than 2-fold.
     assert lg[1, -1] > lg[1, 0] + np.log(2.0), (name, lg[:, [0, -1]])
     assert lg[3, -1] > lg[3, 0] + np.log(2.0), (name, lg[:, [0, -1]])
-    if physalpaca.Estimator.pretrained(name).noise != "known":
-        # Fitted under the model's own unknown scale (conjugate or plug-in), the shape carries no
-        # level of the training noise (fitted with known noise it had gains
-        # of 3-4 at rest on every row, which tilted the prior-to-noise ratio).
-        # Trained on fast spins (the shipped recipe), the features fit them:
-        # Δω grows 3- to 36-fold (adaptive-friction the least, adaptive-orth the most).
-        assert np.all(np.abs(lg[:, 0]) < np.log(1.5)), (name, lg[:, 0])
-    else:
-        # Trained by the report's recipe on slow states only, the features
-        # miss fast spins: Δω grows more than 100-fold (`residual`: 0.48 to 3887).
-        assert lg[3, -1] > lg[3, 0] + np.log(100.0), (name, lg[:, [0, -1]])
+    # Every shipped model is trained with the unknown scale (the shipped recipe).
+    assert physalpaca.Estimator.pretrained(name).noise != "known", name
+    # Fitted under the model's own unknown scale (conjugate or plug-in), the shape carries no
+    # level of the training noise (fitted with known noise it had gains
+    # of 3-4 at rest on every row, which tilted the prior-to-noise ratio).
+    # Trained on fast spins (the shipped recipe), the features fit them:
+    # Δω grows 3- to 36-fold (adaptive-friction 3x, residual 19x, adaptive-orth 36x).
+    assert np.all(np.abs(lg[:, 0]) < np.log(1.5)), (name, lg[:, 0])
+    # A model trained on slow states only (the report's recipe, which
+    # `residual` shipped until the wide fit) missed fast spins: its Δω grew
+    # from 0.48 at rest to 3887; every shipped model stays below 100-fold.
+    assert lg[3, -1] < lg[3, 0] + np.log(100.0), (name, lg[:, [0, -1]])
     assert physalpaca.Estimator.pretrained(name, noise_shape="none").noise_shape is None
 
 

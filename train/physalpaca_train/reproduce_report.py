@@ -78,8 +78,8 @@ def ablation_lambda_section(rows: dict) -> str:
 
 SCENARIO_TEXT = {
     "clean": "held-out tasks from the training ranges, σ = 1e-3 (the quality table's in-range set)",
-    "noisy": "training ranges, observation noise σ = 1e-2 (the top of the shipped recipe's σ range; the report's "
-             "recipe, `residual` and the λ_param ablation, trained at σ = 1e-3)",
+    "noisy": "training ranges, observation noise σ = 1e-2 (the top of the shipped recipe's σ range; the λ_param "
+             "ablation, of the report's recipe, trained at σ = 1e-3)",
     "friction": "training ranges with cart friction b_c ∈ [0, 1] N·s/m and pivot damping b_p ∈ [0, 0.05] N·m·s/rad "
                 "per task, unknown to the nominal model; the shipped recipe trains on it (`adaptive-friction` with friction in "
                 "every task, the others with each coefficient zero a quarter of the time)",

@@ -93,13 +93,10 @@ def wide(zero: float = 0.25) -> Tuple[str, ...]:
 #: (embedded in the wheel, ``Estimator.pretrained(name)``): every variant
 #: under the shipped recipe, and ``adaptive-friction``: ``adaptive`` with
 #: friction in every task. Each records the scaled likelihood, so it runs
-#: with ``noise="scaled"`` by default. ``residual`` is not refitted yet: it is
-#: still the report's recipe (clean tasks at σ = 1e-3, 12 000 steps, the known
-#: noise), until its wide fit runs (issue #16).
+#: with ``noise="scaled"`` by default.
 SHIPPED: Dict[str, Shipped] = {
     **{v: Shipped(v, "friction", wide()) for v in VARIANTS},
     "adaptive-friction": Shipped("adaptive", "friction", wide(zero=0.0)),
-    "residual": Shipped("residual", "clean"),
 }
 
 

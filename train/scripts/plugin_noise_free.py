@@ -15,7 +15,7 @@ import numpy as np
 
 import physalpaca
 
-MODELS = ("adaptive", "adaptive-friction", "adaptive-orth", "alpaca")
+MODELS = ("adaptive", "adaptive-friction", "adaptive-orth", "alpaca", "residual")
 
 
 def main() -> None:

@@ -30,7 +30,7 @@ fn clean(n: usize, seed: u64) -> Vec<(State<f64>, f64, State<f64>)> {
 
 #[test]
 fn the_plug_in_form_runs_noise_free_data_with_change_detection() {
-    for name in ["adaptive-orth", "adaptive-friction", "alpaca", "adaptive"] {
+    for name in ["adaptive-orth", "adaptive-friction", "alpaca", "adaptive", "residual"] {
         for seed in [1, 2, 3] {
             let mut est = Est::<16>::pretrained(name).unwrap();
             est.set_noise_model(NoiseModel::plug_in()).unwrap();
