@@ -88,20 +88,8 @@ mod tests {
     use crate::dynamics::{CartPole, CartPoleParams};
     use crate::estimator::Estimator;
 
-    /// Runs `f` on a thread with a 64 MB stack: an unoptimized build keeps
-    /// several by-value copies of a K = 16 f64 estimator (359 kB) in one
-    /// frame, which overflowed the test thread's 2 MB in the workspace
-    /// build (`cargo test --workspace`, features unified).
-    fn on_a_large_stack(f: impl FnOnce() + Send + 'static) {
-        std::thread::Builder::new().stack_size(64 << 20).spawn(f).unwrap().join().unwrap();
-    }
-
     #[test]
     fn each_task_equals_its_run_alone_and_the_template_is_unchanged() {
-        on_a_large_stack(each_task_equals_its_run_alone);
-    }
-
-    fn each_task_equals_its_run_alone() {
         let template = Estimator::<f64, _, _, 16>::pretrained("adaptive").unwrap();
         let mut trajectories = Vec::new();
         let mut inputs = Vec::new();
