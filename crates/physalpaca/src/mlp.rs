@@ -328,11 +328,44 @@ impl<T, S: NetStore<T>> Kernel for FeaturesOp<'_, '_, T, S> {
     }
 }
 
-/// tanh in f64, rounded once: as deterministic as the f64 path.
+/// `exp(t)` in `f32` for `−18 ≤ t ≤ 0` (Cephes' `expf`: `2ⁿ·p(r)`,
+/// `n = round(t / ln 2)`, `r = t − n ln 2` in two parts, a degree-7
+/// polynomial): only IEEE `+ − ×` and bit operations, unfused, so the same
+/// bits on every path and platform.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn tanh_f32(v: f32) -> f32 {
-    tanh_f64(f64::from(v)) as f32
+fn exp_f32_small(t: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 · 2²³: adding it rounds to an integer
+    let nm = t * core::f32::consts::LOG2_E + MAGIC;
+    let n = nm - MAGIC;
+    let r = t - n * 0.693_359_375 - n * -2.121_944_4e-4;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 1.666_666_5e-1) * r
+        + 5.000_000_1e-1;
+    let e = p * (r * r) + r + 1.0;
+    // 2ⁿ for −26 ≤ n ≤ 0, from the low bits of nm (2²² + n).
+    f32::from_bits(nm.to_bits().wrapping_add(127) << 23) * e
+}
+
+/// `tanh(x)` in `f32`, branch-free (a layer of them vectorizes in 16-lane
+/// registers), within 1 unit in the last place of the correctly rounded
+/// value: Cephes' `tanhf` polynomial for `|x| < 0.625`; above,
+/// `(1 − e)/(1 + e)` with `e = exp(−2|x|)` ([`exp_f32_small`]). ±1 for
+/// `|x| ≥ 9` (where tanh rounds to 1), NaN for NaN. Only IEEE operations,
+/// unfused: the same bits on every path and platform. (Until this form,
+/// the `f32` network computed [`tanh_f64`] and rounded it: twice the
+/// vectors, and an `f64` division per eight values.)
+#[allow(clippy::inline_always)]
+#[inline(always)]
+pub(crate) fn tanh_f32(x: f32) -> f32 {
+    let a = x.abs();
+    let z = a * a;
+    let p = (((-5.704_988_7e-3 * z + 2.063_908_9e-2) * z - 5.373_971_6e-2) * z + 1.333_144_2e-1) * z - 3.333_328_2e-1;
+    let small = a * z * p + a;
+    let e = exp_f32_small(-2.0 * a.min(9.0));
+    let large = (1.0 - e) / (1.0 + e);
+    let y = if a < 0.625 { small } else { large };
+    let y = if x.is_nan() { x } else { y };
+    y.copysign(x)
 }
 
 /// Φ_net in `f32` from the model's own row-major weights, where they are
@@ -540,6 +573,29 @@ mod tests {
             assert_eq!(tanh_f64(v).to_bits(), libm::tanh(v).to_bits(), "{v}");
         }
         assert!(tanh_f64(f64::NAN).is_nan());
+    }
+
+    /// Within 1 representable value of the correctly rounded tanh (libm's
+    /// `f64` tanh, rounded) over the whole `f32` range that matters, exact
+    /// at 0 and beyond ±9.1 (where tanh rounds to 1), odd, NaN for NaN.
+    #[test]
+    fn tanh_f32_matches_the_rounded_f64_tanh() {
+        use super::tanh_f32;
+        let mut worst = 0u32;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            for v in [x, x * 1e-3, x * 1e-7, x * 0.05] {
+                let (a, b) = (tanh_f32(v), libm::tanh(f64::from(v)) as f32);
+                worst = worst.max(a.to_bits().abs_diff(b.to_bits()));
+                assert_eq!(tanh_f32(-v).to_bits(), (-a).to_bits(), "odd at {v}");
+            }
+            x += 0.000_173;
+        }
+        assert!(worst <= 1, "{worst} values apart");
+        for v in [0.0f32, -0.0, 9.1, 9.5, 20.0, 1e30, f32::INFINITY, f32::NEG_INFINITY, 1e-40, -1e-40] {
+            assert_eq!(tanh_f32(v).to_bits(), (libm::tanh(f64::from(v)) as f32).to_bits(), "{v}");
+        }
+        assert!(tanh_f32(f32::NAN).is_nan());
     }
 
     /// Within 2 representable values of libm's exp over [−700, 0]; exactly
