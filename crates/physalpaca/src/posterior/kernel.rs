@@ -68,7 +68,9 @@ pub(crate) const INDEFINITE: Error = Error::Indefinite { matrix: "innovation cov
 pub(crate) const UPDATE_FAILED: Error = Error::NumericalFailure { during: "posterior update" };
 
 pub(crate) fn check<T: Real, const D: usize>(f: &Features<'_, T, D>) -> Result<()> {
-    if !f.phi.iter().all(|x| x.finite()) {
+    // Every entry, without an early exit (a vectorized pass; Φ is finite
+    // on every step that succeeds).
+    if !f.phi.iter().fold(true, |ok, x| ok & x.finite()) {
         return Err(Error::NonFinite { argument: "Phi" });
     }
     check_all_finite(f.b, "b")
@@ -203,7 +205,7 @@ pub(crate) fn predict<I: Isa, T: Real, const D: usize>(
             cov_y[(l, k)] = cov_y[(k, l)];
         }
     }
-    if !(pred.iter().all(|x| x.finite()) && cov_y.iter().all(|x| x.finite())) {
+    if !(pred.iter().fold(true, |ok, x| ok & x.finite()) && cov_y.iter().fold(true, |ok, x| ok & x.finite())) {
         return Err(PREDICT_FAILED);
     }
     Ok((Prediction { mean: pred, cov: cov_y }, cov_max))
@@ -300,38 +302,43 @@ pub(crate) fn prepare<I: Isa, T: Real, const D: usize>(
     // everything that could make the commit fail: a non-positive new
     // diagonal, a non-finite new mean, and (with the bound below) an
     // overflow in the off-diagonal entries.
-    let cols = columns::<T, D>(c, p);
+    let mut cols = columns::<T, D>(c, p);
     let (mean, cov) = (&mean[..p], &cov[..p * p]);
-    let mut w_max = T::zero();
-    let mut ok = true;
-    for i in 0..p {
-        // `c − l·w` as `(−l)·w + c`: the same bits on the portable path.
-        let mut w = [T::zero(); D];
-        for k in 0..D {
-            let mut x = cols[k][i];
+    // Column by column, each a contiguous loop over the rows (it
+    // vectorizes; row by row it did not): the same operations per entry
+    // in the same order as row by row.
+    for k in 0..D {
+        let (done, rest) = cols.split_at_mut(k);
+        let x = &mut rest[0][..p];
+        let mut neg = [T::zero(); D];
+        for m in 0..k {
+            neg[m] = -l[(k, m)];
+        }
+        for i in 0..p {
+            let mut v = x[i];
             for m in 0..k {
-                x = I::madd(-l[(k, m)], w[m], x);
+                v = I::madd(neg[m], done[m][i], v);
             }
-            w[k] = x * inv[k];
+            x[i] = v * inv[k];
         }
-        for k in 0..D {
-            cols[k][i] = w[k];
-        }
-        for &w in &w {
-            // One max instruction (`w_max` stays in its register).
-            let a = w.abs();
-            w_max = if w_max > a { w_max } else { a };
-        }
-        let mut d = cov[i + p * i] * inflate;
-        for &w in &w {
-            d = I::madd(-w, w, d);
-        }
-        if !q.is_empty() {
-            d += q[i];
-        }
-        let m = madd_n::<I, T, D>(mean[i], w, z.into());
-        ok &= d > T::zero() && m.finite();
     }
+    // The checks, `lanes` rows at a time with one accumulator per lane
+    // (the maximum is exact in any order), the rest row by row.
+    let lanes = I::rows::<T>();
+    let mut w_max = [T::zero(); MAX_ROWS];
+    let mut ok = [true; MAX_ROWS];
+    let zs: [T; D] = z.into();
+    let full = p / lanes * lanes;
+    for i0 in (0..full).step_by(lanes) {
+        for l in 0..lanes {
+            check_row::<I, T, D>(&cols, mean, cov, inflate, q, zs, i0 + l, &mut w_max[l], &mut ok[l]);
+        }
+    }
+    for i in full..p {
+        check_row::<I, T, D>(&cols, mean, cov, inflate, q, zs, i, &mut w_max[0], &mut ok[0]);
+    }
+    let w_max = w_max[..lanes].iter().fold(T::zero(), |m, &a| if m > a { m } else { a });
+    let ok = ok[..lanes].iter().all(|&o| o);
     // |(W Wᵀ)_ij| ≤ D·max|w|² bounds the downdate's off-diagonal entries.
     let bound = cov_max * inflate + T::lit(D as f64) * w_max * w_max;
     let half_log_det = half_log_det(&l);
@@ -340,6 +347,39 @@ pub(crate) fn prepare<I: Isa, T: Real, const D: usize>(
         return Err(fail);
     }
     Ok(Prepared { update: Update { prediction, log_likelihood }, z, half_log_det })
+}
+
+/// [`prepare`]'s checks of row `i` of `W` (in `cols`): folds `|w|` into
+/// `w_max`, and clears `ok` if the new diagonal entry is not positive or
+/// the new mean not finite.
+#[allow(clippy::inline_always, clippy::too_many_arguments)]
+#[inline(always)]
+fn check_row<I: Isa, T: Real, const D: usize>(
+    cols: &[&mut [T]; D],
+    mean: &[T],
+    cov: &[T],
+    inflate: T,
+    q: &[T],
+    z: [T; D],
+    i: usize,
+    w_max: &mut T,
+    ok: &mut bool,
+) {
+    let p = mean.len();
+    let w: [T; D] = core::array::from_fn(|k| cols[k][i]);
+    for &w in &w {
+        let a = w.abs();
+        *w_max = if *w_max > a { *w_max } else { a };
+    }
+    let mut d = cov[i + p * i] * inflate;
+    for &w in &w {
+        d = I::madd(-w, w, d);
+    }
+    if !q.is_empty() {
+        d += q[i];
+    }
+    let m = madd_n::<I, T, D>(mean[i], w, z);
+    *ok &= d > T::zero() && m.finite();
 }
 
 /// Writes the update [`prepare`] decided: `μ ← μ + W z`,
