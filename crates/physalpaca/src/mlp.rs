@@ -338,9 +338,9 @@ fn exp_f32_small(t: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 · 2²³: adding it rounds to an integer
     let nm = t * core::f32::consts::LOG2_E + MAGIC;
     let n = nm - MAGIC;
-    let r = t - n * 0.693_359_375 - n * -2.121_944_4e-4;
+    let r = t - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r + 1.666_666_5e-1) * r
-        + 5.000_000_1e-1;
+        + 5e-1;
     let e = p * (r * r) + r + 1.0;
     // 2ⁿ for −26 ≤ n ≤ 0, from the low bits of nm (2²² + n).
     f32::from_bits(nm.to_bits().wrapping_add(127) << 23) * e
@@ -359,7 +359,7 @@ fn exp_f32_small(t: f32) -> f32 {
 pub(crate) fn tanh_f32(x: f32) -> f32 {
     let a = x.abs();
     let z = a * a;
-    let p = (((-5.704_988_7e-3 * z + 2.063_908_9e-2) * z - 5.373_971_6e-2) * z + 1.333_144_2e-1) * z - 3.333_328_2e-1;
+    let p = (((-5.704_988_7e-3 * z + 2.063_909e-2) * z - 5.373_971_6e-2) * z + 1.333_144_2e-1) * z - 3.333_328e-1;
     let small = a * z * p + a;
     let e = exp_f32_small(-2.0 * a.min(9.0));
     let large = (1.0 - e) / (1.0 + e);
