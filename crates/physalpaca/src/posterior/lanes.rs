@@ -173,26 +173,31 @@ where
             cov_max[h] += q_max[h];
         }
     }
-    // Φμ + b and the lower triangle of Φ c, each a sum over j in order.
+    // Φμ + b and the lower triangle of Φ c, each a sum over j in order,
+    // for the blocks that hold a live lane: a block's sums in registers
+    // across a pass over j (lane by lane over all K they ran as scalars,
+    // 16% of the K = 32 step).
+    let g = block::<I, T, K>();
     let mut pred = [[T::zero(); K]; D];
-    for (k, pk) in pred.iter_mut().enumerate() {
-        *pk = [f.b[k]; K];
-        for (fj, mj) in phi_rows.iter().zip(mean) {
-            for h in 0..K {
-                pk[h] = I::madd(fj[k], mj[h], pk[h]);
-            }
-        }
-    }
     let mut s = [[[T::zero(); K]; D]; D];
-    for k in 0..D {
-        for l in 0..=k {
-            let skl = &mut s[k][l];
-            for (fj, cj) in phi_rows.iter().zip(&c[l]) {
-                for h in 0..K {
-                    skl[h] = I::madd(fj[k], cj[h], skl[h]);
+    for blk in 0..live.div_ceil(g) {
+        let lanes = blk * g..(blk + 1) * g;
+        let mut acc = [[T::zero(); MAX_ROWS]; D];
+        for (k, a) in acc.iter_mut().enumerate() {
+            a[..g].fill(f.b[k]);
+        }
+        for (fj, mj) in phi_rows.iter().zip(mean) {
+            row_barrier();
+            for (a, &fk) in acc.iter_mut().zip(fj) {
+                for (a, &x) in a[..g].iter_mut().zip(&mj[lanes.clone()]) {
+                    *a = I::madd(fk, x, *a);
                 }
             }
         }
+        for (pk, a) in pred.iter_mut().zip(&acc) {
+            pk[lanes.clone()].copy_from_slice(&a[..g]);
+        }
+        lower_sums_block::<I, T, N, K, D>(phi_rows, c, g, lanes.start, &mut s);
     }
     let mut fail = [Failure::None; K];
     for h in 0..K {
@@ -216,6 +221,91 @@ where
         }
     }
     (cov_max, fail)
+}
+
+/// `s[k][l][h] = Σ_j Φ(k, j) c[l][j][h]` (j in order) for the `G` lanes
+/// from `h0` and the rows k of the lower triangle that pass `PASS` takes
+/// (0: the first and the last, 1: the others; for D = 4 five sums each,
+/// 10 or 20 registers), the sums in registers. `G` is a constant so that
+/// the lane loops compile to whole vectors (with a run-time block size
+/// they compiled to scalar code).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn lower_sums<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, const G: usize, const PASS: usize>(
+    phi_rows: &[[T; D]],
+    c: &[[Lanes<T, K>; N]; D],
+    h0: usize,
+    s: &mut [[Lanes<T, K>; D]; D],
+) {
+    let (pairs, n) = const { pass_pairs::<D, PASS>() };
+    let mut acc = [[T::zero(); G]; MAX_PAIRS];
+    for (j, fj) in phi_rows.iter().enumerate().take(N) {
+        row_barrier();
+        for (a, &(k, l)) in acc.iter_mut().zip(&pairs).take(n) {
+            let x: &[T; G] = c[l][j][h0..h0 + G].try_into().expect("G lanes");
+            for h in 0..G {
+                a[h] = I::madd(fj[k], x[h], a[h]);
+            }
+        }
+    }
+    for (a, &(k, l)) in acc.iter().zip(&pairs).take(n) {
+        s[k][l][h0..h0 + G].copy_from_slice(a);
+    }
+}
+
+/// The most entries of a lower triangle one [`lower_sums`] pass takes.
+const MAX_PAIRS: usize = 6;
+
+/// The entries `(k, l)`, `l ≤ k`, of the rows k that pass `PASS` of
+/// [`lower_sums`] takes, and their number: pass 0 the first and the last
+/// row, pass 1 the others (for D = 4, five each).
+const fn pass_pairs<const D: usize, const PASS: usize>() -> ([(usize, usize); MAX_PAIRS], usize) {
+    let mut out = [(0, 0); MAX_PAIRS];
+    let mut n = 0;
+    let mut k = 0;
+    while k < D {
+        if (k == 0 || k + 1 == D) == (PASS == 0) {
+            let mut l = 0;
+            while l <= k {
+                assert!(n < MAX_PAIRS, "D too large for lower_sums");
+                out[n] = (k, l);
+                n += 1;
+                l += 1;
+            }
+        }
+        k += 1;
+    }
+    (out, n)
+}
+
+/// [`lower_sums`] for the block size `g` ([`block`]), both passes.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn lower_sums_block<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
+    phi_rows: &[[T; D]],
+    c: &[[Lanes<T, K>; N]; D],
+    g: usize,
+    h0: usize,
+    s: &mut [[Lanes<T, K>; D]; D],
+) {
+    macro_rules! both {
+        ($g:literal) => {{
+            lower_sums::<I, T, N, K, D, $g, 0>(phi_rows, c, h0, s);
+            lower_sums::<I, T, N, K, D, $g, 1>(phi_rows, c, h0, s);
+        }};
+    }
+    match g {
+        16 => both!(16),
+        8 => both!(8),
+        4 => both!(4),
+        2 => both!(2),
+        _ => {
+            for h in h0..h0 + g {
+                lower_sums::<I, T, N, K, D, 1, 0>(phi_rows, c, h, s);
+                lower_sums::<I, T, N, K, D, 1, 1>(phi_rows, c, h, s);
+            }
+        }
+    }
 }
 
 /// Marks the top of a loop over rows whose body is a loop over the lanes
@@ -321,67 +411,108 @@ fn whiten<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
     live: usize,
 ) -> (Lanes<T, K>, [bool; K]) {
     let g = block::<I, T, K>();
-    let blocks = live.div_ceil(g);
     let mut w_max = [T::zero(); K];
     let mut ok = [true; K];
-    for blk in 0..blocks {
-        let lanes = blk * g..(blk + 1) * g;
-        let (inv, z): ([&[T]; D], [&[T]; D]) =
-            (core::array::from_fn(|k| &inv[k][lanes.clone()]), core::array::from_fn(|k| &z[k][lanes.clone()]));
-        let (w_max, ok) = (&mut w_max[lanes.clone()], &mut ok[lanes.clone()]);
-        for i in 0..N {
-            row_barrier();
-            let mut wk = [[T::zero(); MAX_ROWS]; D];
-            for k in 0..D {
-                let x = &mut wk[k][..g];
-                x.copy_from_slice(&w[k][i][lanes.clone()]);
-                for j in 0..k {
-                    let (done, rest) = wk.split_at_mut(k);
-                    let x = &mut rest[0][..g];
-                    for ((x, &a), &b) in x.iter_mut().zip(&lneg[k][j][lanes.clone()]).zip(&done[j][..g]) {
-                        *x = I::madd(a, b, *x);
-                    }
+    for blk in 0..live.div_ceil(g) {
+        let h0 = blk * g;
+        macro_rules! run {
+            ($g:literal) => {
+                whiten_block::<I, T, N, K, D, $g>(m, w, lneg, inv, z, h0, &mut w_max, &mut ok)
+            };
+        }
+        match g {
+            16 => run!(16),
+            8 => run!(8),
+            4 => run!(4),
+            2 => run!(2),
+            _ => {
+                for h in h0..h0 + g {
+                    whiten_block::<I, T, N, K, D, 1>(m, w, lneg, inv, z, h, &mut w_max, &mut ok);
                 }
-                for (x, &v) in wk[k][..g].iter_mut().zip(inv[k]) {
-                    *x *= v;
-                }
-            }
-            for k in 0..D {
-                w[k][i][lanes.clone()].copy_from_slice(&wk[k][..g]);
-            }
-            for wk in &wk {
-                for (m, &x) in w_max.iter_mut().zip(&wk[..g]) {
-                    let a = x.abs();
-                    *m = if *m > a { *m } else { a };
-                }
-            }
-            let mut d = [T::zero(); MAX_ROWS];
-            for (d, &p) in d[..g].iter_mut().zip(&m.cov[i][i][lanes.clone()]) {
-                *d = p * m.inflate;
-            }
-            for wk in &wk {
-                for (d, &x) in d[..g].iter_mut().zip(&wk[..g]) {
-                    *d = I::madd(-x, x, *d);
-                }
-            }
-            if let Some(q) = m.q {
-                for (d, &q) in d[..g].iter_mut().zip(&q[i][lanes.clone()]) {
-                    *d += q;
-                }
-            }
-            let mut mi = [T::zero(); MAX_ROWS];
-            mi[..g].copy_from_slice(&m.mean[i][lanes.clone()]);
-            for (wk, zk) in wk.iter().zip(&z) {
-                for ((mi, &x), &zk) in mi[..g].iter_mut().zip(&wk[..g]).zip(*zk) {
-                    *mi = I::madd(x, zk, *mi);
-                }
-            }
-            for ((ok, &d), &mi) in ok.iter_mut().zip(&d[..g]).zip(&mi[..g]) {
-                *ok &= d > T::zero() && mi.finite();
             }
         }
     }
     (w_max, ok)
+}
+
+/// [`whiten`] for the `G` lanes from `h0` (a constant `G`: whole vectors).
+#[allow(clippy::inline_always, clippy::too_many_arguments)]
+#[inline(always)]
+fn whiten_block<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, const G: usize>(
+    m: &LaneMoments<'_, T, N, K, D>,
+    w: &mut [[Lanes<T, K>; N]; D],
+    lneg: &[[Lanes<T, K>; D]; D],
+    inv: &[Lanes<T, K>; D],
+    z: &[Lanes<T, K>; D],
+    h0: usize,
+    w_max: &mut Lanes<T, K>,
+    ok: &mut [bool; K],
+) {
+    let lanes = h0..h0 + G;
+    let mut inv_g = [[T::zero(); G]; D];
+    let mut z_g = [[T::zero(); G]; D];
+    let mut lneg_g = [[[T::zero(); G]; D]; D];
+    for k in 0..D {
+        inv_g[k] = take::<T, K, G>(&inv[k], h0);
+        z_g[k] = take::<T, K, G>(&z[k], h0);
+        for j in 0..k {
+            lneg_g[k][j] = take::<T, K, G>(&lneg[k][j], h0);
+        }
+    }
+    let mut wm = take::<T, K, G>(w_max, h0);
+    let mut okg = [true; G];
+    okg.copy_from_slice(&ok[lanes.clone()]);
+    for i in 0..N {
+        row_barrier();
+        let mut wk = [[T::zero(); G]; D];
+        for k in 0..D {
+            let mut x = take::<T, K, G>(&w[k][i], h0);
+            for j in 0..k {
+                for h in 0..G {
+                    x[h] = I::madd(lneg_g[k][j][h], wk[j][h], x[h]);
+                }
+            }
+            for h in 0..G {
+                x[h] *= inv_g[k][h];
+            }
+            wk[k] = x;
+        }
+        for k in 0..D {
+            w[k][i][lanes.clone()].copy_from_slice(&wk[k]);
+        }
+        for wk in &wk {
+            for h in 0..G {
+                let a = wk[h].abs();
+                wm[h] = if wm[h] > a { wm[h] } else { a };
+            }
+        }
+        let mut d = take::<T, K, G>(&m.cov[i][i], h0);
+        for x in &mut d {
+            *x *= m.inflate;
+        }
+        for wk in &wk {
+            for h in 0..G {
+                d[h] = I::madd(-wk[h], wk[h], d[h]);
+            }
+        }
+        if let Some(q) = m.q {
+            let q = take::<T, K, G>(&q[i], h0);
+            for h in 0..G {
+                d[h] += q[h];
+            }
+        }
+        let mut mi = take::<T, K, G>(&m.mean[i], h0);
+        for (wk, zk) in wk.iter().zip(&z_g) {
+            for h in 0..G {
+                mi[h] = I::madd(wk[h], zk[h], mi[h]);
+            }
+        }
+        for h in 0..G {
+            okg[h] &= d[h] > T::zero() && mi[h].finite();
+        }
+    }
+    w_max[lanes.clone()].copy_from_slice(&wm);
+    ok[lanes].copy_from_slice(&okg);
 }
 
 /// [`kernel::commit`] for the lanes `..live`: `μ ← μ + W z`,
@@ -399,54 +530,147 @@ pub(crate) fn commit<I: Isa, T: Real, const N: usize, const K: usize, const D: u
     live: usize,
 ) {
     let g = block::<I, T, K>();
-    let blocks = live.div_ceil(g);
+    for blk in 0..live.div_ceil(g) {
+        let h0 = blk * g;
+        macro_rules! run {
+            ($g:literal) => {
+                commit_block::<I, T, N, K, D, $g>(mean, cov, inflate, q, w, z, h0)
+            };
+        }
+        match g {
+            16 => run!(16),
+            8 => run!(8),
+            4 => run!(4),
+            2 => run!(2),
+            _ => {
+                for h in h0..h0 + g {
+                    commit_block::<I, T, N, K, D, 1>(mean, cov, inflate, q, w, z, h);
+                }
+            }
+        }
+    }
+}
+
+
+/// The `G` lanes from `h0` of `x`, by value.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn take<T: Real, const K: usize, const G: usize>(x: &Lanes<T, K>, h0: usize) -> [T; G] {
+    let mut out = [T::zero(); G];
+    out.copy_from_slice(&x[h0..h0 + G]);
+    out
+}
+
+/// Row `i` of `W` for the `G` lanes from `h0`, negated if `negate`.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn row_of<T: Real, const N: usize, const K: usize, const D: usize, const G: usize>(
+    w: &[[Lanes<T, K>; N]; D],
+    i: usize,
+    h0: usize,
+    negate: bool,
+) -> [[T; G]; D] {
+    let mut out = [[T::zero(); G]; D];
+    for (o, wk) in out.iter_mut().zip(w) {
+        o.copy_from_slice(&wk[i][h0..h0 + G]);
+        if negate {
+            for x in o.iter_mut() {
+                *x = -*x;
+            }
+        }
+    }
+    out
+}
+
+/// One entry of the downdate for `G` lanes: `x/λ + Σ_k wᵢₖ·(−wⱼₖ)`, k in
+/// order.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn downdated<I: Isa, T: Real, const D: usize, const G: usize>(
+    scaled: bool,
+    inflate: T,
+    x: [T; G],
+    wi: &[[T; G]; D],
+    neg: &[[T; G]; D],
+) -> [T; G] {
+    let mut acc = x;
+    if scaled {
+        for a in &mut acc {
+            *a *= inflate;
+        }
+    }
+    for k in 0..D {
+        for h in 0..G {
+            acc[h] = I::madd(wi[k][h], neg[k][h], acc[h]);
+        }
+    }
+    acc
+}
+
+/// [`commit`] for the `G` lanes from `h0` (a constant `G`, so that the
+/// lane loops compile to whole vectors and the sums stay in registers).
+/// The downdate takes two columns per pass over the rows, so that each
+/// row of `W` is loaded once for both (one pass per column was bound by
+/// those loads); every entry gets the same operations in the same order
+/// as one column at a time.
+#[allow(clippy::inline_always, clippy::needless_range_loop)]
+#[inline(always)]
+fn commit_block<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, const G: usize>(
+    mean: &mut [Lanes<T, K>; N],
+    cov: &mut [[Lanes<T, K>; N]; N],
+    inflate: T,
+    q: Option<&[Lanes<T, K>; N]>,
+    w: &[[Lanes<T, K>; N]; D],
+    z: &[Lanes<T, K>; D],
+    h0: usize,
+) {
+    let lanes = h0..h0 + G;
+    let get = |x: &Lanes<T, K>| -> [T; G] { take::<T, K, G>(x, h0) };
     let scaled = inflate != T::one();
-    for blk in 0..blocks {
-        let lanes = blk * g..(blk + 1) * g;
-        let h0 = lanes.start;
-        for i in 0..N {
+    for i in 0..N {
+        row_barrier();
+        let mut acc = get(&mean[i]);
+        for k in 0..D {
+            let (a, b) = (get(&w[k][i]), get(&z[k]));
+            for h in 0..G {
+                acc[h] = I::madd(a[h], b[h], acc[h]);
+            }
+        }
+        mean[i][lanes.clone()].copy_from_slice(&acc);
+    }
+    // Entry (i, j): `P_ij/λ + Σ_k W_ik (−W_jk)`, k in order.
+    let mut j = 0;
+    while j < N {
+        let pair = j + 1 < N;
+        let neg0 = row_of::<T, N, K, D, G>(w, j, h0, true);
+        let neg1 = if pair { row_of::<T, N, K, D, G>(w, j + 1, h0, true) } else { neg0 };
+        let (left, right) = cov.split_at_mut(j + 1);
+        let col0 = &mut left[j];
+        let mut col1 = right.first_mut().filter(|_| pair);
+        // Row j: column j only.
+        let wj = row_of::<T, N, K, D, G>(w, j, h0, false);
+        let x = downdated::<I, T, D, G>(scaled, inflate, get(&col0[j]), &wj, &neg0);
+        col0[j][lanes.clone()].copy_from_slice(&x);
+        for i in j + 1..N {
             row_barrier();
-            let mut acc = [T::zero(); MAX_ROWS];
-            acc[..g].copy_from_slice(&mean[i][lanes.clone()]);
-            for k in 0..D {
-                for ((x, &a), &b) in acc[..g].iter_mut().zip(&w[k][i][lanes.clone()]).zip(&z[k][lanes.clone()]) {
-                    *x = I::madd(a, b, *x);
-                }
+            let wi = row_of::<T, N, K, D, G>(w, i, h0, false);
+            let x = downdated::<I, T, D, G>(scaled, inflate, get(&col0[i]), &wi, &neg0);
+            col0[i][lanes.clone()].copy_from_slice(&x);
+            if let Some(col1) = col1.as_deref_mut() {
+                let x = downdated::<I, T, D, G>(scaled, inflate, get(&col1[i]), &wi, &neg1);
+                col1[i][lanes.clone()].copy_from_slice(&x);
             }
-            mean[i][lanes.clone()].copy_from_slice(&acc[..g]);
         }
-        for j in 0..N {
-            let mut neg = [[T::zero(); MAX_ROWS]; D];
-            for k in 0..D {
-                for (n, &x) in neg[k][..g].iter_mut().zip(&w[k][j][lanes.clone()]) {
-                    *n = -x;
-                }
+        if let Some(q) = q {
+            for h in lanes.clone() {
+                col0[j][h] += q[j][h];
             }
-            let col = &mut cov[j];
-            for i in j..N {
-                row_barrier();
-                // In registers: stored once (the compiler cannot tell that
-                // the belief and W do not overlap, and would store after
-                // every multiply-add).
-                let mut acc = [T::zero(); MAX_ROWS];
-                acc[..g].copy_from_slice(&col[i][lanes.clone()]);
-                if scaled {
-                    for x in &mut acc[..g] {
-                        *x *= inflate;
-                    }
-                }
-                for (k, neg) in neg.iter().enumerate() {
-                    for ((x, &a), &b) in acc[..g].iter_mut().zip(&w[k][i][lanes.clone()]).zip(&neg[..g]) {
-                        *x = I::madd(a, b, *x);
-                    }
-                }
-                col[i][lanes.clone()].copy_from_slice(&acc[..g]);
-            }
-            if let Some(q) = q {
-                for l in 0..g {
-                    col[j][h0 + l] += q[j][h0 + l];
+            if let Some(col1) = col1 {
+                for h in lanes.clone() {
+                    col1[j + 1][h] += q[j + 1][h];
                 }
             }
         }
+        j += 2;
     }
 }
