@@ -551,7 +551,6 @@ pub(crate) fn commit<I: Isa, T: Real, const N: usize, const K: usize, const D: u
     }
 }
 
-
 /// The `G` lanes from `h0` of `x`, by value.
 #[allow(clippy::inline_always)]
 #[inline(always)]
