@@ -46,6 +46,26 @@ pub(crate) fn block<I: Isa, T, const K: usize>() -> usize {
     g
 }
 
+/// Runs `$run!(G, h)` for the block of `$g` lanes from `$h0` ([`block`])
+/// with the block size as a constant `G` (16, 8, 4 or 2; otherwise lane by
+/// lane with `G` = 1): with a run-time block size LLVM compiled the lane
+/// loops to scalar code.
+macro_rules! per_block {
+    ($g:expr, $h0:expr, $run:ident) => {
+        match $g {
+            16 => $run!(16, $h0),
+            8 => $run!(8, $h0),
+            4 => $run!(4, $h0),
+            2 => $run!(2, $h0),
+            g => {
+                for h in $h0..$h0 + g {
+                    $run!(1, h);
+                }
+            }
+        }
+    };
+}
+
 /// The K beliefs, borrowed: means `mean[i][h]`, lower triangles
 /// `cov[j][i][h]` (i ≥ j), the time update (inflation `1/λ`, the diagonal of
 /// Q per lane or none) and each lane's Σ_ε, `noise[k][l][h]`.
@@ -288,24 +308,13 @@ fn lower_sums_block<I: Isa, T: Real, const N: usize, const K: usize, const D: us
     h0: usize,
     s: &mut [[Lanes<T, K>; D]; D],
 ) {
-    macro_rules! both {
-        ($g:literal) => {{
-            lower_sums::<I, T, N, K, D, $g, 0>(phi_rows, c, h0, s);
-            lower_sums::<I, T, N, K, D, $g, 1>(phi_rows, c, h0, s);
+    macro_rules! run {
+        ($g:literal, $h:expr) => {{
+            lower_sums::<I, T, N, K, D, $g, 0>(phi_rows, c, $h, s);
+            lower_sums::<I, T, N, K, D, $g, 1>(phi_rows, c, $h, s);
         }};
     }
-    match g {
-        16 => both!(16),
-        8 => both!(8),
-        4 => both!(4),
-        2 => both!(2),
-        _ => {
-            for h in h0..h0 + g {
-                lower_sums::<I, T, N, K, D, 1, 0>(phi_rows, c, h, s);
-                lower_sums::<I, T, N, K, D, 1, 1>(phi_rows, c, h, s);
-            }
-        }
-    }
+    per_block!(g, h0, run);
 }
 
 /// Marks the top of a loop over rows whose body is a loop over the lanes
@@ -416,21 +425,11 @@ fn whiten<I: Isa, T: Real, const N: usize, const K: usize, const D: usize>(
     for blk in 0..live.div_ceil(g) {
         let h0 = blk * g;
         macro_rules! run {
-            ($g:literal) => {
-                whiten_block::<I, T, N, K, D, $g>(m, w, lneg, inv, z, h0, &mut w_max, &mut ok)
+            ($g:literal, $h:expr) => {
+                whiten_block::<I, T, N, K, D, $g>(m, w, lneg, inv, z, $h, &mut w_max, &mut ok)
             };
         }
-        match g {
-            16 => run!(16),
-            8 => run!(8),
-            4 => run!(4),
-            2 => run!(2),
-            _ => {
-                for h in h0..h0 + g {
-                    whiten_block::<I, T, N, K, D, 1>(m, w, lneg, inv, z, h, &mut w_max, &mut ok);
-                }
-            }
-        }
+        per_block!(g, h0, run);
     }
     (w_max, ok)
 }
@@ -533,21 +532,11 @@ pub(crate) fn commit<I: Isa, T: Real, const N: usize, const K: usize, const D: u
     for blk in 0..live.div_ceil(g) {
         let h0 = blk * g;
         macro_rules! run {
-            ($g:literal) => {
-                commit_block::<I, T, N, K, D, $g>(mean, cov, inflate, q, w, z, h0)
+            ($g:literal, $h:expr) => {
+                commit_block::<I, T, N, K, D, $g>(mean, cov, inflate, q, w, z, $h)
             };
         }
-        match g {
-            16 => run!(16),
-            8 => run!(8),
-            4 => run!(4),
-            2 => run!(2),
-            _ => {
-                for h in h0..h0 + g {
-                    commit_block::<I, T, N, K, D, 1>(mean, cov, inflate, q, w, z, h);
-                }
-            }
-        }
+        per_block!(g, h0, run);
     }
 }
 
