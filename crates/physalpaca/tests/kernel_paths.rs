@@ -13,31 +13,18 @@
 //! for `adaptive-friction`). A perturbation of one observation by one
 //! part in 10⁶ already exceeds the f64 tolerance (`a_wrong_kernel_is_caught`).
 
-use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::simd::KernelPath;
 use physalpaca::weights::BUILTIN;
 use physalpaca::{NetScalar, OnlineEstimator, Real, State};
+
+#[path = "support/rollout.rs"]
+mod rollout;
 
 type Est<T, const K: usize> = physalpaca::PretrainedEstimator<T, K>;
 
 /// `n` noisy transitions of a pole under a multisine.
 fn transitions<T: Real>(n: usize, seed: u64) -> Vec<(State<T>, T, State<T>)> {
-    let c = T::lit;
-    let mut rng = Rng::new(seed);
-    let params = physalpaca::dynamics::CartPoleParams::new(c(0.35), c(0.75)).unwrap();
-    let plant = physalpaca::dynamics::CartPole::new(params, c(0.05), 4).unwrap();
-    let force = MultiSine::standard(&mut rng);
-    let mut s = random_state::<T>(&mut rng);
-    (0..n)
-        .map(|k| {
-            let f: T = force.at(k as f64 * 0.05);
-            let next = plant.step(&s, f).unwrap();
-            let noisy = next + State::from_fn(|_, _| c(1e-3 * rng.normal()));
-            let t = (s, f, noisy);
-            s = next;
-            t
-        })
-        .collect()
+    rollout::multisine(0.35, 0.75, n, 1e-3, seed)
 }
 
 /// A mean and covariance of side n, widened to f64.

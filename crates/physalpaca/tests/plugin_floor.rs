@@ -4,28 +4,17 @@
 //! floor the shipped `adaptive-orth` (plug-in by default) went non-finite
 //! after 298 steps of a clean rollout with K = 16.
 
-use physalpaca::excitation::{MultiSine, Rng, random_state};
 use physalpaca::posterior::NoiseModel;
 use physalpaca::{OnlineEstimator, State};
+
+#[path = "support/rollout.rs"]
+mod rollout;
 
 type Est<const K: usize> = physalpaca::PretrainedEstimator<f64, K>;
 
 /// `n` transitions of a pole under a multisine, without sensor noise.
 fn clean(n: usize, seed: u64) -> Vec<(State<f64>, f64, State<f64>)> {
-    let mut rng = Rng::new(seed);
-    let params = physalpaca::dynamics::CartPoleParams::new(0.3, 0.8).unwrap();
-    let plant = physalpaca::dynamics::CartPole::new(params, 0.05, 4).unwrap();
-    let force = MultiSine::standard(&mut rng);
-    let mut s = random_state::<f64>(&mut rng);
-    (0..n)
-        .map(|k| {
-            let f: f64 = force.at(k as f64 * 0.05);
-            let next = plant.step(&s, f).unwrap();
-            let t = (s, f, next);
-            s = next;
-            t
-        })
-        .collect()
+    rollout::multisine(0.3, 0.8, n, 0.0, seed)
 }
 
 #[test]
