@@ -1452,7 +1452,7 @@ mod tests {
     }
 
     /// On every kernel path, at block sizes that divide K differently (K = 4,
-    /// 6, 16, 32 against blocks of 2 to 16 lanes), with forgetting, process
+    /// 5, 6, 16, 32 against blocks of 1 to 16 lanes), with forgetting, process
     /// noise and a non-diagonal Σ_ε, and under an unknown noise scale.
     #[test]
     fn interleaved_hypotheses_are_the_plain_posterior_bit_for_bit() {
@@ -1462,6 +1462,8 @@ mod tests {
             hypotheses_are_plain_posteriors::<9, 16>(path, NoiseModel::Known, 1e-3, 0.99);
             hypotheses_are_plain_posteriors::<5, 32>(path, NoiseModel::Known, 0.0, 0.97);
             hypotheses_are_plain_posteriors::<6, 16>(path, NoiseModel::scaled(), 0.0, 1.0);
+            // An odd K: blocks of one lane (`lanes::per_block!`'s last arm).
+            hypotheses_are_plain_posteriors::<4, 5>(path, NoiseModel::Known, 1e-3, 0.99);
         }
     }
 
