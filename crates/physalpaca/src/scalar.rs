@@ -83,6 +83,15 @@ pub(crate) fn check_finite<T: Real>(x: T, argument: &'static str) -> crate::Resu
     if x.finite() { Ok(()) } else { Err(crate::Error::NonFinite { argument }) }
 }
 
+/// Whether every value is finite, looking at all of them (no early exit,
+/// so that the pass vectorizes: on a hot path the values are finite on
+/// every step that succeeds).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+pub(crate) fn all_finite<'a, T: Real>(values: impl IntoIterator<Item = &'a T>) -> bool {
+    values.into_iter().fold(true, |ok, x| ok & x.finite())
+}
+
 /// Refuses a matrix or vector with any non-finite entry.
 #[inline]
 pub(crate) fn check_all_finite<T: Real, R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<T, R, C>>(

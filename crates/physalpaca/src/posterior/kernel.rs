@@ -4,7 +4,7 @@
 //! implementation, two ways to hold the numbers.
 
 use super::{Prediction, Update, gaussian_log_density, half_log_det};
-use crate::scalar::check_all_finite;
+use crate::scalar::{all_finite, check_all_finite};
 use crate::simd::{Isa, MAX_ROWS, Portable};
 use crate::{Error, Real, Result};
 use nalgebra::{SMatrix, SVector};
@@ -68,9 +68,7 @@ pub(crate) const INDEFINITE: Error = Error::Indefinite { matrix: "innovation cov
 pub(crate) const UPDATE_FAILED: Error = Error::NumericalFailure { during: "posterior update" };
 
 pub(crate) fn check<T: Real, const D: usize>(f: &Features<'_, T, D>) -> Result<()> {
-    // Every entry, without an early exit (a vectorized pass; Φ is finite
-    // on every step that succeeds).
-    if !f.phi.iter().fold(true, |ok, x| ok & x.finite()) {
+    if !all_finite(f.phi) {
         return Err(Error::NonFinite { argument: "Phi" });
     }
     check_all_finite(f.b, "b")
@@ -205,7 +203,7 @@ pub(crate) fn predict<I: Isa, T: Real, const D: usize>(
             cov_y[(l, k)] = cov_y[(k, l)];
         }
     }
-    if !(pred.iter().fold(true, |ok, x| ok & x.finite()) && cov_y.iter().fold(true, |ok, x| ok & x.finite())) {
+    if !(all_finite(&pred) && all_finite(&cov_y)) {
         return Err(PREDICT_FAILED);
     }
     Ok((Prediction { mean: pred, cov: cov_y }, cov_max))
@@ -366,7 +364,10 @@ fn check_row<I: Isa, T: Real, const D: usize>(
     ok: &mut bool,
 ) {
     let p = mean.len();
-    let w: [T; D] = core::array::from_fn(|k| cols[k][i]);
+    let mut w = [T::zero(); D];
+    for (w, col) in w.iter_mut().zip(cols) {
+        *w = col[i];
+    }
     for &w in &w {
         let a = w.abs();
         *w_max = if *w_max > a { *w_max } else { a };

@@ -549,25 +549,29 @@ fn take<T: Real, const K: usize, const G: usize>(x: &Lanes<T, K>, h0: usize) -> 
     out
 }
 
-/// Row `i` of `W` for the `G` lanes from `h0`, negated if `negate`.
+/// Row `i` of `W` for the `G` lanes from `h0`.
 #[allow(clippy::inline_always)]
 #[inline(always)]
 fn row_of<T: Real, const N: usize, const K: usize, const D: usize, const G: usize>(
     w: &[[Lanes<T, K>; N]; D],
     i: usize,
     h0: usize,
-    negate: bool,
 ) -> [[T; G]; D] {
     let mut out = [[T::zero(); G]; D];
     for (o, wk) in out.iter_mut().zip(w) {
-        o.copy_from_slice(&wk[i][h0..h0 + G]);
-        if negate {
-            for x in o.iter_mut() {
-                *x = -*x;
-            }
-        }
+        *o = take::<T, K, G>(&wk[i], h0);
     }
     out
+}
+
+/// `−x`, entry by entry.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn negated<T: Real, const D: usize, const G: usize>(mut x: [[T; G]; D]) -> [[T; G]; D] {
+    for v in x.as_flattened_mut() {
+        *v = -*v;
+    }
+    x
 }
 
 /// One entry of the downdate for `G` lanes: `x/λ + Σ_k wᵢₖ·(−wⱼₖ)`, k in
@@ -613,13 +617,12 @@ fn commit_block<I: Isa, T: Real, const N: usize, const K: usize, const D: usize,
     h0: usize,
 ) {
     let lanes = h0..h0 + G;
-    let get = |x: &Lanes<T, K>| -> [T; G] { take::<T, K, G>(x, h0) };
     let scaled = inflate != T::one();
     for i in 0..N {
         row_barrier();
-        let mut acc = get(&mean[i]);
+        let mut acc = take::<T, K, G>(&mean[i], h0);
         for k in 0..D {
-            let (a, b) = (get(&w[k][i]), get(&z[k]));
+            let (a, b) = (take::<T, K, G>(&w[k][i], h0), take::<T, K, G>(&z[k], h0));
             for h in 0..G {
                 acc[h] = I::madd(a[h], b[h], acc[h]);
             }
@@ -630,22 +633,22 @@ fn commit_block<I: Isa, T: Real, const N: usize, const K: usize, const D: usize,
     let mut j = 0;
     while j < N {
         let pair = j + 1 < N;
-        let neg0 = row_of::<T, N, K, D, G>(w, j, h0, true);
-        let neg1 = if pair { row_of::<T, N, K, D, G>(w, j + 1, h0, true) } else { neg0 };
+        let wj = row_of::<T, N, K, D, G>(w, j, h0);
+        let neg0 = negated(wj);
+        let neg1 = if pair { negated(row_of::<T, N, K, D, G>(w, j + 1, h0)) } else { neg0 };
         let (left, right) = cov.split_at_mut(j + 1);
         let col0 = &mut left[j];
         let mut col1 = right.first_mut().filter(|_| pair);
         // Row j: column j only.
-        let wj = row_of::<T, N, K, D, G>(w, j, h0, false);
-        let x = downdated::<I, T, D, G>(scaled, inflate, get(&col0[j]), &wj, &neg0);
+        let x = downdated::<I, T, D, G>(scaled, inflate, take::<T, K, G>(&col0[j], h0), &wj, &neg0);
         col0[j][lanes.clone()].copy_from_slice(&x);
         for i in j + 1..N {
             row_barrier();
-            let wi = row_of::<T, N, K, D, G>(w, i, h0, false);
-            let x = downdated::<I, T, D, G>(scaled, inflate, get(&col0[i]), &wi, &neg0);
+            let wi = row_of::<T, N, K, D, G>(w, i, h0);
+            let x = downdated::<I, T, D, G>(scaled, inflate, take::<T, K, G>(&col0[i], h0), &wi, &neg0);
             col0[i][lanes.clone()].copy_from_slice(&x);
             if let Some(col1) = col1.as_deref_mut() {
-                let x = downdated::<I, T, D, G>(scaled, inflate, get(&col1[i]), &wi, &neg1);
+                let x = downdated::<I, T, D, G>(scaled, inflate, take::<T, K, G>(&col1[i], h0), &wi, &neg1);
                 col1[i][lanes.clone()].copy_from_slice(&x);
             }
         }
