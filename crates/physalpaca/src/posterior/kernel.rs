@@ -29,6 +29,34 @@ pub(crate) struct Moments<'a, T, const D: usize> {
     pub(crate) noise: &'a SMatrix<T, D, D>,
 }
 
+/// Column `k` of `W = c L⁻ᵀ` in place from the `M = k` finished ones:
+/// `x_i ← (x_i − Σ_{m<k} L[k, m] W[i, m]) / L[k, k]`, summed over `m` in
+/// order (`inv` is `1 / L[k, k]`).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn w_column<I: Isa, T: Real, const M: usize, const D: usize>(
+    done: [&&mut [T]; M],
+    l: &SMatrix<T, D, D>,
+    k: usize,
+    x: &mut [T],
+    inv: T,
+) {
+    let p = x.len();
+    let mut prev: [&[T]; M] = [&[]; M];
+    let mut neg = [T::zero(); M];
+    for m in 0..M {
+        prev[m] = &done[m][..p];
+        neg[m] = -l[(k, m)];
+    }
+    for i in 0..p {
+        let mut v = x[i];
+        for m in 0..M {
+            v = I::madd(neg[m], prev[m][i], v);
+        }
+        x[i] = v * inv;
+    }
+}
+
 /// What [`prepare`] decided, for [`commit`] and for a density other than
 /// the Gaussian one.
 #[derive(Debug, Clone, Copy)]
@@ -308,16 +336,32 @@ pub(crate) fn prepare<I: Isa, T: Real, const D: usize>(
     for k in 0..D {
         let (done, rest) = cols.split_at_mut(k);
         let x = &mut rest[0][..p];
-        let mut neg = [T::zero(); D];
-        for m in 0..k {
-            neg[m] = -l[(k, m)];
-        }
-        for i in 0..p {
-            let mut v = x[i];
-            for m in 0..k {
-                v = I::madd(neg[m], done[m][i], v);
+        // A compile-time number of finished columns, so that the loop over
+        // them unrolls and the loop over rows has no bounds checks (where
+        // the compiler did not unroll the loop over k, as in the plain
+        // posterior's update, it ran as scalar code with a check per entry).
+        match done {
+            [] => w_column::<I, T, 0, D>([], &l, k, x, inv[k]),
+            [a] => w_column::<I, T, 1, D>([a], &l, k, x, inv[k]),
+            [a, b] => w_column::<I, T, 2, D>([a, b], &l, k, x, inv[k]),
+            [a, b, c] => w_column::<I, T, 3, D>([a, b, c], &l, k, x, inv[k]),
+            [a, b, c, rest @ ..] => {
+                let mut neg = [T::zero(); D];
+                for m in 0..k {
+                    neg[m] = -l[(k, m)];
+                }
+                let (a, b, c) = (&a[..p], &b[..p], &c[..p]);
+                for i in 0..p {
+                    let mut v = x[i];
+                    v = I::madd(neg[0], a[i], v);
+                    v = I::madd(neg[1], b[i], v);
+                    v = I::madd(neg[2], c[i], v);
+                    for (m, col) in rest.iter().enumerate() {
+                        v = I::madd(neg[3 + m], col[i], v);
+                    }
+                    x[i] = v * inv[k];
+                }
             }
-            x[i] = v * inv[k];
         }
     }
     // The checks, `lanes` rows at a time with one accumulator per lane
