@@ -201,23 +201,14 @@ where
     let mut pred = [[T::zero(); K]; D];
     let mut s = [[[T::zero(); K]; D]; D];
     for blk in 0..live.div_ceil(g) {
-        let lanes = blk * g..(blk + 1) * g;
-        let mut acc = [[T::zero(); MAX_ROWS]; D];
-        for (k, a) in acc.iter_mut().enumerate() {
-            a[..g].fill(f.b[k]);
+        let h0 = blk * g;
+        macro_rules! run {
+            ($g:literal, $h:expr) => {
+                mean_sums::<I, T, N, K, D, $g>(phi_rows, mean, f.b, $h, &mut pred)
+            };
         }
-        for (fj, mj) in phi_rows.iter().zip(mean) {
-            row_barrier();
-            for (a, &fk) in acc.iter_mut().zip(fj) {
-                for (a, &x) in a[..g].iter_mut().zip(&mj[lanes.clone()]) {
-                    *a = I::madd(fk, x, *a);
-                }
-            }
-        }
-        for (pk, a) in pred.iter_mut().zip(&acc) {
-            pk[lanes.clone()].copy_from_slice(&a[..g]);
-        }
-        lower_sums_block::<I, T, N, K, D>(phi_rows, c, g, lanes.start, &mut s);
+        per_block!(g, h0, run);
+        lower_sums_block::<I, T, N, K, D>(phi_rows, c, g, h0, &mut s);
     }
     let mut fail = [Failure::None; K];
     for h in 0..K {
@@ -243,6 +234,36 @@ where
     (cov_max, fail)
 }
 
+/// `pred[k][h] = b_k + Σ_j Φ(k, j) μ_h[j]` (j in order) for the `G` lanes
+/// from `h0`, the D sums in registers; `G` a constant, as in
+/// [`lower_sums`].
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn mean_sums<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, const G: usize>(
+    phi_rows: &[[T; D]],
+    mean: &[Lanes<T, K>; N],
+    b: &SVector<T, D>,
+    h0: usize,
+    pred: &mut [Lanes<T, K>; D],
+) {
+    let mut acc = [[T::zero(); G]; D];
+    for (a, &bk) in acc.iter_mut().zip(b.iter()) {
+        *a = [bk; G];
+    }
+    for (fj, mj) in phi_rows.iter().zip(mean) {
+        row_barrier();
+        let x = take::<T, K, G>(mj, h0);
+        for (a, &fk) in acc.iter_mut().zip(fj) {
+            for h in 0..G {
+                a[h] = I::madd(fk, x[h], a[h]);
+            }
+        }
+    }
+    for (pk, a) in pred.iter_mut().zip(&acc) {
+        pk[h0..h0 + G].copy_from_slice(a);
+    }
+}
+
 /// `s[k][l][h] = Σ_j Φ(k, j) c[l][j][h]` (j in order) for the `G` lanes
 /// from `h0` and the rows k of the lower triangle that pass `PASS` takes
 /// (0: the first and the last, 1: the others; for D = 4 five sums each,
@@ -262,7 +283,7 @@ fn lower_sums<I: Isa, T: Real, const N: usize, const K: usize, const D: usize, c
     for (j, fj) in phi_rows.iter().enumerate().take(N) {
         row_barrier();
         for (a, &(k, l)) in acc.iter_mut().zip(&pairs).take(n) {
-            let x: &[T; G] = c[l][j][h0..h0 + G].try_into().expect("G lanes");
+            let x = take::<T, K, G>(&c[l][j], h0);
             for h in 0..G {
                 a[h] = I::madd(fj[k], x[h], a[h]);
             }
