@@ -239,7 +239,11 @@ pub(crate) fn predict<I: Isa, T: Real, const D: usize>(
 
 /// The lower Cholesky factor of a symmetric D × D matrix (its lower
 /// triangle is read), column by column with every sum in order, or `None`
-/// if it is not numerically positive definite.
+/// if it is not numerically positive definite. Inlined: a call per lane
+/// of a K > 1 step, and the plain `*` and `−` compile to the same bits
+/// under any target features.
+#[allow(clippy::inline_always)]
+#[inline(always)]
 pub(crate) fn cholesky<T: Real, const D: usize>(s: &SMatrix<T, D, D>) -> Option<SMatrix<T, D, D>> {
     let mut l = SMatrix::<T, D, D>::zeros();
     for j in 0..D {
