@@ -924,14 +924,18 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> RunLengthPosterior
     /// prior updated with this observation (the bits of `kernel::commit`
     /// on the prior).
     fn place_fresh(&mut self, slot: usize, log_weight: T, fresh: &Fresh<T, N, D>) {
-        let (m0, p0) = (*self.prior.prior_mean(), *self.prior.prior_cov());
-        for j in 0..N {
-            self.means[j][slot] = m0[j];
-            for i in j..N {
-                self.covs[j][i][slot] = p0[(i, j)];
+        // Borrowed, not copied (a copy of the prior's P was a 9 kB memmove
+        // per step at N = 34, f64).
+        let (m0, p0) = (self.prior.prior_mean(), self.prior.prior_cov().as_slice());
+        for (j, (mean, col)) in self.means.iter_mut().zip(&mut self.covs).enumerate() {
+            mean[slot] = m0[j];
+            for (x, &p) in col[j..].iter_mut().zip(&p0[N * j + j..N * (j + 1)]) {
+                x[slot] = p;
             }
-            for k in 0..D {
-                self.scratch[k][j][slot] = self.fresh_scratch[(j, k)];
+        }
+        for (k, scratch) in self.scratch.iter_mut().enumerate() {
+            for (x, &w) in scratch.iter_mut().zip(self.fresh_scratch.column(k).iter()) {
+                x[slot] = w;
             }
         }
         let w = &mut self.work;
