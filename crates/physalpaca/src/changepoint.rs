@@ -245,8 +245,16 @@ impl<T: Real, const N: usize, const K: usize, const D: usize> PartialEq for RunL
 /// 0.13–0.16% at this limit (`train/scripts/force_mixture_errors.py`).
 pub const MAX_COMPENSATION_SD: f64 = 0.1;
 
+/// The largest of `values` (the scalar's lowest value for none), the
+/// shift of [`log_sum_exp`] and [`normalized`].
+fn max_of<T: Real>(values: impl Iterator<Item = T>) -> T {
+    values.fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max)
+}
+
+/// `ln Σ exp(x_i)`, shifted by the largest term (which it returns when
+/// that is not finite).
 fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
-    let max = values.clone().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
+    let max = max_of(values.clone());
     if !max.finite() {
         return max;
     }
@@ -258,7 +266,7 @@ fn log_sum_exp<T: Real>(values: impl Iterator<Item = T> + Clone) -> T {
 /// the terms of the sum are the unnormalized weights. (Two passes, the sum
 /// and then `exp(x_i − ln Σ)`, were 2.5% of a K = 32 step.)
 fn normalized<T: Real, const K: usize>(x: &[T]) -> ([T; K], T) {
-    let max = x.iter().copied().fold(T::min_value().unwrap_or(T::lit(-1e300)), RealField::max);
+    let max = max_of(x.iter().copied());
     let mut w = [T::zero(); K];
     let mut sum = T::zero();
     for (wi, &xi) in w.iter_mut().zip(x) {
