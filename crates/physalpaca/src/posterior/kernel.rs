@@ -349,19 +349,12 @@ pub(crate) fn prepare<I: Isa, T: Real, const D: usize>(
             [a] => w_column::<I, T, 1, D>([a], &l, k, x, inv[k]),
             [a, b] => w_column::<I, T, 2, D>([a, b], &l, k, x, inv[k]),
             [a, b, c] => w_column::<I, T, 3, D>([a, b, c], &l, k, x, inv[k]),
-            [a, b, c, rest @ ..] => {
-                let mut neg = [T::zero(); D];
-                for m in 0..k {
-                    neg[m] = -l[(k, m)];
-                }
-                let (a, b, c) = (&a[..p], &b[..p], &c[..p]);
+            // D > 4 (no caller of the crate): the same sums, counted at run time.
+            done => {
                 for i in 0..p {
                     let mut v = x[i];
-                    v = I::madd(neg[0], a[i], v);
-                    v = I::madd(neg[1], b[i], v);
-                    v = I::madd(neg[2], c[i], v);
-                    for (m, col) in rest.iter().enumerate() {
-                        v = I::madd(neg[3 + m], col[i], v);
+                    for (m, col) in done.iter().enumerate() {
+                        v = I::madd(-l[(k, m)], col[i], v);
                     }
                     x[i] = v * inv[k];
                 }
