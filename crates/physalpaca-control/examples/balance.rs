@@ -3,7 +3,7 @@
 //! sources of the pole estimate.
 //!
 //! ```text
-//! cargo run --release -p physalpaca-control --example balance [-- --poles N] [--seed S] [--trace PATH [--trace-pole I]]
+//! cargo run --release -p physalpaca-control --example balance [-- --poles N] [--seed S] [--sigma S] [--trace PATH [--trace-pole I]]
 //! ```
 //!
 //! * Two pole sets of `N` (default 200) poles each: `wide` (m_p 0.05–0.8 kg,
@@ -19,7 +19,12 @@
 //! * Conditions: σ = 1e-3; σ = 1e-2; σ = 1e-3 with unmodelled friction
 //!   (b_c uniform in 0–1 N·s/m, b_p in 0–0.05 N·m·s/rad, as the `friction`
 //!   scenario).
+//!   `--sigma S` runs the first and the last at σ = S instead (the same
+//!   poles and sensor seeds; no targets are printed).
 //! * Success: |wrap(θ − π)| < 0.2 rad at every step of the last 5 s.
+//! * The last column: the fraction of the steps spent balancing at which
+//!   the true m_p and l lie inside the estimate's 90% intervals
+//!   (`episode::Coverage`), before and after the change.
 //!
 //! `--trace PATH` also writes a CSV of one run (pole `--trace-pole i`, 0 by
 //! default, of the `training` set at σ = 1e-3, the same run as in its table) for the meta-learned controller with change detection and for
@@ -35,7 +40,7 @@ use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::{OnlineEstimator, PretrainedForce, State};
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
-use physalpaca_control::episode::{self, Outcome, Sample, Scenario};
+use physalpaca_control::episode::{self, Coverage, Outcome, Sample, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier};
 
 /// A pole set: its ranges.
@@ -55,16 +60,33 @@ const SETS: [PoleSet; 2] = [
 /// A condition: noise and friction.
 #[derive(Clone, Copy)]
 struct Condition {
-    name: &'static str,
     noise_std: f64,
     friction: bool,
 }
 
+impl Condition {
+    /// `σ = 1e-3`, with `, unmodelled friction` where it applies.
+    fn name(&self) -> String {
+        let friction = if self.friction { ", unmodelled friction" } else { "" };
+        format!("σ = {:e}{friction}", self.noise_std)
+    }
+}
+
 const CONDITIONS: [Condition; 3] = [
-    Condition { name: "σ = 1e-3", noise_std: 1e-3, friction: false },
-    Condition { name: "σ = 1e-2", noise_std: 1e-2, friction: false },
-    Condition { name: "σ = 1e-3, unmodelled friction", noise_std: 1e-3, friction: true },
+    Condition { noise_std: 1e-3, friction: false },
+    Condition { noise_std: 1e-2, friction: false },
+    Condition { noise_std: 1e-3, friction: true },
 ];
+
+/// The conditions of a run, each with the index that seeds its poles:
+/// the three of the protocol, or with `--sigma S` the first and the last
+/// at noise `S` (the same poles and sensor seeds as at σ = 1e-3).
+fn conditions(sigma: Option<f64>) -> Vec<(usize, Condition)> {
+    match sigma {
+        None => CONDITIONS.iter().copied().enumerate().collect(),
+        Some(s) => [0, 2].iter().map(|&i| (i, Condition { noise_std: s, ..CONDITIONS[i] })).collect(),
+    }
+}
 
 /// Multiplies or divides `x` by a factor in 1.3–1.6, the way that stays in `range`.
 fn changed(x: f64, range: (f64, f64), rng: &mut Rng) -> f64 {
@@ -95,6 +117,18 @@ fn scenarios(set: &PoleSet, cond: &Condition, poles: usize, seed: u64) -> Result
 struct Stats {
     name: String,
     outcomes: Vec<Outcome>,
+    coverage: Coverage,
+}
+
+/// The coverage cell: `m_p / l before → m_p / l after`, fractions of the
+/// balancing steps; `–` for a point estimate.
+fn coverage_cell(c: &Coverage) -> String {
+    if !c.has_width {
+        return "–".to_string();
+    }
+    let pair =
+        |after: bool| c.fractions(after).map_or_else(|| "– / –".to_string(), |(m, l)| format!("{m:.2} / {l:.2}"));
+    format!("{} → {}", pair(false), pair(true))
 }
 
 fn median(mut xs: Vec<f64>) -> Option<f64> {
@@ -123,7 +157,7 @@ impl Stats {
         let alarms = |f: fn(&Outcome) -> u32| self.outcomes.iter().map(|o| f64::from(f(o))).sum::<f64>() / n as f64;
         let (before, after) = (alarms(|o| o.alarms_before), alarms(|o| o.alarms_after));
         format!(
-            "| {} | {}/{} ({:.1}%) | {}/{} | {} | {} | {} | {} | {before:.2} / {after:.2} |",
+            "| {} | {}/{} ({:.1}%) | {}/{} | {} | {} | {} | {} | {before:.2} / {after:.2} | {} |",
             self.name,
             self.successes(),
             n,
@@ -134,6 +168,7 @@ impl Stats {
             fmt_opt(effort, " N"),
             fell.len(),
             fmt_opt(median(fell), " s"),
+            coverage_cell(&self.coverage),
         )
     }
 }
@@ -144,11 +179,12 @@ fn bench<I: Identifier<f64>>(
     scenarios: &[(Scenario<f64>, u64)],
 ) -> Result<Stats> {
     let mut outcomes = Vec::with_capacity(scenarios.len());
+    let mut coverage = Coverage::default();
     for (sc, noise_seed) in scenarios {
         controller.reset();
-        outcomes.push(episode::run(controller, sc, &mut Rng::new(*noise_seed), |_| {})?);
+        outcomes.push(episode::run(controller, sc, &mut Rng::new(*noise_seed), |s| coverage.add(s, sc.change_step))?);
     }
-    Ok(Stats { name: name.to_string(), outcomes })
+    Ok(Stats { name: name.to_string(), outcomes, coverage })
 }
 
 fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
@@ -256,13 +292,24 @@ fn write_trace(path: &str, seed: u64, pole: usize) -> Result<(), Box<dyn std::er
     Ok(())
 }
 
+/// A flag's value parsed, or an error that names the flag and what it takes.
+fn parsed<T: std::str::FromStr>(value: Option<&String>, name: &str, expected: &str) -> Result<Option<T>, String> {
+    value.map(|v| v.parse().map_err(|_| format!("{name}: expected {expected}, got {v:?}"))).transpose()
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let flag = |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1));
-    let poles: usize = flag("--poles").map_or(Ok(200), |v| v.parse())?;
-    let seed: u64 = flag("--seed").map_or(Ok(14), |v| v.parse())?;
+    let poles: usize = parsed(flag("--poles"), "--poles", "a number of poles")?.unwrap_or(200);
+    let seed: u64 = parsed(flag("--seed"), "--seed", "a seed (an unsigned integer)")?.unwrap_or(14);
+    let sigma: Option<f64> = parsed(flag("--sigma"), "--sigma", "a noise level such as 3e-3")?;
+    if let Some(s) = sigma
+        && !(s.is_finite() && s >= 0.0)
+    {
+        return Err(format!("--sigma: expected a finite noise level ≥ 0, got {s}").into());
+    }
     if let Some(path) = flag("--trace") {
-        let pole: usize = flag("--trace-pole").map_or(Ok(0), |v| v.parse())?;
+        let pole: usize = parsed(flag("--trace-pole"), "--trace-pole", "a pole index")?.unwrap_or(0);
         write_trace(path, seed, pole)?;
     }
     if poles == 0 {
@@ -280,19 +327,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "Printed by `cargo run --release -p physalpaca-control --example balance{extra}` at commit {commit}: \
          {poles} poles per set, seed {seed}."
     );
-    let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) | alarm onsets per run, before / after the change |\n|---|---|---|---|---|---|---|---|";
+    let header = "| controller | success | up at the change | time to upright (median) | force RMS (median) | fell after the change (successes) | back up after (median) | alarm onsets per run, before / after the change | truth inside the 90% interval while balancing, m_p / l, before → after the change |\n|---|---|---|---|---|---|---|---|---|";
     // Successes per (set, condition): fixed, inverse-ls, K = 16.
     let mut summary = Vec::new();
     for (si, set) in SETS.iter().enumerate() {
-        for (ci, cond) in CONDITIONS.iter().enumerate() {
-            let scs = scenarios(set, cond, poles, table_seed(seed, si, ci))?;
+        for &(ci, cond) in &conditions(sigma) {
+            let scs = scenarios(set, &cond, poles, table_seed(seed, si, ci))?;
             let stats = all_controllers(&scs)?;
-            println!("\n### {}, {}\n\n{header}", set.name, cond.name);
+            println!("\n### {}, {}\n\n{header}", set.name, cond.name());
             for s in &stats {
                 println!("{}", s.row());
             }
             summary.push((si, ci, stats.iter().map(Stats::successes).collect::<Vec<_>>(), poles));
         }
+    }
+    if sigma.is_some() {
+        // The targets are stated at the protocol's noise levels.
+        return Ok(());
     }
     println!("\n### Targets\n");
     for (si, ci, succ, n) in &summary {
@@ -308,7 +359,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!(
                 "- {}, {}: K = 16 {detect} vs fixed {fixed}, inverse-ls {inv} (target strictly more than both: {})",
                 SETS[*si].name,
-                CONDITIONS[*ci].name,
+                CONDITIONS[*ci].name(),
                 if detect > fixed && detect > inv { "met" } else { "missed" }
             );
         }

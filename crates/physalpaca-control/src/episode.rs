@@ -189,3 +189,104 @@ pub fn run<T: Real, I: Identifier<T>>(
         alarms_after,
     })
 }
+
+/// How often the true pole lies inside the estimate's 90% intervals over
+/// the steps a run spent balancing, counted apart before and after the
+/// pole change: the closed-loop check of the intervals (`docs/control.md`,
+/// "Interval coverage while balancing"). Feed it every [`Sample`] of one or
+/// more runs (the `trace` callback of [`run`]); swing-up steps are skipped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Coverage {
+    /// Balancing steps, `[before, after]` the change.
+    pub steps: [u64; 2],
+    /// Of those, the steps with the true `m_p` inside its interval.
+    pub pole_mass: [u64; 2],
+    /// Of those, the steps with the true `l` inside its interval.
+    pub pole_length: [u64; 2],
+    /// Whether any counted interval had a width (a point estimate has
+    /// none, and its "coverage" says nothing).
+    pub has_width: bool,
+}
+
+impl Coverage {
+    /// Counts one step of a run whose pole changes at `change_step`.
+    pub fn add<T: Real>(&mut self, s: &Sample<T>, change_step: u32) {
+        if s.mode != Mode::Balance {
+            return;
+        }
+        let e = &s.estimate;
+        let inside = |x: T, (lo, hi): (T, T)| u64::from(lo <= x && x <= hi);
+        let h = usize::from(s.step >= change_step);
+        self.steps[h] += 1;
+        self.pole_mass[h] += inside(s.params.pole_mass(), e.pole_mass_interval);
+        self.pole_length[h] += inside(s.params.pole_length(), e.pole_length_interval);
+        self.has_width |= e.pole_mass_interval.0 < e.pole_mass_interval.1;
+    }
+
+    /// The fractions `(m_p, l)` of the balancing steps before (`after =
+    /// false`) or after the change with the truth inside, or `None` where no
+    /// step was counted.
+    #[must_use]
+    pub fn fractions(&self, after: bool) -> Option<(f64, f64)> {
+        let h = usize::from(after);
+        let n = self.steps[h];
+        (n > 0).then(|| (self.pole_mass[h] as f64 / n as f64, self.pole_length[h] as f64 / n as f64))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use physalpaca::physical::PhysicalEstimate;
+
+    fn sample(step: u32, mode: Mode, mass: (f64, f64), length: (f64, f64)) -> Sample<f64> {
+        let (m, l) = (0.5 * (mass.0 + mass.1), 0.5 * (length.0 + length.1));
+        Sample {
+            step,
+            state: State::new(0.0, 0.0, core::f64::consts::PI, 0.0),
+            force: 0.0,
+            mode,
+            estimate: PhysicalEstimate {
+                pole_mass: m,
+                pole_length: l,
+                pole_mass_std: 0.0,
+                pole_length_std: 0.0,
+                pole_mass_interval: mass,
+                pole_length_interval: length,
+                pole_mass_median: m,
+                pole_length_median: l,
+            },
+            redesigned: false,
+            change_detected: false,
+            params: CartPoleParams::new(0.3, 0.8).unwrap(),
+        }
+    }
+
+    #[test]
+    fn coverage_counts_balancing_steps_apart_before_and_after_the_change() {
+        let mut c = Coverage::default();
+        // Swing-up steps are not counted, inside or not.
+        c.add(&sample(0, Mode::SwingUp, (0.2, 0.4), (0.7, 0.9)), 10);
+        c.add(&sample(1, Mode::SwingUp, (0.4, 0.5), (0.9, 1.0)), 10);
+        assert_eq!(c, Coverage::default());
+        // Before the change: both inside; m_p outside; l outside; the
+        // bounds themselves count as inside.
+        c.add(&sample(2, Mode::Balance, (0.2, 0.4), (0.7, 0.9)), 10);
+        c.add(&sample(3, Mode::Balance, (0.31, 0.4), (0.7, 0.9)), 10);
+        c.add(&sample(4, Mode::Balance, (0.2, 0.4), (0.81, 0.9)), 10);
+        c.add(&sample(5, Mode::Balance, (0.3, 0.3), (0.8, 0.8)), 10);
+        // From the change step on: one step, l inside only.
+        c.add(&sample(10, Mode::Balance, (0.1, 0.2), (0.5, 1.5)), 10);
+        assert_eq!(c.steps, [4, 1]);
+        assert_eq!(c.pole_mass, [3, 0]);
+        assert_eq!(c.pole_length, [3, 1]);
+        assert!(c.has_width);
+        assert_eq!(c.fractions(false), Some((0.75, 0.75)));
+        assert_eq!(c.fractions(true), Some((0.0, 1.0)));
+        // A point estimate has no width.
+        let mut p = Coverage::default();
+        p.add(&sample(2, Mode::Balance, (0.3, 0.3), (0.8, 0.8)), 10);
+        assert!(!p.has_width);
+        assert_eq!(Coverage::default().fractions(false), None);
+    }
+}

@@ -233,3 +233,29 @@ fn a_redesign_is_due_when_the_median_leaves_the_interval_or_it_narrows() {
     assert!(step(&mut c, belief(0.275, 0.7, 0.02, 0.02, (0.0, 0.0), (0.0, 0.0))));
     assert_eq!(c.redesigns(), 2);
 }
+
+/// The closed-loop check of the intervals (`episode::Coverage`): the
+/// force-space block, whose physics is exact, keeps the truth inside its
+/// 90% intervals through most of the balancing before the change on the
+/// short poles; a point estimate has no interval to check.
+#[test]
+fn force_space_intervals_hold_the_pole_while_balancing() {
+    use physalpaca_control::episode::Coverage;
+    let cfg = Config::default();
+    let mut physics =
+        Controller::new(Force(PretrainedForce::<f64, 1>::by_name("force-physics").unwrap()), cfg).unwrap();
+    let mut ls = Controller::new(InverseLeastSquares::new(1.0, 9.81, 0.05).unwrap(), cfg).unwrap();
+    let (mut cov, mut point) = (Coverage::default(), Coverage::default());
+    for i in 0..POLES.len() {
+        let sc = scenario(i);
+        physics.reset();
+        episode::run(&mut physics, &sc, &mut Rng::new(i as u64), |s| cov.add(s, sc.change_step)).unwrap();
+        ls.reset();
+        episode::run(&mut ls, &sc, &mut Rng::new(i as u64), |s| point.add(s, sc.change_step)).unwrap();
+    }
+    // About 170 balancing steps per pole before the change at 10 s.
+    assert!(cov.steps[0] > 300 && cov.steps[1] > 300, "{cov:?}");
+    let (m, l) = cov.fractions(false).unwrap();
+    assert!(m >= 0.8 && l >= 0.8, "before the change: m_p {m}, l {l} ({cov:?})");
+    assert!(cov.has_width && !point.has_width, "{point:?}");
+}
