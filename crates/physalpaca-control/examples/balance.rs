@@ -38,7 +38,7 @@ use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
-use physalpaca::{OnlineEstimator, PretrainedForce, State};
+use physalpaca::{OnlineEstimator, PretrainedForce, Real, State};
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
 use physalpaca_control::episode::{self, Coverage, Outcome, Sample, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier};
@@ -173,10 +173,10 @@ impl Stats {
     }
 }
 
-fn bench<I: Identifier<f64>>(
-    controller: &mut Controller<f64, I>,
+fn bench<T: Real, I: Identifier<T>>(
+    controller: &mut Controller<T, I>,
     name: &str,
-    scenarios: &[(Scenario<f64>, u64)],
+    scenarios: &[(Scenario<T>, u64)],
 ) -> Result<Stats> {
     let mut outcomes = Vec::with_capacity(scenarios.len());
     let mut coverage = Coverage::default();
@@ -187,8 +187,25 @@ fn bench<I: Identifier<f64>>(
     Ok(Stats { name: name.to_string(), outcomes, coverage })
 }
 
+/// The same scenario in `f32`, for the controllers that run in `f32`
+/// (as on a microcontroller): the pole set's parameters, the noise and the
+/// initial state rounded once; the plant is simulated in `f32` too.
+fn in_f32(sc: &Scenario<f64>) -> Result<Scenario<f32>> {
+    // `scenarios` sets the pole, its friction and damping on the default
+    // cart (m_c = 1 kg, g = 9.81 m/s²), which `new` gives in f32 too.
+    let params = |p: &CartPoleParams<f64>| {
+        CartPoleParams::new(p.pole_mass() as f32, p.pole_length() as f32)?
+            .with_damping(p.cart_friction() as f32, p.pivot_damping() as f32)
+    };
+    let s = &sc.initial;
+    let initial = State::new(s[0] as f32, s[1] as f32, s[2] as f32, s[3] as f32);
+    Ok(Scenario::protocol(params(&sc.before)?, params(&sc.after)?, sc.noise_std as f32, initial))
+}
+
 fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
     let cfg = Config::default();
+    let cfg32 = Config::<f32>::default();
+    let in32 = scenarios.iter().map(|(sc, seed)| Ok((in_f32(sc)?, *seed))).collect::<Result<Vec<_>>>()?;
     Ok(vec![
         bench(&mut Controller::new(Fixed, cfg)?, "fixed (nominal m_p 0.3 kg, l 1.0 m)", scenarios)?,
         bench(&mut Controller::new(InverseLeastSquares::new(1.0, 9.81, 0.05)?, cfg)?, "inverse-ls", scenarios)?,
@@ -226,6 +243,16 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
             &mut Controller::new(Force(PretrainedForce::<f64, 16>::by_name("force-learned")?), cfg)?,
             "force space `force-learned`, K = 16 (extra row)",
             scenarios,
+        )?,
+        bench(
+            &mut Controller::new(Bayesian(Estimator::<f32, _, _, 16>::pretrained("adaptive")?), cfg32)?,
+            "meta-learned `adaptive`, K = 16, in f32 (extra row)",
+            &in32,
+        )?,
+        bench(
+            &mut Controller::new(Force(PretrainedForce::<f32, 16>::by_name("force-physics")?), cfg32)?,
+            "force space `force-physics`, K = 16, in f32 (extra row)",
+            &in32,
         )?,
     ])
 }
