@@ -7,8 +7,9 @@ Panels: the angle from upright (both controllers), the force, the pole
 estimates of the adaptive controller (the medians the law designs for) with
 their 90% intervals (the cautious design's box) against the truth,
 and its change-detection alarms (vertical lines); the pole changes at 10 s.
-Prints what the figure's reading in docs/control.md quotes: when the
-adaptive controller balances and stays up, its alarm onsets, and, for
+Prints what docs/control.md quotes, for each traced controller with an
+estimator (the figure's adaptive one, and the force-space one the trace
+also holds): when it balances and stays up, its alarm onsets, and, for
 each estimate and each stretch (before and after the change), the range
 of the median and how many steps' 90% intervals cover the truth.
 """
@@ -63,23 +64,25 @@ def main(src, dst):
     ax[-1].set_xlabel("t (s); grey: the pole changes, red: alarm onsets of the K = 16 detector")
     fig.tight_layout()
     fig.savefig(dst, dpi=110)
-    summarize(adaptive)
+    for name, rs in rows.items():
+        if name != "fixed":
+            summarize(name, rs)
 
 
-def summarize(rows):
+def summarize(name, rows):
     t = col(rows, "t")
     balance = next((x for x, r in zip(t, rows) if r["mode"] == "balance"), None)
     errors = [abs(upright_error(x)) for x in col(rows, "theta")]
     up = next((t[i] for i in range(len(t)) if max(errors[i:]) < 0.2), None)
     alarms = [x for x, r in zip(t, rows) if r["change_detected"] == "1"]
-    print(f"adaptive: balancing from {balance} s, |θ − π| < 0.2 from {up} s on, alarm onsets at {alarms} s")
+    print(f"{name}: balancing from {balance} s, |θ − π| < 0.2 from {up} s on, alarm onsets at {alarms} s")
     change = 10.0
     for key in ("pole_mass", "pole_length"):
-        for name, lo_t, hi_t in (("before the change", 0.0, change), ("after it", change, math.inf)):
+        for stretch, lo_t, hi_t in (("before the change", 0.0, change), ("after it", change, math.inf)):
             seg = [r for x, r in zip(t, rows) if lo_t <= x < hi_t]
             med = [float(r[key]) for r in seg]
             covered = sum(float(r[key + "_lo"]) <= float(r["true_" + key]) <= float(r[key + "_hi"]) for r in seg)
-            print(f"{key} {name}: median {min(med):.3f}–{max(med):.3f}, the 90% interval covers the truth "
+            print(f"  {key} {stretch}: median {min(med):.3f}–{max(med):.3f}, the 90% interval covers the truth "
                   f"at {covered} of {len(seg)} steps")
 
 

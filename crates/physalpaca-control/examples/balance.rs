@@ -27,8 +27,10 @@
 //!   (`episode::Coverage`), before and after the change.
 //!
 //! `--trace PATH` also writes a CSV of one run (pole `--trace-pole i`, 0 by
-//! default, of the `training` set at σ = 1e-3, the same run as in its table) for the meta-learned controller with change detection and for
-//! the fixed one; `benches/plot_control.py` draws `docs/figures/control.png`
+//! default, of the `training` set at σ = 1e-3 or the `--sigma`, the same
+//! run as in its table) for the meta-learned controller with change
+//! detection, the force-space one (`force-physics`, K = 16) and the fixed
+//! one; `benches/plot_control.py` draws `docs/figures/control.png`
 //! from it.
 
 use std::fmt::Write as _;
@@ -271,8 +273,8 @@ fn table_seed(seed: u64, si: usize, ci: usize) -> u64 {
     seed.wrapping_mul(1000) + (si * 10 + ci) as u64
 }
 
-fn write_trace(path: &str, seed: u64, pole: usize) -> Result<(), Box<dyn std::error::Error>> {
-    let cond = CONDITIONS[0];
+fn write_trace(path: &str, seed: u64, pole: usize, sigma: Option<f64>) -> Result<(), Box<dyn std::error::Error>> {
+    let cond = conditions(sigma)[0].1;
     let (sc, noise_seed) = scenarios(&SETS[1], &cond, pole + 1, table_seed(seed, 1, 0))?[pole];
     let mut out = String::from(
         "controller,t,x,theta,force,mode,pole_mass,pole_mass_lo,pole_mass_hi,pole_mass_std,pole_length,pole_length_lo,pole_length_hi,pole_length_std,change_detected,redesigned,true_pole_mass,true_pole_length\n",
@@ -304,16 +306,21 @@ fn write_trace(path: &str, seed: u64, pole: usize) -> Result<(), Box<dyn std::er
     let cfg = Config::default();
     let mut adaptive = Controller::new(Bayesian(Estimator::<f64, _, _, 16>::pretrained("adaptive")?), cfg)?;
     let a = episode::run(&mut adaptive, &sc, &mut Rng::new(noise_seed), |s| write("adaptive K=16", s))?;
+    let mut physics = Controller::new(Force(PretrainedForce::<f64, 16>::by_name("force-physics")?), cfg)?;
+    let p = episode::run(&mut physics, &sc, &mut Rng::new(noise_seed), |s| write("force-physics K=16", s))?;
     let mut fixed = Controller::new(Fixed, cfg)?;
     let f = episode::run(&mut fixed, &sc, &mut Rng::new(noise_seed), |s| write("fixed", s))?;
     std::fs::File::create(path)?.write_all(out.as_bytes())?;
     println!(
-        "trace: pole {:.3} kg, {:.3} m → {:.3} kg, {:.3} m; adaptive K = 16 success {}, fixed success {}; written to {path}",
+        "trace: pole {:.3} kg, {:.3} m → {:.3} kg, {:.3} m, {}; success: adaptive K = 16 {}, force-physics K = 16 {}, \
+         fixed {}; written to {path}",
         sc.before.pole_mass(),
         sc.before.pole_length(),
         sc.after.pole_mass(),
         sc.after.pole_length(),
+        cond.name(),
         a.success,
+        p.success,
         f.success
     );
     Ok(())
@@ -337,7 +344,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Some(path) = flag("--trace") {
         let pole: usize = parsed(flag("--trace-pole"), "--trace-pole", "a pole index")?.unwrap_or(0);
-        write_trace(path, seed, pole)?;
+        write_trace(path, seed, pole, sigma)?;
     }
     if poles == 0 {
         return Ok(());
