@@ -15,7 +15,7 @@
 //!   stays in the set's ranges).
 //! * Controllers: fixed, `inverse-ls` (and with friction regressors), the
 //!   meta-learned `adaptive` with K = 1 and with change detection (K = 16),
-//!   and, as an extra row, K = 16 with an unknown noise scale.
+//!   and, as an extra row, K = 16 with the noise scale plugged in.
 //! * Conditions: σ = 1e-3; σ = 1e-2; σ = 1e-3 with unmodelled friction
 //!   (b_c uniform in 0–1 N·s/m, b_p in 0–0.05 N·m·s/rad, as the `friction`
 //!   scenario).
@@ -227,8 +227,8 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
             scenarios,
         )?,
         bench(
-            &mut Controller::new(Bayesian(scaled_noise_detector()?), cfg)?,
-            "meta-learned `adaptive`, K = 16, unknown noise scale (extra row)",
+            &mut Controller::new(Bayesian(plug_in_detector()?), cfg)?,
+            "meta-learned `adaptive`, K = 16, noise scale plugged in (extra row)",
             scenarios,
         )?,
         bench(
@@ -259,12 +259,13 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
     ])
 }
 
-/// The K = 16 estimator with an unknown noise scale (`NoiseModel::scaled`):
-/// not one of the controllers, shown because it is the project's
-/// answer to a sensor noisier than in training.
-fn scaled_noise_detector() -> Result<Estimator<f64, &'static [f32], &'static str, 16>> {
+/// The K = 16 estimator with its unknown noise scale plugged into the θ
+/// update (`NoiseModel::plug_in`) instead of the file's conjugate form, so
+/// that the prior of θ, a fresh hypothesis' included, stays in θ's units
+/// whatever the sensor's noise (design §6, "Unknown noise scale").
+fn plug_in_detector() -> Result<Estimator<f64, &'static [f32], &'static str, 16>> {
     let mut e = Estimator::<f64, _, _, 16>::pretrained("adaptive")?;
-    e.set_noise_model(physalpaca::posterior::NoiseModel::scaled())?;
+    e.set_noise_model(physalpaca::posterior::NoiseModel::plug_in())?;
     Ok(e)
 }
 
