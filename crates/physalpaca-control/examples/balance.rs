@@ -15,7 +15,8 @@
 //!   stays in the set's ranges).
 //! * Controllers: fixed, `inverse-ls` (and with friction regressors), the
 //!   meta-learned `adaptive` with K = 1 and with change detection (K = 16),
-//!   and, as an extra row, K = 16 with the noise scale plugged in.
+//!   and, as extra rows, K = 16 with the noise scale plugged in, the
+//!   force-space estimators, and two K = 16 controllers in f32.
 //! * Conditions: σ = 1e-3; σ = 1e-2; σ = 1e-3 with unmodelled friction
 //!   (b_c uniform in 0–1 N·s/m, b_p in 0–0.05 N·m·s/rad, as the `friction`
 //!   scenario).
@@ -40,7 +41,8 @@ use physalpaca::dynamics::CartPoleParams;
 use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
-use physalpaca::{OnlineEstimator, PretrainedForce, Real, State};
+use physalpaca::posterior::NoiseModel;
+use physalpaca::{ForceEstimator, OnlineEstimator, PretrainedForce, Real, State};
 type Result<T, E = physalpaca::Error> = core::result::Result<T, E>;
 use physalpaca_control::episode::{self, Coverage, Outcome, Sample, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier};
@@ -227,7 +229,7 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
             scenarios,
         )?,
         bench(
-            &mut Controller::new(Bayesian(plug_in_detector()?), cfg)?,
+            &mut Controller::new(Bayesian(plugged_in(Estimator::<f64, _, _, 16>::pretrained("adaptive")?)?), cfg)?,
             "meta-learned `adaptive`, K = 16, noise scale plugged in (extra row)",
             scenarios,
         )?,
@@ -247,6 +249,11 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
             scenarios,
         )?,
         bench(
+            &mut Controller::new(Force(plugged_in_force(PretrainedForce::<f64, 16>::by_name("force-physics")?)?), cfg)?,
+            "force space `force-physics`, K = 16, noise scale plugged in (extra row)",
+            scenarios,
+        )?,
+        bench(
             &mut Controller::new(Bayesian(Estimator::<f32, _, _, 16>::pretrained("adaptive")?), cfg32)?,
             "meta-learned `adaptive`, K = 16, in f32 (extra row)",
             &in32,
@@ -259,13 +266,18 @@ fn all_controllers(scenarios: &[(Scenario<f64>, u64)]) -> Result<Vec<Stats>> {
     ])
 }
 
-/// The K = 16 estimator with its unknown noise scale plugged into the θ
-/// update (`NoiseModel::plug_in`) instead of the file's conjugate form, so
-/// that the prior of θ, a fresh hypothesis' included, stays in θ's units
+/// `e` with its unknown noise scale plugged into the θ update
+/// (`NoiseModel::plug_in`) instead of the file's conjugate form, so that
+/// the prior of θ, a fresh hypothesis' included, stays in θ's units
 /// whatever the sensor's noise (design §6, "Unknown noise scale").
-fn plug_in_detector() -> Result<Estimator<f64, &'static [f32], &'static str, 16>> {
-    let mut e = Estimator::<f64, _, _, 16>::pretrained("adaptive")?;
-    e.set_noise_model(physalpaca::posterior::NoiseModel::plug_in())?;
+fn plugged_in<E: OnlineEstimator<f64>>(mut e: E) -> Result<E> {
+    e.set_noise_model(NoiseModel::plug_in())?;
+    Ok(e)
+}
+
+/// [`plugged_in`] for a force-space estimator.
+fn plugged_in_force<E: ForceEstimator<f64>>(mut e: E) -> Result<E> {
+    e.set_noise_model(NoiseModel::plug_in())?;
     Ok(e)
 }
 
