@@ -220,7 +220,8 @@ impl Coverage {
         self.steps[h] += 1;
         self.pole_mass[h] += inside(s.params.pole_mass(), e.pole_mass_interval);
         self.pole_length[h] += inside(s.params.pole_length(), e.pole_length_interval);
-        self.has_width |= e.pole_mass_interval.0 < e.pole_mass_interval.1;
+        self.has_width |=
+            e.pole_mass_interval.0 < e.pole_mass_interval.1 || e.pole_length_interval.0 < e.pole_length_interval.1;
     }
 
     /// The fractions `(m_p, l)` of the balancing steps before (`after =

@@ -7,7 +7,7 @@ use physalpaca::estimator::Estimator;
 use physalpaca::excitation::Rng;
 use physalpaca::lsq::InverseLeastSquares;
 use physalpaca::{OnlineEstimator, PretrainedForce, State};
-use physalpaca_control::episode::{self, Outcome, Scenario};
+use physalpaca_control::episode::{self, Coverage, Outcome, Scenario};
 use physalpaca_control::{Bayesian, Config, Controller, Fixed, Force, Identifier, Mode, upright_error};
 
 /// Short poles (before → after a change at 10 s of ≥ 30% in both).
@@ -240,7 +240,6 @@ fn a_redesign_is_due_when_the_median_leaves_the_interval_or_it_narrows() {
 /// short poles; a point estimate has no interval to check.
 #[test]
 fn force_space_intervals_hold_the_pole_while_balancing() {
-    use physalpaca_control::episode::Coverage;
     let cfg = Config::default();
     let mut physics =
         Controller::new(Force(PretrainedForce::<f64, 1>::by_name("force-physics").unwrap()), cfg).unwrap();
